@@ -1,0 +1,88 @@
+//! Pinhole camera intrinsics.
+//!
+//! Image coordinates throughout the crate are pixels with the origin at the top-left pixel's
+//! centre, x to the right and y down (the ROS optical frame convention, REP-103 `_optical`).
+//! The maths of the paper uses coordinates relative to the principal point: `x' = x - cx`,
+//! `y' = y - cy`, and normalised coordinates `X = x'/fx`, `Y = y'/fy`.
+
+use serde::{Deserialize, Serialize};
+
+/// Pinhole intrinsics of the (rectified) camera: focal lengths and principal point in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+/// Why a set of intrinsics cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IntrinsicsError {
+    #[error("image size {0}x{1} is empty")]
+    EmptyImage(u32, u32),
+    #[error("focal lengths fx={0}, fy={1} must be finite and > 0")]
+    BadFocal(f64, f64),
+    #[error("principal point ({0}, {1}) must be finite")]
+    BadPrincipalPoint(f64, f64),
+}
+
+impl Intrinsics {
+    /// Intrinsics of an ideal camera with the given horizontal field of view (radians), square
+    /// pixels and the principal point at the image centre.
+    pub fn from_hfov(width: u32, height: u32, hfov_rad: f64) -> Self {
+        let fx = 0.5 * width as f64 / (0.5 * hfov_rad).tan();
+        Self { width, height, fx, fy: fx, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
+    }
+
+    /// Checks that the intrinsics describe a usable pinhole camera.
+    pub fn validate(&self) -> Result<(), IntrinsicsError> {
+        if self.width == 0 || self.height == 0 {
+            return Err(IntrinsicsError::EmptyImage(self.width, self.height));
+        }
+        if !(self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0) {
+            return Err(IntrinsicsError::BadFocal(self.fx, self.fy));
+        }
+        if !(self.cx.is_finite() && self.cy.is_finite()) {
+            return Err(IntrinsicsError::BadPrincipalPoint(self.cx, self.cy));
+        }
+        Ok(())
+    }
+
+    /// Normalised image coordinates (X, Y) = ((x - cx)/fx, (y - cy)/fy) of a pixel position.
+    pub fn normalise(&self, x: f64, y: f64) -> (f64, f64) {
+        ((x - self.cx) / self.fx, (y - self.cy) / self.fy)
+    }
+
+    /// The same intrinsics for an image scaled by `s` (e.g. a pyramid level, s = 0.5).
+    pub fn scaled(&self, s: f64) -> Self {
+        Self {
+            width: ((self.width as f64) * s).round().max(1.0) as u32,
+            height: ((self.height as f64) * s).round().max(1.0) as u32,
+            fx: self.fx * s,
+            fy: self.fy * s,
+            cx: (self.cx + 0.5) * s - 0.5,
+            cy: (self.cy + 0.5) * s - 0.5,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hfov_and_validation() {
+        let k = Intrinsics::from_hfov(640, 480, 60f64.to_radians());
+        assert!((k.fx - 554.256).abs() < 1e-3);
+        assert!(k.validate().is_ok());
+        let bad = Intrinsics { fx: f64::NAN, ..k };
+        assert!(matches!(bad.validate(), Err(IntrinsicsError::BadFocal(..))));
+        let empty = Intrinsics { width: 0, ..k };
+        assert!(matches!(empty.validate(), Err(IntrinsicsError::EmptyImage(..))));
+        let (x, y) = k.normalise(k.cx + k.fx, k.cy - k.fy * 0.5);
+        assert!((x - 1.0).abs() < 1e-12 && (y + 0.5).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,105 @@
+//! What the controller outputs every frame (and on watchdog ticks).
+
+use serde::{Deserialize, Serialize};
+
+/// Supervisor state (idle → approaching → docked | aborted; start/stop from any state).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DockState {
+    Idle,
+    Approaching,
+    Docked,
+    Aborted,
+}
+
+impl DockState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DockState::Idle => "idle",
+            DockState::Approaching => "approaching",
+            DockState::Docked => "docked",
+            DockState::Aborted => "aborted",
+        }
+    }
+}
+
+/// Why the command is what it is. Every zero-velocity stop has one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// Nothing special: tracking D_ref.
+    Tracking,
+    /// Waiting for ~/start (or autostart).
+    NotStarted,
+    /// Started by ~/start or autostart.
+    Started,
+    /// Stopped by ~/stop.
+    StopRequested,
+    /// The stand-off distance Z = τ·v was reached.
+    StandoffReached,
+    /// Speed fell below the floor close to the wall (fallback when v is too small to resolve Z).
+    Stalled,
+    /// No image for longer than the watchdog timeout.
+    StaleImage,
+    /// No valid FOE for too many frames.
+    FoeLost,
+    /// Too many consecutive invalid estimates.
+    InvalidEstimate,
+    /// A non-finite value reached the controller.
+    NonFinite,
+    /// τ implausible: the image contracts (receding) or τ jumps beyond belief.
+    ImplausibleTau,
+    /// Frame stamps went backwards or jumped.
+    BadStamp,
+    /// Parameters changed to an unusable state.
+    BadParameters,
+    /// Node shutting down.
+    Shutdown,
+    /// The frame could not be decoded.
+    BadImage,
+    /// No usable camera intrinsics.
+    NoCameraInfo,
+}
+
+impl Reason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::Tracking => "tracking",
+            Reason::NotStarted => "not_started",
+            Reason::Started => "started",
+            Reason::StopRequested => "stop_requested",
+            Reason::StandoffReached => "standoff_reached",
+            Reason::Stalled => "stalled",
+            Reason::StaleImage => "stale_image",
+            Reason::FoeLost => "foe_lost",
+            Reason::InvalidEstimate => "invalid_estimate",
+            Reason::NonFinite => "non_finite",
+            Reason::ImplausibleTau => "implausible_tau",
+            Reason::BadStamp => "bad_stamp",
+            Reason::BadParameters => "bad_parameters",
+            Reason::Shutdown => "shutdown",
+            Reason::BadImage => "bad_image",
+            Reason::NoCameraInfo => "no_camera_info",
+        }
+    }
+}
+
+/// The velocity command for one control step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Stamp (s) of the frame or tick that produced it.
+    pub stamp: f64,
+    /// Forward speed (m/s, REP-103 base_link x); exactly 0.0 whenever the robot must stop.
+    pub speed: f64,
+    pub state: DockState,
+    pub reason: Reason,
+    /// Estimated distance to the surface Z = τ·v (m), when observable.
+    pub standoff_estimate: Option<f64>,
+}
+
+impl Command {
+    /// A zero-velocity command.
+    pub fn stop(stamp: f64, state: DockState, reason: Reason) -> Self {
+        Self { stamp, speed: 0.0, state, reason, standoff_estimate: None }
+    }
+}

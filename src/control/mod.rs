@@ -1,0 +1,5 @@
+//! The controller: the discrete virtual-dynamics law (eq. 30/31) and the safety supervisor.
+
+pub mod command;
+
+pub use command::{Command, DockState, Reason};

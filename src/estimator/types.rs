@@ -1,0 +1,176 @@
+//! The per-frame output of the estimator.
+
+use serde::{Deserialize, Serialize};
+
+/// Which τ/divergence the controller acts on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// Divergence in patches about the FOE, τ from eq. 20/21 (the paper's method).
+    Foe,
+    /// Divergence in the same patches about the image centre, τ = 2/D (eq. 2).
+    Centre,
+}
+
+impl EstimatorKind {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "foe" => Some(Self::Foe),
+            "centre" | "center" => Some(Self::Centre),
+            _ => None,
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Foe => "foe",
+            Self::Centre => "centre",
+        }
+    }
+}
+
+/// Why the FOE of a frame is not usable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FoeStatus {
+    Ok,
+    /// The sign-count zero lies outside the image (or too close to its border).
+    OutsideImage,
+    /// Too few valid flow vectors (rows/columns) to count signs.
+    TooFewVectors,
+    /// The signs show no clear transition (e.g. receding, rotation-dominated, no motion).
+    NoClearZero,
+    /// Tracking rejected a jump beyond the gate.
+    Gated,
+    /// Not computed (first frame).
+    NotComputed,
+}
+
+/// Focus of expansion in pixels of the image (x right, y down, origin at the top-left pixel).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Foe {
+    pub x: f64,
+    pub y: f64,
+    pub valid: bool,
+    pub status: FoeStatus,
+}
+
+impl Default for Foe {
+    fn default() -> Self {
+        Self { x: f64::NAN, y: f64::NAN, valid: false, status: FoeStatus::NotComputed }
+    }
+}
+
+/// One divergence patch's measurement.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PatchEstimate {
+    /// Patch centre (px) and half side (px).
+    pub x: f64,
+    pub y: f64,
+    pub half_size: f64,
+    /// Measured divergence ∂u/∂x + ∂v/∂y at the patch centre (1/s, > 0 expanding).
+    pub divergence: f64,
+    /// Geometric gain G with D = G·(t_z / Z_foe) at this position (2 at the FOE of a
+    /// fronto-parallel, rotation-free approach); τ_i = G / D.
+    pub gain: f64,
+    /// Flow vectors used in the fit.
+    pub vectors: usize,
+    /// RMS residual of the affine fit (px per frame).
+    pub residual: f64,
+    pub valid: bool,
+}
+
+/// Overall verdict on a frame's estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Validity {
+    Valid,
+    /// First frame, or the first after a reset: nothing to compare with.
+    NoPreviousFrame,
+    /// Stamps not increasing, or the gap too large.
+    BadInterval,
+    /// Not enough valid flow vectors.
+    TooFewVectors,
+    /// No usable FOE (FOE estimator only).
+    FoeInvalid,
+    /// No patch gave a usable divergence.
+    NoDivergence,
+    /// A non-finite number appeared.
+    NonFinite,
+}
+
+/// Everything the estimator knows about one frame pair.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Stamp of the current frame and interval to the previous one (s).
+    pub stamp: f64,
+    pub dt: f64,
+    pub foe: Foe,
+    pub patches_foe: Vec<PatchEstimate>,
+    pub patches_centre: Vec<PatchEstimate>,
+    /// Equivalent fronto-parallel divergence 2/τ_foe (1/s): what the controller compares with
+    /// D_ref when the FOE estimator is selected.
+    pub divergence_foe: f64,
+    /// Mean measured divergence in the centre patches (1/s).
+    pub divergence_centre: f64,
+    pub tau_foe: f64,
+    pub tau_centre: f64,
+    pub selected: EstimatorKind,
+    pub validity_foe: Validity,
+    pub validity_centre: Validity,
+    pub valid_vectors: usize,
+    pub total_vectors: usize,
+    pub flow_ms: f64,
+    pub process_ms: f64,
+}
+
+impl Estimate {
+    /// An estimate that carries no measurement (first frame, bad interval...).
+    pub fn invalid(stamp: f64, dt: f64, selected: EstimatorKind, why: Validity) -> Self {
+        Self {
+            stamp,
+            dt,
+            foe: Foe::default(),
+            patches_foe: Vec::new(),
+            patches_centre: Vec::new(),
+            divergence_foe: f64::NAN,
+            divergence_centre: f64::NAN,
+            tau_foe: f64::NAN,
+            tau_centre: f64::NAN,
+            selected,
+            validity_foe: why,
+            validity_centre: why,
+            valid_vectors: 0,
+            total_vectors: 0,
+            flow_ms: 0.0,
+            process_ms: 0.0,
+        }
+    }
+
+    /// Divergence the controller acts on (1/s).
+    pub fn divergence(&self) -> f64 {
+        match self.selected {
+            EstimatorKind::Foe => self.divergence_foe,
+            EstimatorKind::Centre => self.divergence_centre,
+        }
+    }
+
+    /// τ the controller acts on (s).
+    pub fn tau(&self) -> f64 {
+        match self.selected {
+            EstimatorKind::Foe => self.tau_foe,
+            EstimatorKind::Centre => self.tau_centre,
+        }
+    }
+
+    /// Verdict of the selected estimator.
+    pub fn validity(&self) -> Validity {
+        match self.selected {
+            EstimatorKind::Foe => self.validity_foe,
+            EstimatorKind::Centre => self.validity_centre,
+        }
+    }
+
+    pub fn is_valid(&self) -> bool {
+        self.validity() == Validity::Valid && self.divergence().is_finite()
+    }
+}

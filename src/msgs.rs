@@ -1,0 +1,305 @@
+//! ROS 2 message types as plain serde structs, fields in `.msg` order (CDR is positional).
+//!
+//! No DDS here: `bag/` decodes these from recorded CDR and `ros/` sends them over DDS.
+//! Fixed-size arrays longer than 32 use `serde-big-array` (CDR fixed arrays carry no length);
+//! `uint8[]` payloads use `serde_bytes` so that CDR (de)serialises them as one block
+//! (`uint32` length + bytes, the same wire format as a sequence of octets).
+
+use serde::{Deserialize, Serialize};
+use serde_big_array::BigArray;
+
+/// builtin_interfaces/msg/Time
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// Seconds as f64.
+    pub fn as_secs(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+
+    /// From seconds (rounded to the nanosecond; negative times are allowed, nanosec stays in
+    /// 0..1e9 as ROS requires). Non-finite input gives time zero.
+    pub fn from_secs(s: f64) -> Self {
+        if !s.is_finite() {
+            return Self::default();
+        }
+        let total = (s * 1e9).round() as i128;
+        let sec = total.div_euclid(1_000_000_000);
+        let nanosec = total.rem_euclid(1_000_000_000) as u32;
+        Self { sec: sec.clamp(i32::MIN as i128, i32::MAX as i128) as i32, nanosec }
+    }
+
+    /// From nanoseconds since the epoch (e.g. a bag's log time).
+    pub fn from_nanos(ns: i64) -> Self {
+        Self { sec: ns.div_euclid(1_000_000_000) as i32, nanosec: ns.rem_euclid(1_000_000_000) as u32 }
+    }
+}
+
+/// std_msgs/msg/Header
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+/// sensor_msgs/msg/Image
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Image {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+
+/// sensor_msgs/msg/CompressedImage
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+
+/// sensor_msgs/msg/RegionOfInterest
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    pub x_offset: u32,
+    pub y_offset: u32,
+    pub height: u32,
+    pub width: u32,
+    pub do_rectify: bool,
+}
+
+/// sensor_msgs/msg/CameraInfo
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraInfo {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: String,
+    pub d: Vec<f64>,
+    pub k: [f64; 9],
+    pub r: [f64; 9],
+    pub p: [f64; 12],
+    pub binning_x: u32,
+    pub binning_y: u32,
+    pub roi: RegionOfInterest,
+}
+
+impl CameraInfo {
+    /// Pinhole intrinsics from K (fx = K[0], fy = K[4], cx = K[2], cy = K[5]), validated.
+    /// Binning is honoured (the image is `width/binning_x` wide when binning_x > 1).
+    pub fn intrinsics(&self) -> Result<crate::camera::Intrinsics, crate::camera::IntrinsicsError> {
+        let bx = if self.binning_x > 1 { self.binning_x as f64 } else { 1.0 };
+        let by = if self.binning_y > 1 { self.binning_y as f64 } else { 1.0 };
+        let k = crate::camera::Intrinsics {
+            width: (self.width as f64 / bx) as u32,
+            height: (self.height as f64 / by) as u32,
+            fx: self.k[0] / bx,
+            fy: self.k[4] / by,
+            cx: self.k[2] / bx,
+            cy: self.k[5] / by,
+        };
+        k.validate().map(|_| k)
+    }
+
+    /// A CameraInfo for an ideal pinhole camera (no distortion), as the renderer publishes.
+    pub fn from_intrinsics(header: Header, k: &crate::camera::Intrinsics) -> Self {
+        Self {
+            header,
+            height: k.height,
+            width: k.width,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest::default(),
+        }
+    }
+}
+
+/// geometry_msgs/msg/Vector3
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// geometry_msgs/msg/Point
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// geometry_msgs/msg/Quaternion
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+    }
+}
+
+/// geometry_msgs/msg/Pose
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: Point,
+    pub orientation: Quaternion,
+}
+
+/// geometry_msgs/msg/PoseWithCovariance
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovariance {
+    pub pose: Pose,
+    #[serde(with = "BigArray")]
+    pub covariance: [f64; 36],
+}
+
+impl Default for PoseWithCovariance {
+    fn default() -> Self {
+        Self { pose: Pose::default(), covariance: [0.0; 36] }
+    }
+}
+
+/// geometry_msgs/msg/Twist (REP-103: linear.x forward in m/s, angular.z counter-clockwise rad/s)
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+
+impl Twist {
+    /// Pure forward motion at `speed` m/s.
+    pub fn forward(speed: f64) -> Self {
+        Self { linear: Vector3 { x: speed, y: 0.0, z: 0.0 }, angular: Vector3::default() }
+    }
+}
+
+/// geometry_msgs/msg/TwistStamped
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistStamped {
+    pub header: Header,
+    pub twist: Twist,
+}
+
+/// geometry_msgs/msg/TwistWithCovariance
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TwistWithCovariance {
+    pub twist: Twist,
+    #[serde(with = "BigArray")]
+    pub covariance: [f64; 36],
+}
+
+impl Default for TwistWithCovariance {
+    fn default() -> Self {
+        Self { twist: Twist::default(), covariance: [0.0; 36] }
+    }
+}
+
+/// nav_msgs/msg/Odometry
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Odometry {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub pose: PoseWithCovariance,
+    pub twist: TwistWithCovariance,
+}
+
+/// std_msgs/msg/Float64
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float64 {
+    pub data: f64,
+}
+
+/// rosgraph_msgs/msg/Clock
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Clock {
+    pub clock: Time,
+}
+
+/// diagnostic_msgs/msg/KeyValue
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+
+/// diagnostic_msgs/msg/DiagnosticStatus (level: OK=0, WARN=1, ERROR=2, STALE=3)
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+
+/// diagnostic_msgs/msg/DiagnosticArray
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
+/// std_srvs/srv/Trigger request (empty: CDR carries one dummy byte, as rosidl generates).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerRequest {
+    pub structure_needs_at_least_one_member: u8,
+}
+
+/// std_srvs/srv/Trigger response
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerResponse {
+    pub success: bool,
+    pub message: String,
+}
+
+/// flow_docking/msg/DockingStatus — our own message (msgs/msg/DockingStatus.msg).
+/// Units: divergences in 1/s (> 0 expanding), times in s, speeds in m/s, distances in m,
+/// FOE in pixels of the input image. NaN where a value is not available.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockingStatus {
+    pub header: Header,
+    /// Supervisor state: "idle", "approaching", "docked", "aborted".
+    pub state: String,
+    /// Reason code of the last state change or of the current command (see README).
+    pub reason: String,
+    /// Divergence the controller acts on (1/s).
+    pub divergence: f64,
+    pub divergence_ref: f64,
+    pub tau: f64,
+    pub tau_foe: f64,
+    pub tau_centre: f64,
+    pub divergence_foe: f64,
+    pub divergence_centre: f64,
+    pub foe_x: f64,
+    pub foe_y: f64,
+    pub foe_valid: bool,
+    pub patch_divergence: Vec<f64>,
+    pub valid_vectors: u32,
+    pub total_vectors: u32,
+    pub commanded_speed: f64,
+    pub measured_speed: f64,
+    pub standoff_estimate: f64,
+    pub processing_ms: f64,
+}

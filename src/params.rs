@@ -1,0 +1,643 @@
+//! ONE parameter table for the whole system.
+//!
+//! Every knob of the estimator, controller and node is declared once in [`params!`] below with
+//! its ROS 2 name, type, default, unit, valid range (or choices), whether it may change at run
+//! time, and a one-line doc. From this table come: the ROS 2 parameter declarations and the
+//! validator of `set_parameters` (ros/), `config/flow_docking.yaml` ([`Params::to_yaml`]),
+//! `--params-file`/`-p name:=value` handling ([`Params::apply_yaml`], [`Params::set`]) and the
+//! README's parameter table ([`Params::markdown_table`]). A test fails when the committed YAML
+//! or README table drifts from it.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+/// A parameter value as ROS 2 carries it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ParamValue {
+    Bool(bool),
+    Int(i64),
+    Double(f64),
+    Str(String),
+    DoubleArray(Vec<f64>),
+}
+
+impl fmt::Display for ParamValue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ParamValue::Bool(b) => write!(f, "{b}"),
+            ParamValue::Int(i) => write!(f, "{i}"),
+            ParamValue::Double(d) => write!(f, "{}", fmt_f64(*d)),
+            ParamValue::Str(s) => write!(f, "\"{s}\""),
+            ParamValue::DoubleArray(a) => {
+                write!(f, "[")?;
+                for (i, v) in a.iter().enumerate() {
+                    if i > 0 {
+                        write!(f, ", ")?;
+                    }
+                    write!(f, "{}", fmt_f64(*v))?;
+                }
+                write!(f, "]")
+            }
+        }
+    }
+}
+
+fn fmt_f64(d: f64) -> String {
+    if d.is_finite() && d == d.trunc() && d.abs() < 1e15 { format!("{d:.1}") } else { format!("{d}") }
+}
+
+/// The ROS 2 type of a parameter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamKind {
+    Bool,
+    Int,
+    Double,
+    Str,
+    DoubleArray,
+}
+
+impl ParamKind {
+    pub fn ros_name(self) -> &'static str {
+        match self {
+            ParamKind::Bool => "bool",
+            ParamKind::Int => "integer",
+            ParamKind::Double => "double",
+            ParamKind::Str => "string",
+            ParamKind::DoubleArray => "double[]",
+        }
+    }
+}
+
+/// Static description of one parameter.
+#[derive(Clone, Debug)]
+pub struct ParamSpec {
+    /// ROS 2 name (dots separate groups, as nested YAML maps).
+    pub name: &'static str,
+    pub kind: ParamKind,
+    pub unit: &'static str,
+    /// Inclusive bounds (numbers; for arrays, every element).
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    /// Allowed values of a string parameter (empty: any).
+    pub choices: &'static [&'static str],
+    /// May be changed while the node runs (applied from the next frame).
+    pub runtime: bool,
+    pub doc: &'static str,
+}
+
+/// Why a parameter could not be set; the old value is kept.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    #[error("unknown parameter '{0}'")]
+    Unknown(String),
+    #[error("parameter '{name}' is {expected}, got {got}")]
+    Type { name: String, expected: &'static str, got: String },
+    #[error("parameter '{name}' = {value} is out of range [{min}, {max}]")]
+    Range { name: String, value: String, min: String, max: String },
+    #[error("parameter '{name}' = \"{value}\" is not one of {choices:?}")]
+    Choice { name: String, value: String, choices: &'static [&'static str] },
+    #[error("parameter '{0}' must be finite")]
+    NotFinite(String),
+    #[error("parameter '{0}' is read-only at run time (restart the node to change it)")]
+    ReadOnly(String),
+    #[error("inconsistent parameters: {0}")]
+    Inconsistent(String),
+    #[error("parameter file: {0}")]
+    File(String),
+}
+
+/// Conversion between a Rust field type and [`ParamValue`].
+pub trait ParamType: Sized + Clone {
+    const KIND: ParamKind;
+    fn to_value(&self) -> ParamValue;
+    fn from_value(v: &ParamValue) -> Option<Self>;
+}
+
+impl ParamType for f64 {
+    const KIND: ParamKind = ParamKind::Double;
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Double(*self)
+    }
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::Double(d) => Some(*d),
+            // ROS users write `-p gain:=1`: accept an integer for a double.
+            ParamValue::Int(i) => Some(*i as f64),
+            _ => None,
+        }
+    }
+}
+
+impl ParamType for i64 {
+    const KIND: ParamKind = ParamKind::Int;
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Int(*self)
+    }
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::Int(i) => Some(*i),
+            _ => None,
+        }
+    }
+}
+
+impl ParamType for bool {
+    const KIND: ParamKind = ParamKind::Bool;
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Bool(*self)
+    }
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::Bool(b) => Some(*b),
+            _ => None,
+        }
+    }
+}
+
+impl ParamType for String {
+    const KIND: ParamKind = ParamKind::Str;
+    fn to_value(&self) -> ParamValue {
+        ParamValue::Str(self.clone())
+    }
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::Str(s) => Some(s.clone()),
+            _ => None,
+        }
+    }
+}
+
+impl ParamType for Vec<f64> {
+    const KIND: ParamKind = ParamKind::DoubleArray;
+    fn to_value(&self) -> ParamValue {
+        ParamValue::DoubleArray(self.clone())
+    }
+    fn from_value(v: &ParamValue) -> Option<Self> {
+        match v {
+            ParamValue::DoubleArray(a) => Some(a.clone()),
+            _ => None,
+        }
+    }
+}
+
+macro_rules! params {
+    ( $( $(#[doc = $doc:literal])+
+         $field:ident : $ty:ty = $default:expr ,
+         name = $name:literal , unit = $unit:literal ,
+         range = ( $min:expr , $max:expr ) , choices = [ $( $c:literal ),* ] , runtime = $rt:literal ;
+    )* ) => {
+        /// Every parameter of the node, estimator and controller (see the module docs).
+        #[derive(Clone, Debug, PartialEq)]
+        pub struct Params {
+            $( $(#[doc = $doc])+ pub $field : $ty , )*
+        }
+
+        impl Default for Params {
+            fn default() -> Self {
+                Self { $( $field : $default , )* }
+            }
+        }
+
+        impl Params {
+            /// The static table of every parameter, in declaration order.
+            pub fn specs() -> &'static [ParamSpec] {
+                const SPECS: &[ParamSpec] = &[ $( ParamSpec {
+                    name: $name,
+                    kind: <$ty as ParamType>::KIND,
+                    unit: $unit,
+                    min: $min,
+                    max: $max,
+                    choices: &[ $( $c ),* ],
+                    runtime: $rt,
+                    doc: concat!( $( $doc ),+ ),
+                } , )* ];
+                SPECS
+            }
+
+            /// Current value of a parameter by ROS name.
+            pub fn get(&self, name: &str) -> Option<ParamValue> {
+                match name {
+                    $( $name => Some(ParamType::to_value(&self.$field)), )*
+                    _ => None,
+                }
+            }
+
+            /// Stores a value without any range check (type-checked only).
+            fn store(&mut self, name: &str, v: &ParamValue) -> Result<(), ParamError> {
+                match name {
+                    $( $name => {
+                        self.$field = <$ty as ParamType>::from_value(v).ok_or_else(|| ParamError::Type {
+                            name: name.to_string(),
+                            expected: <$ty as ParamType>::KIND.ros_name(),
+                            got: v.to_string(),
+                        })?;
+                        Ok(())
+                    } )*
+                    _ => Err(ParamError::Unknown(name.to_string())),
+                }
+            }
+        }
+    };
+}
+
+params! {
+    // ───────────────────────────── control (eq. 30/31, supervisor) ─────────────────────────────
+    /// Reference divergence D_ref the controller tracks (> 0: approach). The paper's 0.022 per
+    /// frame at 30 fps is 0.66 1/s, i.e. a constant time-to-contact of 2/D_ref ≈ 3 s.
+    divergence_ref: f64 = 0.66, name = "divergence_ref", unit = "1/s",
+        range = (Some(0.01), Some(10.0)), choices = [], runtime = true;
+    /// Gain k of the virtual dynamics v_t = v_{t-1} + Δt·k·(D_ref − D_t) (k = K_p/m of eq. 26).
+    gain: f64 = 0.5, name = "gain", unit = "m/s",
+        range = (Some(0.0), Some(100.0)), choices = [], runtime = true;
+    /// Upper limit of the commanded forward speed.
+    max_speed: f64 = 0.5, name = "max_speed", unit = "m/s",
+        range = (Some(0.0), Some(10.0)), choices = [], runtime = true;
+    /// Largest increase of the commanded speed per second.
+    max_accel: f64 = 0.5, name = "max_accel", unit = "m/s^2",
+        range = (Some(0.001), Some(50.0)), choices = [], runtime = true;
+    /// Largest decrease of the commanded speed per second (braking).
+    max_decel: f64 = 1.0, name = "max_decel", unit = "m/s^2",
+        range = (Some(0.001), Some(50.0)), choices = [], runtime = true;
+    /// Allow negative (reversing) commands; off: the command is clamped at zero.
+    allow_reverse: bool = false, name = "allow_reverse", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Speed floor: below it the robot is considered stopped.
+    min_speed: f64 = 0.01, name = "min_speed", unit = "m/s",
+        range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
+    /// Stand-off distance Z = τ·v at which the robot stops (beyond the paper).
+    standoff_distance: f64 = 0.05, name = "standoff_distance", unit = "m",
+        range = (Some(0.0), Some(10.0)), choices = [], runtime = true;
+    /// Image watchdog: no frame for this long while moving → zero velocity, abort.
+    watchdog_timeout: f64 = 0.5, name = "watchdog_timeout", unit = "s",
+        range = (Some(0.01), Some(60.0)), choices = [], runtime = true;
+    /// Consecutive frames without a valid FOE before the approach is aborted.
+    foe_lost_frames: i64 = 10, name = "foe_lost_frames", unit = "frames",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// Consecutive invalid estimates (tolerated while braking) before the approach is aborted.
+    max_invalid_frames: i64 = 5, name = "max_invalid_frames", unit = "frames",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// Start approaching as soon as the node runs (else wait for ~/start).
+    autostart: bool = false, name = "autostart", unit = "",
+        range = (None, None), choices = [], runtime = false;
+
+    // ───────────────────────────── estimator ─────────────────────────────
+    /// Which estimate the controller acts on: "foe" (eq. 20/21 about the FOE) or "centre" (eq. 2).
+    estimator: String = "foe".into(), name = "estimator", unit = "",
+        range = (None, None), choices = ["foe", "centre"], runtime = true;
+    /// Divergence patch layout: "onboard" (two 40×40 at ±45° above the FOE, 25 px), "four_45"
+    /// (four at 45°, 12 px), "single_51" (one 51×51 on the FOE) or "custom" (patch.* below).
+    patch_layout: String = "onboard".into(), name = "patch.layout", unit = "",
+        range = (None, None), choices = ["onboard", "four_45", "single_51", "custom"], runtime = true;
+    /// Custom layout: number of patches, spread evenly over patch.angles' range.
+    patch_count: i64 = 2, name = "patch.count", unit = "",
+        range = (Some(1.0), Some(16.0)), choices = [], runtime = true;
+    /// Custom layout: patch side length (at patch.reference_width).
+    patch_size: f64 = 40.0, name = "patch.size", unit = "px",
+        range = (Some(5.0), Some(2000.0)), choices = [], runtime = true;
+    /// Custom layout: distance of patch centres from the FOE (at patch.reference_width).
+    patch_distance: f64 = 25.0, name = "patch.distance", unit = "px",
+        range = (Some(0.0), Some(2000.0)), choices = [], runtime = true;
+    /// Custom layout: patch angles in degrees (0 = right, 90 = up in the image); one per patch.
+    patch_angles: Vec<f64> = vec![45.0, 135.0], name = "patch.angles", unit = "deg",
+        range = (Some(-360.0), Some(360.0)), choices = [], runtime = true;
+    /// Keep only patches above the FOE (a ground robot: avoid the floor).
+    patch_above_only: bool = true, name = "patch.above_only", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Image width the pixel sizes of patches refer to; patches scale with width/reference
+    /// (0: sizes are used as given, unscaled).
+    patch_reference_width: f64 = 320.0, name = "patch.reference_width", unit = "px",
+        range = (Some(0.0), Some(10000.0)), choices = [], runtime = true;
+
+    // ───────────────────────────── camera and motion model (eq. 20) ─────────────────────────────
+    /// Fallback focal length fx when no camera_info arrives (0: from camera.hfov).
+    camera_fx: f64 = 0.0, name = "camera.fx", unit = "px",
+        range = (Some(0.0), Some(1e6)), choices = [], runtime = false;
+    /// Fallback focal length fy (0: equal to fx).
+    camera_fy: f64 = 0.0, name = "camera.fy", unit = "px",
+        range = (Some(0.0), Some(1e6)), choices = [], runtime = false;
+    /// Fallback principal point x (negative: image centre).
+    camera_cx: f64 = -1.0, name = "camera.cx", unit = "px",
+        range = (Some(-1.0), Some(1e6)), choices = [], runtime = false;
+    /// Fallback principal point y (negative: image centre).
+    camera_cy: f64 = -1.0, name = "camera.cy", unit = "px",
+        range = (Some(-1.0), Some(1e6)), choices = [], runtime = false;
+    /// Fallback horizontal field of view, used when camera.fx is 0.
+    camera_hfov: f64 = 60.0, name = "camera.hfov", unit = "deg",
+        range = (Some(1.0), Some(179.0)), choices = [], runtime = false;
+    /// Camera translation ratio α = t_x/t_z (eq. 5/7; 0 for a forward camera).
+    motion_alpha: f64 = 0.0, name = "motion.alpha", unit = "",
+        range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+    /// Camera translation ratio β = t_y/t_z (eq. 5/8; 0 for a forward camera).
+    motion_beta: f64 = 0.0, name = "motion.beta", unit = "",
+        range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+    /// γ = t_z / robot speed (eq. 5; 1 for a forward camera).
+    motion_gamma: f64 = 1.0, name = "motion.gamma", unit = "",
+        range = (Some(0.01), Some(10.0)), choices = [], runtime = true;
+    /// Assumed surface slant a of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel).
+    surface_slant_a: f64 = 0.0, name = "surface.slant_a", unit = "",
+        range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+    /// Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel).
+    surface_slant_b: f64 = 0.0, name = "surface.slant_b", unit = "",
+        range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+}
+
+impl Params {
+    /// Sets one parameter from a ROS value: type, finiteness, range and choice checks, then the
+    /// cross-parameter checks; on any error the old value is kept.
+    pub fn set(&mut self, name: &str, value: &ParamValue) -> Result<(), ParamError> {
+        let spec = Self::spec(name).ok_or_else(|| ParamError::Unknown(name.to_string()))?;
+        check_value(spec, value)?;
+        let mut next = self.clone();
+        next.store(name, value)?;
+        next.validate()?;
+        *self = next;
+        Ok(())
+    }
+
+    /// Like [`Params::set`], but refuses parameters that are read-only at run time.
+    pub fn set_at_runtime(&mut self, name: &str, value: &ParamValue) -> Result<(), ParamError> {
+        let spec = Self::spec(name).ok_or_else(|| ParamError::Unknown(name.to_string()))?;
+        if !spec.runtime {
+            return Err(ParamError::ReadOnly(name.to_string()));
+        }
+        self.set(name, value)
+    }
+
+    /// Sets several parameters atomically: all or none.
+    pub fn set_all(&mut self, values: &[(String, ParamValue)]) -> Result<(), ParamError> {
+        let mut next = self.clone();
+        for (n, v) in values {
+            let spec = Self::spec(n).ok_or_else(|| ParamError::Unknown(n.clone()))?;
+            check_value(spec, v)?;
+            next.store(n, v)?;
+        }
+        next.validate()?;
+        *self = next;
+        Ok(())
+    }
+
+    pub fn spec(name: &str) -> Option<&'static ParamSpec> {
+        Self::specs().iter().find(|s| s.name == name)
+    }
+
+    /// Cross-parameter consistency (each value is already within its own range).
+    pub fn validate(&self) -> Result<(), ParamError> {
+        for s in Self::specs() {
+            let v = self.get(s.name).expect("every spec has a field");
+            check_value(s, &v)?;
+        }
+        if self.patch_layout == "custom" && self.patch_angles.len() != self.patch_count as usize {
+            return Err(ParamError::Inconsistent(format!(
+                "patch.count = {} but patch.angles has {} entries",
+                self.patch_count,
+                self.patch_angles.len()
+            )));
+        }
+        if self.min_speed > self.max_speed {
+            return Err(ParamError::Inconsistent(format!(
+                "min_speed {} exceeds max_speed {}",
+                self.min_speed, self.max_speed
+            )));
+        }
+        Ok(())
+    }
+
+    /// Parses a value written as on the command line (`-p name:=value`), with YAML scalar
+    /// rules as ROS 2 does (`1` integer, `1.0` double, `true` bool, `[1.0, 2.0]` array, else
+    /// string), then converts to the parameter's declared type where that is lossless.
+    pub fn parse_value(name: &str, text: &str) -> Result<ParamValue, ParamError> {
+        let y: serde_yaml::Value = serde_yaml::from_str(text)
+            .unwrap_or_else(|_| serde_yaml::Value::String(text.to_string()));
+        let v = yaml_to_value(name, &y)?;
+        Ok(coerce(name, v))
+    }
+
+    /// Applies a ROS 2 parameters file (`node: ros__parameters: {...}`; keys `/**`, the node's
+    /// name or its fully qualified name, `/**/name`). Nested maps become dotted names. Unknown
+    /// parameters are an error (a typo in a params file must not pass silently).
+    pub fn apply_yaml(&mut self, text: &str, node_name: &str, namespace: &str) -> Result<(), ParamError> {
+        let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| ParamError::File(e.to_string()))?;
+        let map = doc.as_mapping().ok_or_else(|| ParamError::File("top level is not a map".into()))?;
+        let ns = namespace.trim_end_matches('/');
+        let fq = format!("{ns}/{node_name}");
+        let mut values = Vec::new();
+        for (k, v) in map {
+            let key = k.as_str().unwrap_or_default();
+            let matches = key == "/**"
+                || key == node_name
+                || key == format!("/{node_name}")
+                || key == fq
+                || key == format!("/**/{node_name}");
+            if !matches {
+                continue;
+            }
+            let inner = v
+                .get("ros__parameters")
+                .ok_or_else(|| ParamError::File(format!("'{key}' has no ros__parameters")))?;
+            flatten("", inner, &mut values)?;
+        }
+        let mut typed = Vec::with_capacity(values.len());
+        for (n, y) in values {
+            let v = yaml_to_value(&n, &y)?;
+            typed.push((n.clone(), coerce(&n, v)));
+        }
+        self.set_all(&typed)
+    }
+
+    /// All parameters as a ROS 2 parameters file (the content of config/flow_docking.yaml).
+    pub fn to_yaml(&self) -> String {
+        let mut out = String::from(
+            "# flow_docking parameters (generated from src/params.rs; `flow_docking params --yaml`).\n\
+             # Units are SI; see README \"Parameters\" for each one's meaning and range.\n/**:\n  ros__parameters:\n",
+        );
+        let mut open: Vec<&str> = Vec::new();
+        for s in Self::specs() {
+            let parts: Vec<&str> = s.name.split('.').collect();
+            let (groups, leaf) = parts.split_at(parts.len() - 1);
+            let common = open.iter().zip(groups).take_while(|(a, b)| a == b).count();
+            open.truncate(common);
+            for g in &groups[common..] {
+                out += &format!("{}{}:\n", "  ".repeat(2 + open.len()), g);
+                open.push(g);
+            }
+            let v = self.get(s.name).expect("spec has a field");
+            out += &format!("{}{}: {}   # {}\n", "  ".repeat(2 + open.len()), leaf[0], v, one_line(s));
+        }
+        out
+    }
+
+    /// The README's parameter table (Markdown).
+    pub fn markdown_table(&self) -> String {
+        let mut out = String::from("| parameter | type | default | unit | range | run time | meaning |\n|---|---|---|---|---|---|---|\n");
+        for s in Self::specs() {
+            let v = self.get(s.name).expect("spec has a field");
+            let range = if !s.choices.is_empty() {
+                s.choices.join(" / ")
+            } else {
+                match (s.min, s.max) {
+                    (Some(a), Some(b)) => format!("{a} … {b}"),
+                    (Some(a), None) => format!("≥ {a}"),
+                    (None, Some(b)) => format!("≤ {b}"),
+                    (None, None) => String::new(),
+                }
+            };
+            out += &format!(
+                "| `{}` | {} | `{}` | {} | {} | {} | {} |\n",
+                s.name,
+                s.kind.ros_name(),
+                v,
+                s.unit,
+                range,
+                if s.runtime { "yes" } else { "no" },
+                s.doc.trim().replace('|', "\\|")
+            );
+        }
+        out
+    }
+}
+
+fn one_line(s: &ParamSpec) -> String {
+    let d = s.doc.trim();
+    let first = d.split(". ").next().unwrap_or(d).trim_end_matches('.');
+    if s.unit.is_empty() { first.to_string() } else { format!("[{}] {}", s.unit, first) }
+}
+
+fn check_value(spec: &ParamSpec, v: &ParamValue) -> Result<(), ParamError> {
+    let name = spec.name.to_string();
+    let check_num = |x: f64| -> Result<(), ParamError> {
+        if !x.is_finite() {
+            return Err(ParamError::NotFinite(name.clone()));
+        }
+        let below = spec.min.is_some_and(|m| x < m);
+        let above = spec.max.is_some_and(|m| x > m);
+        if below || above {
+            return Err(ParamError::Range {
+                name: name.clone(),
+                value: fmt_f64(x),
+                min: spec.min.map_or("-inf".into(), fmt_f64),
+                max: spec.max.map_or("inf".into(), fmt_f64),
+            });
+        }
+        Ok(())
+    };
+    match (spec.kind, v) {
+        (ParamKind::Double, ParamValue::Double(x)) => check_num(*x),
+        (ParamKind::Double, ParamValue::Int(i)) => check_num(*i as f64),
+        (ParamKind::Int, ParamValue::Int(i)) => check_num(*i as f64),
+        (ParamKind::Bool, ParamValue::Bool(_)) => Ok(()),
+        (ParamKind::Str, ParamValue::Str(s)) => {
+            if spec.choices.is_empty() || spec.choices.contains(&s.as_str()) {
+                Ok(())
+            } else {
+                Err(ParamError::Choice { name, value: s.clone(), choices: spec.choices })
+            }
+        }
+        (ParamKind::DoubleArray, ParamValue::DoubleArray(a)) => a.iter().try_for_each(|&x| check_num(x)),
+        (k, v) => Err(ParamError::Type { name, expected: k.ros_name(), got: v.to_string() }),
+    }
+}
+
+/// Converts an integer given for a double (or an integer array for a double array) to the
+/// declared type, as `ros2 param set` users expect.
+fn coerce(name: &str, v: ParamValue) -> ParamValue {
+    match (Params::spec(name).map(|s| s.kind), v) {
+        (Some(ParamKind::Double), ParamValue::Int(i)) => ParamValue::Double(i as f64),
+        (_, v) => v,
+    }
+}
+
+fn yaml_to_value(name: &str, y: &serde_yaml::Value) -> Result<ParamValue, ParamError> {
+    use serde_yaml::Value as Y;
+    let bad = || ParamError::File(format!("parameter '{name}': unsupported value {y:?}"));
+    Ok(match y {
+        Y::Bool(b) => ParamValue::Bool(*b),
+        Y::Number(n) if n.is_i64() => ParamValue::Int(n.as_i64().ok_or_else(bad)?),
+        Y::Number(n) => ParamValue::Double(n.as_f64().ok_or_else(bad)?),
+        Y::String(s) => ParamValue::Str(s.clone()),
+        Y::Sequence(items) => {
+            let mut out = Vec::with_capacity(items.len());
+            for it in items {
+                out.push(match it {
+                    Y::Number(n) => n.as_f64().ok_or_else(bad)?,
+                    _ => return Err(bad()),
+                });
+            }
+            ParamValue::DoubleArray(out)
+        }
+        _ => return Err(bad()),
+    })
+}
+
+fn flatten(prefix: &str, y: &serde_yaml::Value, out: &mut Vec<(String, serde_yaml::Value)>) -> Result<(), ParamError> {
+    let map = y.as_mapping().ok_or_else(|| ParamError::File(format!("'{prefix}' is not a map")))?;
+    for (k, v) in map {
+        let k = k.as_str().ok_or_else(|| ParamError::File("non-string key".into()))?;
+        let name = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+        if v.is_mapping() {
+            flatten(&name, v, out)?;
+        } else {
+            out.push((name, v.clone()));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_yaml() {
+        let p = Params::default();
+        p.validate().unwrap();
+        let yaml = p.to_yaml();
+        let mut q = Params { gain: 123.0, ..Params::default() };
+        q.apply_yaml(&yaml, "flow_docking", "/").unwrap();
+        assert_eq!(p, q);
+    }
+
+    #[test]
+    fn set_validates_and_keeps_old_value() {
+        let mut p = Params::default();
+        p.set("divergence_ref", &ParamValue::Double(1.2)).unwrap();
+        assert_eq!(p.divergence_ref, 1.2);
+        assert!(matches!(p.set("divergence_ref", &ParamValue::Double(-1.0)), Err(ParamError::Range { .. })));
+        assert!(matches!(p.set("divergence_ref", &ParamValue::Double(f64::NAN)), Err(ParamError::NotFinite(_))));
+        assert!(matches!(p.set("divergence_ref", &ParamValue::Str("x".into())), Err(ParamError::Type { .. })));
+        assert!(matches!(p.set("nope", &ParamValue::Int(1)), Err(ParamError::Unknown(_))));
+        assert!(matches!(p.set("estimator", &ParamValue::Str("left".into())), Err(ParamError::Choice { .. })));
+        assert!(matches!(p.set_at_runtime("autostart", &ParamValue::Bool(true)), Err(ParamError::ReadOnly(_))));
+        assert_eq!(p.divergence_ref, 1.2);
+        // An integer for a double is accepted, as ROS users type it.
+        p.set("gain", &ParamValue::Int(2)).unwrap();
+        assert_eq!(p.gain, 2.0);
+    }
+
+    #[test]
+    fn parse_command_line_values() {
+        assert_eq!(Params::parse_value("gain", "1").unwrap(), ParamValue::Double(1.0));
+        assert_eq!(Params::parse_value("foe_lost_frames", "7").unwrap(), ParamValue::Int(7));
+        assert_eq!(Params::parse_value("autostart", "true").unwrap(), ParamValue::Bool(true));
+        assert_eq!(Params::parse_value("estimator", "centre").unwrap(), ParamValue::Str("centre".into()));
+        assert_eq!(
+            Params::parse_value("patch.angles", "[45, 135.0]").unwrap(),
+            ParamValue::DoubleArray(vec![45.0, 135.0])
+        );
+    }
+
+    #[test]
+    fn params_file_node_matching_and_errors() {
+        let text = "other_node:\n  ros__parameters:\n    gain: 9.0\nflow_docking:\n  ros__parameters:\n    gain: 2.5\n    patch:\n      size: 30.0\n";
+        let mut p = Params::default();
+        p.apply_yaml(text, "flow_docking", "/").unwrap();
+        assert_eq!(p.gain, 2.5);
+        assert_eq!(p.patch_size, 30.0);
+        let typo = "/**:\n  ros__parameters:\n    gian: 1.0\n";
+        assert!(matches!(p.apply_yaml(typo, "flow_docking", "/"), Err(ParamError::Unknown(_))));
+        let bad = "/**:\n  ros__parameters:\n    gain: -4.0\n    max_speed: 0.2\n";
+        assert!(p.apply_yaml(bad, "flow_docking", "/").is_err());
+        assert_eq!(p.max_speed, Params::default().max_speed, "all-or-nothing");
+    }
+}
