@@ -20,4 +20,5 @@ pub mod control;
 pub mod estimator;
 pub mod msgs;
 pub mod params;
+pub mod plot;
 pub mod vision;

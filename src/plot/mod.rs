@@ -1,0 +1,20 @@
+//! Figures (plotters): the paper's Fig. 6 look for replays, Fig. 7 for simulated docking.
+//!
+//! Text uses the bundled DejaVu Sans (src/plot/DejaVuSans.ttf, Bitstream Vera/DejaVu licence),
+//! so plotting needs no system font libraries. Call [`init_fonts`] before drawing.
+
+use std::sync::Once;
+
+static FONTS: Once = Once::new();
+
+/// Registers the bundled font as "sans-serif" (idempotent).
+pub fn init_fonts() {
+    FONTS.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("DejaVuSans.ttf");
+        for style in [plotters::style::FontStyle::Normal, plotters::style::FontStyle::Bold] {
+            if plotters::style::register_font("sans-serif", style, bytes).is_err() {
+                log::warn!("could not register the bundled font; plot text may be missing");
+            }
+        }
+    });
+}
