@@ -16,6 +16,38 @@ enum Cmd {
         #[arg(long)]
         markdown: bool,
     },
+    /// Time decoding and Lucas–Kanade flow on two frames (or a synthetic pair with ground truth).
+    Bench {
+        /// Two image files A B (previous, current).
+        #[arg(long, num_args = 2, value_names = ["A", "B"], conflicts_with = "synthetic")]
+        frames: Option<Vec<std::path::PathBuf>>,
+        /// Render a synthetic textured-wall pair with known motion instead.
+        #[arg(long)]
+        synthetic: bool,
+        /// Size of the synthetic pair, WxH.
+        #[arg(long, default_value = "640x480")]
+        size: String,
+        #[arg(long, default_value_t = 5)]
+        step: usize,
+        #[arg(long, default_value_t = 15)]
+        window: usize,
+        #[arg(long, default_value_t = 3)]
+        levels: usize,
+        #[arg(long, default_value_t = 50)]
+        runs: usize,
+        /// Also time the per-point reference tracker.
+        #[arg(long)]
+        reference: bool,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Write the grid flow as CSV x,y,u,v,valid.
+        #[arg(long)]
+        flow_out: Option<std::path::PathBuf>,
+        /// Save the synthetic pair (a.png, b.png, truth.json) into this directory.
+        #[arg(long)]
+        save_pair: Option<std::path::PathBuf>,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -28,6 +60,26 @@ fn main() -> anyhow::Result<()> {
                 print!("{}", p.markdown_table());
             } else {
                 print!("{}", p.to_yaml());
+            }
+        }
+        Cmd::Bench { frames, synthetic, size, step, window, levels, runs, reference, json, flow_out, save_pair } => {
+            let frames = match frames {
+                Some(v) if v.len() == 2 => Some((v[0].clone(), v[1].clone())),
+                Some(_) => anyhow::bail!("--frames takes two files"),
+                None if synthetic => None,
+                None => anyhow::bail!("give --frames A B or --synthetic"),
+            };
+            let (w, h) = size
+                .split_once('x')
+                .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
+                .ok_or_else(|| anyhow::anyhow!("--size must be WxH, e.g. 640x480"))?;
+            let lk = flow_docking::vision::LkParams { grid_step: step, window, levels, ..Default::default() }.sanitised();
+            let opts = flow_docking::bench::BenchOptions { frames, size: (w, h), lk, runs, reference, save_pair, flow_out };
+            let report = flow_docking::bench::run(&opts)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.text());
             }
         }
     }

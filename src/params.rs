@@ -341,6 +341,32 @@ params! {
     /// Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel).
     surface_slant_b: f64 = 0.0, name = "surface.slant_b", unit = "",
         range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+
+    // ───────────────────────────── Lucas–Kanade optical flow (vision::lk) ─────────────────────────────
+    /// Grid spacing of the flow field over the whole image.
+    lk_grid_step: i64 = 5, name = "lk.grid_step", unit = "px",
+        range = (Some(1.0), Some(64.0)), choices = [], runtime = true;
+    /// LK window side (odd; an even value is rounded up).
+    lk_window_size: i64 = 15, name = "lk.window_size", unit = "px",
+        range = (Some(3.0), Some(63.0)), choices = [], runtime = true;
+    /// Pyramid levels including full resolution (max displacement ≈ window/2·2^(levels−1)).
+    lk_pyramid_levels: i64 = 3, name = "lk.pyramid_levels", unit = "",
+        range = (Some(1.0), Some(8.0)), choices = [], runtime = true;
+    /// Iteration limit of LK per pyramid level.
+    lk_max_iterations: i64 = 10, name = "lk.max_iterations", unit = "",
+        range = (Some(1.0), Some(100.0)), choices = [], runtime = true;
+    /// LK stops iterating when the update is shorter than this.
+    lk_epsilon: f64 = 0.01, name = "lk.epsilon", unit = "px",
+        range = (Some(1e-5), Some(1.0)), choices = [], runtime = true;
+    /// Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255.
+    lk_min_eigenvalue: f64 = 1e-3, name = "lk.min_eigenvalue", unit = "(1/px)^2",
+        range = (Some(0.0), Some(1e4)), choices = [], runtime = true;
+    /// Spacing of the dense flow in divergence patches (1 or 2).
+    lk_patch_step: i64 = 1, name = "lk.patch_step", unit = "px",
+        range = (Some(1.0), Some(2.0)), choices = [], runtime = true;
+    /// Largest mean absolute window residual of a valid flow vector (grey levels on 0..255).
+    lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",
+        range = (Some(0.1), Some(255.0)), choices = [], runtime = true;
 }
 
 impl Params {

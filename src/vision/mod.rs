@@ -2,6 +2,13 @@
 
 pub mod flow;
 pub mod image;
+// Image intake and Lucas–Kanade flow (flow helper).
+pub mod decode;
+pub mod lk;
+pub mod lk_dense;
+pub mod lk_ref;
+pub mod pyramid;
 
 pub use flow::FlowField;
 pub use image::GreyImage;
+pub use lk::{FlowStatus, LkParams, LucasKanade};

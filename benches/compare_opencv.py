@@ -1,0 +1,197 @@
+#!/usr/bin/env python3
+"""Side-by-side flow benchmark: flow_docking's Lucas-Kanade vs OpenCV calcOpticalFlowPyrLK
+(same frames, same grid, same window/levels/iterations/epsilon) and OpenCV DIS (ultrafast
+preset, for reference), all on one core, interleaved round by round.
+
+Usage:
+  python3 benches/compare_opencv.py [--sizes 320x240,640x480,1280x720] [--rounds 5] [--runs 20]
+                                    [--frames A.png B.png] [--bin target/release/flow_docking]
+
+Without --frames, each size's synthetic pair (textured wall, known homography) is rendered by
+`flow_docking bench --synthetic --save-pair`, so end-point errors (EPE) against ground truth
+are reported; both trackers then read the same 8-bit PNGs. EPE is the median over the interior
+grid points (>= window px from the edges, true end point inside the image) with failures
+(invalid vectors) counted as infinitely wrong, as `flow_docking bench` does.
+
+Creates benches/.venv with opencv-python-headless and numpy on first use (re-executes itself
+inside it).
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+VENV = os.path.join(HERE, ".venv")
+
+
+def ensure_venv():
+    py = os.path.join(VENV, "bin", "python")
+    if os.path.abspath(sys.prefix) == os.path.abspath(VENV):
+        return
+    if not os.path.exists(py):
+        subprocess.check_call([sys.executable, "-m", "venv", VENV])
+    try:
+        subprocess.check_call([py, "-c", "import cv2, numpy"], stderr=subprocess.DEVNULL)
+    except subprocess.CalledProcessError:
+        subprocess.check_call([py, "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
+                               "opencv-python-headless", "numpy"])
+    os.execv(py, [py] + sys.argv)
+
+
+ensure_venv()
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+try:
+    os.sched_setaffinity(0, {0})  # same core as our bench (taskset -c 0)
+except (AttributeError, OSError):
+    pass
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def run_ours(binary, a, b, args, flow_out=None):
+    cmd = ["taskset", "-c", "0", binary, "bench", "--frames", a, b, "--step", str(args.step),
+           "--window", str(args.window), "--levels", str(args.levels), "--runs", str(args.runs), "--json"]
+    if flow_out:
+        cmd += ["--flow-out", flow_out]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+                         env=dict(os.environ, RUST_LOG="warn")).stdout
+    return json.loads(out)
+
+
+def load_grid(csv_path):
+    d = np.loadtxt(csv_path, delimiter=",", skiprows=1, dtype=np.float64)
+    return d[:, 0:2].astype(np.float32), d[:, 2:4], d[:, 4] > 0.5
+
+
+def truth_flow(H, pts):
+    p = np.c_[pts.astype(np.float64), np.ones(len(pts))] @ np.asarray(H).T
+    return p[:, :2] / p[:, 2:3] - pts
+
+
+def epe_stats(pts, flow, valid, truth, w, h, margin):
+    q = pts + truth
+
+    def inside(z):
+        return (z[:, 0] >= margin) & (z[:, 1] >= margin) & (z[:, 0] <= w - 1 - margin) & (z[:, 1] <= h - 1 - margin)
+
+    m = inside(pts) & inside(q)
+    e = np.linalg.norm(flow - truth, axis=1)
+    e = np.where(valid & np.isfinite(e), e, np.inf)[m]
+    good = e[np.isfinite(e)]
+    return {"points": int(m.sum()), "failures": int((~np.isfinite(e)).sum()),
+            "median_epe": float(np.median(e)) if len(e) else float("nan"),
+            "median_epe_valid": float(np.median(good)) if len(good) else float("nan")}
+
+
+def time_cv_lk(a, b, pts, args):
+    win = (args.window, args.window)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, args.iterations, args.epsilon)
+    p0 = pts.reshape(-1, 1, 2)
+    _, pa = cv2.buildOpticalFlowPyramid(a, win, args.levels - 1)
+    times = []
+    for _ in range(args.runs):
+        t = time.perf_counter()
+        _, pb = cv2.buildOpticalFlowPyramid(b, win, args.levels - 1)
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(pa, pb, p0, None, winSize=win, maxLevel=args.levels - 1,
+                                             criteria=crit)
+        times.append((time.perf_counter() - t) * 1e3)
+    return float(np.median(times)), (p1.reshape(-1, 2) - pts).astype(np.float64), st.reshape(-1) == 1
+
+
+def time_dis(a, b, pts, args):
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    times = []
+    for _ in range(args.runs):
+        t = time.perf_counter()
+        f = dis.calc(a, b, None)
+        times.append((time.perf_counter() - t) * 1e3)
+    xi = np.clip(np.round(pts[:, 0]).astype(int), 0, a.shape[1] - 1)
+    yi = np.clip(np.round(pts[:, 1]).astype(int), 0, a.shape[0] - 1)
+    fl = f[yi, xi].astype(np.float64)
+    return float(np.median(times)), fl, np.isfinite(fl).all(axis=1)
+
+
+def bench_pair(binary, a_path, b_path, H, args, tmp):
+    a = cv2.imread(a_path, cv2.IMREAD_GRAYSCALE)
+    b = cv2.imread(b_path, cv2.IMREAD_GRAYSCALE)
+    h, w = a.shape
+    csv = os.path.join(tmp, "grid.csv")
+    ours_ms, cv_ms, dis_ms = [], [], []
+    first = None
+    for r in range(args.rounds):
+        rep = run_ours(binary, a_path, b_path, args, flow_out=csv if r == 0 else None)
+        ours_ms.append(rep["flow_ms"])
+        if first is None:
+            first = rep
+            pts, flow, valid = load_grid(csv)
+        t, cvflow, cvvalid = time_cv_lk(a, b, pts, args)
+        cv_ms.append(t)
+        t, disflow, disvalid = time_dis(a, b, pts, args)
+        dis_ms.append(t)
+    row = {"size": f"{w}x{h}", "points": len(pts), "ours_ms": float(np.median(ours_ms)),
+           "opencv_lk_ms": float(np.median(cv_ms)), "dis_ms": float(np.median(dis_ms)),
+           "ours_valid": int(valid.sum()), "opencv_valid": int(cvvalid.sum())}
+    row["ratio_opencv_over_ours"] = row["opencv_lk_ms"] / row["ours_ms"]
+    if H is not None:
+        tr = truth_flow(H, pts)
+        row["ours_epe"] = epe_stats(pts, flow, valid, tr, w, h, args.window)
+        row["opencv_epe"] = epe_stats(pts, cvflow, cvvalid, tr, w, h, args.window)
+        row["dis_epe"] = epe_stats(pts, disflow, disvalid, tr, w, h, args.window)
+    return row
+
+
+def fmt(row):
+    s = (f"{row['size']:>9}  points {row['points']:6d}  ours {row['ours_ms']:8.3f} ms  "
+         f"OpenCV LK {row['opencv_lk_ms']:8.3f} ms  DIS-ultrafast {row['dis_ms']:7.3f} ms  "
+         f"OpenCV/ours {row['ratio_opencv_over_ours']:6.1f}x")
+    if "ours_epe" in row:
+        s += (f"\n{'':>9}  median EPE (failures counted): ours {row['ours_epe']['median_epe']:.4f} px "
+              f"({row['ours_epe']['failures']} failed of {row['ours_epe']['points']})  "
+              f"OpenCV LK {row['opencv_epe']['median_epe']:.4f} px ({row['opencv_epe']['failures']} failed)  "
+              f"DIS {row['dis_epe']['median_epe']:.4f} px")
+    return s
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "flow_docking"))
+    ap.add_argument("--sizes", default="320x240,640x480,1280x720")
+    ap.add_argument("--frames", nargs=2, metavar=("A", "B"))
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--step", type=int, default=5)
+    ap.add_argument("--window", type=int, default=15)
+    ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--epsilon", type=float, default=0.01)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.frames:
+            rows.append(bench_pair(args.bin, args.frames[0], args.frames[1], None, args, tmp))
+        else:
+            for size in args.sizes.split(","):
+                d = os.path.join(tmp, size)
+                subprocess.run([args.bin, "bench", "--synthetic", "--size", size, "--runs", "1",
+                                "--save-pair", d], check=True, capture_output=True)
+                with open(os.path.join(d, "truth.json")) as f:
+                    H = json.load(f)
+                rows.append(bench_pair(args.bin, os.path.join(d, "a.png"), os.path.join(d, "b.png"), H, args, tmp))
+                if not args.json:
+                    print(fmt(rows[-1]), flush=True)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    elif args.frames:
+        print(fmt(rows[0]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,239 @@
+//! sensor_msgs/Image → [`GreyImage`] (intensities on the 0..255 scale).
+//!
+//! Supported encodings (names exactly as ROS `sensor_msgs/image_encodings.hpp` spells them,
+//! case-sensitive): `mono8`, `8UC1` (1 byte/px), `mono16`, `16UC1` (2 bytes/px, byte order
+//! from `is_bigendian`, scaled to 0..255 by 1/257 so 65535 → 255), `rgb8`, `bgr8` (3 bytes/px),
+//! `rgba8`, `bgra8` (4 bytes/px), `yuv422`/`uyvy` (U Y0 V Y1, 2 bytes/px, luma is taken
+//! directly) and `yuv422_yuy2`/`yuyv` (Y0 U Y1 V). Colour is reduced to BT.601 luma
+//! Y = 0.299 R + 0.587 G + 0.114 B.
+//!
+//! Rows may be padded: `step` (bytes per row) must be ≥ width·bytes_per_pixel and the data must
+//! hold `step·(height−1) + width·bpp` bytes (the last row's padding may be missing, as some
+//! drivers send). Every size computation is checked; hostile headers give a [`DecodeError`],
+//! never a panic or a huge allocation (images above [`MAX_PIXELS`] are refused).
+
+use super::image::GreyImage;
+
+/// Largest accepted image (64 Mpixel).
+pub const MAX_PIXELS: u64 = 64 * 1024 * 1024;
+
+/// Why an image could not be decoded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("unknown or unsupported image encoding '{0}'")]
+    UnknownEncoding(String),
+    #[error("empty image (zero width or height)")]
+    EmptyImage,
+    #[error("row step {step} bytes is smaller than one row of pixels ({min} bytes)")]
+    StepTooSmall { step: u64, min: u64 },
+    #[error("image data has {len} bytes, {needed} needed")]
+    DataTooShort { len: usize, needed: u64 },
+    #[error("YUV 4:2:2 image with odd width")]
+    OddWidthForYuv,
+    #[error("image size overflows")]
+    SizeOverflow,
+    #[error("image of {pixels} pixels exceeds the limit of {max}")]
+    TooLarge { pixels: u64, max: u64 },
+}
+
+/// Pixel layout of a supported encoding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    Mono8,
+    Mono16,
+    Rgb8,
+    Bgr8,
+    Rgba8,
+    Bgra8,
+    /// U Y0 V Y1
+    Uyvy,
+    /// Y0 U Y1 V
+    Yuyv,
+}
+
+impl Layout {
+    /// The layout of a ROS encoding name (with the documented aliases).
+    pub fn from_encoding(encoding: &str) -> Option<Layout> {
+        Some(match encoding {
+            "mono8" | "8UC1" => Layout::Mono8,
+            "mono16" | "16UC1" => Layout::Mono16,
+            "rgb8" => Layout::Rgb8,
+            "bgr8" => Layout::Bgr8,
+            "rgba8" => Layout::Rgba8,
+            "bgra8" => Layout::Bgra8,
+            "yuv422" | "uyvy" => Layout::Uyvy,
+            "yuv422_yuy2" | "yuyv" => Layout::Yuyv,
+            _ => return None,
+        })
+    }
+
+    /// Bytes per pixel.
+    pub fn bytes_per_pixel(self) -> u64 {
+        match self {
+            Layout::Mono8 => 1,
+            Layout::Mono16 | Layout::Uyvy | Layout::Yuyv => 2,
+            Layout::Rgb8 | Layout::Bgr8 => 3,
+            Layout::Rgba8 | Layout::Bgra8 => 4,
+        }
+    }
+}
+
+#[inline]
+fn luma(r: u8, g: u8, b: u8) -> f32 {
+    0.299 * r as f32 + 0.587 * g as f32 + 0.114 * b as f32
+}
+
+/// Checks the header against the data; returns (layout, width, height, step, row bytes).
+fn check(
+    width: u32,
+    height: u32,
+    encoding: &str,
+    step: u32,
+    len: usize,
+) -> Result<(Layout, usize, usize, usize, usize), DecodeError> {
+    let layout = Layout::from_encoding(encoding).ok_or_else(|| DecodeError::UnknownEncoding(encoding.to_string()))?;
+    if width == 0 || height == 0 {
+        return Err(DecodeError::EmptyImage);
+    }
+    let pixels = (width as u64)
+        .checked_mul(height as u64)
+        .ok_or(DecodeError::SizeOverflow)?;
+    if pixels > MAX_PIXELS {
+        return Err(DecodeError::TooLarge {
+            pixels,
+            max: MAX_PIXELS,
+        });
+    }
+    if matches!(layout, Layout::Uyvy | Layout::Yuyv) && width % 2 != 0 {
+        return Err(DecodeError::OddWidthForYuv);
+    }
+    let row = (width as u64)
+        .checked_mul(layout.bytes_per_pixel())
+        .ok_or(DecodeError::SizeOverflow)?;
+    if (step as u64) < row {
+        return Err(DecodeError::StepTooSmall {
+            step: step as u64,
+            min: row,
+        });
+    }
+    let needed = (step as u64)
+        .checked_mul(height as u64 - 1)
+        .and_then(|v| v.checked_add(row))
+        .ok_or(DecodeError::SizeOverflow)?;
+    if (len as u64) < needed {
+        return Err(DecodeError::DataTooShort { len, needed });
+    }
+    let to_usize = |v: u64| usize::try_from(v).map_err(|_| DecodeError::SizeOverflow);
+    Ok((
+        layout,
+        to_usize(width as u64)?,
+        to_usize(height as u64)?,
+        to_usize(step as u64)?,
+        to_usize(row)?,
+    ))
+}
+
+/// Decodes a sensor_msgs/Image into `out`, reusing its allocation. On error `out` is left
+/// unchanged.
+pub fn decode_into(
+    width: u32,
+    height: u32,
+    encoding: &str,
+    is_bigendian: bool,
+    step: u32,
+    data: &[u8],
+    out: &mut GreyImage,
+) -> Result<(), DecodeError> {
+    let (layout, w, h, step, row_bytes) = check(width, height, encoding, step, data.len())?;
+    out.resize(w, h);
+    for y in 0..h {
+        let src = &data[y * step..y * step + row_bytes];
+        let dst = &mut out.data[y * w..(y + 1) * w];
+        match layout {
+            Layout::Mono8 => {
+                for (d, &s) in dst.iter_mut().zip(src) {
+                    *d = s as f32;
+                }
+            }
+            Layout::Mono16 => {
+                for (d, s) in dst.iter_mut().zip(src.chunks_exact(2)) {
+                    let v = if is_bigendian {
+                        u16::from_be_bytes([s[0], s[1]])
+                    } else {
+                        u16::from_le_bytes([s[0], s[1]])
+                    };
+                    *d = v as f32 / 257.0;
+                }
+            }
+            Layout::Rgb8 => {
+                for (d, s) in dst.iter_mut().zip(src.chunks_exact(3)) {
+                    *d = luma(s[0], s[1], s[2]);
+                }
+            }
+            Layout::Bgr8 => {
+                for (d, s) in dst.iter_mut().zip(src.chunks_exact(3)) {
+                    *d = luma(s[2], s[1], s[0]);
+                }
+            }
+            Layout::Rgba8 => {
+                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                    *d = luma(s[0], s[1], s[2]);
+                }
+            }
+            Layout::Bgra8 => {
+                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                    *d = luma(s[2], s[1], s[0]);
+                }
+            }
+            Layout::Uyvy => {
+                for (d, s) in dst.chunks_exact_mut(2).zip(src.chunks_exact(4)) {
+                    d[0] = s[1] as f32;
+                    d[1] = s[3] as f32;
+                }
+            }
+            Layout::Yuyv => {
+                for (d, s) in dst.chunks_exact_mut(2).zip(src.chunks_exact(4)) {
+                    d[0] = s[0] as f32;
+                    d[1] = s[2] as f32;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Convenience: decodes into a new image.
+pub fn decode(
+    width: u32,
+    height: u32,
+    encoding: &str,
+    is_bigendian: bool,
+    step: u32,
+    data: &[u8],
+) -> Result<GreyImage, DecodeError> {
+    let mut out = GreyImage::default();
+    decode_into(width, height, encoding, is_bigendian, step, data, &mut out)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mono8_and_padding() {
+        let data = [1u8, 2, 0xEE, 3, 4, 0xEE];
+        let img = decode(2, 2, "mono8", false, 3, &data).unwrap();
+        assert_eq!(img.data, vec![1.0, 2.0, 3.0, 4.0]);
+        // The last row's padding may be missing.
+        let img = decode(2, 2, "mono8", false, 3, &data[..5]).unwrap();
+        assert_eq!(img.data, vec![1.0, 2.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn errors_leave_output_untouched() {
+        let mut out = GreyImage::new(1, 1);
+        assert!(decode_into(2, 2, "mono8", false, 2, &[0; 3], &mut out).is_err());
+        assert_eq!(out, GreyImage::new(1, 1));
+    }
+}

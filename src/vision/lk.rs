@@ -1,0 +1,407 @@
+//! Pyramidal iterative Lucas–Kanade optical flow on a regular grid and in dense patches.
+//!
+//! # The maths
+//! For a point `p` of the previous frame `I` and a window `W` of `n×n` pixels (`n` odd), LK
+//! seeks the displacement `d` that minimises `ε(d) = Σ_{w∈W} (J(p+w+d) − I(p+w))²`, `J` the
+//! current frame. Linearising about the current estimate `d_k` with the gradient of the
+//! *previous* frame `g = ∇I(p+w)` (the inverse-compositional / Bouguet form, so `g` and the
+//! tensor below are fixed during the iterations) gives the normal equations
+//!
+//! ```text
+//!   G · Δ = −b,   G = Σ_w [gx²  gx·gy; gx·gy  gy²],   b = Σ_w e(w)·[gx; gy],
+//!   e(w) = J(p + w + d_k) − I(p + w),                d_{k+1} = d_k + Δ,
+//! ```
+//!
+//! iterated until `|Δ| < lk.epsilon` (or an oscillation `|Δ_k + Δ_{k−1}| < ε` is detected, when
+//! the midpoint is taken) for at most `lk.max_iterations` steps. `J` is read by bilinear
+//! interpolation. Over a Gaussian pyramid of `L` levels (see [`super::pyramid`]), the search
+//! starts at the coarsest level with `d = 0` (or a guess scaled by `2^{−(L−1)}`), and each level's
+//! result initialises the next finer one: `d_{L−1} = 2·d_L`, so displacements of up to
+//! ≈ `r·2^{L−1}` px (r = window half-width) are recovered.
+//!
+//! **Eigenvalue test.** A window is trackable when the smaller eigenvalue of `G` divided by the
+//! window area, `λ_min(G)/n² = (G11 + G22 − √((G11 − G22)² + 4·G12²)) / (2n²)`, is at least
+//! `lk.min_eigenvalue`. Gradients are in grey levels/px on the 0..255 scale, so this is
+//! OpenCV's `minEigThreshold` normalisation (OpenCV's default is 1e-4; it is a mean squared
+//! gradient in (grey level/px)², independent of the window size). The test is applied at every
+//! level; failing at a coarse level only skips that level (`d` is propagated), failing at full
+//! resolution invalidates the vector.
+//!
+//! # Validity ([`FlowStatus`])
+//! A vector is valid only when: its full-resolution window passes the eigenvalue test
+//! (`LowEigenvalue`), it never left the padded image and ends inside the image (`OutOfImage`),
+//! the iteration converged or its last step is below `10·ε` (`NotConverged`), everything is
+//! finite (`NonFinite`), and the mean absolute residual `Σ|e|/n²` after the last iteration is
+//! at most `lk.max_residual` grey levels (`LargeResidual`). Invalid vectors carry `valid =
+//! false` in the [`FlowField`] (their u, v are not to be used).
+//!
+//! # Two solvers, same equations
+//! [`LucasKanade::grid_flow`] uses the shared-window solver of [`super::lk_dense`]: the windows
+//! of a grid with step 5 and window 15 overlap 9×, so it forms `G` for all grid points from
+//! column sums of `gx², gx·gy, gy²` and, per iteration, warps the current frame once by the
+//! displacement field interpolated bilinearly between the grid estimates and box-sums
+//! `e·gx, e·gy`. Where the flow is smooth over a window (as on a wall) it solves the same normal
+//! equations; on a flow discontinuity it blends neighbours (a mild smoothing). At coarse levels
+//! the grid keeps the same step in that level's pixels (4× fewer points per level), and each
+//! finer level is initialised by bilinear interpolation of `2·d` of the coarser grid.
+//! [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
+//! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`), kept as the reference
+//! the fast solver is tested against.
+//!
+//! # Buffers
+//! [`LucasKanade::push`] builds the new frame's pyramid and gradients into the buffers of the
+//! frame before last (a swap), so in steady state (same image size and parameters) no call
+//! allocates.
+
+use super::flow::FlowField;
+use super::image::GreyImage;
+use super::lk_dense::{DenseGrid, DenseSolver};
+use super::lk_ref::{self, RefScratch};
+use super::pyramid::Pyramid;
+use crate::params::Params;
+
+/// Parameters of the Lucas–Kanade tracker (ROS group `lk.*`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LkParams {
+    /// Grid spacing of [`LucasKanade::grid_flow`], px (≥ 1).
+    pub grid_step: usize,
+    /// Window side n (odd; an even value is treated as n+1), px.
+    pub window: usize,
+    /// Pyramid levels including full resolution (≥ 1).
+    pub levels: usize,
+    /// Iteration limit per level.
+    pub max_iterations: usize,
+    /// Stop when the update is shorter than this, px.
+    pub epsilon: f32,
+    /// Minimum of λ_min(G)/n², (grey level/px)² (see the module doc).
+    pub min_eigenvalue: f32,
+    /// Spacing of dense patch flow ([`LucasKanade::region_flow`] callers), px (1 or 2).
+    pub patch_step: usize,
+    /// Largest mean absolute residual over the window of a valid vector, grey levels.
+    pub max_residual: f32,
+}
+
+impl Default for LkParams {
+    fn default() -> Self {
+        Self {
+            grid_step: 5,
+            window: 15,
+            levels: 3,
+            max_iterations: 10,
+            epsilon: 0.01,
+            min_eigenvalue: 1e-3,
+            patch_step: 1,
+            max_residual: 20.0,
+        }
+    }
+}
+
+impl LkParams {
+    /// From the `lk.*` parameter group.
+    pub fn from_params(p: &Params) -> Self {
+        Self {
+            grid_step: p.lk_grid_step.max(1) as usize,
+            window: p.lk_window_size.max(3) as usize,
+            levels: p.lk_pyramid_levels.max(1) as usize,
+            max_iterations: p.lk_max_iterations.max(1) as usize,
+            epsilon: p.lk_epsilon as f32,
+            min_eigenvalue: p.lk_min_eigenvalue as f32,
+            patch_step: p.lk_patch_step.max(1) as usize,
+            max_residual: p.lk_max_residual as f32,
+        }
+        .sanitised()
+    }
+
+    /// Clamps every field into a workable range (odd window ≥ 3, at least one level/iteration,
+    /// positive finite thresholds).
+    pub fn sanitised(mut self) -> Self {
+        self.grid_step = self.grid_step.max(1);
+        self.window = (self.window.max(3)) | 1;
+        self.levels = self.levels.clamp(1, 10);
+        self.max_iterations = self.max_iterations.clamp(1, 1000);
+        if !(self.epsilon.is_finite() && self.epsilon > 0.0) {
+            self.epsilon = 0.01;
+        }
+        if !(self.min_eigenvalue.is_finite() && self.min_eigenvalue >= 0.0) {
+            self.min_eigenvalue = 1e-3;
+        }
+        self.patch_step = self.patch_step.max(1);
+        if !(self.max_residual.is_finite() && self.max_residual > 0.0) {
+            self.max_residual = 255.0;
+        }
+        self
+    }
+
+    /// Window half-width r (n = 2r + 1).
+    pub fn radius(&self) -> usize {
+        self.window / 2
+    }
+
+    /// Border of the padded pyramid levels.
+    pub(crate) fn border(&self) -> usize {
+        self.radius() + 3
+    }
+
+    /// A vector whose last update is at least this long after `max_iterations` is `NotConverged`.
+    pub fn non_convergence_step(&self) -> f32 {
+        10.0 * self.epsilon
+    }
+}
+
+/// Why a flow vector is (in)valid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[repr(u8)]
+pub enum FlowStatus {
+    Valid,
+    /// λ_min(G)/n² below `lk.min_eigenvalue` (textureless or aperture problem), or not computed.
+    #[default]
+    LowEigenvalue,
+    /// Left the padded image during the search, or ends outside the image.
+    OutOfImage,
+    /// No convergence within `lk.max_iterations`.
+    NotConverged,
+    /// NaN or infinity in the solution.
+    NonFinite,
+    /// Mean absolute residual above `lk.max_residual`.
+    LargeResidual,
+}
+
+/// Pyramidal Lucas–Kanade between the last two pushed frames.
+#[derive(Debug)]
+pub struct LucasKanade {
+    params: LkParams,
+    prev: Pyramid,
+    cur: Pyramid,
+    /// Frames pushed since the last reset/size change (saturating at 2).
+    frames: u8,
+    /// The last grid flow of the current pair (initialises [`LucasKanade::region_flow`]).
+    last_grid: FlowField,
+    have_grid: bool,
+    status: Vec<FlowStatus>,
+    residual: Vec<f32>,
+    region_status: Vec<FlowStatus>,
+    dense: DenseSolver,
+    scratch: RefScratch,
+}
+
+impl LucasKanade {
+    pub fn new(p: LkParams) -> Self {
+        Self {
+            params: p.sanitised(),
+            prev: Pyramid::new(),
+            cur: Pyramid::new(),
+            frames: 0,
+            last_grid: FlowField::default(),
+            have_grid: false,
+            status: Vec::new(),
+            residual: Vec::new(),
+            region_status: Vec::new(),
+            dense: DenseSolver::default(),
+            scratch: RefScratch::default(),
+        }
+    }
+
+    pub fn params(&self) -> &LkParams {
+        &self.params
+    }
+
+    /// New parameters; a change of pyramid depth or window restarts the frame pair.
+    pub fn set_params(&mut self, p: LkParams) {
+        let p = p.sanitised();
+        if p.levels != self.params.levels || p.window != self.params.window {
+            self.reset();
+        }
+        self.have_grid = false;
+        self.params = p;
+    }
+
+    /// Adds a frame: builds its pyramid and gradients; the previous current frame becomes the
+    /// previous frame (buffers swapped, not reallocated). An empty image or a change of size
+    /// restarts the pair.
+    pub fn push(&mut self, img: &GreyImage) {
+        std::mem::swap(&mut self.prev, &mut self.cur);
+        if img.width == 0 || img.height == 0 || img.data.len() != img.width * img.height {
+            self.frames = 0;
+            self.have_grid = false;
+            return;
+        }
+        let same_size = self
+            .prev
+            .levels()
+            .first()
+            .is_some_and(|l| l.img.width == img.width && l.img.height == img.height);
+        let p = &self.params;
+        self.cur.build(img, p.levels, p.border(), p.window.max(8));
+        self.frames = if same_size && self.frames >= 1 { 2 } else { 1 };
+        self.have_grid = false;
+    }
+
+    /// True when two frames of the same size are available.
+    pub fn has_pair(&self) -> bool {
+        self.frames >= 2
+    }
+
+    /// Forgets the frames (the next push starts a new pair).
+    pub fn reset(&mut self) {
+        self.frames = 0;
+        self.have_grid = false;
+    }
+
+    /// Size (width, height) of the current frame, if any.
+    pub fn frame_size(&self) -> Option<(usize, usize)> {
+        if self.frames == 0 {
+            return None;
+        }
+        self.cur.levels().first().map(|l| (l.img.width, l.img.height))
+    }
+
+    /// The level-0 grid geometry of [`LucasKanade::grid_flow`] for a `w×h` image: points
+    /// `x0 + i·step` covering `0..w` centred (x0 integer), same for y.
+    pub fn grid_geometry(w: usize, h: usize, step: usize) -> DenseGrid {
+        DenseGrid::covering(w, h, step)
+    }
+
+    /// Status of every vector of the last [`LucasKanade::grid_flow`] (same order as the field).
+    pub fn grid_status(&self) -> &[FlowStatus] {
+        &self.status
+    }
+
+    /// Mean absolute residual (grey levels) of every vector of the last grid flow.
+    pub fn grid_residual(&self) -> &[f32] {
+        &self.residual
+    }
+
+    /// Status of every vector of the last [`LucasKanade::region_flow`].
+    pub fn region_status(&self) -> &[FlowStatus] {
+        &self.region_status
+    }
+
+    /// Flow on a grid over the whole image (positions in the previous frame, step
+    /// `lk.grid_step`), displacement prev → cur, by the shared-window solver. Without a frame
+    /// pair the field is empty.
+    pub fn grid_flow(&mut self, out: &mut FlowField) {
+        if self.compute_grid() {
+            copy_field(out, &self.last_grid);
+        } else {
+            out.reset(0, 0, 0.0, 0.0, self.params.grid_step as f32);
+        }
+    }
+
+    /// Computes the grid flow into `self.last_grid`; false without a frame pair.
+    fn compute_grid(&mut self) -> bool {
+        self.have_grid = false;
+        if !self.has_pair() {
+            self.status.clear();
+            self.residual.clear();
+            return false;
+        }
+        self.dense.grid_flow(
+            &self.prev,
+            &self.cur,
+            &self.params,
+            &mut self.last_grid,
+            &mut self.status,
+            &mut self.residual,
+        );
+        self.have_grid = true;
+        true
+    }
+
+    /// The same grid as [`LucasKanade::grid_flow`], tracked point by point by the reference
+    /// tracker (slow; for tests and benchmarks).
+    pub fn reference_grid_flow(&mut self, out: &mut FlowField) {
+        self.status.clear();
+        self.residual.clear();
+        self.have_grid = false;
+        let (w, h) = match self.frame_size() {
+            Some(s) if self.has_pair() => s,
+            _ => {
+                out.reset(0, 0, 0.0, 0.0, self.params.grid_step as f32);
+                return;
+            }
+        };
+        let g = DenseGrid::covering(w, h, self.params.grid_step);
+        let f = &mut self.last_grid;
+        f.reset(g.cols, g.rows, g.x0 as f32, g.y0 as f32, g.step as f32);
+        for j in 0..g.rows {
+            for i in 0..g.cols {
+                let (x, y) = f.position(i, j);
+                let t = lk_ref::track_point(&self.prev, &self.cur, x, y, (0.0, 0.0), &self.params, &mut self.scratch);
+                let k = f.index(i, j);
+                f.u[k] = t.u;
+                f.v[k] = t.v;
+                f.valid[k] = t.status == FlowStatus::Valid;
+                self.status.push(t.status);
+                self.residual.push(t.residual);
+            }
+        }
+        self.have_grid = true;
+        copy_field(out, &self.last_grid);
+    }
+
+    /// Tracks arbitrary points of the previous frame with the reference tracker (guess: zero).
+    pub fn track_points(&mut self, points: &[(f32, f32)], out: &mut Vec<lk_ref::PointFlow>) {
+        out.clear();
+        if !self.has_pair() {
+            return;
+        }
+        for &(x, y) in points {
+            out.push(lk_ref::track_point(
+                &self.prev,
+                &self.cur,
+                x,
+                y,
+                (0.0, 0.0),
+                &self.params,
+                &mut self.scratch,
+            ));
+        }
+    }
+
+    /// Dense flow at full resolution in the rectangle `[x0, x1] × [y0, y1]` (previous-frame
+    /// positions, clipped to the image) on a grid of spacing `step` (rounded to a whole pixel,
+    /// ≥ 1) starting at `(⌈x0⌉, ⌈y0⌉)`. Each vector starts from the last grid flow interpolated
+    /// at its position (computed first if this pair has none) and is refined at full resolution
+    /// only. An empty or non-finite rectangle gives an empty field.
+    pub fn region_flow(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, step: f32, out: &mut FlowField) {
+        self.region_status.clear();
+        let step_px = if step.is_finite() {
+            step.round().clamp(1.0, 1e6) as usize
+        } else {
+            1
+        };
+        let Some((w, h)) = self.frame_size().filter(|_| self.has_pair()) else {
+            out.reset(0, 0, 0.0, 0.0, step_px as f32);
+            return;
+        };
+        let Some(grid) = DenseGrid::in_rect(w, h, x0, y0, x1, y1, step_px) else {
+            out.reset(0, 0, 0.0, 0.0, step_px as f32);
+            return;
+        };
+        if !self.have_grid && !self.compute_grid() {
+            out.reset(0, 0, 0.0, 0.0, step_px as f32);
+            return;
+        }
+        self.dense.region_flow(
+            &self.prev,
+            &self.cur,
+            &self.params,
+            &grid,
+            &self.last_grid,
+            out,
+            &mut self.region_status,
+        );
+    }
+}
+
+/// `dst = src` reusing `dst`'s allocations.
+fn copy_field(dst: &mut FlowField, src: &FlowField) {
+    dst.cols = src.cols;
+    dst.rows = src.rows;
+    dst.x0 = src.x0;
+    dst.y0 = src.y0;
+    dst.step = src.step;
+    dst.u.clone_from(&src.u);
+    dst.v.clone_from(&src.v);
+    dst.valid.clone_from(&src.valid);
+}
