@@ -349,6 +349,10 @@ pub struct BenchReport {
     pub decode_ms: f64,
     /// Median ms of one frame's pyramid + gradients + grid flow (steady state).
     pub flow_ms: f64,
+    /// Median CPU ms (thread CPU time) of the same: what `flow_ms` is on an idle core.
+    pub flow_cpu_ms: f64,
+    /// Median CPU ms of the pyramid + gradients part of `flow_cpu_ms`.
+    pub pyramid_cpu_ms: f64,
     /// Median ms of decode → τ through `Pipeline` (None until the pipeline is available).
     pub pipeline_ms: Option<f64>,
     /// Median ms of the reference per-point tracker on the same grid, if requested.
@@ -360,6 +364,35 @@ pub struct BenchReport {
     pub reference_errors: Option<FlowErrors>,
     /// Ground-truth homography (synthetic pairs only), row-major.
     pub truth: Option<[[f64; 3]; 3]>,
+}
+
+/// CPU time of the calling thread in ms (`CLOCK_THREAD_CPUTIME_ID`): unlike wall time it does
+/// not count the time the thread waits for a core on a busy machine.
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+pub fn thread_cpu_ms() -> f64 {
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    unsafe extern "C" {
+        fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut t = Timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `t` is a valid, writable timespec of the platform's layout (64-bit Linux).
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    if rc == 0 {
+        t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 * 1e-6
+    } else {
+        f64::NAN
+    }
+}
+
+/// CPU time of the calling thread in ms (not available here: NaN).
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+pub fn thread_cpu_ms() -> f64 {
+    f64::NAN
 }
 
 fn load_grey(path: &Path) -> anyhow::Result<GreyImage> {
@@ -449,14 +482,23 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
     let mut lk = LucasKanade::new(opts.lk.clone());
     let mut field = FlowField::default();
     let mut times = Vec::with_capacity(runs);
+    let mut pyr = Vec::with_capacity(runs);
+    let mut cpu = Vec::with_capacity(runs);
     for _ in 0..runs + 1 {
         lk.push(&a);
+        let c = thread_cpu_ms();
         let t = Instant::now();
         lk.push(&b);
+        let c1 = thread_cpu_ms();
         lk.grid_flow(&mut field);
         times.push(t.elapsed().as_secs_f64() * 1e3);
+        let c2 = thread_cpu_ms();
+        cpu.push(c2 - c);
+        pyr.push(c1 - c);
     }
     times.remove(0); // warm-up
+    pyr.remove(0);
+    cpu.remove(0);
     let errors = truth.map(|t| flow_errors(&field, w, h, opts.lk.window as f32, |x, y| t.flow(x, y)));
     if let Some(p) = &opts.flow_out {
         write_flow_csv(&field, p)?;
@@ -486,6 +528,8 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         levels: opts.lk.levels,
         decode_ms: median(dec),
         flow_ms: median(times),
+        flow_cpu_ms: median(cpu),
+        pyramid_cpu_ms: median(pyr),
         pipeline_ms: None,
         reference_ms,
         points: field.len(),
@@ -501,7 +545,7 @@ impl BenchReport {
     pub fn text(&self) -> String {
         let mut s = format!(
             "frames {}x{}  grid step {}  window {}  levels {}  runs {}\n\
-             decode_ms {:.3}  flow_ms {:.3}  pipeline_ms {}\n\
+             decode_ms {:.3}  flow_ms {:.3}  flow_cpu_ms {:.3} (pyramid {:.3})  pipeline_ms {}\n\
              points {}  valid {}\n",
             self.width,
             self.height,
@@ -511,6 +555,8 @@ impl BenchReport {
             self.runs,
             self.decode_ms,
             self.flow_ms,
+            self.flow_cpu_ms,
+            self.pyramid_cpu_ms,
             self.pipeline_ms
                 .map_or("n/a (Pipeline not available in this build)".to_string(), |v| format!(
                     "{v:.3}"

@@ -33,6 +33,9 @@ enum Cmd {
         window: usize,
         #[arg(long, default_value_t = 3)]
         levels: usize,
+        /// LK iteration limit per level.
+        #[arg(long, default_value_t = 10)]
+        iterations: usize,
         #[arg(long, default_value_t = 50)]
         runs: usize,
         /// Also time the per-point reference tracker.
@@ -62,7 +65,7 @@ fn main() -> anyhow::Result<()> {
                 print!("{}", p.to_yaml());
             }
         }
-        Cmd::Bench { frames, synthetic, size, step, window, levels, runs, reference, json, flow_out, save_pair } => {
+        Cmd::Bench { frames, synthetic, size, step, window, levels, iterations, runs, reference, json, flow_out, save_pair } => {
             let frames = match frames {
                 Some(v) if v.len() == 2 => Some((v[0].clone(), v[1].clone())),
                 Some(_) => anyhow::bail!("--frames takes two files"),
@@ -73,7 +76,7 @@ fn main() -> anyhow::Result<()> {
                 .split_once('x')
                 .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
                 .ok_or_else(|| anyhow::anyhow!("--size must be WxH, e.g. 640x480"))?;
-            let lk = flow_docking::vision::LkParams { grid_step: step, window, levels, ..Default::default() }.sanitised();
+            let lk = flow_docking::vision::LkParams { grid_step: step, window, levels, max_iterations: iterations, ..Default::default() }.sanitised();
             let opts = flow_docking::bench::BenchOptions { frames, size: (w, h), lk, runs, reference, save_pair, flow_out };
             let report = flow_docking::bench::run(&opts)?;
             if json {

@@ -36,7 +36,7 @@
 //! false` in the [`FlowField`] (their u, v are not to be used).
 //!
 //! # Two solvers, same equations
-//! [`LucasKanade::grid_flow`] uses the shared-window solver of [`super::lk_dense`]: the windows
+//! [`LucasKanade::grid_flow`] uses the shared-window solver of [`super::lk_grid`]: the windows
 //! of a grid with step 5 and window 15 overlap 9×, so it forms `G` for all grid points from
 //! column sums of `gx², gx·gy, gy²` and, per iteration, warps the current frame once by the
 //! displacement field interpolated bilinearly between the grid estimates and box-sums
@@ -55,7 +55,7 @@
 
 use super::flow::FlowField;
 use super::image::GreyImage;
-use super::lk_dense::{DenseGrid, DenseSolver};
+use super::lk_grid::{Grid, GridSolver, MAX_LANES};
 use super::lk_ref::{self, RefScratch};
 use super::pyramid::Pyramid;
 use crate::params::Params;
@@ -139,7 +139,7 @@ impl LkParams {
 
     /// Border of the padded pyramid levels.
     pub(crate) fn border(&self) -> usize {
-        self.radius() + 3
+        self.radius() + MAX_LANES + 2
     }
 
     /// A vector whose last update is at least this long after `max_iterations` is `NotConverged`.
@@ -180,7 +180,8 @@ pub struct LucasKanade {
     status: Vec<FlowStatus>,
     residual: Vec<f32>,
     region_status: Vec<FlowStatus>,
-    dense: DenseSolver,
+    region_residual: Vec<f32>,
+    solver: GridSolver,
     scratch: RefScratch,
 }
 
@@ -196,7 +197,8 @@ impl LucasKanade {
             status: Vec::new(),
             residual: Vec::new(),
             region_status: Vec::new(),
-            dense: DenseSolver::default(),
+            region_residual: Vec::new(),
+            solver: GridSolver::default(),
             scratch: RefScratch::default(),
         }
     }
@@ -257,8 +259,8 @@ impl LucasKanade {
 
     /// The level-0 grid geometry of [`LucasKanade::grid_flow`] for a `w×h` image: points
     /// `x0 + i·step` covering `0..w` centred (x0 integer), same for y.
-    pub fn grid_geometry(w: usize, h: usize, step: usize) -> DenseGrid {
-        DenseGrid::covering(w, h, step)
+    pub fn grid_geometry(w: usize, h: usize, step: usize) -> Grid {
+        Grid::covering(w, h, step)
     }
 
     /// Status of every vector of the last [`LucasKanade::grid_flow`] (same order as the field).
@@ -295,7 +297,7 @@ impl LucasKanade {
             self.residual.clear();
             return false;
         }
-        self.dense.grid_flow(
+        self.solver.grid_flow(
             &self.prev,
             &self.cur,
             &self.params,
@@ -320,7 +322,7 @@ impl LucasKanade {
                 return;
             }
         };
-        let g = DenseGrid::covering(w, h, self.params.grid_step);
+        let g = Grid::covering(w, h, self.params.grid_step);
         let f = &mut self.last_grid;
         f.reset(g.cols, g.rows, g.x0 as f32, g.y0 as f32, g.step as f32);
         for j in 0..g.rows {
@@ -374,7 +376,7 @@ impl LucasKanade {
             out.reset(0, 0, 0.0, 0.0, step_px as f32);
             return;
         };
-        let Some(grid) = DenseGrid::in_rect(w, h, x0, y0, x1, y1, step_px) else {
+        let Some(grid) = Grid::in_rect(w, h, x0, y0, x1, y1, step_px) else {
             out.reset(0, 0, 0.0, 0.0, step_px as f32);
             return;
         };
@@ -382,7 +384,7 @@ impl LucasKanade {
             out.reset(0, 0, 0.0, 0.0, step_px as f32);
             return;
         }
-        self.dense.region_flow(
+        self.solver.region_flow(
             &self.prev,
             &self.cur,
             &self.params,
@@ -390,6 +392,7 @@ impl LucasKanade {
             &self.last_grid,
             out,
             &mut self.region_status,
+            &mut self.region_residual,
         );
     }
 }

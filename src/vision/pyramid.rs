@@ -48,12 +48,16 @@ pub struct PaddedImage {
 
 impl PaddedImage {
     /// Sets the geometry, reusing the allocation when large enough. Contents are unspecified.
-    pub fn resize(&mut self, width: usize, height: usize, border: usize) {
+    /// Returns true when the geometry changed.
+    pub fn resize(&mut self, width: usize, height: usize, border: usize) -> bool {
+        let changed = (self.width, self.height, self.border) != (width, height, border)
+            || self.data.len() != (width + 2 * border) * (height + 2 * border);
         self.width = width;
         self.height = height;
         self.border = border;
         self.stride = width + 2 * border;
         self.data.resize(self.stride * (height + 2 * border), 0.0);
+        changed
     }
 
     /// Buffer index of image pixel `(x, y)`; valid for `−border ≤ x < width + border`.
@@ -85,6 +89,7 @@ impl PaddedImage {
     }
 
     /// Fills the border from the interior by reflect-101.
+    #[inline]
     pub fn fill_border(&mut self) {
         let (w, h, b) = (self.width as isize, self.height as isize, self.border as isize);
         if w == 0 || h == 0 {
@@ -195,6 +200,25 @@ impl Pyramid {
     /// Builds up to `max_levels` levels (see [`Pyramid::usable_levels`]) with `border` pixels of
     /// reflect padding (at least 2), and their gradients. Reuses all buffers.
     pub fn build(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU supports AVX2 and FMA (checked above).
+                unsafe { self.build_avx2(img, max_levels, border, min_size) };
+                return;
+            }
+        }
+        self.build_impl(img, max_levels, border, min_size);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn build_avx2(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+        self.build_impl(img, max_levels, border, min_size);
+    }
+
+    #[inline(always)]
+    fn build_impl(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
         let border = border.max(2);
         let n = Self::usable_levels(img.width, img.height, max_levels.max(1), min_size);
         while self.levels.len() < n {
@@ -213,6 +237,7 @@ impl Pyramid {
 }
 
 /// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded.
+#[inline(always)]
 fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut Vec<f32>) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     dst.resize(w, h, border);
@@ -244,11 +269,15 @@ fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut
 
 /// Normalised Scharr gradients of `img` inside the image (reading the reflected border), zero in
 /// the border. Needs `img.border ≥ 1`.
+#[inline(always)]
 fn scharr(img: &PaddedImage, gx: &mut PaddedImage, gy: &mut PaddedImage) {
-    gx.resize(img.width, img.height, img.border);
-    gy.resize(img.width, img.height, img.border);
-    gx.data.fill(0.0);
-    gy.data.fill(0.0);
+    // Only the interior is written below: the zero border survives rebuilds of the same size.
+    if gx.resize(img.width, img.height, img.border) {
+        gx.data.fill(0.0);
+    }
+    if gy.resize(img.width, img.height, img.border) {
+        gy.data.fill(0.0);
+    }
     let s = img.stride;
     let (b, w) = (img.border, img.width);
     const A: f32 = 3.0 / 32.0;
