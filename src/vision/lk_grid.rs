@@ -169,7 +169,7 @@ struct Track {
     converged: bool,
     lost: Option<FlowStatus>,
     last_step: f32,
-    /// Σ|e| over the masked window at the last iteration.
+    /// Σ|J − I| over the window pixels inside the image at the last iteration (`RES` only).
     abs_sum: f32,
 }
 
@@ -193,20 +193,50 @@ fn hsum<const L: usize>(mut a: [f32; L]) -> f32 {
     a[0]
 }
 
-/// Gauss–Newton iterations of one point: template at whole pixel `(xk, yk)` of `prev`,
-/// current frame `cur`, inverse tensor `inv`, start `d`. `mask` holds lane masks (1 on window
-/// pixels inside the image, 0 elsewhere and on the lanes past the window), `mask_stride` apart
-/// per window row (0: the same row mask for every row, an interior window).
+/// Unaligned read of `L` lanes at `p + i`.
+///
+/// # Safety
+/// `p.add(i)..p.add(i + L)` must lie inside one allocation.
+#[inline(always)]
+unsafe fn ld<const L: usize>(p: *const f32, i: usize) -> [f32; L] {
+    unsafe { std::ptr::read_unaligned(p.add(i) as *const [f32; L]) }
+}
+
+/// Checks that the `(n + 1) × (span + 1)` block read for a window whose top-left is `(x0, y0)`
+/// lies inside the padded buffer; returns its first index.
+#[inline(always)]
+fn block_start(img: &PaddedImage, x0: isize, y0: isize, n: usize, span: usize) -> Option<usize> {
+    let b = img.border as isize;
+    if x0 < -b
+        || y0 < -b
+        || x0 + span as isize + 1 > img.width as isize + b
+        || y0 + n as isize + 1 > img.height as isize + b
+    {
+        return None;
+    }
+    let i = img.index(x0, y0);
+    // Highest element read: row n, column span.
+    assert!(i + n * img.stride + span < img.data.len());
+    Some(i)
+}
+
+/// Gauss–Newton iterations of one point (inverse-compositional, see [`super::lk`]): template
+/// at whole pixel `(xk, yk)` of `prev`, current frame `cur`, inverse tensor `inv`, template
+/// term `gt = Σ g·I` over the window, start `d`. With `b = Σ g·J(x + d) − gt` each iteration
+/// reads only the current frame and the template gradients. `tail` masks the lanes past the
+/// window in the last lane chunk (pixels outside the image need no mask: their gradient is 0).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn iterate_point<const L: usize, const F: bool>(
+fn iterate_point<const L: usize, const F: bool, const RES: bool>(
     prev: &PyramidLevel,
     cur: &PaddedImage,
     xk: isize,
     yk: isize,
     inv: [f32; 3],
+    gt: (f32, f32),
     d: (f32, f32),
     k: Kernel,
+    tail: &[f32; L],
     mask: &[f32],
     mask_stride: usize,
 ) -> Track {
@@ -215,13 +245,15 @@ fn iterate_point<const L: usize, const F: bool>(
     let nch = n.div_ceil(L);
     let span = nch * L;
     let st = cur.stride;
-    let b = cur.border as isize;
-    let (w, h) = (cur.width as isize, cur.height as isize);
-    let t0 = prev.img.index(xk - r, yk - r);
-    // Template and mask reads (see the SAFETY note below) stay inside their buffers.
-    assert!(t0 + (n - 1) * st + span <= prev.img.data.len().min(prev.gx.data.len()).min(prev.gy.data.len()));
-    assert!(prev.img.stride == st && prev.gx.stride == st && prev.gy.stride == st);
-    assert!((n - 1) * mask_stride + span <= mask.len());
+    let t0 = prev.gx.index(xk - r, yk - r);
+    // Template gradient reads (rows 0..n, columns 0..span) stay inside their buffers.
+    assert!(t0 + (n - 1) * st + span <= prev.gx.data.len().min(prev.gy.data.len()));
+    assert!(prev.gx.stride == st && prev.gy.stride == st);
+    assert!(!RES || (t0 + (n - 1) * st + span <= prev.img.data.len() && prev.img.stride == st));
+    assert!(!RES || (n - 1) * mask_stride + span <= mask.len());
+    let (gxp, gyp) = (prev.gx.data.as_ptr(), prev.gy.data.as_ptr());
+    let (tp, mp) = (prev.img.data.as_ptr(), mask.as_ptr());
+    let jp = cur.data.as_ptr();
     let (mut du, mut dv) = d;
     let (mut pdx, mut pdy) = (0.0f32, 0.0f32);
     let mut out = Track {
@@ -239,60 +271,66 @@ fn iterate_point<const L: usize, const F: bool>(
             return out;
         }
         let (ix, iy) = (floor_i(qx), floor_i(qy));
-        // Window plus lane over-read (span + 1 columns, n + 1 rows) inside the padded buffer.
-        if ix - r < -b || iy - r < -b || ix - r + span as isize + 1 > w + b || iy + r + 2 > h + b {
+        let Some(c0) = block_start(cur, ix - r, iy - r, n, span) else {
             out.lost = Some(FlowStatus::OutOfImage);
             return out;
-        }
+        };
         let (fx, fy) = (qx - ix as f32, qy - iy as f32);
-        let c0 = cur.index(ix - r, iy - r);
-        // Highest element read: row n (the extra bilinear row), column span (one past the lanes).
-        assert!(c0 + n * st + span < cur.data.len());
-        let mut bx = [0.0f32; L];
-        let mut by = [0.0f32; L];
-        let mut ba = [0.0f32; L];
-        let jp = cur.data.as_ptr();
-        let (tp, gxp, gyp, mp) = (
-            prev.img.data.as_ptr(),
-            prev.gx.data.as_ptr(),
-            prev.gy.data.as_ptr(),
-            mask.as_ptr(),
-        );
-        // SAFETY: every read below is in bounds: the current frame's by the assertion above
-        // (rows 0..=n, columns 0..=span of the window at c0), the template's and the mask's by
-        // the assertions at the top of this function (rows 0..n, columns 0..span).
-        let ld =
-            |p: *const f32, i: usize| -> [f32; L] { unsafe { std::ptr::read_unaligned(p.add(i) as *const [f32; L]) } };
+        let (mut sx, mut sy) = (0.0f32, 0.0f32);
+        let mut ra = [0.0f32; L];
         for ch in 0..nch {
             let o = ch * L;
             // Bilinear read as a horizontal blend per row, then a vertical blend of two rows;
             // each row's horizontal blend serves two window rows.
+            // SAFETY: rows 0..=n, columns 0..=span of the block at c0 (checked by block_start).
             let hrow = |row: usize| -> [f32; L] {
                 let s = c0 + row * st + o;
-                let (a, c) = (ld(jp, s), ld(jp, s + 1));
+                let (a, c) = unsafe { (ld::<L>(jp, s), ld::<L>(jp, s + 1)) };
                 let mut hr = [0.0f32; L];
                 for q in 0..L {
                     hr[q] = fma::<F>(fx, c[q] - a[q], a[q]);
                 }
                 hr
             };
+            let mut bx = [0.0f32; L];
+            let mut by = [0.0f32; L];
             let mut h0 = hrow(0);
             for wy in 0..n {
                 let h1 = hrow(wy + 1);
                 let to = t0 + wy * st + o;
-                let (t, gx, gy) = (ld(tp, to), ld(gxp, to), ld(gyp, to));
-                let m = ld(mp, wy * mask_stride + o);
-                for q in 0..L {
-                    let e = (fma::<F>(fy, h1[q] - h0[q], h0[q]) - t[q]) * m[q];
-                    bx[q] = fma::<F>(e, gx[q], bx[q]);
-                    by[q] = fma::<F>(e, gy[q], by[q]);
-                    ba[q] += e.abs();
+                // SAFETY: template rows 0..n, columns 0..span (asserted above).
+                let (gx, gy) = unsafe { (ld::<L>(gxp, to), ld::<L>(gyp, to)) };
+                if RES {
+                    // SAFETY: template image and mask reads asserted above.
+                    let (t, m) = unsafe { (ld::<L>(tp, to), ld::<L>(mp, wy * mask_stride + o)) };
+                    for q in 0..L {
+                        let jw = fma::<F>(fy, h1[q] - h0[q], h0[q]);
+                        bx[q] = fma::<F>(jw, gx[q], bx[q]);
+                        by[q] = fma::<F>(jw, gy[q], by[q]);
+                        ra[q] = fma::<F>((jw - t[q]).abs(), m[q], ra[q]);
+                    }
+                } else {
+                    for q in 0..L {
+                        let jw = fma::<F>(fy, h1[q] - h0[q], h0[q]);
+                        bx[q] = fma::<F>(jw, gx[q], bx[q]);
+                        by[q] = fma::<F>(jw, gy[q], by[q]);
+                    }
                 }
                 h0 = h1;
             }
+            if ch + 1 == nch {
+                for q in 0..L {
+                    bx[q] *= tail[q];
+                    by[q] *= tail[q];
+                }
+            }
+            sx += hsum(bx);
+            sy += hsum(by);
         }
-        let (bx, by) = (hsum(bx), hsum(by));
-        out.abs_sum = hsum(ba);
+        if RES {
+            out.abs_sum = hsum(ra);
+        }
+        let (bx, by) = (sx - gt.0, sy - gt.1);
         let dx = -(inv[0] * bx + inv[1] * by);
         let dy = -(inv[1] * bx + inv[2] * by);
         if !(dx.is_finite() && dy.is_finite()) {
@@ -329,6 +367,7 @@ pub struct GridSolver {
     du: Vec<f32>,
     dv: Vec<f32>,
     inv: Vec<[f32; 3]>,
+    gt: Vec<(f32, f32)>,
     st: Vec<FlowStatus>,
     res: Vec<f32>,
     // The coarser level's solution (initialises the finer one).
@@ -338,9 +377,13 @@ pub struct GridSolver {
     c0: Vec<f32>,
     c1: Vec<f32>,
     c2: Vec<f32>,
+    c3: Vec<f32>,
+    c4: Vec<f32>,
     p0: Vec<f64>,
     p1: Vec<f64>,
     p2: Vec<f64>,
+    p3: Vec<f64>,
+    p4: Vec<f64>,
     // Lane mask of one window (rows × padded columns).
     mask: Vec<f32>,
 }
@@ -385,7 +428,7 @@ impl GridSolver {
                     }
                 }
             }
-            self.solve_level(pl, &cur.levels()[l].img, &g, p);
+            self.solve_level(pl, &cur.levels()[l].img, &g, p, l == 0);
             if l > 0 {
                 std::mem::swap(&mut self.du, &mut self.cu);
                 std::mem::swap(&mut self.dv, &mut self.cv);
@@ -426,7 +469,7 @@ impl GridSolver {
             }
         }
         let pl = &prev.levels()[0];
-        self.solve_level(pl, &cur.levels()[0].img, grid, p);
+        self.solve_level(pl, &cur.levels()[0].img, grid, p, true);
         self.finish(pl, grid, p, out, status, residual);
     }
 
@@ -471,8 +514,9 @@ impl GridSolver {
         }
     }
 
-    /// Structure tensors of every grid point (see the module doc): fills `inv` and marks the
-    /// points failing the eigenvalue test `LowEigenvalue` (others `NotConverged` for now).
+    /// Structure tensors and template terms of every grid point (see the module doc): fills
+    /// `inv` (G⁻¹) and `gt` (Σ g·I), and marks the points failing the eigenvalue test
+    /// `LowEigenvalue` (others `NotConverged` for now).
     #[inline(always)]
     fn tensors(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
         let r = p.radius();
@@ -481,24 +525,30 @@ impl GridSolver {
         let rw = (g.cols - 1) * g.step + n;
         let ox = g.x0 as isize - r as isize;
         let oy = g.y0 as isize - r as isize;
-        for b in [&mut self.c0, &mut self.c1, &mut self.c2] {
+        for b in [&mut self.c0, &mut self.c1, &mut self.c2, &mut self.c3, &mut self.c4] {
             b.clear();
-            b.resize(rw + 1, 0.0);
+            b.resize(rw, 0.0);
         }
         for j in 0..g.rows {
-            let (c0, c1, c2) = (&mut self.c0[1..], &mut self.c1[1..], &mut self.c2[1..]);
+            let (c0, c1, c2) = (&mut self.c0[..rw], &mut self.c1[..rw], &mut self.c2[..rw]);
+            let (c3, c4) = (&mut self.c3[..rw], &mut self.c4[..rw]);
             c0.fill(0.0);
             c1.fill(0.0);
             c2.fill(0.0);
+            c3.fill(0.0);
+            c4.fill(0.0);
             for wy in 0..n {
                 let s = pl.gx.index(ox, oy + (j * g.step + wy) as isize);
                 let gx = &pl.gx.data[s..s + rw];
                 let gy = &pl.gy.data[s..s + rw];
+                let im = &pl.img.data[s..s + rw];
                 for c in 0..rw {
-                    let (a, b) = (gx[c], gy[c]);
+                    let (a, b, v) = (gx[c], gy[c], im[c]);
                     c0[c] += a * a;
                     c1[c] += a * b;
                     c2[c] += b * b;
+                    c3[c] += a * v;
+                    c4[c] += b * v;
                 }
             }
             // Prefix sums in f64 (entry 0 is zero): a flat window next to strong texture must
@@ -507,11 +557,13 @@ impl GridSolver {
                 (&mut self.p0, &self.c0),
                 (&mut self.p1, &self.c1),
                 (&mut self.p2, &self.c2),
+                (&mut self.p3, &self.c3),
+                (&mut self.p4, &self.c4),
             ] {
                 pf.clear();
                 pf.push(0.0);
                 let mut acc = 0.0f64;
-                for &v in &cs[1..] {
+                for &v in cs.iter() {
                     acc += v as f64;
                     pf.push(acc);
                 }
@@ -522,6 +574,7 @@ impl GridSolver {
                 let a11 = (self.p0[e] - self.p0[s]) as f32;
                 let a12 = (self.p1[e] - self.p1[s]) as f32;
                 let a22 = (self.p2[e] - self.p2[s]) as f32;
+                self.gt[k] = ((self.p3[e] - self.p3[s]) as f32, (self.p4[e] - self.p4[s]) as f32);
                 let det = a11 * a22 - a12 * a12;
                 let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
                 if min_eig >= p.min_eigenvalue && det > f32::EPSILON * (a11 + a22) * (a11 + a22) && det > 0.0 {
@@ -541,6 +594,7 @@ impl GridSolver {
         ci: &PaddedImage,
         g: &Grid,
         p: &LkParams,
+        final_level: bool,
     ) {
         let np = g.len();
         let r = p.radius();
@@ -548,6 +602,8 @@ impl GridSolver {
         let span = n.div_ceil(L) * L;
         self.inv.clear();
         self.inv.resize(np, [0.0; 3]);
+        self.gt.clear();
+        self.gt.resize(np, (0.0, 0.0));
         self.st.clear();
         self.st.resize(np, FlowStatus::LowEigenvalue);
         self.res.clear();
@@ -561,8 +617,13 @@ impl GridSolver {
         let limit = p.non_convergence_step();
         let (w, h) = (pl.img.width as isize, pl.img.height as isize);
         let ri = r as isize;
-        // Lane masks: row 0..span is the interior mask (every row alike); edge windows get a
-        // per-row mask after it.
+        // Lanes past the window in the last chunk.
+        let mut tail = [0.0f32; L];
+        for (q, t) in tail.iter_mut().enumerate() {
+            *t = if span - L + q < n { 1.0 } else { 0.0 };
+        }
+        // Residual masks: row 0..span is the interior mask (every row alike); edge windows get
+        // a per-row mask after it.
         self.mask.clear();
         self.mask.resize((n + 1) * span, 0.0);
         self.mask[..n].fill(1.0);
@@ -575,7 +636,7 @@ impl GridSolver {
                 let (x, y) = g.position(i, j);
                 let (x, y) = (x as isize, y as isize);
                 let interior = x - ri >= 0 && y - ri >= 0 && x + ri < w && y + ri < h;
-                let (mask, mask_stride) = if interior {
+                let (mask, mask_stride) = if interior || !final_level {
                     (&self.mask[..span], 0)
                 } else {
                     let em = &mut self.mask[span..];
@@ -589,19 +650,12 @@ impl GridSolver {
                     }
                     (&self.mask[span..], span)
                 };
-                let count = ((x + ri).min(w - 1) - (x - ri).max(0) + 1) * ((y + ri).min(h - 1) - (y - ri).max(0) + 1);
-                let t = iterate_point::<L, F>(
-                    pl,
-                    ci,
-                    x,
-                    y,
-                    self.inv[kk],
-                    (self.du[kk], self.dv[kk]),
-                    k,
-                    mask,
-                    mask_stride,
-                );
-                self.res[kk] = t.abs_sum / count.max(1) as f32;
+                let (inv, gt, d) = (self.inv[kk], self.gt[kk], (self.du[kk], self.dv[kk]));
+                let t = if final_level {
+                    iterate_point::<L, F, true>(pl, ci, x, y, inv, gt, d, k, &tail, mask, mask_stride)
+                } else {
+                    iterate_point::<L, F, false>(pl, ci, x, y, inv, gt, d, k, &tail, mask, mask_stride)
+                };
                 match t.lost {
                     // A lost point keeps its initial value (a smooth guess for its neighbours
                     // at the next level).
@@ -616,39 +670,45 @@ impl GridSolver {
                         };
                     }
                 }
+                if final_level {
+                    let count =
+                        ((x + ri).min(w - 1) - (x - ri).max(0) + 1) * ((y + ri).min(h - 1) - (y - ri).max(0) + 1);
+                    self.res[kk] = t.abs_sum / count.max(1) as f32;
+                }
             }
         }
     }
 
     /// Solves one level: `self.du/dv` hold the initial displacements (level pixels) on entry
-    /// and the solution on exit; `self.st` the status, `self.res` the mean absolute residuals.
-    fn solve_level(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams) {
+    /// and the solution on exit; `self.st` the status, `self.res` the mean absolute residuals
+    /// (computed at the final level only).
+    fn solve_level(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams, final_level: bool) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F (checked above).
-                unsafe { self.solve_level_avx512(pl, ci, g, p) };
+                unsafe { self.solve_level_avx512(pl, ci, g, p, final_level) };
                 return;
             }
             if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                 // SAFETY: the CPU supports AVX2 and FMA (checked above).
-                unsafe { self.solve_level_avx2(pl, ci, g, p) };
+                unsafe { self.solve_level_avx2(pl, ci, g, p, final_level) };
                 return;
             }
         }
-        self.solve_level_impl::<8, false>(pl, ci, g, p);
+        self.solve_level_impl::<8, false>(pl, ci, g, p, final_level);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn solve_level_avx512(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams) {
-        self.solve_level_impl::<16, true>(pl, ci, g, p);
+    unsafe fn solve_level_avx512(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams, fl: bool) {
+        self.solve_level_impl::<16, true>(pl, ci, g, p, fl);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn solve_level_avx2(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams) {
-        self.solve_level_impl::<8, true>(pl, ci, g, p);
+    unsafe fn solve_level_avx2(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams, fl: bool) {
+        self.solve_level_impl::<8, true>(pl, ci, g, p, fl);
     }
 }
 

@@ -1,6 +1,6 @@
 //! Gaussian image pyramid with reflect-padded borders and Scharr gradients.
 //!
-//! Level 0 is the input image; level L+1 is level L blurred by the separable binomial kernel
+//! Level 0 is the input image (stored minus [`LEVEL_OFFSET`]); level L+1 is level L blurred by the separable binomial kernel
 //! `[1 4 6 4 1]/16` (a Gaussian with σ ≈ 1, which suppresses the frequencies that 2× decimation
 //! would alias — a 2×2 mean does not) and sampled at every second pixel:
 //! `I_{L+1}(i, j) = Σ_{a,b} k_a k_b I_L(2i + a, 2j + b)`, `a, b ∈ −2..=2`, size `⌈w/2⌉ × ⌈h/2⌉`.
@@ -78,12 +78,14 @@ impl PaddedImage {
         &self.data[s..s + self.stride]
     }
 
-    /// Copies `img` into the interior and fills the border by reflection.
-    pub fn copy_from(&mut self, img: &GreyImage, border: usize) {
+    /// Copies `img − offset` into the interior and fills the border by reflection.
+    pub fn copy_from(&mut self, img: &GreyImage, border: usize, offset: f32) {
         self.resize(img.width, img.height, border);
         for y in 0..img.height {
             let s = self.index(0, y as isize);
-            self.data[s..s + img.width].copy_from_slice(img.row(y));
+            for (d, &v) in self.data[s..s + img.width].iter_mut().zip(img.row(y)) {
+                *d = v - offset;
+            }
         }
         self.fill_border();
     }
@@ -158,6 +160,10 @@ pub struct Pyramid {
     tmp: Vec<f32>,
 }
 
+/// Pyramid levels store intensity − 128 (grey levels centred on zero), so that the LK sums of
+/// products `Σ g·I` stay small and exact enough in f32. Differences and gradients are unchanged.
+pub const LEVEL_OFFSET: f32 = 128.0;
+
 /// Binomial (Gaussian σ≈1) decimation kernel.
 const K5: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
 
@@ -225,7 +231,7 @@ impl Pyramid {
             self.levels.push(PyramidLevel::default());
         }
         self.count = n;
-        self.levels[0].img.copy_from(img, border);
+        self.levels[0].img.copy_from(img, border, LEVEL_OFFSET);
         for l in 1..n {
             let (lo, hi) = self.levels.split_at_mut(l);
             downsample(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp);
@@ -314,7 +320,7 @@ mod tests {
     fn padding_reflects_even_beyond_a_tiny_image() {
         let img = GreyImage::from_vec(2, 1, vec![1.0, 2.0]).unwrap();
         let mut p = PaddedImage::default();
-        p.copy_from(&img, 3);
+        p.copy_from(&img, 3, 0.0);
         assert_eq!(p.padded_row(0), &[2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0]);
         assert_eq!(p.padded_row(-3), p.padded_row(0));
     }
@@ -343,11 +349,11 @@ mod tests {
         // Decimated ramp: level-1 pixel i sits at level-0 pixel 2i, value preserved in the interior.
         let l1 = &p.levels()[1].img;
         assert_eq!((l1.width, l1.height), (10, 6));
-        assert!((l1.get(3, 2) - (2.0 * 6.0 + 0.5 * 4.0)).abs() < 1e-3);
+        assert!((l1.get(3, 2) + LEVEL_OFFSET - (2.0 * 6.0 + 0.5 * 4.0)).abs() < 1e-3);
         let c = GreyImage::from_vec(9, 9, vec![7.0; 81]).unwrap();
         p.build(&c, 3, 5, 2);
         for l in p.levels() {
-            assert!(l.img.data.iter().all(|&v| (v - 7.0).abs() < 1e-4));
+            assert!(l.img.data.iter().all(|&v| (v + LEVEL_OFFSET - 7.0).abs() < 1e-4));
             assert!(l.gx.data.iter().all(|&v| v.abs() < 1e-4));
         }
     }
