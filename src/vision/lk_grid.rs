@@ -409,7 +409,14 @@ impl GridSolver {
         let mut coarse: Option<Grid> = None;
         for l in (0..nl).rev() {
             let pl = &prev.levels()[l];
-            let g = Grid::covering(pl.img.width, pl.img.height, p.grid_step);
+            // Coarse levels only initialise the finer ones: a grid spaced at the window's
+            // half-width (windows still overlap ≥ 4×) is dense enough to interpolate from.
+            let step = if l == 0 {
+                p.grid_step
+            } else {
+                p.grid_step.max(p.radius())
+            };
+            let g = Grid::covering(pl.img.width, pl.img.height, step);
             self.du.clear();
             self.dv.clear();
             match coarse {

@@ -237,46 +237,45 @@ impl Pyramid {
             downsample(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp);
         }
         for lvl in &mut self.levels[..n] {
-            scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy);
+            scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy, &mut self.tmp);
         }
     }
 }
 
-/// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded.
+/// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded. Vertical
+/// pass first (contiguous rows, vectorised), then the horizontal pass decimates one row.
 #[inline(always)]
 fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut Vec<f32>) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     dst.resize(w, h, border);
-    // Horizontal pass over the source rows −2 ..= 2h (needs src.border ≥ 2): tmp row r holds
-    // source row r−2 filtered and decimated.
-    let rows = 2 * h + 3;
-    tmp.resize(rows * w, 0.0);
-    for r in 0..rows {
-        let sy = r as isize - 2;
-        let srow = src.padded_row(sy);
-        let b = src.border;
-        let out = &mut tmp[r * w..(r + 1) * w];
-        for (i, o) in out.iter_mut().enumerate() {
-            let c = b + 2 * i;
-            *o = K5[0] * (srow[c - 2] + srow[c + 2]) + K5[1] * (srow[c - 1] + srow[c + 1]) + K5[2] * srow[c];
-        }
-    }
+    // Source columns −2 ..= 2w (needs src.border ≥ 2).
+    let span = 2 * w + 3;
+    tmp.resize(span, 0.0);
+    let v = &mut tmp[..span];
     for j in 0..h {
+        let row = |k: isize| {
+            let s = src.index(-2, 2 * j as isize + k);
+            &src.data[s..s + span]
+        };
+        let (r0, r1, r2, r3, r4) = (row(-2), row(-1), row(0), row(1), row(2));
+        for x in 0..span {
+            v[x] = K5[0] * (r0[x] + r4[x]) + K5[1] * (r1[x] + r3[x]) + K5[2] * r2[x];
+        }
         let d = dst.index(0, j as isize);
-        let t = |k: usize| &tmp[(2 * j + k) * w..(2 * j + k + 1) * w];
-        let (t0, t1, t2, t3, t4) = (t(0), t(1), t(2), t(3), t(4));
         let out = &mut dst.data[d..d + w];
-        for i in 0..w {
-            out[i] = K5[0] * (t0[i] + t4[i]) + K5[1] * (t1[i] + t3[i]) + K5[2] * t2[i];
+        for (i, o) in out.iter_mut().enumerate() {
+            let c = 2 * i; // v[c + 2] is source column 2i
+            *o = K5[0] * (v[c] + v[c + 4]) + K5[1] * (v[c + 1] + v[c + 3]) + K5[2] * v[c + 2];
         }
     }
     dst.fill_border();
 }
 
 /// Normalised Scharr gradients of `img` inside the image (reading the reflected border), zero in
-/// the border. Needs `img.border ≥ 1`.
+/// the border. Needs `img.border ≥ 1`. Separable per row: `sm = 3·(up + dn) + 10·mid` and
+/// `df = dn − up`, then `gx = (sm[x+1] − sm[x−1])/32`, `gy = (3·(df[x−1] + df[x+1]) + 10·df[x])/32`.
 #[inline(always)]
-fn scharr(img: &PaddedImage, gx: &mut PaddedImage, gy: &mut PaddedImage) {
+fn scharr(img: &PaddedImage, gx: &mut PaddedImage, gy: &mut PaddedImage, tmp: &mut Vec<f32>) {
     // Only the interior is written below: the zero border survives rebuilds of the same size.
     if gx.resize(img.width, img.height, img.border) {
         gx.data.fill(0.0);
@@ -286,21 +285,28 @@ fn scharr(img: &PaddedImage, gx: &mut PaddedImage, gy: &mut PaddedImage) {
     }
     let s = img.stride;
     let (b, w) = (img.border, img.width);
+    // Columns −1 ..= w of the image (buffer columns b−1 .. b+w+1).
+    let span = w + 2;
+    tmp.resize(2 * span, 0.0);
+    let (sm, df) = tmp.split_at_mut(span);
     const A: f32 = 3.0 / 32.0;
     const B: f32 = 10.0 / 32.0;
     for r in b..b + img.height {
-        let up = &img.data[(r - 1) * s..r * s];
-        let mid = &img.data[r * s..(r + 1) * s];
-        let dn = &img.data[(r + 1) * s..(r + 2) * s];
+        let o = b - 1;
+        let up = &img.data[(r - 1) * s + o..(r - 1) * s + o + span];
+        let mid = &img.data[r * s + o..r * s + o + span];
+        let dn = &img.data[(r + 1) * s + o..(r + 1) * s + o + span];
+        for x in 0..span {
+            sm[x] = A * (up[x] + dn[x]) + B * mid[x];
+            df[x] = dn[x] - up[x];
+        }
         let ox = &mut gx.data[r * s + b..r * s + b + w];
-        for (k, o) in ox.iter_mut().enumerate() {
-            let x = b + k;
-            *o = A * (up[x + 1] - up[x - 1] + dn[x + 1] - dn[x - 1]) + B * (mid[x + 1] - mid[x - 1]);
+        for (k, g) in ox.iter_mut().enumerate() {
+            *g = sm[k + 2] - sm[k];
         }
         let oy = &mut gy.data[r * s + b..r * s + b + w];
-        for (k, o) in oy.iter_mut().enumerate() {
-            let x = b + k;
-            *o = A * (dn[x - 1] - up[x - 1] + dn[x + 1] - up[x + 1]) + B * (dn[x] - up[x]);
+        for (k, g) in oy.iter_mut().enumerate() {
+            *g = A * (df[k] + df[k + 2]) + B * df[k + 1];
         }
     }
 }
