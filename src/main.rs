@@ -16,6 +16,22 @@ enum Cmd {
         #[arg(long)]
         markdown: bool,
     },
+    /// Render a scenario (looming_wall, looming_bush, looming_bricks, fig5, floor_wall, pallet)
+    /// to DIR/frame_%05d.png + DIR/gt.csv.
+    Render {
+        scenario: String,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Image size WxH (focal length scales with the width).
+        #[arg(long, value_parser = flow_docking::sim::render_cmd::parse_size)]
+        size: Option<(u32, u32)>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        fps: Option<f64>,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -29,6 +45,14 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", p.to_yaml());
             }
+        }
+        Cmd::Render { scenario, out, frames, size, seed, fps } => {
+            let args = flow_docking::sim::render_cmd::RenderArgs { scenario, out, frames, size, seed, fps };
+            let s = flow_docking::sim::render_cmd::run(&args)?;
+            println!(
+                "rendered {} frames {}x{} to {} (median {:.2} ms/frame)",
+                s.frames, s.width, s.height, s.out.display(), s.median_render_ms
+            );
         }
     }
     Ok(())

@@ -1,0 +1,335 @@
+//! Scenarios reproducing the paper's image sequences (Sec. IV) plus harder variants, with their
+//! ground truth.
+//!
+//! | name | surface | motion (paper) |
+//! |---|---|---|
+//! | `looming_wall` | heavily textured ("mottled") wall filling the view | 3 cm/frame from 3 m, yaw/pitch jitter (indoor) |
+//! | `looming_bush` | bush/hedge wall, grass floor, sky | 13 cm/frame from 9 m, yaw/pitch/roll jitter (walked bicycle) |
+//! | `looming_bricks` | brick wall, grass floor, sky | 20.5 cm/frame from 9 m, yaw/pitch/roll jitter |
+//! | `fig5` | fronto-parallel textured wall, f = 188 px | constant speed along the heading, random yaw rate \|ω_y\| ≤ 0.1 rad/s per frame (Fig. 5) |
+//! | `floor_wall` | wall plus a visible gravel floor (lower ~40 % of the image at 4 m), camera 0.3 m high tilted 2.3° down | 2 cm/frame from 4 m |
+//! | `pallet` | a pallet load (box) standing proud of a corrugated wall, floor | 2 cm/frame toward the box front |
+//!
+//! Jitter is a mean-reverting random walk per angle, `a_k = 0.8 a_{k−1} + N(0, σ)`, so the
+//! frame-to-frame rotation is a few mrad and the absolute angles stay bounded (≈ 1.7 σ).
+//! Frame k is stamped `start_stamp + k / fps`.
+//!
+//! # Ground truth per frame k ([`GtRow`])
+//! - `distance_m`: distance from the optical centre to the first surface along the optical
+//!   axis at pose k.
+//! - `speed_mps`: the camera velocity over the interval (k−1, k] (frame 0: [0, 1]),
+//!   `v = (p_k − p_{k−1})·fps`, projected on the optical axis of pose k.
+//! - `tau_s = distance_m / speed_mps` (eq. 2 with T_r the axial speed, τ > 0 on approach).
+//! - `foe_x, foe_y`: the pixel (in frame k−1) whose exact displacement k−1 → k is zero
+//!   ([`Scene::foe_between`]); frame 0 uses the motion 0 → 1. Empty when there is none:
+//!   the rotation is too large for the translation (for pure yaw on a fronto-parallel wall the
+//!   zero of eq. 7 exists only while T/Z ≥ 2|ω_y|), or the zero falls off every surface (sky).
+
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::render::Effects;
+use super::scene::{CameraPose, Scene};
+use super::texture::{mix64, ProceduralKind, ProceduralSpec, Texture};
+use crate::camera::Intrinsics;
+
+/// Names accepted by [`build`].
+pub const NAMES: &[&str] = &["looming_wall", "looming_bush", "looming_bricks", "fig5", "floor_wall", "pallet"];
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("unknown scenario {0:?} (known: {known})", known = NAMES.join(", "))]
+    Unknown(String),
+    #[error("image size {0}x{1} must be between 16x16 and 4096x4096")]
+    BadSize(u32, u32),
+    #[error("fps {0} must be finite and in (0, 1000]")]
+    BadFps(f64),
+    #[error("frame count {0} must be 2..=100000")]
+    BadFrames(usize),
+}
+
+/// Overrides for a scenario's defaults.
+#[derive(Clone, Debug, Default)]
+pub struct ScenarioOptions {
+    pub frames: Option<usize>,
+    /// Image size; focal lengths scale with the width (the field of view is kept).
+    pub size: Option<(u32, u32)>,
+    pub seed: u64,
+    pub fps: Option<f64>,
+}
+
+/// A fully specified sequence: world, camera, the true pose of every frame, effects.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub scene: Scene,
+    pub intrinsics: Intrinsics,
+    pub fps: f64,
+    pub start_stamp: f64,
+    /// The true camera pose of each frame (jitter included: these are what is rendered).
+    pub poses: Vec<CameraPose>,
+    /// Sensor effects (noise, flicker); pose jitter is already in `poses`.
+    pub effects: Effects,
+    pub supersample: u32,
+}
+
+/// One row of `gt.csv` (see the module docs for definitions).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GtRow {
+    pub frame: usize,
+    pub stamp_s: f64,
+    pub distance_m: f64,
+    pub speed_mps: f64,
+    pub tau_s: f64,
+    pub yaw_rad: f64,
+    pub pitch_rad: f64,
+    pub roll_rad: f64,
+    pub foe_x: Option<f64>,
+    pub foe_y: Option<f64>,
+}
+
+/// The `gt.csv` header.
+pub const GT_HEADER: &str = "frame,stamp_s,distance_m,speed_mps,tau_s,yaw_rad,pitch_rad,roll_rad,foe_x,foe_y";
+
+impl GtRow {
+    /// A CSV line (no newline); NaN for an undefined distance/τ, empty FOE fields when none.
+    pub fn csv(&self) -> String {
+        let f = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_default();
+        format!(
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
+            self.frame, self.stamp_s, self.distance_m, self.speed_mps, self.tau_s, self.yaw_rad,
+            self.pitch_rad, self.roll_rad, f(self.foe_x), f(self.foe_y)
+        )
+    }
+}
+
+impl Scenario {
+    pub fn frames(&self) -> usize {
+        self.poses.len()
+    }
+
+    pub fn stamp(&self, k: usize) -> f64 {
+        self.start_stamp + k as f64 / self.fps
+    }
+
+    /// Ground truth of frame k (see the module docs).
+    pub fn ground_truth_row(&self, k: usize) -> GtRow {
+        let n = self.poses.len();
+        let (a, b) = if k == 0 { (0, 1.min(n - 1)) } else { (k - 1, k) };
+        let pose = &self.poses[k];
+        let v = (self.poses[b].position - self.poses[a].position) * self.fps;
+        let speed = v.dot(&pose.optical_axis());
+        let distance = self.scene.distance_along_optical_axis(pose).unwrap_or(f64::NAN);
+        let tau = if speed.abs() > 1e-12 { distance / speed } else { f64::NAN };
+        let foe = if a != b { self.scene.foe_between(&self.poses[a], &self.poses[b], &self.intrinsics) } else { None };
+        GtRow {
+            frame: k,
+            stamp_s: self.stamp(k),
+            distance_m: distance,
+            speed_mps: speed,
+            tau_s: tau,
+            yaw_rad: pose.yaw,
+            pitch_rad: pose.pitch,
+            roll_rad: pose.roll,
+            foe_x: foe.map(|f| f.0),
+            foe_y: foe.map(|f| f.1),
+        }
+    }
+
+    pub fn ground_truth(&self) -> Vec<GtRow> {
+        (0..self.poses.len()).map(|k| self.ground_truth_row(k)).collect()
+    }
+}
+
+/// Rotation jitter σ per angle (rad) of the mean-reverting walk.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Jitter {
+    pub yaw: f64,
+    pub pitch: f64,
+    pub roll: f64,
+}
+
+/// Poses of a straight approach: `frames` poses from `start`, moving `step` metres per frame
+/// along the world direction `dir`, with base pitch `pitch0` and rotation jitter.
+pub fn straight_approach(
+    start: Vector3<f64>,
+    dir: Vector3<f64>,
+    step: f64,
+    frames: usize,
+    pitch0: f64,
+    jitter: Jitter,
+    seed: u64,
+) -> Vec<CameraPose> {
+    let dir = dir.normalize();
+    let mut rng = ChaCha8Rng::seed_from_u64(mix64(seed ^ 0x717E));
+    let mut a = [0.0f64; 3];
+    let sig = [jitter.yaw, jitter.pitch, jitter.roll];
+    (0..frames)
+        .map(|k| {
+            if k > 0 {
+                for i in 0..3 {
+                    a[i] = 0.8 * a[i] + sig[i] * normal(&mut rng);
+                }
+            }
+            let p = start + dir * (step * k as f64);
+            CameraPose::new(p.x, p.y, p.z, dir.y.atan2(dir.x) + a[0], pitch0 + a[1], a[2])
+        })
+        .collect()
+}
+
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+fn tex(spec: ProceduralSpec) -> Arc<Texture> {
+    Arc::new(Texture::procedural(&spec))
+}
+
+/// Builds a named scenario.
+pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioError> {
+    if !NAMES.contains(&name) {
+        return Err(ScenarioError::Unknown(name.to_string()));
+    }
+    let (w, h) = opts.size.unwrap_or((320, 240));
+    if !(16..=4096).contains(&w) || !(16..=4096).contains(&h) {
+        return Err(ScenarioError::BadSize(w, h));
+    }
+    let fps = opts.fps.unwrap_or(if name == "fig5" { 25.0 } else { 10.0 });
+    if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
+        return Err(ScenarioError::BadFps(fps));
+    }
+    if let Some(n) = opts.frames
+        && !(2..=100_000).contains(&n)
+    {
+        return Err(ScenarioError::BadFrames(n));
+    }
+    let seed = opts.seed;
+    let ts = |k: u64| mix64(seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    // ≈ 60° horizontal field of view unless the paper fixes f.
+    let f_per_width = if name == "fig5" { 188.0 / 320.0 } else { 0.875 };
+    let f = f_per_width * w as f64;
+    let k = Intrinsics { width: w, height: h, fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 };
+    let indoor = Jitter { yaw: 0.001, pitch: 0.001, roll: 0.0 };
+    let outdoor = Jitter { yaw: 0.0025, pitch: 0.0025, roll: 0.002 };
+    let mild = Effects { noise_sigma: 1.0, seed: ts(99), ..Effects::default() };
+    let outdoor_fx = Effects { noise_sigma: 2.0, gain_sigma: 0.01, offset_sigma: 0.5, seed: ts(99), ..Effects::default() };
+    let fwd = Vector3::x();
+
+    let (description, scene, poses, effects) = match name {
+        "looming_wall" => {
+            let n = opts.frames.unwrap_or(90);
+            let mut s = Scene::new(200.0);
+            s.add_wall(3.0, 0.0, 16.0, [-4.0, 6.0], tex(ProceduralSpec::mottled(ts(1))));
+            let poses = straight_approach(Vector3::new(0.0, 0.0, 1.0), fwd, 0.03, n, 0.0, indoor, ts(2));
+            ("heavily textured wall, 3 cm/frame from 3 m, indoor yaw/pitch jitter", s, poses, mild)
+        }
+        "looming_bush" => {
+            let n = opts.frames.unwrap_or(65);
+            let mut s = Scene::new(225.0);
+            s.add_wall(9.0, 0.0, 40.0, [0.0, 5.0], tex(ProceduralSpec::bush(ts(1))));
+            s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
+            let poses = straight_approach(Vector3::new(0.0, 0.0, 1.0), fwd, 0.13, n, 0.0, outdoor, ts(2));
+            ("bush/hedge with grass floor, 13 cm/frame from 9 m, yaw/pitch/roll jitter", s, poses, outdoor_fx)
+        }
+        "looming_bricks" => {
+            let n = opts.frames.unwrap_or(41);
+            let mut s = Scene::new(225.0);
+            s.add_wall(9.0, 0.0, 40.0, [0.0, 6.0], tex(ProceduralSpec::bricks(ts(1))));
+            s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
+            let poses = straight_approach(Vector3::new(0.0, 0.0, 1.0), fwd, 0.205, n, 0.0, outdoor, ts(2));
+            ("brick wall with grass floor, 20.5 cm/frame from 9 m, yaw/pitch/roll jitter", s, poses, outdoor_fx)
+        }
+        "fig5" => {
+            let n = opts.frames.unwrap_or(105);
+            let mut s = Scene::new(200.0);
+            s.add_wall(2.4, 0.0, 40.0, [-10.0, 12.0], tex(ProceduralSpec::mottled(ts(1))));
+            // 0.5 m/s along the heading from 2.4 m (τ ≤ 4.8 s: for |ω_y| ≤ 0.1 rad/s a zero of
+            // the flow exists, T/Z ≥ 2|ω_y|, and lies inside a 188 px-focal image, eq. 23);
+            // yaw rate uniform in [−0.1, 0.1] rad/s per frame, its sign flipped when the
+            // heading would leave ±0.05 rad (stays ~fronto-parallel).
+            let dt = 1.0 / fps;
+            let step = 0.5 * dt;
+            let mut rng = ChaCha8Rng::seed_from_u64(ts(2));
+            let mut p = Vector3::new(0.0, 0.0, 1.0);
+            let mut yaw = 0.0f64;
+            let mut poses = Vec::with_capacity(n);
+            for kk in 0..n {
+                if kk > 0 {
+                    let mut w: f64 = rng.random_range(-0.1..=0.1);
+                    if (yaw + w * dt).abs() > 0.05 {
+                        w = -w;
+                    }
+                    // Move along the mean heading of the interval, then turn.
+                    let mid = yaw + 0.5 * w * dt;
+                    p += Vector3::new(mid.cos(), mid.sin(), 0.0) * step;
+                    yaw += w * dt;
+                }
+                poses.push(CameraPose::new(p.x, p.y, p.z, yaw, 0.0, 0.0));
+            }
+            ("Fig. 5: fronto-parallel wall from 2.4 m, f = 188 px, 0.5 m/s, random |ω_y| ≤ 0.1 rad/s", s, poses, Effects::default())
+        }
+        "floor_wall" => {
+            let n = opts.frames.unwrap_or(170);
+            let mut s = Scene::new(190.0);
+            s.add_wall(4.0, 0.0, 20.0, [0.0, 2.5], tex(ProceduralSpec::mottled(ts(1))));
+            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
+            let poses = straight_approach(Vector3::new(0.0, 0.0, 0.3), fwd, 0.02, n, 0.04, indoor, ts(2));
+            ("textured wall above a visible gravel floor, camera 0.3 m high tilted 2.3° down, 2 cm/frame from 4 m", s, poses, mild)
+        }
+        _ => {
+            // "pallet"
+            let n = opts.frames.unwrap_or(150);
+            let mut s = Scene::new(190.0);
+            s.add_corrugated_wall(5.0, 0.05, 0.4, 8, 20.0, [0.0, 3.0], tex(ProceduralSpec::bricks(ts(1))));
+            let load = tex(ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 1024, ts(4)));
+            s.add_box(Vector3::new(4.0, 0.0, 0.0), [0.8, 1.2, 1.0], 0.0, load, "pallet");
+            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
+            let poses = straight_approach(Vector3::new(0.0, 0.0, 0.5), fwd, 0.02, n, 0.0, indoor, ts(2));
+            ("pallet load (box front at 3.6 m) proud of a corrugated brick wall, floor, 2 cm/frame", s, poses, mild)
+        }
+    };
+    Ok(Scenario {
+        name: name.to_string(),
+        description: description.to_string(),
+        scene,
+        intrinsics: k,
+        fps,
+        start_stamp: 1000.0,
+        poses,
+        effects,
+        supersample: 2,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn approach_jitter_is_small_and_bounded() {
+        let p = straight_approach(Vector3::zeros(), Vector3::x(), 0.1, 200, 0.0, Jitter { yaw: 0.003, pitch: 0.003, roll: 0.0 }, 1);
+        let max_step = p.windows(2).map(|w| (w[1].yaw - w[0].yaw).abs()).fold(0.0, f64::max);
+        let max_abs = p.iter().map(|q| q.yaw.abs()).fold(0.0, f64::max);
+        assert!(max_step < 0.02 && max_step > 0.001, "{max_step}");
+        assert!(max_abs < 0.03, "{max_abs}");
+        assert!(p.iter().all(|q| q.roll == 0.0));
+        assert!((p[10].position.x - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_options_are_typed_errors() {
+        assert!(matches!(build("nope", &ScenarioOptions::default()), Err(ScenarioError::Unknown(_))));
+        let o = ScenarioOptions { size: Some((8, 8)), ..Default::default() };
+        assert!(matches!(build("fig5", &o), Err(ScenarioError::BadSize(..))));
+        let o = ScenarioOptions { fps: Some(f64::NAN), ..Default::default() };
+        assert!(matches!(build("fig5", &o), Err(ScenarioError::BadFps(_))));
+        let o = ScenarioOptions { frames: Some(1), ..Default::default() };
+        assert!(matches!(build("fig5", &o), Err(ScenarioError::BadFrames(1))));
+    }
+}
