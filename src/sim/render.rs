@@ -12,7 +12,10 @@
 //! winner pays one division: `s = s_c + λA`, `t = t_c + λB`.
 //!
 //! # Anti-aliasing
-//! (1) n×n regular supersampling (geometry edges, the horizon); (2) trilinear mip-mapping with
+//! (1) adaptive n×n regular supersampling: the visible surface is determined at every pixel
+//! corner; a pixel whose four corners see the same surface is shaded once at its centre with
+//! the whole-pixel footprint (the texture prefilter does the integration), a pixel on a
+//! geometric edge (silhouette, wall/floor seam, horizon) averages n×n rays; (2) trilinear mip-mapping with
 //! the level of detail from the analytic footprint: `∂s/∂x = λ (A_x − (s − s_c) N_x / h)` (and
 //! likewise for t and y), `lod = log2(max(|∂(u,v)/∂x|, |∂(u,v)/∂y|) / n)` in level-0 texels
 //! (isotropic, so grazing floors blur rather than alias).
@@ -101,7 +104,6 @@ struct Prep {
     inv: [f32; 3],
     a: [f32; 3],
     b: [f32; 3],
-    // N's x/y slopes divided by h (for the footprint).
     s_lo: f32,
     s_hi: f32,
     t_lo: f32,
@@ -367,97 +369,172 @@ impl Renderer {
         let inv_n = 1.0 / n as f32;
         let lod_bias = (n as f32).log2();
         let weight = inv_n * inv_n;
-        let offsets: Vec<f32> = (0..n).map(|i| (i as f32 + 0.5) * inv_n - 0.5).collect();
-        let bg = self.scene.background;
-        let bg_rgb = self.scene.background_rgb;
+        let mut offsets = [0f32; 4];
+        for (i, o) in offsets.iter_mut().enumerate().take(n) {
+            *o = (i as f32 + 0.5) * inv_n - 0.5;
+        }
+        let offsets = &offsets[..n];
+        let bg = if RGB { self.scene.background_rgb } else { [self.scene.background; 3] };
         let inv_near = (1.0 / NEAR) as f32;
+        let textures = &self.textures;
+        let tints = &self.tints;
         let mut cand: Vec<Prep> = Vec::with_capacity(16);
+        // Visible surface (index into `cand`, NONE = background) at the tile's pixel corners.
+        const NONE: u16 = u16::MAX;
+        let mut ids = [NONE; (TILE + 1) * (TILE + 1)];
         for ty in 0..self.tiles_y {
             for tx in 0..self.tiles_x {
                 cand.clear();
                 cand.extend(self.tiles[ty * self.tiles_x + tx].iter().map(|&i| self.prep[i as usize]));
-                let ys = ty * TILE..((ty + 1) * TILE).min(h);
-                let xs = tx * TILE..((tx + 1) * TILE).min(w);
-                for py in ys {
-                    for px in xs.clone() {
-                        let mut acc = [0f32; 3];
-                        for &oy in &offsets {
-                            let y = py as f32 + oy;
-                            for &ox in &offsets {
-                                let x = px as f32 + ox;
-                                let mut best_inv = 0f32;
-                                let mut best: Option<(usize, f32, f32)> = None;
-                                for (ci, p) in cand.iter().enumerate() {
-                                    let inv = p.inv[0] + p.inv[1] * x + p.inv[2] * y;
-                                    if inv <= best_inv || inv > inv_near {
-                                        continue;
-                                    }
-                                    let a = p.a[0] + p.a[1] * x + p.a[2] * y;
-                                    if a < p.s_lo * inv || a > p.s_hi * inv {
-                                        continue;
-                                    }
-                                    let b = p.b[0] + p.b[1] * x + p.b[2] * y;
-                                    if b < p.t_lo * inv || b > p.t_hi * inv {
-                                        continue;
-                                    }
-                                    best_inv = inv;
-                                    best = Some((ci, a, b));
+                let (x_lo, y_lo) = (tx * TILE, ty * TILE);
+                let tw = TILE.min(w - x_lo);
+                let th = TILE.min(h - y_lo);
+                // Adaptive supersampling: a pixel whose four corners see the same surface is
+                // shaded once at its centre with the whole-pixel footprint (the mip filter
+                // integrates the texture); pixels on a geometric edge get n×n rays.
+                for cj in 0..=th {
+                    let y = (y_lo + cj) as f32 - 0.5;
+                    for ci in 0..=tw {
+                        let x = (x_lo + ci) as f32 - 0.5;
+                        ids[cj * (TILE + 1) + ci] = match visible(&cand, x, y, inv_near) {
+                            Some((c, ..)) => c as u16,
+                            None => NONE,
+                        };
+                    }
+                }
+                const MIXED: u16 = u16::MAX - 1;
+                let mut row_id = [MIXED; TILE];
+                for j in 0..th {
+                    let py = y_lo + j;
+                    let yc = py as f32;
+                    for (i, r) in row_id.iter_mut().enumerate().take(tw) {
+                        let c = ids[j * (TILE + 1) + i];
+                        let same = c == ids[j * (TILE + 1) + i + 1]
+                            && c == ids[(j + 1) * (TILE + 1) + i]
+                            && c == ids[(j + 1) * (TILE + 1) + i + 1];
+                        *r = if same { c } else { MIXED };
+                    }
+                    let row = &mut out.data[(py * w + x_lo) * ch..(py * w + x_lo + tw) * ch];
+                    let mut i = 0;
+                    while i < tw {
+                        let c = row_id[i];
+                        let mut e = i + 1;
+                        while e < tw && row_id[e] == c {
+                            e += 1;
+                        }
+                        match c {
+                            NONE => {
+                                for px in i..e {
+                                    row[px * ch..px * ch + ch].copy_from_slice(&bg[..ch]);
                                 }
-                                match best {
-                                    None => {
-                                        if RGB {
-                                            for c in 0..3 {
-                                                acc[c] += bg_rgb[c];
+                            }
+                            MIXED => {
+                                for px in i..e {
+                                    let xc = (x_lo + px) as f32;
+                                    let mut acc = [0f32; 3];
+                                    for &oy in offsets {
+                                        for &ox in offsets {
+                                            match visible(&cand, xc + ox, yc + oy, inv_near) {
+                                                None => {
+                                                    for k in 0..3 {
+                                                        acc[k] += bg[k] * weight;
+                                                    }
+                                                }
+                                                Some((c, inv, a, b)) => {
+                                                    let p = &cand[c];
+                                                    let v = shade(p, &textures[p.tex as usize], inv, a, b, lod_bias);
+                                                    add_value::<RGB>(&mut acc, v * weight, &tints[p.tex as usize]);
+                                                }
                                             }
-                                        } else {
-                                            acc[0] += bg;
                                         }
                                     }
-                                    Some((ci, a, b)) => {
-                                        let p = &cand[ci];
-                                        let lambda = 1.0 / best_inv;
-                                        let sig = a * lambda;
-                                        let tau = b * lambda;
-                                        // Footprint: ∂s/∂x = λ (A_x − σ N_x/h), N/h slopes in p.inv.
-                                        let nx = p.inv[1] * lambda;
-                                        let ny = p.inv[2] * lambda;
-                                        let dsx = (lambda * p.a[1] - sig * nx) * p.tpm[0];
-                                        let dtx = (lambda * p.b[1] - tau * nx) * p.tpm[1];
-                                        let dsy = (lambda * p.a[2] - sig * ny) * p.tpm[0];
-                                        let dty = (lambda * p.b[2] - tau * ny) * p.tpm[1];
-                                        let rho2 = (dsx * dsx + dtx * dtx).max(dsy * dsy + dty * dty);
-                                        let lod = 0.5 * fast_log2(rho2) - lod_bias;
-                                        let tex = &self.textures[p.tex as usize];
-                                        let v = tex.sample_texels(
-                                            (p.s_base + sig) * p.tpm[0],
-                                            (p.t_base + tau) * p.tpm[1],
-                                            lod,
-                                        ) * p.shade;
-                                        if RGB {
-                                            let tint = self.tints[p.tex as usize];
-                                            for c in 0..3 {
-                                                acc[c] += v * tint[c];
-                                            }
-                                        } else {
-                                            acc[0] += v;
+                                    row[px * ch..px * ch + ch].copy_from_slice(&acc[..ch]);
+                                }
+                            }
+                            c => {
+                                // A run of pixels fully inside one surface: one centre ray
+                                // each, plane coefficients stepped incrementally.
+                                let p = &cand[c as usize];
+                                let tex = &*textures[p.tex as usize];
+                                let tint = tints[p.tex as usize];
+                                let x0 = (x_lo + i) as f32;
+                                let mut inv = p.inv[0] + p.inv[1] * x0 + p.inv[2] * yc;
+                                let mut a = p.a[0] + p.a[1] * x0 + p.a[2] * yc;
+                                let mut b = p.b[0] + p.b[1] * x0 + p.b[2] * yc;
+                                for px in i..e {
+                                    let v = if inv > 0.0 { shade(p, tex, inv, a, b, 0.0) } else { bg[0] };
+                                    if RGB {
+                                        for k in 0..3 {
+                                            row[px * 3 + k] = v * tint[k];
                                         }
+                                    } else {
+                                        row[px] = v;
                                     }
+                                    inv += p.inv[1];
+                                    a += p.a[1];
+                                    b += p.b[1];
                                 }
                             }
                         }
-                        let i = py * w + px;
-                        if RGB {
-                            for c in 0..3 {
-                                out.data[3 * i + c] = acc[c] * weight;
-                            }
-                        } else {
-                            out.data[i] = acc[0] * weight;
-                        }
+                        i = e;
                     }
                 }
             }
         }
     }
+}
+
+#[inline(always)]
+fn add_value<const RGB: bool>(acc: &mut [f32; 3], v: f32, tint: &[f32; 3]) {
+    if RGB {
+        acc[0] += v * tint[0];
+        acc[1] += v * tint[1];
+        acc[2] += v * tint[2];
+    } else {
+        acc[0] += v;
+    }
+}
+
+/// The nearest candidate hit by the ray of image point (x, y): (index, inverse depth, A, B).
+#[inline(always)]
+fn visible(cand: &[Prep], x: f32, y: f32, inv_near: f32) -> Option<(usize, f32, f32, f32)> {
+    let mut best_inv = 0f32;
+    let mut best: Option<(usize, f32, f32, f32)> = None;
+    for (ci, p) in cand.iter().enumerate() {
+        let inv = p.inv[0] + p.inv[1] * x + p.inv[2] * y;
+        if inv <= best_inv || inv > inv_near {
+            continue;
+        }
+        let a = p.a[0] + p.a[1] * x + p.a[2] * y;
+        if a < p.s_lo * inv || a > p.s_hi * inv {
+            continue;
+        }
+        let b = p.b[0] + p.b[1] * x + p.b[2] * y;
+        if b < p.t_lo * inv || b > p.t_hi * inv {
+            continue;
+        }
+        best_inv = inv;
+        best = Some((ci, inv, a, b));
+    }
+    best
+}
+
+/// The shaded texture value of a hit (inverse depth `inv`, plane terms A, B at the sample).
+/// Footprint per the module docs: ∂s/∂x = λ (A_x − σ N_x/h) with σ = s − s_c.
+#[inline(always)]
+fn shade(p: &Prep, tex: &Texture, inv: f32, a: f32, b: f32, lod_bias: f32) -> f32 {
+    let lambda = 1.0 / inv;
+    let sig = a * lambda;
+    let tau = b * lambda;
+    let nx = p.inv[1] * lambda;
+    let ny = p.inv[2] * lambda;
+    let dsx = (lambda * p.a[1] - sig * nx) * p.tpm[0];
+    let dtx = (lambda * p.b[1] - tau * nx) * p.tpm[1];
+    let dsy = (lambda * p.a[2] - sig * ny) * p.tpm[0];
+    let dty = (lambda * p.b[2] - tau * ny) * p.tpm[1];
+    let rho2 = (dsx * dsx + dtx * dtx).max(dsy * dsy + dty * dty);
+    let lod = 0.5 * fast_log2(rho2) - lod_bias;
+    tex.sample_texels((p.s_base + sig) * p.tpm[0], (p.t_base + tau) * p.tpm[1], lod) * p.shade
 }
 
 fn clamp_f32(v: f64) -> f32 {

@@ -199,50 +199,55 @@ impl Texture {
     }
 
     /// Trilinear sample at level-0 texel coordinates.
+    ///
+    /// Coordinates are converted once to 52.12 fixed point (1/4096 texel); each level's
+    /// texel index and bilinear weights then come from shifts and masks, avoiding per-level
+    /// float→int conversions (this function is the renderer's inner loop).
     #[inline(always)]
     pub fn sample_texels(&self, u: f32, v: f32, lod: f32) -> f32 {
         let max = (self.levels.len() - 1) as f32;
         let lod = if lod > 0.0 { lod.min(max) } else { 0.0 };
-        let l0 = lod as usize; // floor (lod ≥ 0)
-        let f = lod - l0 as f32;
-        let a = bilinear(&self.levels[l0], u, v, l0);
-        if f <= 1e-3 || l0 + 1 >= self.levels.len() {
+        // `as` saturates (never UB); huge coordinates only occur at the coarsest levels.
+        let uf = (u * FIX_ONE) as i64;
+        let vf = (v * FIX_ONE) as i64;
+        let lq = (lod * 256.0) as u32;
+        let l0 = (lq >> 8) as usize;
+        let f = (lq & 255) as f32 * (1.0 / 256.0);
+        let a = bilinear_fixed(&self.levels[l0], uf, vf, l0 as u32);
+        if f < 1.0 / 256.0 || l0 + 1 >= self.levels.len() {
             return a;
         }
-        let b = bilinear(&self.levels[l0 + 1], u, v, l0 + 1);
+        let b = bilinear_fixed(&self.levels[l0 + 1], uf, vf, l0 as u32 + 1);
         a + (b - a) * f
     }
 }
 
-/// ⌊x⌋ as an integer by truncation and correction (inlined; no libm `floorf`).
-#[inline(always)]
-fn floor_i64(x: f32) -> i64 {
-    let t = x as i64;
-    t - ((x < t as f32) as i64)
-}
+const FIX_BITS: u32 = 12;
+const FIX_ONE: f32 = (1u32 << FIX_BITS) as f32;
 
+/// Bilinear lookup on one level from 52.12 fixed-point level-0 coordinates (texel centres at
+/// half-integers, periodic wrap by masks).
 #[inline(always)]
-fn bilinear(l: &Level, u: f32, v: f32, level: usize) -> f32 {
-    let scale = 1.0 / (1u32 << level) as f32;
-    let x = u * scale - 0.5;
-    let y = v * scale - 0.5;
-    // floor without a libm call (baseline x86-64 has no SSE4.1 round instruction);
-    // `as i64` saturates for absurd inputs, never UB.
-    let xi = floor_i64(x);
-    let yi = floor_i64(y);
-    let fx = x - xi as f32;
-    let fy = y - yi as f32;
-    // Wrap with a mask (powers of two).
+fn bilinear_fixed(l: &Level, uf: i64, vf: i64, level: u32) -> f32 {
+    // Level coordinates minus half a texel (centre convention), still 12 fractional bits.
+    let half = 1i64 << (FIX_BITS - 1);
+    let x = (uf >> level) - half;
+    let y = (vf >> level) - half;
+    let mask_f = (1i64 << FIX_BITS) - 1;
+    let fx = (x & mask_f) as f32 * (1.0 / FIX_ONE);
+    let fy = (y & mask_f) as f32 * (1.0 / FIX_ONE);
     let mx = (l.w - 1) as i64;
     let my = (l.h - 1) as i64;
-    let x0 = (xi & mx) as usize;
-    let y0 = (yi & my) as usize;
-    let x1 = ((x0 as i64 + 1) & mx) as usize;
-    let y1 = ((y0 as i64 + 1) & my) as usize;
-    let r0 = &l.data[y0 * l.w..y0 * l.w + l.w];
-    let r1 = &l.data[y1 * l.w..y1 * l.w + l.w];
-    let a = r0[x0] + (r0[x1] - r0[x0]) * fx;
-    let b = r1[x0] + (r1[x1] - r1[x0]) * fx;
+    let x0 = ((x >> FIX_BITS) & mx) as usize;
+    let y0 = ((y >> FIX_BITS) & my) as usize;
+    let x1 = (x0 + 1) & mx as usize;
+    let y1 = (y0 + 1) & my as usize;
+    let d = &l.data;
+    let (r0, r1) = (y0 * l.w, y1 * l.w);
+    let (a0, a1) = (d[r0 + x0], d[r0 + x1]);
+    let (b0, b1) = (d[r1 + x0], d[r1 + x1]);
+    let a = a0 + (a1 - a0) * fx;
+    let b = b0 + (b1 - b0) * fx;
     a + (b - a) * fy
 }
 
