@@ -310,6 +310,44 @@ params! {
     patch_reference_width: f64 = 320.0, name = "patch.reference_width", unit = "px",
         range = (Some(0.0), Some(10000.0)), choices = [], runtime = true;
 
+    /// Minimum valid vectors per patch for its divergence to count.
+    patch_min_vectors: i64 = 12, name = "patch.min_vectors", unit = "",
+        range = (Some(3.0), Some(100000.0)), choices = [], runtime = true;
+    /// FOE combination of the per-row/column sign-count zeros: "lines" (robust line fits,
+    /// intersected; exact under rotation) or "mean" (the paper's average over rows).
+    foe_method: String = "lines".into(), name = "foe.method", unit = "",
+        range = (None, None), choices = ["lines", "mean"], runtime = true;
+    /// Minimum mean sign consistency of the rows/columns (0.5 random, 1 a perfect single zero).
+    foe_min_consistency: f64 = 0.75, name = "foe.min_consistency", unit = "",
+        range = (Some(0.5), Some(1.0)), choices = [], runtime = true;
+    /// Minimum rows and columns showing a sign change.
+    foe_min_lines: i64 = 3, name = "foe.min_lines", unit = "",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// The FOE must lie at least this far inside the image.
+    foe_border_margin: f64 = 0.0, name = "foe.border_margin", unit = "px",
+        range = (Some(0.0), Some(10000.0)), choices = [], runtime = true;
+    /// Track the FOE over time (smoothing + jump gate); off = the paper's per-frame estimate.
+    foe_tracking: bool = false, name = "foe.tracking", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Tracking: smoothing factor (0 = no smoothing, 0.9 = heavy).
+    foe_smoothing: f64 = 0.5, name = "foe.smoothing", unit = "",
+        range = (Some(0.0), Some(0.99)), choices = [], runtime = true;
+    /// Tracking: a jump larger than this is rejected for up to foe.gate_frames frames.
+    foe_gate: f64 = 40.0, name = "foe.gate", unit = "px",
+        range = (Some(0.0), Some(100000.0)), choices = [], runtime = true;
+    /// Tracking: consecutive gated frames after which a jump is accepted.
+    foe_gate_frames: i64 = 3, name = "foe.gate_frames", unit = "frames",
+        range = (Some(0.0), Some(1000.0)), choices = [], runtime = true;
+    /// Minimum fraction of valid grid vectors for an estimate.
+    min_valid_fraction: f64 = 0.2, name = "min_valid_fraction", unit = "",
+        range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
+    /// Largest frame interval that still forms a usable pair (a longer gap resets the pair).
+    max_frame_interval: f64 = 0.5, name = "max_frame_interval", unit = "s",
+        range = (Some(0.001), Some(60.0)), choices = [], runtime = true;
+    /// Minimum geometric gain G of eq. 20 at a patch (small G: FOE too far off-axis).
+    min_geometric_gain: f64 = 0.3, name = "min_geometric_gain", unit = "",
+        range = (Some(0.01), Some(3.0)), choices = [], runtime = true;
+
     // ───────────────────────────── camera and motion model (eq. 20) ─────────────────────────────
     /// Fallback focal length fx when no camera_info arrives (0: from camera.hfov).
     camera_fx: f64 = 0.0, name = "camera.fx", unit = "px",

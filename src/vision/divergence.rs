@@ -1,0 +1,239 @@
+//! Divergence D = ∂u/∂x + ∂v/∂y (eq. 1) measured in patches placed about an anchor point (the FOE,
+//! or the principal point for the comparison estimator).
+//!
+//! In each patch the flow is fitted by least squares with the affine model
+//! u = a0 + a1·dx + a2·dy, v = b0 + b1·dx + b2·dy (dx, dy from the patch centre), and the patch's
+//! divergence is a1 + b2 (px/px per frame; divide by Δt for 1/s). The exact field of a plane is
+//! quadratic in (x, y), and over a patch symmetric about its centre the quadratic terms are
+//! orthogonal to the linear ones, so the fit returns the exact derivatives *at the centre*.
+//! Outliers (occlusion edges, failed vectors the tracker did not flag) are down-weighted by
+//! iteratively reweighted least squares with Huber weights on the residual norm (scale from the
+//! median absolute residual). This is the paper's "divergence from the flow vectors within a
+//! patch" without assuming an affine *image motion* model for the flow itself: LK still
+//! estimates general flow; the affine fit only differentiates it.
+//!
+//! Layouts (paper §IV-B/C; sizes and distances in pixels at `reference_width`, scaled with the
+//! image width, angles counter-clockwise from the image's +x axis, 90° = up):
+//! * `onboard` — two 40×40 patches at 45° either side of the vertical through the FOE, 25 px
+//!   away, above it only (the onboard docking experiment; avoids the floor). The default.
+//! * `four_45` — four patches at 45°, 135°, 225°, 315°, 12 px from the FOE (indoor sequence).
+//!   The paper does not give their size; we use 17×17, the largest that does not overlap.
+//! * `single_51` — one 51×51 patch centred on the FOE (outdoor sequences).
+//! * `custom` — `patch.count` patches of `patch.size`, `patch.distance` away at `patch.angles`.
+//!
+//! `patch.above_only` drops patches whose centre lies below the anchor (a ground robot's floor).
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::vision::FlowField;
+
+/// A patch relative to its anchor: centre offset (px, image axes, y down) and side length (px).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PatchSpec {
+    pub dx: f64,
+    pub dy: f64,
+    pub size: f64,
+}
+
+/// Named patch layouts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    Onboard,
+    Four45,
+    Single51,
+    Custom,
+}
+
+impl Layout {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "onboard" => Some(Self::Onboard),
+            "four_45" => Some(Self::Four45),
+            "single_51" => Some(Self::Single51),
+            "custom" => Some(Self::Custom),
+            _ => None,
+        }
+    }
+}
+
+/// Patch configuration (from `patch.*` parameters).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatchConfig {
+    pub layout: Layout,
+    pub size: f64,
+    pub distance: f64,
+    pub angles_deg: Vec<f64>,
+    pub above_only: bool,
+    /// Image width the pixel sizes refer to (0: no scaling).
+    pub reference_width: f64,
+}
+
+impl PatchConfig {
+    /// The patches for an image `image_width` pixels wide.
+    pub fn patches(&self, image_width: usize) -> Vec<PatchSpec> {
+        let (size, dist, angles): (f64, f64, Vec<f64>) = match self.layout {
+            Layout::Onboard => (40.0, 25.0, vec![45.0, 135.0]),
+            Layout::Four45 => (17.0, 12.0, vec![45.0, 135.0, 225.0, 315.0]),
+            Layout::Single51 => (51.0, 0.0, vec![0.0]),
+            Layout::Custom => (self.size, self.distance, self.angles_deg.clone()),
+        };
+        let scale = if self.reference_width > 0.0 { image_width as f64 / self.reference_width } else { 1.0 };
+        angles
+            .iter()
+            .map(|a| {
+                let t = a.to_radians();
+                PatchSpec { dx: dist * scale * t.cos(), dy: -dist * scale * t.sin(), size: size * scale }
+            })
+            .filter(|p| !self.above_only || p.dy <= 1e-9)
+            .collect()
+    }
+}
+
+/// Result of the affine fit in one patch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AffineFit {
+    /// Divergence a1 + b2 (per frame).
+    pub divergence: f64,
+    /// u = a0 + a1 dx + a2 dy and v = b0 + b1 dx + b2 dy.
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+    pub vectors: usize,
+    /// Weighted RMS residual (px per frame).
+    pub rms: f64,
+}
+
+/// Reusable buffers for [`fit_affine`].
+#[derive(Default, Clone, Debug)]
+pub struct FitScratch {
+    pts: Vec<[f64; 4]>,
+    w: Vec<f64>,
+    r: Vec<f64>,
+}
+
+/// Fits the affine model to the valid vectors of `field` inside the axis-aligned box
+/// `[cx − half, cx + half]²`, about the centre (cx, cy). `None` with fewer than `min_vectors`
+/// vectors or a degenerate (collinear) point set.
+pub fn fit_affine(field: &FlowField, cx: f64, cy: f64, half: f64, min_vectors: usize, s: &mut FitScratch) -> Option<AffineFit> {
+    s.pts.clear();
+    for j in 0..field.rows {
+        for i in 0..field.cols {
+            let k = field.index(i, j);
+            if !field.valid[k] {
+                continue;
+            }
+            let (x, y) = field.position(i, j);
+            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+            if dx.abs() <= half + 1e-9 && dy.abs() <= half + 1e-9 {
+                s.pts.push([dx, dy, field.u[k] as f64, field.v[k] as f64]);
+            }
+        }
+    }
+    if s.pts.len() < min_vectors.max(3) {
+        return None;
+    }
+    s.w.clear();
+    s.w.resize(s.pts.len(), 1.0);
+    let mut fit = solve(&s.pts, &s.w)?;
+    for _ in 0..3 {
+        s.r.clear();
+        s.r.extend(s.pts.iter().map(|p| residual(&fit, p)));
+        let mut sorted = s.r.clone();
+        sorted.sort_by(|a, b| a.total_cmp(b));
+        let scale = (sorted[sorted.len() / 2] / 0.6745).max(1e-3);
+        let k = 1.345 * scale;
+        for (w, &r) in s.w.iter_mut().zip(&s.r) {
+            *w = if r <= k { 1.0 } else { k / r };
+        }
+        fit = solve(&s.pts, &s.w)?;
+    }
+    let (mut sw, mut sr) = (0.0, 0.0);
+    for (p, &w) in s.pts.iter().zip(&s.w) {
+        let r = residual(&fit, p);
+        sw += w;
+        sr += w * r * r;
+    }
+    fit.rms = (sr / sw.max(1e-12)).sqrt();
+    fit.vectors = s.pts.len();
+    fit.divergence.is_finite().then_some(fit)
+}
+
+fn residual(f: &AffineFit, p: &[f64; 4]) -> f64 {
+    let ru = p[2] - (f.a[0] + f.a[1] * p[0] + f.a[2] * p[1]);
+    let rv = p[3] - (f.b[0] + f.b[1] * p[0] + f.b[2] * p[1]);
+    (ru * ru + rv * rv).sqrt()
+}
+
+fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<AffineFit> {
+    let mut m = Matrix3::<f64>::zeros();
+    let mut bu = Vector3::<f64>::zeros();
+    let mut bv = Vector3::<f64>::zeros();
+    for (p, &wi) in pts.iter().zip(w) {
+        let phi = Vector3::new(1.0, p[0], p[1]);
+        m += wi * phi * phi.transpose();
+        bu += wi * p[2] * phi;
+        bv += wi * p[3] * phi;
+    }
+    let chol = m.cholesky()?;
+    let a = chol.solve(&bu);
+    let b = chol.solve(&bv);
+    let fit = AffineFit { divergence: a[1] + b[2], a: [a[0], a[1], a[2]], b: [b[0], b[1], b[2]], vectors: pts.len(), rms: 0.0 };
+    (a.iter().chain(b.iter()).all(|v| v.is_finite())).then_some(fit)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(x0: f32, y0: f32, n: usize, step: f32, f: impl FnMut(f32, f32) -> (f32, f32)) -> FlowField {
+        let mut ff = FlowField::default();
+        ff.reset(n, n, x0, y0, step);
+        ff.fill_with(f);
+        ff
+    }
+
+    #[test]
+    fn quadratic_field_gives_exact_centre_derivatives() {
+        // u = 0.01x + 0.002y + 1e-4 x² + 3e-5 xy, v = -0.003x + 0.02y + 2e-5 y²: at (cx, cy)
+        // ∂u/∂x + ∂v/∂y = 0.01 + 2e-4 cx + 3e-5 cy + 0.02 + 4e-5 cy.
+        let (cx, cy) = (100.0, 80.0);
+        let f = grid(80.0, 60.0, 41, 1.0, |x, y| {
+            let (x, y) = (x as f64, y as f64);
+            ((0.01 * x + 0.002 * y + 1e-4 * x * x + 3e-5 * x * y) as f32, (-0.003 * x + 0.02 * y + 2e-5 * y * y) as f32)
+        });
+        let fit = fit_affine(&f, cx, cy, 20.0, 10, &mut FitScratch::default()).unwrap();
+        let truth = 0.01 + 2e-4 * cx + 3e-5 * cy + 0.02 + 4e-5 * cy;
+        assert!((fit.divergence - truth).abs() < 1e-5, "{} vs {truth}", fit.divergence);
+        assert_eq!(fit.vectors, 41 * 41);
+    }
+
+    #[test]
+    fn outliers_are_rejected() {
+        let mut n = 0;
+        let f = grid(0.0, 0.0, 21, 2.0, |x, y| {
+            n += 1;
+            if n % 10 == 0 { (25.0, -30.0) } else { (0.05 * (x - 20.0), 0.05 * (y - 20.0)) }
+        });
+        let fit = fit_affine(&f, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).unwrap();
+        assert!((fit.divergence - 0.1).abs() < 0.01, "{}", fit.divergence);
+        let mut g = f.clone();
+        g.valid.iter_mut().for_each(|v| *v = false);
+        assert!(fit_affine(&g, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).is_none());
+    }
+
+    #[test]
+    fn layouts_match_the_paper() {
+        let cfg = |layout| PatchConfig { layout, size: 10.0, distance: 5.0, angles_deg: vec![0.0, 270.0], above_only: false, reference_width: 320.0 };
+        let on = cfg(Layout::Onboard).patches(320);
+        assert_eq!(on.len(), 2);
+        for p in &on {
+            assert!((p.dx.abs() - 25.0 / 2f64.sqrt()).abs() < 1e-9 && (p.dy + 25.0 / 2f64.sqrt()).abs() < 1e-9);
+            assert_eq!(p.size, 40.0);
+        }
+        assert_eq!(cfg(Layout::Four45).patches(320).len(), 4);
+        let single = cfg(Layout::Single51).patches(640);
+        assert_eq!(single.len(), 1);
+        assert!((single[0].size - 102.0).abs() < 1e-9 && single[0].dx.abs() < 1e-9, "scaled with width");
+        let custom = PatchConfig { above_only: true, ..cfg(Layout::Custom) }.patches(320);
+        assert_eq!(custom.len(), 1, "the patch below the anchor (270°) is dropped");
+    }
+}
