@@ -487,7 +487,7 @@ impl Params {
     /// All parameters as a ROS 2 parameters file (the content of config/flow_docking.yaml).
     pub fn to_yaml(&self) -> String {
         let mut out = String::from(
-            "# flow_docking parameters (generated from src/params.rs; `flow_docking params --yaml`).\n\
+            "# flow_docking parameters (generated from src/params.rs by `flow_docking params`).\n\
              # Units are SI; see README \"Parameters\" for each one's meaning and range.\n/**:\n  ros__parameters:\n",
         );
         let mut open: Vec<&str> = Vec::new();
@@ -538,7 +538,12 @@ impl Params {
 
 fn one_line(s: &ParamSpec) -> String {
     let d = s.doc.trim();
-    let first = d.split(". ").next().unwrap_or(d).trim_end_matches('.');
+    // First sentence: up to ". " followed by a capital letter (so "eq. 26" does not end it).
+    let b = d.as_bytes();
+    let end = (0..b.len().saturating_sub(2))
+        .find(|&i| b[i] == b'.' && b[i + 1] == b' ' && b[i + 2].is_ascii_uppercase())
+        .unwrap_or(d.len());
+    let first = d[..end].trim_end_matches('.');
     if s.unit.is_empty() { first.to_string() } else { format!("[{}] {}", s.unit, first) }
 }
 
