@@ -278,6 +278,29 @@ params! {
     /// Consecutive invalid estimates (tolerated while braking) before the approach is aborted.
     max_invalid_frames: i64 = 5, name = "max_invalid_frames", unit = "frames",
         range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// Distance from the camera's optical centre forward to the robot's front (bumper); the
+    /// stand-off is measured from the front, Z_front = τ·v − camera_front_offset.
+    camera_front_offset: f64 = 0.0, name = "camera_front_offset", unit = "m",
+        range = (Some(-1.0), Some(5.0)), choices = [], runtime = true;
+    /// Stand-off observer: weighted median over this many recent wall positions τ·v + odometer.
+    standoff_window: i64 = 45, name = "standoff_window", unit = "frames",
+        range = (Some(1.0), Some(1000.0)), choices = [], runtime = true;
+    /// Time from a frame's stamp until a zero command has stopped the base (latency + braking).
+    stop_latency: f64 = 0.1, name = "stop_latency", unit = "s",
+        range = (Some(0.0), Some(5.0)), choices = [], runtime = true;
+    /// Time constant of the base's speed response to a command (first-order lag model used for
+    /// v in Z = τ·v when there is no odometry; 0: the base follows instantly).
+    base_lag: f64 = 0.1, name = "base_lag", unit = "s",
+        range = (Some(0.0), Some(5.0)), choices = [], runtime = true;
+    /// Consecutive frames with D < 0 while driving forward before the approach is aborted.
+    receding_frames: i64 = 15, name = "receding_frames", unit = "frames",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump.
+    tau_jump_ratio: f64 = 3.0, name = "tau_jump_ratio", unit = "",
+        range = (Some(1.01), Some(1000.0)), choices = [], runtime = true;
+    /// Consecutive τ jumps before the approach is aborted as implausible.
+    implausible_frames: i64 = 10, name = "implausible_frames", unit = "frames",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
     /// Start approaching as soon as the node runs (else wait for ~/start).
     autostart: bool = false, name = "autostart", unit = "",
         range = (None, None), choices = [], runtime = false;

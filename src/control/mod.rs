@@ -3,3 +3,8 @@
 pub mod command;
 
 pub use command::{Command, DockState, Reason};
+pub mod law;
+pub mod supervisor;
+
+pub use law::{Law, Limits};
+pub use supervisor::Supervisor;

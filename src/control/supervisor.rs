@@ -1,0 +1,542 @@
+//! The safety supervisor around the eq. 30 law: docking states, the stand-off stop and every
+//! reason to command zero.
+//!
+//! # States
+//! `idle → approaching → docked | aborted`; [`Supervisor::start`] enters `approaching` from
+//! any state, [`Supervisor::stop`] returns to `idle` from any state. Outside `approaching` every
+//! command is exactly `0.0`. Every command carries a [`Reason`].
+//!
+//! # While approaching, per estimate (in this order)
+//! 1. **Stamps**: a non-finite stamp aborts (`NonFinite`); a stamp not after the previous
+//!    frame's (backwards or duplicate) or more than `watchdog_timeout` after it (a jump) aborts
+//!    (`BadStamp`). Δt of eq. 30 is the difference of the frames' stamps (the estimator's own
+//!    `dt` is used only for the first frame after `start`).
+//! 2. **Non-finite values** abort immediately (`NonFinite`): a non-finite measured speed, an
+//!    estimate whose verdict is `NonFinite`, or a "valid" estimate with a non-finite D or Δt.
+//! 3. **FOE lost** (FOE estimator selected and the frame's FOE not valid): counted; at
+//!    `foe_lost_frames` consecutive frames → abort (`FoeLost`). Such frames are not counted as
+//!    invalid estimates below (the FOE has its own budget), but without a measurement the
+//!    speed brakes at `max_decel`.
+//! 4. **Invalid estimate** (any other verdict than `Valid`, and frame errors passed to
+//!    [`Supervisor::on_frame_error`]): tolerated for `max_invalid_frames` consecutive frames
+//!    while braking at `max_decel` (command reason = the cause), the next one aborts.
+//! 5. **Receding**: D < 0 while the speed acting over the interval is ≥ `min_speed`, for
+//!    `receding_frames` consecutive frames → abort (`ImplausibleTau`): the image contracts
+//!    although the robot drives toward the surface.
+//! 6. **Law** (eq. 30, [`Law::step`]) with the speed and rate limits.
+//! 7. **Stand-off observer and stop** (below). A τ measurement outside
+//!    `[Ẑ/tau_jump_ratio, Ẑ·tau_jump_ratio]` of the observer's prediction is a jump; at
+//!    `implausible_frames` consecutive jumps → abort (`ImplausibleTau`).
+//! 8. **Stall fallback**: once the commanded speed has reached `min_speed` ("armed"), the law
+//!    braking below `min_speed` ends the approach as docked (`Stalled`): so close to the wall
+//!    that the law has braked below the speed floor, τ·v can no longer be resolved (flow per
+//!    frame → 0) — this is also the paper's own termination (motors stall) and the one used
+//!    with `standoff_distance = 0`.
+//!
+//! The image watchdog ([`Supervisor::on_tick`]) aborts (`StaleImage`) when no frame (estimate
+//! or frame error) has arrived for `watchdog_timeout` since the last one (or since `start`).
+//! `now` must be on the clock of the frames' stamps.
+//!
+//! # Stand-off stop (beyond the paper)
+//! τ = Z/v and the speed v over the frame interval is known (the mean of the last two odometry
+//! speeds when given, else the mean over the interval of a first-order-lag model of the base,
+//! time constant `base_lag`, driven by the commands), so Z = τ·v is observable. For a fronto-parallel
+//! wall the divergence of the displacement field between frames t−1 and t, per second, is
+//! exactly `2·v/Z_t`, so `τ_t·v` is the camera's distance at the *current* frame.
+//! Single-frame τ is noisy (and the paper used it unfiltered for the law, as we do), so the
+//! stand-off uses a small robust observer: with the odometer `s_t = Σ v·Δt` since `start`,
+//! every measurement is a position of the wall `W_t = τ_t·v_t + s_t`, a constant for a static
+//! wall; `Ŵ` = robust weighted mean (outliers beyond 2.5 robust σ of the weighted median are
+//! dropped) of the last `standoff_window` values, weights `1/Ẑ_t²` of the
+//! prediction at the time (τ's error is relative, so a near measurement is worth more), and `Ẑ_t = Ŵ − s_t`: no lag
+//! bias, robust to outliers, and with a long window (1.5 s by default) little of the
+//! first-passage bias a noisy estimate has when it is compared with a threshold every frame
+//! (it would fire on the first low fluctuation, i.e. early). The distance of the robot's front
+//! is `Ẑ_t − camera_front_offset`.
+//!
+//! Latency: the command issued now acts until the next frame, and a zero command takes about
+//! `stop_latency` to stop the base. Stopping now ends near `Z_f − v·stop_latency`; waiting one
+//! more frame ends `v_next·Δt` closer. The supervisor stops at the first frame where stopping
+//! now lands within half a frame's travel of the stand-off:
+//! `Ẑ_front − v·stop_latency ≤ standoff_distance + v_next·Δt/2`.
+
+use std::collections::VecDeque;
+
+use super::command::{Command, DockState, Reason};
+use super::law::Law;
+use crate::estimator::types::{EstimatorKind, Estimate, Validity};
+use crate::params::Params;
+
+/// Distance observer for the stand-off stop (see the module docs).
+#[derive(Clone, Debug, Default)]
+struct StandoffObserver {
+    /// Distance travelled since start (m).
+    odometer: f64,
+    /// Recent wall positions W = Z + s (m) with their weights 1/Z².
+    walls: VecDeque<(f64, f64)>,
+    window: usize,
+}
+
+impl StandoffObserver {
+    fn new(window: usize) -> Self {
+        Self { odometer: 0.0, walls: VecDeque::with_capacity(window.max(1)), window: window.max(1) }
+    }
+
+    fn advance(&mut self, distance: f64) {
+        self.odometer += distance;
+    }
+
+    /// Estimated camera distance now: a robust weighted mean of the wall positions (weighted
+    /// median, then the weighted mean of the values within 2.5 robust σ of it, σ = 1.4826 ×
+    /// the weighted median absolute deviation), minus the odometer.
+    fn z(&self) -> Option<f64> {
+        if self.walls.is_empty() {
+            return None;
+        }
+        let mut w: Vec<(f64, f64)> = self.walls.iter().copied().collect();
+        let med = weighted_median(&mut w);
+        let mut dev: Vec<(f64, f64)> = w.iter().map(|&(x, wt)| ((x - med).abs(), wt)).collect();
+        let sigma = 1.4826 * weighted_median(&mut dev);
+        let gate = 2.5 * sigma;
+        let (mut sw, mut sx) = (0.0, 0.0);
+        for &(x, wt) in &w {
+            if (x - med).abs() <= gate {
+                sw += wt;
+                sx += wt * x;
+            }
+        }
+        let wall = if sw > 0.0 { sx / sw } else { med };
+        Some(wall - self.odometer)
+    }
+
+    /// Adds a measurement; its weight is 1/Ẑ² of the *prediction* (not of the measurement,
+    /// which would hand a low outlier a large weight).
+    fn push(&mut self, z_measured: f64) {
+        let z_ref = self.z().filter(|z| *z > 0.0).unwrap_or(z_measured).max(1e-6);
+        if self.walls.len() == self.window {
+            self.walls.pop_front();
+        }
+        let weight = 1.0 / (z_ref * z_ref);
+        self.walls.push_back((z_measured + self.odometer, weight));
+    }
+}
+
+/// Weighted median of (value, weight) pairs (sorts in place; the lower median on a tie).
+fn weighted_median(w: &mut [(f64, f64)]) -> f64 {
+    w.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = w.iter().map(|p| p.1).sum();
+    let mut acc = 0.0;
+    for &(x, wt) in w.iter() {
+        acc += wt;
+        if acc >= 0.5 * total {
+            return x;
+        }
+    }
+    w[w.len() - 1].0
+}
+
+/// The docking supervisor (see the module docs). Pure logic: no clock, no I/O.
+#[derive(Clone, Debug)]
+pub struct Supervisor {
+    params: Params,
+    law: Law,
+    params_error: Option<String>,
+    state: DockState,
+    reason: Reason,
+    /// Virtual velocity state of eq. 30 (= the speed command while approaching).
+    v: f64,
+    /// Speed acting over the current frame interval (the previous command).
+    v_acting: f64,
+    last: Command,
+    last_stamp: Option<f64>,
+    /// Watchdog reference: the latest of start time and last frame stamp.
+    last_input: f64,
+    armed: bool,
+    invalid_count: u32,
+    foe_lost_count: u32,
+    receding_count: u32,
+    implausible_count: u32,
+    last_measured: Option<f64>,
+    observer: StandoffObserver,
+    last_dt: f64,
+    /// Model of the base's actual speed (first-order lag of the commands).
+    v_base: f64,
+}
+
+impl Supervisor {
+    pub fn new(p: &Params) -> Self {
+        let mut s = Self {
+            params: p.clone(),
+            law: Law::from_params(p),
+            params_error: None,
+            state: DockState::Idle,
+            reason: Reason::NotStarted,
+            v: 0.0,
+            v_acting: 0.0,
+            last: Command::stop(0.0, DockState::Idle, Reason::NotStarted),
+            last_stamp: None,
+            last_input: f64::NEG_INFINITY,
+            armed: false,
+            invalid_count: 0,
+            foe_lost_count: 0,
+            receding_count: 0,
+            implausible_count: 0,
+            last_measured: None,
+            observer: StandoffObserver::new(p.standoff_window.max(1) as usize),
+            last_dt: 0.0,
+            v_base: 0.0,
+        };
+        s.params_error = Self::check_params(p).err();
+        s
+    }
+
+    /// What the supervisor needs beyond the table's own ranges: the table must validate, and
+    /// the robot must be able to move (`gain > 0`, `max_speed > 0`).
+    pub fn check_params(p: &Params) -> Result<(), String> {
+        p.validate().map_err(|e| e.to_string())?;
+        if p.gain <= 0.0 {
+            return Err("gain must be > 0 to approach".into());
+        }
+        if p.max_speed <= 0.0 {
+            return Err("max_speed must be > 0 to approach".into());
+        }
+        Ok(())
+    }
+
+    /// New parameters, applied from the next frame. Unusable ones abort an approach
+    /// (`BadParameters`) and make `start` refuse until fixed.
+    pub fn set_params(&mut self, p: &Params) {
+        self.params = p.clone();
+        self.law = Law::from_params(p);
+        self.params_error = Self::check_params(p).err();
+        let window = p.standoff_window.max(1) as usize;
+        if window != self.observer.window {
+            self.observer.window = window;
+            while self.observer.walls.len() > window {
+                self.observer.walls.pop_front();
+            }
+        }
+        if let Some(e) = &self.params_error {
+            log::warn!("supervisor: unusable parameters: {e}");
+            if self.state == DockState::Approaching {
+                let stamp = self.last.stamp;
+                self.abort(stamp, Reason::BadParameters);
+            }
+        }
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    pub fn state(&self) -> DockState {
+        self.state
+    }
+
+    pub fn last_command(&self) -> Command {
+        self.last
+    }
+
+    /// Current stand-off estimate of the robot's front (m), when observable.
+    pub fn standoff_estimate(&self) -> Option<f64> {
+        self.observer.z().map(|z| z - self.params.camera_front_offset)
+    }
+
+    /// Begins (or restarts) an approach. The virtual speed starts from the last measured
+    /// speed when odometry has been seen, else from zero.
+    pub fn start(&mut self, now: f64) -> Command {
+        if let Some(e) = &self.params_error {
+            log::warn!("supervisor: start refused: {e}");
+            return self.abort(now, Reason::BadParameters);
+        }
+        let lo = if self.params.allow_reverse { -self.params.max_speed } else { 0.0 };
+        let v0 = self.last_measured.filter(|v| v.is_finite()).unwrap_or(0.0).clamp(lo, self.params.max_speed);
+        self.state = DockState::Approaching;
+        self.reason = Reason::Started;
+        self.v = v0;
+        self.v_acting = v0;
+        self.v_base = v0;
+        self.armed = v0 >= self.params.min_speed && self.params.min_speed > 0.0;
+        self.invalid_count = 0;
+        self.foe_lost_count = 0;
+        self.receding_count = 0;
+        self.implausible_count = 0;
+        self.observer = StandoffObserver::new(self.params.standoff_window.max(1) as usize);
+        self.last_stamp = None;
+        self.last_input = if now.is_finite() { now } else { f64::NEG_INFINITY };
+        self.last_dt = 0.0;
+        self.last = Command { stamp: now, speed: v0, state: self.state, reason: Reason::Started, standoff_estimate: None };
+        self.last
+    }
+
+    /// Ends any approach: zero velocity, back to idle.
+    pub fn stop(&mut self, now: f64) -> Command {
+        self.state = DockState::Idle;
+        self.reason = Reason::StopRequested;
+        self.v = 0.0;
+        self.v_acting = 0.0;
+        self.last = Command::stop(now, DockState::Idle, Reason::StopRequested);
+        self.last
+    }
+
+    fn abort(&mut self, stamp: f64, reason: Reason) -> Command {
+        if self.state == DockState::Approaching {
+            log::warn!("supervisor: approach aborted at t={stamp:.3}: {}", reason.as_str());
+        }
+        self.state = DockState::Aborted;
+        self.finish(stamp, reason)
+    }
+
+    fn dock(&mut self, stamp: f64, reason: Reason, standoff: Option<f64>) -> Command {
+        log::info!(
+            "supervisor: docked at t={stamp:.3} ({}), stand-off estimate {}",
+            reason.as_str(),
+            standoff.map_or("unknown".to_string(), |z| format!("{z:.3} m"))
+        );
+        self.state = DockState::Docked;
+        let mut c = self.finish(stamp, reason);
+        c.standoff_estimate = standoff;
+        self.last = c;
+        c
+    }
+
+    fn finish(&mut self, stamp: f64, reason: Reason) -> Command {
+        self.reason = reason;
+        self.v = 0.0;
+        self.v_acting = 0.0;
+        self.last = Command::stop(stamp, self.state, reason);
+        self.last
+    }
+
+    /// The zero command of a non-approaching state.
+    fn idle_command(&mut self, stamp: f64) -> Command {
+        self.last = Command::stop(stamp, self.state, self.reason);
+        self.last
+    }
+
+    /// Stamp checks shared by estimates and frame errors; returns Δt or the abort command.
+    fn check_stamp(&mut self, stamp: f64, fallback_dt: f64) -> Result<f64, Command> {
+        if !stamp.is_finite() {
+            let s = self.last.stamp;
+            return Err(self.abort(s, Reason::NonFinite));
+        }
+        let dt = match self.last_stamp {
+            Some(prev) => {
+                let dt = stamp - prev;
+                if dt <= 0.0 || dt > self.params.watchdog_timeout {
+                    log::warn!("supervisor: frame stamp {stamp:.6} after {prev:.6} (Δt = {dt:.6} s)");
+                    return Err(self.abort(stamp, Reason::BadStamp));
+                }
+                dt
+            }
+            None => {
+                if fallback_dt.is_finite() && fallback_dt > 0.0 && fallback_dt <= self.params.watchdog_timeout {
+                    fallback_dt
+                } else {
+                    0.0
+                }
+            }
+        };
+        self.last_stamp = Some(stamp);
+        self.last_input = self.last_input.max(stamp);
+        Ok(dt)
+    }
+
+    /// Remembers stamps and odometry outside an approach.
+    fn observe_idle(&mut self, stamp: f64, measured_speed: Option<f64>) {
+        if stamp.is_finite() {
+            self.last_stamp = Some(stamp);
+        }
+        if let Some(v) = measured_speed {
+            self.last_measured = Some(v);
+        }
+    }
+
+    /// Brakes one frame without a measurement; aborts when the budget is exhausted.
+    fn brake_frame(&mut self, stamp: f64, dt: f64, reason: Reason) -> Command {
+        let v_mean = self.base_model(dt);
+        self.observer.advance(v_mean * dt);
+        self.v = self.law.brake(self.v, dt);
+        if let Some(c) = self.check_standoff(stamp, dt) {
+            return c;
+        }
+        self.v_acting = self.v;
+        self.last = Command {
+            stamp,
+            speed: self.v,
+            state: DockState::Approaching,
+            reason,
+            standoff_estimate: self.standoff_estimate(),
+        };
+        self.last
+    }
+
+    /// An undecodable frame or missing intrinsics: counted like an invalid estimate.
+    pub fn on_frame_error(&mut self, stamp: f64, reason: Reason) -> Command {
+        if self.state != DockState::Approaching {
+            self.observe_idle(stamp, None);
+            return self.idle_command(if stamp.is_finite() { stamp } else { self.last.stamp });
+        }
+        let dt = match self.check_stamp(stamp, 0.0) {
+            Ok(dt) => dt,
+            Err(c) => return c,
+        };
+        self.invalid_count += 1;
+        if self.invalid_count > self.params.max_invalid_frames as u32 {
+            return self.abort(stamp, reason);
+        }
+        self.brake_frame(stamp, dt, reason)
+    }
+
+    /// One estimate (one frame pair) → the speed command for the next interval.
+    pub fn on_estimate(&mut self, est: &Estimate, measured_speed: Option<f64>) -> Command {
+        if self.state != DockState::Approaching {
+            self.observe_idle(est.stamp, measured_speed.filter(|v| v.is_finite()));
+            return self.idle_command(if est.stamp.is_finite() { est.stamp } else { self.last.stamp });
+        }
+        let stamp = est.stamp;
+        let dt = match self.check_stamp(stamp, est.dt) {
+            Ok(dt) => dt,
+            Err(c) => return c,
+        };
+        // Non-finite values: immediate.
+        if measured_speed.is_some_and(|v| !v.is_finite()) {
+            return self.abort(stamp, Reason::NonFinite);
+        }
+        let validity = est.validity();
+        if validity == Validity::NonFinite
+            || (validity == Validity::Valid && !(est.divergence().is_finite() && est.dt.is_finite()))
+        {
+            return self.abort(stamp, Reason::NonFinite);
+        }
+        // Speed over the interval that produced this estimate.
+        let v_model = self.base_model(dt);
+        let v_interval = match (measured_speed, self.last_measured) {
+            (Some(m), Some(prev)) => 0.5 * (m + prev),
+            (Some(m), None) => m,
+            (None, _) => v_model,
+        };
+        if let Some(m) = measured_speed {
+            self.last_measured = Some(m);
+        }
+        // FOE budget.
+        let foe_lost = est.selected == EstimatorKind::Foe && (!est.foe.valid || validity == Validity::FoeInvalid);
+        if foe_lost {
+            self.foe_lost_count += 1;
+            if self.foe_lost_count >= self.params.foe_lost_frames as u32 {
+                return self.abort(stamp, Reason::FoeLost);
+            }
+        } else {
+            self.foe_lost_count = 0;
+        }
+        if !est.is_valid() {
+            if validity == Validity::FoeInvalid {
+                return self.brake_frame(stamp, dt, Reason::FoeLost);
+            }
+            self.invalid_count += 1;
+            if self.invalid_count > self.params.max_invalid_frames as u32 {
+                return self.abort(stamp, Reason::InvalidEstimate);
+            }
+            return self.brake_frame(stamp, dt, Reason::InvalidEstimate);
+        }
+        self.invalid_count = 0;
+        let d = est.divergence();
+        // Receding while driving forward.
+        if d < 0.0 && v_interval >= self.params.min_speed && v_interval > 0.0 {
+            self.receding_count += 1;
+            if self.receding_count >= self.params.receding_frames as u32 {
+                return self.abort(stamp, Reason::ImplausibleTau);
+            }
+        } else {
+            self.receding_count = 0;
+        }
+        // Stand-off observer.
+        self.observer.advance(v_interval * dt);
+        let tau = est.tau();
+        if self.armed && d > 0.0 && tau.is_finite() && tau > 0.0 && v_interval >= self.params.min_speed.max(1e-6) {
+            let z_meas = tau * v_interval;
+            if let Some(z_hat) = self.observer.z().filter(|z| *z > 0.0) {
+                let r = self.params.tau_jump_ratio;
+                if z_meas > z_hat * r || z_meas < z_hat / r {
+                    self.implausible_count += 1;
+                    if self.implausible_count >= self.params.implausible_frames as u32 {
+                        log::warn!("supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted");
+                        return self.abort(stamp, Reason::ImplausibleTau);
+                    }
+                } else {
+                    self.implausible_count = 0;
+                }
+            }
+            self.observer.push(z_meas);
+        }
+        // The law (eq. 30).
+        let v_before = self.v;
+        self.v = self.law.step(self.v, dt, d);
+        if self.v >= self.params.min_speed && self.v > 0.0 {
+            self.armed = true;
+        }
+        self.last_dt = if dt > 0.0 { dt } else { self.last_dt };
+        if let Some(c) = self.check_standoff(stamp, dt) {
+            return c;
+        }
+        if self.armed && self.v < self.params.min_speed && self.v < v_before {
+            let z = self.standoff_estimate();
+            return self.dock(stamp, Reason::Stalled, z);
+        }
+        self.v_acting = self.v;
+        self.last = Command {
+            stamp,
+            speed: self.v,
+            state: DockState::Approaching,
+            reason: Reason::Tracking,
+            standoff_estimate: self.standoff_estimate(),
+        };
+        self.last
+    }
+
+    /// Advances the model of the base's actual speed over an interval of `dt` under the
+    /// command acting in it (first-order lag `base_lag`); returns the mean speed over it.
+    fn base_model(&mut self, dt: f64) -> f64 {
+        let c = self.v_acting;
+        let lag = self.params.base_lag;
+        if dt <= 0.0 {
+            return self.v_base;
+        }
+        if lag <= 0.0 {
+            self.v_base = c;
+            return c;
+        }
+        let e = (-dt / lag).exp();
+        let mean = c + (self.v_base - c) * lag / dt * (1.0 - e);
+        self.v_base = c + (self.v_base - c) * e;
+        mean
+    }
+
+    /// The stand-off stop rule (module docs); `Some(docked command)` when it fires.
+    fn check_standoff(&mut self, stamp: f64, dt: f64) -> Option<Command> {
+        let z_front = self.standoff_estimate()?;
+        let dt_next = if dt > 0.0 { dt } else { self.last_dt };
+        let v_now = self.v_acting.max(0.0);
+        let landing_now = z_front - v_now * self.params.stop_latency;
+        if landing_now <= self.params.standoff_distance + 0.5 * self.v.max(0.0) * dt_next {
+            return Some(self.dock(stamp, Reason::StandoffReached, Some(z_front)));
+        }
+        None
+    }
+
+    /// Image watchdog: `Some(zero)` once when no frame has arrived for `watchdog_timeout`
+    /// while approaching.
+    pub fn on_tick(&mut self, now: f64) -> Option<Command> {
+        if self.state != DockState::Approaching {
+            return None;
+        }
+        if !now.is_finite() {
+            return None;
+        }
+        if now - self.last_input > self.params.watchdog_timeout {
+            log::warn!("supervisor: no image for {:.3} s", now - self.last_input);
+            return Some(self.abort(now, Reason::StaleImage));
+        }
+        None
+    }
+}
