@@ -286,7 +286,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
             // "pallet"
             let n = opts.frames.unwrap_or(150);
             let mut s = Scene::new(190.0);
-            s.add_corrugated_wall(5.0, 0.05, 0.4, 8, 20.0, [0.0, 3.0], tex(ProceduralSpec::bricks(ts(1))));
+            s.add_corrugated_wall(5.0, 0.05, 0.5, 6, 12.0, [0.0, 3.0], tex(ProceduralSpec::bricks(ts(1))));
             let load = tex(ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 1024, ts(4)));
             s.add_box(Vector3::new(4.0, 0.0, 0.0), [0.8, 1.2, 1.0], 0.0, load, "pallet");
             s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
