@@ -13,6 +13,13 @@
     watchdog_timeout: 0.5   # [s] Image watchdog: no frame for this long while moving → zero velocity, abort
     foe_lost_frames: 10   # [frames] Consecutive frames without a valid FOE before the approach is aborted
     max_invalid_frames: 5   # [frames] Consecutive invalid estimates (tolerated while braking) before the approach is aborted
+    camera_front_offset: 0.0   # [m] Distance from the camera's optical centre forward to the robot's front (bumper); the stand-off is measured from the front, Z_front = τ·v − camera_front_offset
+    standoff_window: 45   # [frames] Stand-off observer: weighted median over this many recent wall positions τ·v + odometer
+    stop_latency: 0.1   # [s] Time from a frame's stamp until a zero command has stopped the base (latency + braking)
+    base_lag: 0.1   # [s] Time constant of the base's speed response to a command (first-order lag model used for v in Z = τ·v when there is no odometry; 0: the base follows instantly)
+    receding_frames: 15   # [frames] Consecutive frames with D < 0 while driving forward before the approach is aborted
+    tau_jump_ratio: 3.0   # τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump
+    implausible_frames: 10   # [frames] Consecutive τ jumps before the approach is aborted as implausible
     autostart: false   # Start approaching as soon as the node runs (else wait for ~/start)
     estimator: "foe"   # Which estimate the controller acts on: "foe" (eq. 20/21 about the FOE) or "centre" (eq. 2)
     patch:
@@ -21,7 +28,7 @@
       size: 40.0   # [px] Custom layout: patch side length (at patch.reference_width)
       distance: 25.0   # [px] Custom layout: distance of patch centres from the FOE (at patch.reference_width)
       angles: [45.0, 135.0]   # [deg] Custom layout: patch angles in degrees (0 = right, 90 = up in the image); one per patch
-      above_only: true   # Keep only patches above the FOE (a ground robot: avoid the floor)
+      above_only: false   # Drop patches whose centre lies below the anchor (a ground robot: avoid the floor)
       reference_width: 320.0   # [px] Image width the pixel sizes of patches refer to; patches scale with width/reference (0: sizes are used as given, unscaled)
       min_vectors: 12   # Minimum valid vectors per patch for its divergence to count
     foe:
@@ -49,3 +56,12 @@
     surface:
       slant_a: 0.0   # Assumed surface slant a of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel)
       slant_b: 0.0   # Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel)
+    lk:
+      grid_step: 5   # [px] Grid spacing of the flow field over the whole image
+      window_size: 15   # [px] LK window side (odd; an even value is rounded up)
+      pyramid_levels: 3   # Pyramid levels including full resolution (max displacement ≈ window/2·2^(levels−1))
+      max_iterations: 10   # Iteration limit of LK per pyramid level
+      epsilon: 0.01   # [px] LK stops iterating when the update is shorter than this
+      min_eigenvalue: 0.001   # [(1/px)^2] Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255
+      patch_step: 1   # [px] Spacing of the dense flow in divergence patches (1 or 2)
+      max_residual: 20.0   # Largest mean absolute window residual of a valid flow vector (grey levels on 0..255)

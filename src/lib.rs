@@ -21,5 +21,6 @@ pub mod control;
 pub mod estimator;
 pub mod msgs;
 pub mod params;
+pub mod pipeline;
 pub mod plot;
 pub mod vision;

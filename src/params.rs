@@ -325,8 +325,9 @@ params! {
     /// Custom layout: patch angles in degrees (0 = right, 90 = up in the image); one per patch.
     patch_angles: Vec<f64> = vec![45.0, 135.0], name = "patch.angles", unit = "deg",
         range = (Some(-360.0), Some(360.0)), choices = [], runtime = true;
-    /// Keep only patches above the FOE (a ground robot: avoid the floor).
-    patch_above_only: bool = true, name = "patch.above_only", unit = "",
+    /// Drop patches whose centre lies below the anchor (a ground robot: avoid the floor). The
+    /// onboard layout is above the FOE by construction.
+    patch_above_only: bool = false, name = "patch.above_only", unit = "",
         range = (None, None), choices = [], runtime = true;
     /// Image width the pixel sizes of patches refer to; patches scale with width/reference
     /// (0: sizes are used as given, unscaled).

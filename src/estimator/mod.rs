@@ -6,7 +6,8 @@
 //! 1. grid flow over the whole image (pyramidal LK, `vision::lk`);
 //! 2. FOE by sign counting (`vision::foe`), optionally tracked;
 //! 3. for each patch of the layout about the FOE, and about the principal point: dense LK flow in
-//!    the patch and a robust affine fit → divergence D_i = (a1 + b2)/Δt in 1/s (`vision::divergence`);
+//!    the patch and a robust local quadratic fit → divergence D_i = (a1 + b2)/Δt in 1/s at the
+//!    patch centre (`vision::divergence`);
 //! 4. τ: FOE estimator τ_i = γ·G(p_i)/D_i (eq. 20, [`tau`]), combined as the equivalent
 //!    fronto-parallel divergence D_foe = mean_i 2/τ_i and τ_foe = 2/D_foe; centre estimator
 //!    D_centre = mean_i D_i, τ_centre = 2/D_centre (eq. 2).
@@ -18,4 +19,331 @@ pub mod motion_field;
 pub mod tau;
 pub mod types;
 
+use std::time::Instant;
+
 pub use types::{Estimate, EstimatorKind, Foe, FoeStatus, PatchEstimate, Validity};
+
+use crate::camera::Intrinsics;
+use crate::params::Params;
+use crate::vision::divergence::{self, FitScratch, Layout, PatchConfig, PatchSpec};
+use crate::vision::foe::{self, FoeMethod, FoeParams, FoeScratch, FoeTracker};
+use crate::vision::lk::{LkParams, LucasKanade};
+use crate::vision::{FlowField, GreyImage};
+use tau::MotionModel;
+
+/// Estimator settings, derived from [`Params`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct EstimatorConfig {
+    pub lk: LkParams,
+    pub foe: FoeParams,
+    pub foe_tracking: bool,
+    pub foe_smoothing: f64,
+    pub foe_gate: f64,
+    pub foe_gate_frames: usize,
+    pub patches: PatchConfig,
+    pub patch_min_vectors: usize,
+    pub motion: MotionModel,
+    pub selected: EstimatorKind,
+    pub min_valid_fraction: f64,
+    pub max_frame_interval: f64,
+    pub min_gain: f64,
+}
+
+impl EstimatorConfig {
+    pub fn from_params(p: &Params) -> Self {
+        Self {
+            lk: LkParams::from_params(p),
+            foe: FoeParams {
+                method: if p.foe_method == "mean" { FoeMethod::Mean } else { FoeMethod::Lines },
+                min_vectors_per_line: 6,
+                min_lines: p.foe_min_lines.max(1) as usize,
+                min_consistency: p.foe_min_consistency,
+                border_margin: p.foe_border_margin,
+                deadband: 0.0,
+            },
+            foe_tracking: p.foe_tracking,
+            foe_smoothing: p.foe_smoothing,
+            foe_gate: p.foe_gate,
+            foe_gate_frames: p.foe_gate_frames.max(0) as usize,
+            patches: PatchConfig {
+                layout: Layout::parse(&p.patch_layout).unwrap_or(Layout::Onboard),
+                size: p.patch_size,
+                distance: p.patch_distance,
+                angles_deg: p.patch_angles.clone(),
+                above_only: p.patch_above_only,
+                reference_width: p.patch_reference_width,
+            },
+            patch_min_vectors: p.patch_min_vectors.max(3) as usize,
+            motion: MotionModel {
+                alpha: p.motion_alpha,
+                beta: p.motion_beta,
+                gamma: p.motion_gamma,
+                slant_a: p.surface_slant_a,
+                slant_b: p.surface_slant_b,
+            },
+            selected: EstimatorKind::parse(&p.estimator).unwrap_or(EstimatorKind::Foe),
+            min_valid_fraction: p.min_valid_fraction,
+            max_frame_interval: p.max_frame_interval,
+            min_gain: p.min_geometric_gain,
+        }
+    }
+}
+
+/// Where patch flow comes from: dense LK in the live pipeline, an exact field in tests.
+pub trait RegionFlow {
+    /// Flow at `step`-spaced points of the rectangle [x0, x1] × [y0, y1] (previous-frame pixels).
+    fn region_flow(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, step: f32, out: &mut FlowField);
+}
+
+impl RegionFlow for LucasKanade {
+    fn region_flow(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, step: f32, out: &mut FlowField) {
+        LucasKanade::region_flow(self, x0, y0, x1, y1, step, out)
+    }
+}
+
+/// The per-frame τ estimator (see the module docs).
+pub struct Estimator {
+    lk: LucasKanade,
+    grid: FlowField,
+    core: Core,
+}
+
+/// Everything but the tracker and its grid flow (so both can be borrowed at once).
+struct Core {
+    cfg: EstimatorConfig,
+    region: FlowField,
+    foe_scratch: FoeScratch,
+    fit_scratch: FitScratch,
+    tracker: FoeTracker,
+    patch_specs: Vec<PatchSpec>,
+    prev_stamp: Option<f64>,
+    prev_size: (usize, usize),
+}
+
+impl Estimator {
+    pub fn new(p: &Params) -> Self {
+        let cfg = EstimatorConfig::from_params(p);
+        let tracker = FoeTracker::new(cfg.foe_tracking, cfg.foe_smoothing, cfg.foe_gate, cfg.foe_gate_frames);
+        Self {
+            lk: LucasKanade::new(cfg.lk.clone()),
+            grid: FlowField::default(),
+            core: Core {
+                cfg,
+                region: FlowField::default(),
+                foe_scratch: FoeScratch::default(),
+                fit_scratch: FitScratch::default(),
+                tracker,
+                patch_specs: Vec::new(),
+                prev_stamp: None,
+                prev_size: (0, 0),
+            },
+        }
+    }
+
+    /// Applies new parameters from the next frame on (the previous frame is kept when the flow
+    /// settings allow it).
+    pub fn set_params(&mut self, p: &Params) {
+        let cfg = EstimatorConfig::from_params(p);
+        let old = &self.core.cfg;
+        if cfg.lk != old.lk {
+            self.lk.set_params(cfg.lk.clone());
+        }
+        if (cfg.foe_tracking, cfg.foe_smoothing, cfg.foe_gate, cfg.foe_gate_frames)
+            != (old.foe_tracking, old.foe_smoothing, old.foe_gate, old.foe_gate_frames)
+        {
+            self.core.tracker = FoeTracker::new(cfg.foe_tracking, cfg.foe_smoothing, cfg.foe_gate, cfg.foe_gate_frames);
+        }
+        self.core.cfg = cfg;
+    }
+
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.core.cfg
+    }
+
+    /// Forgets the previous frame (the next frame starts a new pair).
+    pub fn reset(&mut self) {
+        self.lk.reset();
+        self.core.tracker.reset();
+        self.core.prev_stamp = None;
+    }
+
+    /// The last grid flow (for debug images and benchmarks).
+    pub fn grid_flow(&self) -> &FlowField {
+        &self.grid
+    }
+
+    /// Processes one frame: `stamp` in seconds, the grey image and the camera intrinsics.
+    pub fn process(&mut self, stamp: f64, img: &GreyImage, k: &Intrinsics) -> Estimate {
+        let t0 = Instant::now();
+        let sel = self.core.cfg.selected;
+        if !stamp.is_finite() {
+            return Estimate::invalid(stamp, f64::NAN, sel, Validity::BadInterval);
+        }
+        if (img.width, img.height) != self.core.prev_size {
+            self.reset();
+            self.core.prev_size = (img.width, img.height);
+        }
+        let dt = match self.core.prev_stamp {
+            Some(prev) => stamp - prev,
+            None => f64::NAN,
+        };
+        if dt <= 0.0 {
+            // Duplicate or backwards stamp: keep the previous frame as the reference.
+            return Estimate::invalid(stamp, dt, sel, Validity::BadInterval);
+        }
+        self.lk.push(img);
+        self.core.prev_stamp = Some(stamp);
+        if dt.is_nan() || !self.lk.has_pair() {
+            return Estimate::invalid(stamp, dt, sel, Validity::NoPreviousFrame);
+        }
+        if dt > self.core.cfg.max_frame_interval {
+            return Estimate::invalid(stamp, dt, sel, Validity::BadInterval);
+        }
+        self.lk.grid_flow(&mut self.grid);
+        let flow_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let mut est = self.core.estimate_from_flow(stamp, dt, k, img.width, img.height, &self.grid, &mut self.lk);
+        est.flow_ms = flow_ms;
+        est.process_ms = t0.elapsed().as_secs_f64() * 1e3;
+        est
+    }
+
+    /// Steps 2–4 of the module docs from a given grid flow and a source of patch flow.
+    /// Public so that exact flow fields (eq. 7–8) can be fed in tests and studies.
+    #[allow(clippy::too_many_arguments)]
+    pub fn estimate_from_flow(
+        &mut self,
+        stamp: f64,
+        dt: f64,
+        k: &Intrinsics,
+        width: usize,
+        height: usize,
+        grid: &FlowField,
+        patch_flow: &mut dyn RegionFlow,
+    ) -> Estimate {
+        self.core.estimate_from_flow(stamp, dt, k, width, height, grid, patch_flow)
+    }
+}
+
+impl Core {
+    #[allow(clippy::too_many_arguments)]
+    fn estimate_from_flow(
+        &mut self,
+        stamp: f64,
+        dt: f64,
+        k: &Intrinsics,
+        width: usize,
+        height: usize,
+        grid: &FlowField,
+        patch_flow: &mut dyn RegionFlow,
+    ) -> Estimate {
+        let sel = self.cfg.selected;
+        let mut est = Estimate::invalid(stamp, dt, sel, Validity::Valid);
+        est.total_vectors = grid.len();
+        est.valid_vectors = grid.valid_count();
+        if est.total_vectors == 0 || (est.valid_vectors as f64) < self.cfg.min_valid_fraction * est.total_vectors as f64 {
+            est.validity_foe = Validity::TooFewVectors;
+            est.validity_centre = Validity::TooFewVectors;
+            return est;
+        }
+        let raw = foe::sign_count_foe(grid, width, height, &self.cfg.foe, &mut self.foe_scratch);
+        let f = self.tracker.update(raw);
+        est.foe = Foe { x: f.x, y: f.y, valid: f.valid(), status: f.status };
+
+        self.patch_specs = self.cfg.patches.patches(width);
+        let specs = std::mem::take(&mut self.patch_specs);
+        // FOE estimator.
+        if est.foe.valid {
+            let anchor = (est.foe.x, est.foe.y);
+            est.patches_foe = self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, Some(anchor));
+            let eq: Vec<f64> = est
+                .patches_foe
+                .iter()
+                .filter(|p| p.valid)
+                .map(|p| 2.0 * p.divergence / (self.cfg.motion.gamma * p.gain))
+                .collect();
+            if eq.is_empty() {
+                est.validity_foe = Validity::NoDivergence;
+            } else {
+                est.divergence_foe = eq.iter().sum::<f64>() / eq.len() as f64;
+                est.tau_foe = 2.0 / est.divergence_foe;
+                est.validity_foe = if est.divergence_foe.is_finite() { Validity::Valid } else { Validity::NonFinite };
+            }
+        } else {
+            est.validity_foe = Validity::FoeInvalid;
+        }
+        // Centre estimator (eq. 2) with the same patches about the principal point.
+        let anchor = (k.cx, k.cy);
+        est.patches_centre = self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, None);
+        let ds: Vec<f64> = est.patches_centre.iter().filter(|p| p.valid).map(|p| p.divergence).collect();
+        if ds.is_empty() {
+            est.validity_centre = Validity::NoDivergence;
+        } else {
+            est.divergence_centre = ds.iter().sum::<f64>() / ds.len() as f64;
+            est.tau_centre = tau::tau_centre(est.divergence_centre);
+            est.validity_centre = if est.divergence_centre.is_finite() { Validity::Valid } else { Validity::NonFinite };
+        }
+        self.patch_specs = specs;
+        est
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn measure_patches(
+        &mut self,
+        specs: &[PatchSpec],
+        anchor: (f64, f64),
+        dt: f64,
+        k: &Intrinsics,
+        width: usize,
+        height: usize,
+        patch_flow: &mut dyn RegionFlow,
+        foe: Option<(f64, f64)>,
+    ) -> Vec<PatchEstimate> {
+        let step = self.cfg.lk.patch_step.max(1) as f64;
+        let (wmax, hmax) = ((width as f64 - 1.0).max(0.0), (height as f64 - 1.0).max(0.0));
+        specs
+            .iter()
+            .map(|s| {
+                let half = 0.5 * s.size;
+                let (cx, cy) = (anchor.0 + s.dx, anchor.1 + s.dy);
+                // Clip to the image; the fit is evaluated at the clipped box's centre.
+                let (x0, x1) = ((cx - half).max(0.0), (cx + half).min(wmax));
+                let (y0, y1) = ((cy - half).max(0.0), (cy + half).min(hmax));
+                let mut pe = PatchEstimate {
+                    x: cx,
+                    y: cy,
+                    half_size: half,
+                    divergence: f64::NAN,
+                    gain: f64::NAN,
+                    vectors: 0,
+                    residual: f64::NAN,
+                    valid: false,
+                };
+                let area = ((x1 - x0).max(0.0) * (y1 - y0).max(0.0)) / (s.size * s.size).max(1e-9);
+                if area < 0.5 {
+                    return pe;
+                }
+                let (pcx, pcy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+                let (hx, hy) = (0.5 * (x1 - x0), 0.5 * (y1 - y0));
+                // Centre the sampling grid on the clipped box so the fit stays symmetric.
+                let nx = (2.0 * hx / step).floor();
+                let ny = (2.0 * hy / step).floor();
+                let (sx0, sy0) = (pcx - 0.5 * nx * step, pcy - 0.5 * ny * step);
+                patch_flow.region_flow(sx0 as f32, sy0 as f32, (sx0 + nx * step) as f32, (sy0 + ny * step) as f32, step as f32, &mut self.region);
+                let Some(fit) = divergence::fit_local(&self.region, pcx, pcy, hx.max(hy), self.cfg.patch_min_vectors, &mut self.fit_scratch) else {
+                    return pe;
+                };
+                pe.x = pcx;
+                pe.y = pcy;
+                pe.divergence = fit.divergence / dt;
+                pe.vectors = fit.vectors;
+                pe.residual = fit.rms;
+                pe.gain = match foe {
+                    Some(f) => tau::geometric_gain(k, &self.cfg.motion, f, (pcx, pcy)),
+                    None => 2.0,
+                };
+                pe.valid = pe.divergence.is_finite() && pe.gain.is_finite() && pe.gain >= self.cfg.min_gain;
+                pe
+            })
+            .collect()
+    }
+}

@@ -1,16 +1,18 @@
 //! Divergence D = ∂u/∂x + ∂v/∂y (eq. 1) measured in patches placed about an anchor point (the FOE,
 //! or the principal point for the comparison estimator).
 //!
-//! In each patch the flow is fitted by least squares with the affine model
-//! u = a0 + a1·dx + a2·dy, v = b0 + b1·dx + b2·dy (dx, dy from the patch centre), and the patch's
-//! divergence is a1 + b2 (px/px per frame; divide by Δt for 1/s). The exact field of a plane is
-//! quadratic in (x, y), and over a patch symmetric about its centre the quadratic terms are
-//! orthogonal to the linear ones, so the fit returns the exact derivatives *at the centre*.
-//! Outliers (occlusion edges, failed vectors the tracker did not flag) are down-weighted by
-//! iteratively reweighted least squares with Huber weights on the residual norm (scale from the
-//! median absolute residual). This is the paper's "divergence from the flow vectors within a
-//! patch" without assuming an affine *image motion* model for the flow itself: LK still
-//! estimates general flow; the affine fit only differentiates it.
+//! In each patch the flow is fitted by least squares with a local quadratic model
+//! u = a0 + a1·dx + a2·dy + a3·dx² + a4·dx·dy + a5·dy² (likewise v with b), dx, dy from the patch
+//! centre, and the patch's divergence is the derivative sum *at the centre*, a1 + b2 (px/px per
+//! frame; divide by Δt for 1/s). The exact motion field of a plane (eq. 7–8) is quadratic in
+//! (x, y), so the model is exact for it; on a grid symmetric about the centre the linear
+//! coefficients are orthogonal to the quadratic ones, so they are estimated with the same variance
+//! as by a plain affine fit. Outliers (occlusion edges, failed vectors the tracker did not flag)
+//! are down-weighted by iteratively reweighted least squares with Huber weights on the residual
+//! norm (scale from the median absolute residual). An affine model would leave the quadratic part
+//! in the residuals, which makes the robust weights asymmetric and biases D (measured: ~0.1 % on
+//! exact fields, 1 % on τ_centre); the quadratic model leaves none. This differentiates the flow
+//! LK measured; it does not assume an affine *image motion* model for the flow itself.
 //!
 //! Layouts (paper §IV-B/C; sizes and distances in pixels at `reference_width`, scaled with the
 //! image width, angles counter-clockwise from the image's +x axis, 90° = up):
@@ -23,7 +25,7 @@
 //!
 //! `patch.above_only` drops patches whose centre lies below the anchor (a ground robot's floor).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix6, Vector6};
 
 use crate::vision::FlowField;
 
@@ -89,20 +91,20 @@ impl PatchConfig {
     }
 }
 
-/// Result of the affine fit in one patch.
+/// Result of the local fit in one patch.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AffineFit {
-    /// Divergence a1 + b2 (per frame).
+pub struct LocalFit {
+    /// Divergence a1 + b2 at the centre (per frame).
     pub divergence: f64,
-    /// u = a0 + a1 dx + a2 dy and v = b0 + b1 dx + b2 dy.
-    pub a: [f64; 3],
-    pub b: [f64; 3],
+    /// u = a0 + a1 dx + a2 dy + a3 dx² + a4 dx dy + a5 dy², likewise v with b.
+    pub a: [f64; 6],
+    pub b: [f64; 6],
     pub vectors: usize,
     /// Weighted RMS residual (px per frame).
     pub rms: f64,
 }
 
-/// Reusable buffers for [`fit_affine`].
+/// Reusable buffers for [`fit_local`].
 #[derive(Default, Clone, Debug)]
 pub struct FitScratch {
     pts: Vec<[f64; 4]>,
@@ -110,10 +112,10 @@ pub struct FitScratch {
     r: Vec<f64>,
 }
 
-/// Fits the affine model to the valid vectors of `field` inside the axis-aligned box
+/// Fits the local quadratic model to the valid vectors of `field` inside the axis-aligned box
 /// `[cx − half, cx + half]²`, about the centre (cx, cy). `None` with fewer than `min_vectors`
-/// vectors or a degenerate (collinear) point set.
-pub fn fit_affine(field: &FlowField, cx: f64, cy: f64, half: f64, min_vectors: usize, s: &mut FitScratch) -> Option<AffineFit> {
+/// vectors or a degenerate point set.
+pub fn fit_local(field: &FlowField, cx: f64, cy: f64, half: f64, min_vectors: usize, s: &mut FitScratch) -> Option<LocalFit> {
     s.pts.clear();
     for j in 0..field.rows {
         for i in 0..field.cols {
@@ -128,7 +130,7 @@ pub fn fit_affine(field: &FlowField, cx: f64, cy: f64, half: f64, min_vectors: u
             }
         }
     }
-    if s.pts.len() < min_vectors.max(3) {
+    if s.pts.len() < min_vectors.max(8) {
         return None;
     }
     s.w.clear();
@@ -157,18 +159,28 @@ pub fn fit_affine(field: &FlowField, cx: f64, cy: f64, half: f64, min_vectors: u
     fit.divergence.is_finite().then_some(fit)
 }
 
-fn residual(f: &AffineFit, p: &[f64; 4]) -> f64 {
-    let ru = p[2] - (f.a[0] + f.a[1] * p[0] + f.a[2] * p[1]);
-    let rv = p[3] - (f.b[0] + f.b[1] * p[0] + f.b[2] * p[1]);
-    (ru * ru + rv * rv).sqrt()
+#[inline]
+fn basis(dx: f64, dy: f64, h: f64) -> Vector6<f64> {
+    // Scaled by the patch half-size for a well-conditioned normal matrix.
+    let (x, y) = (dx / h, dy / h);
+    Vector6::new(1.0, x, y, x * x, x * y, y * y)
 }
 
-fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<AffineFit> {
-    let mut m = Matrix3::<f64>::zeros();
-    let mut bu = Vector3::<f64>::zeros();
-    let mut bv = Vector3::<f64>::zeros();
+fn residual(f: &LocalFit, p: &[f64; 4]) -> f64 {
+    let (x, y) = (p[0], p[1]);
+    let q = [1.0, x, y, x * x, x * y, y * y];
+    let pu: f64 = f.a.iter().zip(q).map(|(c, b)| c * b).sum();
+    let pv: f64 = f.b.iter().zip(q).map(|(c, b)| c * b).sum();
+    ((p[2] - pu).powi(2) + (p[3] - pv).powi(2)).sqrt()
+}
+
+fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
+    let h = pts.iter().map(|p| p[0].abs().max(p[1].abs())).fold(1e-9, f64::max);
+    let mut m = Matrix6::<f64>::zeros();
+    let mut bu = Vector6::<f64>::zeros();
+    let mut bv = Vector6::<f64>::zeros();
     for (p, &wi) in pts.iter().zip(w) {
-        let phi = Vector3::new(1.0, p[0], p[1]);
+        let phi = basis(p[0], p[1], h);
         m += wi * phi * phi.transpose();
         bu += wi * p[2] * phi;
         bv += wi * p[3] * phi;
@@ -176,7 +188,11 @@ fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<AffineFit> {
     let chol = m.cholesky()?;
     let a = chol.solve(&bu);
     let b = chol.solve(&bv);
-    let fit = AffineFit { divergence: a[1] + b[2], a: [a[0], a[1], a[2]], b: [b[0], b[1], b[2]], vectors: pts.len(), rms: 0.0 };
+    // Undo the scaling: coefficient of x^i y^j is divided by h^(i+j).
+    let sc = [1.0, h, h, h * h, h * h, h * h];
+    let a: [f64; 6] = std::array::from_fn(|i| a[i] / sc[i]);
+    let b: [f64; 6] = std::array::from_fn(|i| b[i] / sc[i]);
+    let fit = LocalFit { divergence: a[1] + b[2], a, b, vectors: pts.len(), rms: 0.0 };
     (a.iter().chain(b.iter()).all(|v| v.is_finite())).then_some(fit)
 }
 
@@ -192,7 +208,7 @@ mod tests {
     }
 
     #[test]
-    fn quadratic_field_gives_exact_centre_derivatives() {
+    fn quadratic_field_gives_exact_centre_derivatives_even_when_robust() {
         // u = 0.01x + 0.002y + 1e-4 x² + 3e-5 xy, v = -0.003x + 0.02y + 2e-5 y²: at (cx, cy)
         // ∂u/∂x + ∂v/∂y = 0.01 + 2e-4 cx + 3e-5 cy + 0.02 + 4e-5 cy.
         let (cx, cy) = (100.0, 80.0);
@@ -200,9 +216,9 @@ mod tests {
             let (x, y) = (x as f64, y as f64);
             ((0.01 * x + 0.002 * y + 1e-4 * x * x + 3e-5 * x * y) as f32, (-0.003 * x + 0.02 * y + 2e-5 * y * y) as f32)
         });
-        let fit = fit_affine(&f, cx, cy, 20.0, 10, &mut FitScratch::default()).unwrap();
+        let fit = fit_local(&f, cx, cy, 20.0, 10, &mut FitScratch::default()).unwrap();
         let truth = 0.01 + 2e-4 * cx + 3e-5 * cy + 0.02 + 4e-5 * cy;
-        assert!((fit.divergence - truth).abs() < 1e-5, "{} vs {truth}", fit.divergence);
+        assert!((fit.divergence - truth).abs() < 1e-9, "{} vs {truth}", fit.divergence);
         assert_eq!(fit.vectors, 41 * 41);
     }
 
@@ -213,11 +229,11 @@ mod tests {
             n += 1;
             if n % 10 == 0 { (25.0, -30.0) } else { (0.05 * (x - 20.0), 0.05 * (y - 20.0)) }
         });
-        let fit = fit_affine(&f, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).unwrap();
+        let fit = fit_local(&f, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).unwrap();
         assert!((fit.divergence - 0.1).abs() < 0.01, "{}", fit.divergence);
         let mut g = f.clone();
         g.valid.iter_mut().for_each(|v| *v = false);
-        assert!(fit_affine(&g, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).is_none());
+        assert!(fit_local(&g, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).is_none());
     }
 
     #[test]

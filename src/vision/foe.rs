@@ -169,13 +169,20 @@ fn line_zero(pos: &[f64], val: &[f64], deadband: f64, min_vectors: usize) -> Lin
 }
 
 /// Robust fit of `zero = p + q·coord` through (coord, zero, weight) triples; returns (p, q).
-fn robust_line(points: &[(f64, f64, f64)], iterations: usize) -> Option<(f64, f64)> {
+/// `focus`: (centre, sigma) — weight the points by a Cauchy kernel of their distance from a
+/// current estimate of the FOE's coordinate along the line direction (the zero locus is only
+/// locally straight).
+fn robust_line(points: &[(f64, f64, f64)], iterations: usize, focus: Option<(f64, f64)>) -> Option<(f64, f64)> {
     if points.len() < 2 {
         return None;
     }
     let fit = |res_scale: Option<(f64, f64, f64)>| -> Option<(f64, f64)> {
         let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for &(c, z, w0) in points {
+            let w0 = match focus {
+                Some((c0, sigma)) => w0 / (1.0 + ((c - c0) / sigma).powi(2)),
+                None => w0,
+            };
             let w = match res_scale {
                 Some((p, q, s)) => {
                     let r = (z - (p + q * c)).abs();
@@ -283,21 +290,34 @@ pub fn sign_count_foe(field: &FlowField, width: usize, height: usize, p: &FoePar
     let (x, y) = match p.method {
         FoeMethod::Mean => (weighted_mean(&s.row_zeros), weighted_mean(&s.col_zeros)),
         FoeMethod::Lines => {
-            let r = robust_line(&s.row_zeros, 3);
-            let c = robust_line(&s.col_zeros, 3);
-            match (r, c) {
-                (Some((pr, qr)), Some((pc, qc))) => {
-                    // x = pr + qr·y, y = pc + qc·x.
-                    let den = 1.0 - qr * qc;
-                    if den.abs() < 1e-6 {
-                        (None, None)
-                    } else {
-                        let x = (pr + qr * pc) / den;
-                        (Some(x), Some(pc + qc * x))
+            // First over all lines, then twice more focused on the current intersection (the
+            // zero loci curve under slant and rotation; only their course near the FOE matters).
+            let mut xy: (Option<f64>, Option<f64>) = (None, None);
+            for pass in 0..3 {
+                let focus = match (pass, xy) {
+                    (0, _) | (_, (None, _)) | (_, (_, None)) => (None, None),
+                    (_, (Some(x), Some(y))) => (Some((y, 0.25 * height as f64)), Some((x, 0.25 * width as f64))),
+                };
+                let r = robust_line(&s.row_zeros, 3, focus.0);
+                let c = robust_line(&s.col_zeros, 3, focus.1);
+                xy = match (r, c) {
+                    (Some((pr, qr)), Some((pc, qc))) => {
+                        // x = pr + qr·y, y = pc + qc·x.
+                        let den = 1.0 - qr * qc;
+                        if den.abs() < 1e-6 {
+                            (None, None)
+                        } else {
+                            let x = (pr + qr * pc) / den;
+                            (Some(x), Some(pc + qc * x))
+                        }
                     }
+                    _ => (None, None),
+                };
+                if xy.0.is_none() {
+                    break;
                 }
-                _ => (None, None),
             }
+            xy
         }
     };
     let (Some(x), Some(y)) = (x, y) else {

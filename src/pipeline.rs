@@ -1,0 +1,200 @@
+//! The one path every frame takes — live node, bag replay and simulator alike.
+//!
+//! ```text
+//! producer (ros/, bag/, sim/) ──Frame──▶ Pipeline::on_frame ──▶ Output { estimate, command }
+//!                                         decode → Estimator → Supervisor
+//! ```
+//! The pipeline never panics on bad input: an undecodable image, missing or inconsistent
+//! intrinsics or a bad stamp produce a warning and a safe command (zero velocity while moving,
+//! via the supervisor's reason codes).
+
+use crate::camera::Intrinsics;
+use crate::control::{Command, DockState, Reason, Supervisor};
+use crate::estimator::{Estimate, Estimator};
+use crate::params::{ParamError, Params};
+use crate::vision::GreyImage;
+use crate::vision::decode;
+
+/// The image of a frame, raw as a sensor_msgs/Image carries it, or already grey.
+#[derive(Clone, Copy, Debug)]
+pub enum FrameImage<'a> {
+    Raw { width: u32, height: u32, encoding: &'a str, is_bigendian: bool, step: u32, data: &'a [u8] },
+    Grey(&'a GreyImage),
+}
+
+/// One camera frame as every producer hands it to the pipeline.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame<'a> {
+    /// Header stamp (s): the only time base for Δt.
+    pub stamp: f64,
+    pub image: FrameImage<'a>,
+    /// From camera_info; `None`: the parameters' fallback is used (with a warning).
+    pub intrinsics: Option<Intrinsics>,
+    /// Measured forward speed (odometry, m/s), when available.
+    pub measured_speed: Option<f64>,
+}
+
+/// What the pipeline says about one frame.
+#[derive(Clone, Debug)]
+pub struct Output {
+    /// `None` when the frame could not be used at all (decode error, no intrinsics).
+    pub estimate: Option<Estimate>,
+    pub command: Command,
+    /// A human-readable warning about this frame (also logged, rate-limited by the caller).
+    pub warning: Option<String>,
+    /// Decode + estimation + control time (ms).
+    pub process_ms: f64,
+}
+
+/// Estimator + supervisor, fed frame by frame.
+pub struct Pipeline {
+    params: Params,
+    estimator: Estimator,
+    supervisor: Supervisor,
+    grey: GreyImage,
+    warned_fallback: bool,
+}
+
+impl Pipeline {
+    pub fn new(params: Params) -> Result<Self, ParamError> {
+        params.validate()?;
+        Ok(Self {
+            estimator: Estimator::new(&params),
+            supervisor: Supervisor::new(&params),
+            params,
+            grey: GreyImage::default(),
+            warned_fallback: false,
+        })
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Replaces the parameters (validated first; on error nothing changes). Applied from the
+    /// next frame.
+    pub fn set_params(&mut self, p: Params) -> Result<(), ParamError> {
+        p.validate()?;
+        self.estimator.set_params(&p);
+        self.supervisor.set_params(&p);
+        self.params = p;
+        Ok(())
+    }
+
+    pub fn state(&self) -> DockState {
+        self.supervisor.state()
+    }
+
+    pub fn start(&mut self, now: f64) -> Command {
+        self.supervisor.start(now)
+    }
+
+    pub fn stop(&mut self, now: f64) -> Command {
+        self.supervisor.stop(now)
+    }
+
+    /// Watchdog between frames: `Some(zero)` once the camera is stale while approaching.
+    pub fn on_tick(&mut self, now: f64) -> Option<Command> {
+        self.supervisor.on_tick(now)
+    }
+
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    pub fn last_command(&self) -> Command {
+        self.supervisor.last_command()
+    }
+
+    /// Intrinsics from the parameters (camera.* fallback) for an image of the given size.
+    pub fn fallback_intrinsics(&self, width: u32, height: u32) -> Intrinsics {
+        let p = &self.params;
+        let base = Intrinsics::from_hfov(width, height, p.camera_hfov.to_radians());
+        let fx = if p.camera_fx > 0.0 { p.camera_fx } else { base.fx };
+        let fy = if p.camera_fy > 0.0 { p.camera_fy } else { fx };
+        Intrinsics {
+            width,
+            height,
+            fx,
+            fy,
+            cx: if p.camera_cx >= 0.0 { p.camera_cx } else { base.cx },
+            cy: if p.camera_cy >= 0.0 { p.camera_cy } else { base.cy },
+        }
+    }
+
+    /// Processes one frame (never panics).
+    pub fn on_frame(&mut self, frame: &Frame) -> Output {
+        let t0 = std::time::Instant::now();
+        let mut warning = None;
+        if !frame.stamp.is_finite() {
+            let command = self.supervisor.on_frame_error(self.last_command().stamp, Reason::BadStamp);
+            return Output { estimate: None, command, warning: Some(format!("non-finite stamp {}", frame.stamp)), process_ms: 0.0 };
+        }
+        // 1. Image → grey.
+        let grey: &GreyImage = match frame.image {
+            FrameImage::Grey(g) => g,
+            FrameImage::Raw { width, height, encoding, is_bigendian, step, data } => {
+                match decode::decode_into(width, height, encoding, is_bigendian, step, data, &mut self.grey) {
+                    Ok(()) => &self.grey,
+                    Err(e) => {
+                        let command = self.supervisor.on_frame_error(frame.stamp, Reason::BadImage);
+                        return Output { estimate: None, command, warning: Some(format!("image rejected: {e}")), process_ms: ms(t0) };
+                    }
+                }
+            }
+        };
+        if grey.width < 8 || grey.height < 8 || grey.data.len() != grey.width * grey.height {
+            let command = self.supervisor.on_frame_error(frame.stamp, Reason::BadImage);
+            return Output {
+                estimate: None,
+                command,
+                warning: Some(format!("image {}x{} too small or inconsistent", grey.width, grey.height)),
+                process_ms: ms(t0),
+            };
+        }
+        // 2. Intrinsics: camera_info, rescaled when it describes another resolution of the same
+        //    camera; else the parameters' fallback.
+        let (w, h) = (grey.width as u32, grey.height as u32);
+        let k = match frame.intrinsics {
+            Some(k) if k.validate().is_ok() && (k.width, k.height) == (w, h) => k,
+            Some(k) if k.validate().is_ok() && k.width > 0 && k.height > 0 => {
+                let (sx, sy) = (w as f64 / k.width as f64, h as f64 / k.height as f64);
+                if (sx / sy - 1.0).abs() > 0.01 {
+                    let command = self.supervisor.on_frame_error(frame.stamp, Reason::NoCameraInfo);
+                    return Output {
+                        estimate: None,
+                        command,
+                        warning: Some(format!("camera_info is {}x{} but the image is {w}x{h} (different aspect)", k.width, k.height)),
+                        process_ms: ms(t0),
+                    };
+                }
+                warning = Some(format!("camera_info is {}x{}, image {w}x{h}: intrinsics rescaled", k.width, k.height));
+                Intrinsics { width: w, height: h, fx: k.fx * sx, fy: k.fy * sy, cx: (k.cx + 0.5) * sx - 0.5, cy: (k.cy + 0.5) * sy - 0.5 }
+            }
+            other => {
+                if let Some(bad) = other {
+                    warning = Some(format!("camera_info unusable ({:?}); using camera.* parameters", bad.validate().err()));
+                } else if !self.warned_fallback {
+                    warning = Some("no camera_info: using the camera.* parameters' fallback intrinsics".into());
+                }
+                self.warned_fallback = true;
+                self.fallback_intrinsics(w, h)
+            }
+        };
+        // 3. Estimate and control.
+        let grey_ref: &GreyImage = match frame.image {
+            FrameImage::Grey(g) => g,
+            FrameImage::Raw { .. } => &self.grey,
+        };
+        let mut estimate = self.estimator.process(frame.stamp, grey_ref, &k);
+        let speed = frame.measured_speed.filter(|v| v.is_finite());
+        let command = self.supervisor.on_estimate(&estimate, speed);
+        let process_ms = ms(t0);
+        estimate.process_ms = process_ms;
+        Output { estimate: Some(estimate), command, warning, process_ms }
+    }
+}
+
+fn ms(t0: std::time::Instant) -> f64 {
+    t0.elapsed().as_secs_f64() * 1e3
+}
