@@ -15,6 +15,7 @@
 //! eq. 7–8 as printed with T_r read as the forward speed. See `estimator::tau` for the FOE
 //! formula (eq. 20/21) in this convention.
 
+pub mod bag;
 pub mod camera;
 pub mod control;
 pub mod estimator;
