@@ -16,10 +16,12 @@
 //! formula (eq. 20/21) in this convention.
 
 pub mod bag;
+pub mod bench;
 pub mod camera;
 pub mod control;
 pub mod estimator;
 pub mod msgs;
 pub mod params;
+pub mod pipeline;
 pub mod plot;
 pub mod vision;

@@ -278,6 +278,29 @@ params! {
     /// Consecutive invalid estimates (tolerated while braking) before the approach is aborted.
     max_invalid_frames: i64 = 5, name = "max_invalid_frames", unit = "frames",
         range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// Distance from the camera's optical centre forward to the robot's front (bumper); the
+    /// stand-off is measured from the front, Z_front = τ·v − camera_front_offset.
+    camera_front_offset: f64 = 0.0, name = "camera_front_offset", unit = "m",
+        range = (Some(-1.0), Some(5.0)), choices = [], runtime = true;
+    /// Stand-off observer: weighted median over this many recent wall positions τ·v + odometer.
+    standoff_window: i64 = 45, name = "standoff_window", unit = "frames",
+        range = (Some(1.0), Some(1000.0)), choices = [], runtime = true;
+    /// Time from a frame's stamp until a zero command has stopped the base (latency + braking).
+    stop_latency: f64 = 0.1, name = "stop_latency", unit = "s",
+        range = (Some(0.0), Some(5.0)), choices = [], runtime = true;
+    /// Time constant of the base's speed response to a command (first-order lag model used for
+    /// v in Z = τ·v when there is no odometry; 0: the base follows instantly).
+    base_lag: f64 = 0.1, name = "base_lag", unit = "s",
+        range = (Some(0.0), Some(5.0)), choices = [], runtime = true;
+    /// Consecutive frames with D < 0 while driving forward before the approach is aborted.
+    receding_frames: i64 = 15, name = "receding_frames", unit = "frames",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump.
+    tau_jump_ratio: f64 = 3.0, name = "tau_jump_ratio", unit = "",
+        range = (Some(1.01), Some(1000.0)), choices = [], runtime = true;
+    /// Consecutive τ jumps before the approach is aborted as implausible.
+    implausible_frames: i64 = 10, name = "implausible_frames", unit = "frames",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
     /// Start approaching as soon as the node runs (else wait for ~/start).
     autostart: bool = false, name = "autostart", unit = "",
         range = (None, None), choices = [], runtime = false;
@@ -302,13 +325,52 @@ params! {
     /// Custom layout: patch angles in degrees (0 = right, 90 = up in the image); one per patch.
     patch_angles: Vec<f64> = vec![45.0, 135.0], name = "patch.angles", unit = "deg",
         range = (Some(-360.0), Some(360.0)), choices = [], runtime = true;
-    /// Keep only patches above the FOE (a ground robot: avoid the floor).
-    patch_above_only: bool = true, name = "patch.above_only", unit = "",
+    /// Drop patches whose centre lies below the anchor (a ground robot: avoid the floor). The
+    /// onboard layout is above the FOE by construction.
+    patch_above_only: bool = false, name = "patch.above_only", unit = "",
         range = (None, None), choices = [], runtime = true;
     /// Image width the pixel sizes of patches refer to; patches scale with width/reference
     /// (0: sizes are used as given, unscaled).
     patch_reference_width: f64 = 320.0, name = "patch.reference_width", unit = "px",
         range = (Some(0.0), Some(10000.0)), choices = [], runtime = true;
+
+    /// Minimum valid vectors per patch for its divergence to count.
+    patch_min_vectors: i64 = 12, name = "patch.min_vectors", unit = "",
+        range = (Some(3.0), Some(100000.0)), choices = [], runtime = true;
+    /// FOE combination of the per-row/column sign-count zeros: "lines" (robust line fits,
+    /// intersected; exact under rotation) or "mean" (the paper's average over rows).
+    foe_method: String = "lines".into(), name = "foe.method", unit = "",
+        range = (None, None), choices = ["lines", "mean"], runtime = true;
+    /// Minimum mean sign consistency of the rows/columns (0.5 random, 1 a perfect single zero).
+    foe_min_consistency: f64 = 0.75, name = "foe.min_consistency", unit = "",
+        range = (Some(0.5), Some(1.0)), choices = [], runtime = true;
+    /// Minimum rows and columns showing a sign change.
+    foe_min_lines: i64 = 3, name = "foe.min_lines", unit = "",
+        range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
+    /// The FOE must lie at least this far inside the image.
+    foe_border_margin: f64 = 0.0, name = "foe.border_margin", unit = "px",
+        range = (Some(0.0), Some(10000.0)), choices = [], runtime = true;
+    /// Track the FOE over time (smoothing + jump gate); off = the paper's per-frame estimate.
+    foe_tracking: bool = false, name = "foe.tracking", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Tracking: smoothing factor (0 = no smoothing, 0.9 = heavy).
+    foe_smoothing: f64 = 0.5, name = "foe.smoothing", unit = "",
+        range = (Some(0.0), Some(0.99)), choices = [], runtime = true;
+    /// Tracking: a jump larger than this is rejected for up to foe.gate_frames frames.
+    foe_gate: f64 = 40.0, name = "foe.gate", unit = "px",
+        range = (Some(0.0), Some(100000.0)), choices = [], runtime = true;
+    /// Tracking: consecutive gated frames after which a jump is accepted.
+    foe_gate_frames: i64 = 3, name = "foe.gate_frames", unit = "frames",
+        range = (Some(0.0), Some(1000.0)), choices = [], runtime = true;
+    /// Minimum fraction of valid grid vectors for an estimate.
+    min_valid_fraction: f64 = 0.2, name = "min_valid_fraction", unit = "",
+        range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
+    /// Largest frame interval that still forms a usable pair (a longer gap resets the pair).
+    max_frame_interval: f64 = 0.5, name = "max_frame_interval", unit = "s",
+        range = (Some(0.001), Some(60.0)), choices = [], runtime = true;
+    /// Minimum geometric gain G of eq. 20 at a patch (small G: FOE too far off-axis).
+    min_geometric_gain: f64 = 0.3, name = "min_geometric_gain", unit = "",
+        range = (Some(0.01), Some(3.0)), choices = [], runtime = true;
 
     // ───────────────────────────── camera and motion model (eq. 20) ─────────────────────────────
     /// Fallback focal length fx when no camera_info arrives (0: from camera.hfov).
@@ -341,6 +403,32 @@ params! {
     /// Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel).
     surface_slant_b: f64 = 0.0, name = "surface.slant_b", unit = "",
         range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+
+    // ───────────────────────────── Lucas–Kanade optical flow (vision::lk) ─────────────────────────────
+    /// Grid spacing of the flow field over the whole image.
+    lk_grid_step: i64 = 5, name = "lk.grid_step", unit = "px",
+        range = (Some(1.0), Some(64.0)), choices = [], runtime = true;
+    /// LK window side (odd; an even value is rounded up).
+    lk_window_size: i64 = 15, name = "lk.window_size", unit = "px",
+        range = (Some(3.0), Some(63.0)), choices = [], runtime = true;
+    /// Pyramid levels including full resolution (max displacement ≈ window/2·2^(levels−1)).
+    lk_pyramid_levels: i64 = 3, name = "lk.pyramid_levels", unit = "",
+        range = (Some(1.0), Some(8.0)), choices = [], runtime = true;
+    /// Iteration limit of LK per pyramid level.
+    lk_max_iterations: i64 = 10, name = "lk.max_iterations", unit = "",
+        range = (Some(1.0), Some(100.0)), choices = [], runtime = true;
+    /// LK stops iterating when the update is shorter than this.
+    lk_epsilon: f64 = 0.01, name = "lk.epsilon", unit = "px",
+        range = (Some(1e-5), Some(1.0)), choices = [], runtime = true;
+    /// Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255.
+    lk_min_eigenvalue: f64 = 1e-3, name = "lk.min_eigenvalue", unit = "(1/px)^2",
+        range = (Some(0.0), Some(1e4)), choices = [], runtime = true;
+    /// Spacing of the dense flow in divergence patches (1 or 2).
+    lk_patch_step: i64 = 1, name = "lk.patch_step", unit = "px",
+        range = (Some(1.0), Some(2.0)), choices = [], runtime = true;
+    /// Largest mean absolute window residual of a valid flow vector (grey levels on 0..255).
+    lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",
+        range = (Some(0.1), Some(255.0)), choices = [], runtime = true;
 }
 
 impl Params {
@@ -449,7 +537,7 @@ impl Params {
     /// All parameters as a ROS 2 parameters file (the content of config/flow_docking.yaml).
     pub fn to_yaml(&self) -> String {
         let mut out = String::from(
-            "# flow_docking parameters (generated from src/params.rs; `flow_docking params --yaml`).\n\
+            "# flow_docking parameters (generated from src/params.rs by `flow_docking params`).\n\
              # Units are SI; see README \"Parameters\" for each one's meaning and range.\n/**:\n  ros__parameters:\n",
         );
         let mut open: Vec<&str> = Vec::new();
@@ -500,7 +588,12 @@ impl Params {
 
 fn one_line(s: &ParamSpec) -> String {
     let d = s.doc.trim();
-    let first = d.split(". ").next().unwrap_or(d).trim_end_matches('.');
+    // First sentence: up to ". " followed by a capital letter (so "eq. 26" does not end it).
+    let b = d.as_bytes();
+    let end = (0..b.len().saturating_sub(2))
+        .find(|&i| b[i] == b'.' && b[i + 1] == b' ' && b[i + 2].is_ascii_uppercase())
+        .unwrap_or(d.len());
+    let first = d[..end].trim_end_matches('.');
     if s.unit.is_empty() { first.to_string() } else { format!("[{}] {}", s.unit, first) }
 }
 

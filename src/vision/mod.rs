@@ -1,7 +1,16 @@
 //! Image intake and optical flow: grey images, decoding, Lucas–Kanade, FOE, divergence.
 
+pub mod divergence;
 pub mod flow;
+pub mod foe;
 pub mod image;
+// Image intake and Lucas–Kanade flow (flow helper).
+pub mod decode;
+pub mod lk;
+pub mod lk_dense;
+pub mod lk_ref;
+pub mod pyramid;
 
 pub use flow::FlowField;
 pub use image::GreyImage;
+pub use lk::{FlowStatus, LkParams, LucasKanade};
