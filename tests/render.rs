@@ -301,6 +301,7 @@ fn render_command_writes_frames_and_ground_truth() {
         size: Some((80, 60)),
         seed: 5,
         fps: Some(20.0),
+        encoding: Default::default(),
     };
     let s = render_cmd::run(&args).unwrap();
     assert_eq!((s.frames, s.width, s.height), (6, 80, 60));
@@ -356,6 +357,46 @@ fn render_timing() {
                 t.sort_by(f64::total_cmp);
                 println!("{name:15} {w}x{h} ss={ss}: median {:.2} ms (min {:.2}, max {:.2})", t[t.len() / 2], t[0], t[t.len() - 1]);
             }
+        }
+    }
+}
+
+#[test]
+fn render_subcommand_writes_a_rosbag2_with_images_and_camera_info() {
+    use flow_docking::bag::{frames, Bag};
+    for (enc, channels) in [("mono8", 1usize), ("bgr8", 3)] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("run");
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_flow_docking"))
+            .args(["render", "floor_wall", "--frames", "4", "--size", "64x48", "--fps", "8", "--seed", "3", "--encoding", enc])
+            .arg("--out")
+            .arg(&out)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let bag = Bag::open(out.join("bag")).unwrap();
+        let sel = frames::select_topics(&bag, None, None, None).unwrap();
+        assert_eq!(sel.image, "/camera/image_raw");
+        assert_eq!(sel.camera_info.as_deref(), Some("/camera/camera_info"));
+        let got: Vec<_> = frames::FrameReader::new(&bag, sel).unwrap().collect();
+        assert_eq!(got.len(), 4, "{enc}");
+        let sc = scenario::build("floor_wall", &ScenarioOptions { frames: Some(4), size: Some((64, 48)), seed: 3, fps: Some(8.0) }).unwrap();
+        for (i, f) in got.iter().enumerate() {
+            assert!((f.stamp - (1000.0 + i as f64 / 8.0)).abs() < 1e-6, "stamp {}", f.stamp);
+            assert_eq!(f.image.encoding, enc);
+            assert_eq!((f.image.width, f.image.height, f.image.step as usize), (64, 48, 64 * channels));
+            assert_eq!(f.image.data.len(), 64 * 48 * channels);
+            let k = f.intrinsics.unwrap();
+            assert_eq!(k, sc.intrinsics);
+            // The PNG is the grey (luma) of the bag frame.
+            let png = image::open(out.join(format!("frame_{i:05}.png"))).unwrap().to_luma8();
+            let luma: Vec<f32> = if channels == 1 {
+                f.image.data.iter().map(|&v| v as f32).collect()
+            } else {
+                f.image.data.chunks_exact(3).map(|p| 0.114 * p[0] as f32 + 0.587 * p[1] as f32 + 0.299 * p[2] as f32).collect()
+            };
+            let err = png.as_raw().iter().zip(&luma).map(|(&a, &b)| (a as f32 - b).abs()).fold(0.0, f32::max);
+            assert!(err <= 1.0, "{enc} frame {i}: PNG vs bag luma {err}");
         }
     }
 }
