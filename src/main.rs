@@ -48,6 +48,79 @@ enum Cmd {
         #[arg(long)]
         save_pair: Option<std::path::PathBuf>,
     },
+    /// Run the docking pipeline open loop over a rosbag2 (MCAP or sqlite3): CSV, figure, τ errors.
+    Replay(ReplayArgs),
+    /// Publish a bag's camera topics (Image/CompressedImage + CameraInfo) on DDS with their recorded timing.
+    Play(PlayArgs),
+}
+
+#[derive(clap::Args)]
+struct PlayArgs {
+    /// rosbag2 directory, or a single .mcap / .db3 file.
+    bag: std::path::PathBuf,
+    /// Playback speed factor (2 = twice as fast).
+    #[arg(long, default_value_t = 1.0)]
+    rate: f64,
+    /// Play again from the start at the end, until Ctrl-C.
+    #[arg(long = "loop")]
+    looping: bool,
+    /// Stamp headers with the publishing time instead of the recorded stamps.
+    #[arg(long)]
+    restamp: bool,
+    /// Also publish nav_msgs/Odometry topics.
+    #[arg(long)]
+    include_odom: bool,
+    /// Only these topics (repeatable).
+    #[arg(long = "topic")]
+    topics: Vec<String>,
+    /// Seconds to wait for subscribers to be discovered before the first message.
+    #[arg(long, default_value_t = 0.5)]
+    delay: f64,
+    /// `--ros-args -r from:=to ...`; ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are honoured.
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    ros_args: Vec<String>,
+}
+
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// rosbag2 directory, or a single .mcap / .db3 file.
+    bag: std::path::PathBuf,
+    /// ROS 2 parameters file (section `flow_docking` or `/**`).
+    #[arg(long)]
+    params_file: Option<std::path::PathBuf>,
+    /// Write one CSV row per image here.
+    #[arg(long)]
+    csv: Option<std::path::PathBuf>,
+    /// Write the figure here (.png or .svg).
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+    /// Ground-truth CSV (columns frame and/or stamp_s, tau_s), e.g. the renderer's gt.csv.
+    #[arg(long)]
+    gt: Option<std::path::PathBuf>,
+    /// Image topic (sensor_msgs/Image or CompressedImage); default: the bag's only camera.
+    #[arg(long)]
+    image_topic: Option<String>,
+    /// CameraInfo topic; default: the image's sibling camera_info or the only one.
+    #[arg(long)]
+    camera_info_topic: Option<String>,
+    /// Odometry topic for the measured speed column; default: the only nav_msgs/Odometry.
+    #[arg(long)]
+    odom_topic: Option<String>,
+    /// Leave process_ms empty so that runs give byte-identical CSVs.
+    #[arg(long)]
+    no_timing: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Stop after this many frames.
+    #[arg(long)]
+    max_frames: Option<usize>,
+    /// Only read and decode the frames (bag-reading throughput), no pipeline.
+    #[arg(long)]
+    read_only: bool,
+    /// `--ros-args -p name:=value --params-file F ...` (applied after --params-file).
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    ros_args: Vec<String>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -81,6 +154,77 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", report.text());
             }
+        }
+        Cmd::Replay(a) => {
+            use flow_docking::bag::replay;
+            if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
+                anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+            }
+            let mut params = flow_docking::params::Params::default();
+            let mut ros = Vec::new();
+            if let Some(f) = &a.params_file {
+                ros.extend(["--params-file".to_string(), f.display().to_string()]);
+            }
+            ros.extend(a.ros_args.iter().cloned());
+            replay::apply_ros_args(&mut params, &ros)?;
+            let bag = flow_docking::bag::Bag::open(&a.bag)?;
+            let opts = replay::ReplayOptions {
+                image_topic: a.image_topic,
+                camera_info_topic: a.camera_info_topic,
+                odom_topic: a.odom_topic,
+                csv: a.csv,
+                plot: a.plot,
+                gt: a.gt,
+                no_timing: a.no_timing,
+                progress: !a.quiet,
+                max_frames: a.max_frames,
+            };
+            if a.read_only {
+                let r = replay::read_only(&bag, &opts)?;
+                println!(
+                    "read {} frames ({:.1} MB of pixels) in {:.3} s: {:.1} frames/s",
+                    r.frames,
+                    r.bytes as f64 / 1e6,
+                    r.seconds,
+                    r.frames_per_s()
+                );
+                return Ok(());
+            }
+            let report = replay::replay(&bag, params, &opts)?;
+            print!("{}", report.summary());
+        }
+        Cmd::Play(a) => {
+            use flow_docking::bag::play;
+            if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
+                anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+            }
+            anyhow::ensure!(a.delay.is_finite() && a.delay >= 0.0, "--delay must be >= 0");
+            let mut opts = play::PlayOptions {
+                rate: a.rate,
+                looping: a.looping,
+                restamp: a.restamp,
+                include_odom: a.include_odom,
+                topics: a.topics,
+                delay: std::time::Duration::from_secs_f64(a.delay),
+                ..Default::default()
+            };
+            opts.apply_ros_env_and_args(&a.ros_args)?;
+            let stop = opts.stop.clone();
+            ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed))?;
+            let bag = flow_docking::bag::Bag::open(&a.bag)?;
+            let s = play::play(&bag, &opts)?;
+            let mut topics: Vec<_> = s.published.iter().collect();
+            topics.sort();
+            for (t, n) in topics {
+                println!("{t}: {n} messages");
+            }
+            println!(
+                "loops {}, decode errors {}, publish errors {}, max lag {:.1} ms",
+                s.loops,
+                s.decode_errors,
+                s.publish_errors,
+                s.max_lag_s * 1e3
+            );
         }
     }
     Ok(())

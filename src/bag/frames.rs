@@ -179,6 +179,8 @@ pub struct BagFrame {
     pub index: usize,
     /// Header stamp in seconds (log time when the header stamp is zero).
     pub stamp: f64,
+    /// The same stamp in integer ns since the epoch (exact; for output).
+    pub stamp_ns: i64,
     pub log_time: i64,
     pub image: RawImage,
     /// From the latest camera_info (or the first one, for images before it).
@@ -333,6 +335,7 @@ impl FrameReader {
             let frame = BagFrame {
                 index: 0,
                 stamp: stamp_ns as f64 * 1e-9,
+                stamp_ns,
                 log_time: m.log_time,
                 image: raw,
                 intrinsics: self.intrinsics,

@@ -15,6 +15,8 @@ pub mod frames;
 pub mod mcap_store;
 pub mod metadata;
 pub mod msgdefs;
+pub mod play;
+pub mod replay;
 pub mod sqlite_store;
 pub mod write;
 

@@ -18,3 +18,4 @@ pub fn init_fonts() {
         }
     });
 }
+pub mod replay;

@@ -1,0 +1,281 @@
+//! `flow_docking play`: publishes a bag's camera topics on DDS with their recorded timing, like
+//! `ros2 bag play`, so the live node can be run on recorded data without a ROS 2 install.
+//!
+//! Published: every sensor_msgs/Image, CompressedImage and CameraInfo topic (and, with
+//! `include_odom`, nav_msgs/Odometry), each message at `start + (log_time − t0) / rate` on the
+//! wall clock. Messages are decoded from the recorded CDR into the [`crate::msgs`] structs (the
+//! types the node itself uses) and published as such: the content is the recorded one, and
+//! `restamp` can replace header stamps with the publishing time for nodes that check image
+//! age against their own clock. QoS: reliable, volatile, keep-last 10 — it matches
+//! best-effort and reliable subscribers alike.
+//!
+//! DDS: domain `ROS_DOMAIN_ID` (default 0); `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST|OFF` or
+//! `ROS_LOCALHOST_ONLY=1` keep discovery and traffic on the loopback interface.
+
+use std::collections::HashMap;
+use std::net::Ipv4Addr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use ros2_client::qos::{Durability, History, Reliability, WhenFull};
+use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile};
+
+use crate::msgs::{CameraInfo, CompressedImage, Image, Odometry, Time};
+
+use super::decode::{CameraMessage, decode};
+use super::{Bag, msgdefs};
+
+/// Options of [`play`].
+#[derive(Clone, Debug)]
+pub struct PlayOptions {
+    /// Playback speed factor (> 0; 2 = twice as fast).
+    pub rate: f64,
+    /// Start again at the end until stopped.
+    pub looping: bool,
+    /// Replace header stamps by the wall-clock publishing time.
+    pub restamp: bool,
+    /// Also publish nav_msgs/Odometry topics.
+    pub include_odom: bool,
+    /// Only these topics (empty: every camera topic).
+    pub topics: Vec<String>,
+    /// Topic remaps `from → to` (ROS `-r from:=to`).
+    pub remaps: Vec<(String, String)>,
+    pub domain_id: u16,
+    pub localhost_only: bool,
+    /// Wait this long after creating the publishers (discovery) before the first message.
+    pub delay: Duration,
+    /// Set to stop playing (e.g. from a Ctrl-C handler).
+    pub stop: Arc<AtomicBool>,
+}
+
+impl Default for PlayOptions {
+    fn default() -> Self {
+        Self {
+            rate: 1.0,
+            looping: false,
+            restamp: false,
+            include_odom: false,
+            topics: Vec::new(),
+            remaps: Vec::new(),
+            domain_id: 0,
+            localhost_only: false,
+            delay: Duration::from_millis(500),
+            stop: Arc::new(AtomicBool::new(false)),
+        }
+    }
+}
+
+impl PlayOptions {
+    /// Domain id and localhost-only from the ROS 2 environment variables, and `-r from:=to`
+    /// remaps from ROS arguments (other ROS arguments are ignored with a note).
+    pub fn apply_ros_env_and_args(&mut self, args: &[String]) -> anyhow::Result<()> {
+        if let Ok(d) = std::env::var("ROS_DOMAIN_ID")
+            && !d.trim().is_empty()
+        {
+            self.domain_id = d
+                .trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|d| *d <= 232)
+                .ok_or_else(|| anyhow::anyhow!("ROS_DOMAIN_ID={d:?} is not an integer in 0..=232"))?;
+        }
+        match std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref().map(str::trim) {
+            Ok("LOCALHOST") | Ok("OFF") => self.localhost_only = true,
+            Ok("SUBNET") | Ok("SYSTEM_DEFAULT") => {}
+            _ => self.localhost_only |= std::env::var("ROS_LOCALHOST_ONLY").as_deref().map(str::trim) == Ok("1"),
+        }
+        let mut i = 0;
+        while i < args.len() {
+            match args[i].as_str() {
+                "--ros-args" | "--" => {}
+                "-r" | "--remap" => {
+                    let kv = args.get(i + 1).ok_or_else(|| anyhow::anyhow!("-r needs from:=to"))?;
+                    let (a, b) = kv.split_once(":=").ok_or_else(|| anyhow::anyhow!("-r expects from:=to, got {kv:?}"))?;
+                    self.remaps.push((a.to_string(), b.to_string()));
+                    i += 1;
+                }
+                "-p" | "--param" | "--params-file" | "--log-level" | "-e" | "--enclave" => {
+                    log::info!("play ignores {} {}", args[i], args.get(i + 1).map_or("", |s| s.as_str()));
+                    i += 1;
+                }
+                other => anyhow::bail!("unexpected argument {other:?} in --ros-args"),
+            }
+            i += 1;
+        }
+        Ok(())
+    }
+
+    fn remap(&self, topic: &str) -> String {
+        self.remaps.iter().find(|(a, _)| a == topic).map_or_else(|| topic.to_string(), |(_, b)| b.clone())
+    }
+}
+
+/// Counts of a finished [`play`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlaySummary {
+    pub published: HashMap<String, u64>,
+    pub decode_errors: u64,
+    pub publish_errors: u64,
+    pub loops: u64,
+    /// Largest lateness of a publication behind its schedule (s).
+    pub max_lag_s: f64,
+}
+
+enum Pub {
+    Image(Publisher<Image>),
+    Compressed(Publisher<CompressedImage>),
+    Info(Publisher<CameraInfo>),
+    Odom(Publisher<Odometry>),
+}
+
+fn qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable { when_full: WhenFull::Wait(Duration::from_millis(50)) })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+}
+
+fn context(domain_id: u16, localhost_only: bool) -> anyhow::Result<Context> {
+    let mut b = rustdds::DomainParticipantBuilder::new(domain_id);
+    if localhost_only {
+        b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
+    }
+    let dp = b.build().map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
+    Context::from_domain_participant(dp).map_err(|e| anyhow::anyhow!("ROS context: {e:?}"))
+}
+
+fn split_type(t: &str) -> Option<(&str, &str)> {
+    let mut it = t.split('/');
+    match (it.next(), it.next(), it.next()) {
+        (Some(p), Some("msg"), Some(n)) => Some((p, n)),
+        _ => None,
+    }
+}
+
+/// Plays `bag` (see the module docs). Returns when the bag ends (or, looping, when stopped).
+pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
+    anyhow::ensure!(opts.rate.is_finite() && opts.rate > 0.0, "--rate must be > 0, got {}", opts.rate);
+    let mut wanted_types = vec![msgdefs::IMAGE, msgdefs::COMPRESSED_IMAGE, msgdefs::CAMERA_INFO];
+    if opts.include_odom {
+        wanted_types.push(msgdefs::ODOMETRY);
+    }
+    let topics: Vec<_> = bag
+        .topics()
+        .iter()
+        .filter(|t| wanted_types.contains(&t.type_name.as_str()))
+        .filter(|t| opts.topics.is_empty() || opts.topics.contains(&t.name))
+        .cloned()
+        .collect();
+    for t in &opts.topics {
+        anyhow::ensure!(topics.iter().any(|x| &x.name == t), "topic {t} is not a camera topic of the bag");
+    }
+    anyhow::ensure!(!topics.is_empty(), "the bag has no camera topics to play");
+    let ctx = context(opts.domain_id, opts.localhost_only)?;
+    let mut node = ctx
+        .new_node(NodeName::new("/", "flow_docking_play").map_err(|e| anyhow::anyhow!("{e}"))?, NodeOptions::new())
+        .map_err(|e| anyhow::anyhow!("ROS node: {e:?}"))?;
+    let mut pubs: HashMap<String, Pub> = HashMap::new();
+    for t in &topics {
+        let out = opts.remap(&t.name);
+        let (pkg, name) = split_type(&t.type_name).ok_or_else(|| anyhow::anyhow!("bad type {}", t.type_name))?;
+        let n = Name::parse(&out).map_err(|e| anyhow::anyhow!("topic name {out:?}: {e}"))?;
+        let topic = node
+            .create_topic(&n, MessageTypeName::new(pkg, name), &qos())
+            .map_err(|e| anyhow::anyhow!("topic {out}: {e:?}"))?;
+        let err = |e| anyhow::anyhow!("publisher {out}: {e:?}");
+        let p = match t.type_name.as_str() {
+            msgdefs::IMAGE => Pub::Image(node.create_publisher(&topic, None).map_err(err)?),
+            msgdefs::COMPRESSED_IMAGE => Pub::Compressed(node.create_publisher(&topic, None).map_err(err)?),
+            msgdefs::CAMERA_INFO => Pub::Info(node.create_publisher(&topic, None).map_err(err)?),
+            _ => Pub::Odom(node.create_publisher(&topic, None).map_err(err)?),
+        };
+        log::info!("publishing {} [{}]{}", out, t.type_name, if out != t.name { format!(" (from {})", t.name) } else { String::new() });
+        pubs.insert(t.name.clone(), p);
+    }
+    let names: Vec<String> = topics.iter().map(|t| t.name.clone()).collect();
+    let mut summary = PlaySummary::default();
+    sleep_until(Instant::now() + opts.delay, &opts.stop);
+    loop {
+        let mut t0: Option<i64> = None;
+        let start = Instant::now();
+        for m in bag.messages(&names)? {
+            if opts.stop.load(Ordering::Relaxed) {
+                return Ok(summary);
+            }
+            let first = *t0.get_or_insert(m.log_time);
+            let due = start + Duration::from_secs_f64(((m.log_time - first).max(0) as f64 * 1e-9) / opts.rate);
+            sleep_until(due, &opts.stop);
+            let lag = Instant::now().saturating_duration_since(due).as_secs_f64();
+            summary.max_lag_s = summary.max_lag_s.max(lag);
+            let decoded = match decode(&m) {
+                Ok(d) => d,
+                Err(e) => {
+                    summary.decode_errors += 1;
+                    if summary.decode_errors <= 5 || summary.decode_errors % 100 == 0 {
+                        log::warn!("not publishing: {e}");
+                    }
+                    continue;
+                }
+            };
+            let now = restamp_time();
+            let r = match (pubs.get(&*m.topic), decoded) {
+                (Some(Pub::Image(p)), CameraMessage::Image(mut x)) => {
+                    if opts.restamp {
+                        x.header.stamp = now;
+                    }
+                    p.publish(x).map_err(|e| format!("{e:?}"))
+                }
+                (Some(Pub::Compressed(p)), CameraMessage::Compressed(mut x)) => {
+                    if opts.restamp {
+                        x.header.stamp = now;
+                    }
+                    p.publish(x).map_err(|e| format!("{e:?}"))
+                }
+                (Some(Pub::Info(p)), CameraMessage::Info(mut x)) => {
+                    if opts.restamp {
+                        x.header.stamp = now;
+                    }
+                    p.publish(x).map_err(|e| format!("{e:?}"))
+                }
+                (Some(Pub::Odom(p)), CameraMessage::Odometry(mut x)) => {
+                    if opts.restamp {
+                        x.header.stamp = now;
+                    }
+                    p.publish(x).map_err(|e| format!("{e:?}"))
+                }
+                _ => Err("message type does not match its topic".to_string()),
+            };
+            match r {
+                Ok(()) => *summary.published.entry(m.topic.to_string()).or_default() += 1,
+                Err(e) => {
+                    summary.publish_errors += 1;
+                    if summary.publish_errors <= 5 || summary.publish_errors % 100 == 0 {
+                        log::warn!("publishing on {} failed: {e}", m.topic);
+                    }
+                }
+            }
+        }
+        summary.loops += 1;
+        if !opts.looping || opts.stop.load(Ordering::Relaxed) {
+            break;
+        }
+    }
+    Ok(summary)
+}
+
+fn restamp_time() -> Time {
+    let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    Time::from_nanos(d.as_nanos() as i64)
+}
+
+/// Sleeps until `t` in slices of ≤ 50 ms so that `stop` is honoured promptly.
+fn sleep_until(t: Instant, stop: &AtomicBool) {
+    loop {
+        let now = Instant::now();
+        if now >= t || stop.load(Ordering::Relaxed) {
+            return;
+        }
+        std::thread::sleep((t - now).min(Duration::from_millis(50)));
+    }
+}
