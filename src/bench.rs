@@ -4,8 +4,10 @@
 //! seen through the exact homography of a known camera motion).
 //!
 //! Timings are medians over `runs` repetitions of what one new frame costs in steady state:
-//! `decode` (rgb8 → grey) and `push` (pyramid + gradients) + `grid_flow`. The previous frame's
-//! pyramid is built outside the timed section, as it is reused from the frame before.
+//! `decode` (rgb8 → grey) and `push` (pyramid + gradients) + `grid_flow` (the previous frame's
+//! pyramid is built outside the timed section, as it is reused from the frame before), and
+//! `Pipeline::on_frame` from rgb8 bytes to the command. Wall-clock and thread-CPU medians are
+//! both reported: on a shared machine the CPU time is the one that does not count waiting.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -353,8 +355,11 @@ pub struct BenchReport {
     pub flow_cpu_ms: f64,
     /// Median CPU ms of the pyramid + gradients part of `flow_cpu_ms`.
     pub pyramid_cpu_ms: f64,
-    /// Median ms of decode → τ through `Pipeline` (None until the pipeline is available).
-    pub pipeline_ms: Option<f64>,
+    /// Median ms of one `Pipeline::on_frame` (rgb8 decode → flow → FOE → divergence → τ →
+    /// command), the two frames fed alternately.
+    pub pipeline_ms: f64,
+    /// Median CPU ms of the same.
+    pub pipeline_cpu_ms: f64,
     /// Median ms of the reference per-point tracker on the same grid, if requested.
     pub reference_ms: Option<f64>,
     pub points: usize,
@@ -504,6 +509,43 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         write_flow_csv(&field, p)?;
     }
 
+    // Whole pipeline (decode rgb8 → grey → flow → FOE → divergence → τ → command) on the two
+    // frames alternately, 30 fps stamps, fallback intrinsics.
+    let (pipeline_ms, pipeline_cpu_ms) = {
+        let mut params = crate::params::Params::default();
+        params.lk_grid_step = opts.lk.grid_step as i64;
+        params.lk_window_size = opts.lk.window as i64;
+        params.lk_pyramid_levels = opts.lk.levels as i64;
+        params.lk_max_iterations = opts.lk.max_iterations as i64;
+        let rgb_a = to_rgb8(&a);
+        let mut pipe = crate::pipeline::Pipeline::new(params)?;
+        let (mut wall, mut cpu) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
+        for k in 0..2 * runs + 2 {
+            let data = if k % 2 == 0 { &rgb_a } else { &rgb };
+            let frame = crate::pipeline::Frame {
+                stamp: k as f64 / 30.0,
+                image: crate::pipeline::FrameImage::Raw {
+                    width: w as u32,
+                    height: h as u32,
+                    encoding: "rgb8",
+                    is_bigendian: false,
+                    step: 3 * w as u32,
+                    data,
+                },
+                intrinsics: None,
+                measured_speed: None,
+            };
+            let c = thread_cpu_ms();
+            let t = Instant::now();
+            let _ = pipe.on_frame(&frame);
+            if k >= 2 {
+                wall.push(t.elapsed().as_secs_f64() * 1e3);
+                cpu.push(thread_cpu_ms() - c);
+            }
+        }
+        (median(wall), median(cpu))
+    };
+
     let (mut reference_ms, mut reference_errors) = (None, None);
     if opts.reference {
         let mut rf = FlowField::default();
@@ -530,7 +572,8 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         flow_ms: median(times),
         flow_cpu_ms: median(cpu),
         pyramid_cpu_ms: median(pyr),
-        pipeline_ms: None,
+        pipeline_ms,
+        pipeline_cpu_ms,
         reference_ms,
         points: field.len(),
         valid: field.valid_count(),
@@ -545,7 +588,7 @@ impl BenchReport {
     pub fn text(&self) -> String {
         let mut s = format!(
             "frames {}x{}  grid step {}  window {}  levels {}  runs {}\n\
-             decode_ms {:.3}  flow_ms {:.3}  flow_cpu_ms {:.3} (pyramid {:.3})  pipeline_ms {}\n\
+             decode_ms {:.3}  flow_ms {:.3}  flow_cpu_ms {:.3} (pyramid {:.3})  pipeline_ms {:.3}  pipeline_cpu_ms {:.3}\n\
              points {}  valid {}\n",
             self.width,
             self.height,
@@ -557,10 +600,8 @@ impl BenchReport {
             self.flow_ms,
             self.flow_cpu_ms,
             self.pyramid_cpu_ms,
-            self.pipeline_ms
-                .map_or("n/a (Pipeline not available in this build)".to_string(), |v| format!(
-                    "{v:.3}"
-                )),
+            self.pipeline_ms,
+            self.pipeline_cpu_ms,
             self.points,
             self.valid
         );
