@@ -94,28 +94,30 @@ def time_cv_lk(a, b, pts, args):
     win = (args.window, args.window)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, args.iterations, args.epsilon)
     p0 = pts.reshape(-1, 1, 2)
-    _, pa = cv2.buildOpticalFlowPyramid(a, win, args.levels - 1)
-    times = []
+    times, cpu = [], []
     for _ in range(args.runs):
-        t = time.perf_counter()
-        _, pb = cv2.buildOpticalFlowPyramid(b, win, args.levels - 1)
-        p1, st, _ = cv2.calcOpticalFlowPyrLK(pa, pb, p0, None, winSize=win, maxLevel=args.levels - 1,
+        t, c = time.perf_counter(), time.thread_time()
+        # Builds both frames' pyramids per call (ours reuses the previous frame's).
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, winSize=win, maxLevel=args.levels - 1,
                                              criteria=crit)
+        cpu.append((time.thread_time() - c) * 1e3)
         times.append((time.perf_counter() - t) * 1e3)
-    return float(np.median(times)), (p1.reshape(-1, 2) - pts).astype(np.float64), st.reshape(-1) == 1
+    return (float(np.median(times)), float(np.median(cpu))), (p1.reshape(-1, 2) - pts).astype(np.float64), \
+        st.reshape(-1) == 1
 
 
 def time_dis(a, b, pts, args):
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-    times = []
+    times, cpu = [], []
     for _ in range(args.runs):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         f = dis.calc(a, b, None)
+        cpu.append((time.thread_time() - c) * 1e3)
         times.append((time.perf_counter() - t) * 1e3)
     xi = np.clip(np.round(pts[:, 0]).astype(int), 0, a.shape[1] - 1)
     yi = np.clip(np.round(pts[:, 1]).astype(int), 0, a.shape[0] - 1)
     fl = f[yi, xi].astype(np.float64)
-    return float(np.median(times)), fl, np.isfinite(fl).all(axis=1)
+    return (float(np.median(times)), float(np.median(cpu))), fl, np.isfinite(fl).all(axis=1)
 
 
 def bench_pair(binary, a_path, b_path, H, args, tmp):
@@ -124,21 +126,29 @@ def bench_pair(binary, a_path, b_path, H, args, tmp):
     h, w = a.shape
     csv = os.path.join(tmp, "grid.csv")
     ours_ms, cv_ms, dis_ms = [], [], []
+    ours_cpu, cv_cpu, dis_cpu, pipe_cpu = [], [], [], []
     first = None
     for r in range(args.rounds):
         rep = run_ours(binary, a_path, b_path, args, flow_out=csv if r == 0 else None)
         ours_ms.append(rep["flow_ms"])
+        ours_cpu.append(rep["flow_cpu_ms"])
+        pipe_cpu.append(rep["pipeline_cpu_ms"])
         if first is None:
             first = rep
             pts, flow, valid = load_grid(csv)
         t, cvflow, cvvalid = time_cv_lk(a, b, pts, args)
-        cv_ms.append(t)
+        cv_ms.append(t[0])
+        cv_cpu.append(t[1])
         t, disflow, disvalid = time_dis(a, b, pts, args)
-        dis_ms.append(t)
+        dis_ms.append(t[0])
+        dis_cpu.append(t[1])
     row = {"size": f"{w}x{h}", "points": len(pts), "ours_ms": float(np.median(ours_ms)),
            "opencv_lk_ms": float(np.median(cv_ms)), "dis_ms": float(np.median(dis_ms)),
+           "ours_cpu_ms": float(np.median(ours_cpu)), "opencv_lk_cpu_ms": float(np.median(cv_cpu)),
+           "dis_cpu_ms": float(np.median(dis_cpu)), "pipeline_cpu_ms": float(np.median(pipe_cpu)),
            "ours_valid": int(valid.sum()), "opencv_valid": int(cvvalid.sum())}
     row["ratio_opencv_over_ours"] = row["opencv_lk_ms"] / row["ours_ms"]
+    row["cpu_ratio_opencv_over_ours"] = row["opencv_lk_cpu_ms"] / row["ours_cpu_ms"]
     if H is not None:
         tr = truth_flow(H, pts)
         row["ours_epe"] = epe_stats(pts, flow, valid, tr, w, h, args.window)
@@ -148,9 +158,11 @@ def bench_pair(binary, a_path, b_path, H, args, tmp):
 
 
 def fmt(row):
-    s = (f"{row['size']:>9}  points {row['points']:6d}  ours {row['ours_ms']:8.3f} ms  "
-         f"OpenCV LK {row['opencv_lk_ms']:8.3f} ms  DIS-ultrafast {row['dis_ms']:7.3f} ms  "
-         f"OpenCV/ours {row['ratio_opencv_over_ours']:6.1f}x")
+    s = (f"{row['size']:>9}  points {row['points']:6d}  CPU ms: ours {row['ours_cpu_ms']:7.3f} "
+         f"(pipeline {row['pipeline_cpu_ms']:7.3f})  OpenCV LK {row['opencv_lk_cpu_ms']:8.3f}  "
+         f"DIS-ultrafast {row['dis_cpu_ms']:7.3f}  OpenCV/ours {row['cpu_ratio_opencv_over_ours']:5.1f}x\n"
+         f"{'':>9}  wall ms: ours {row['ours_ms']:7.3f}  OpenCV LK {row['opencv_lk_ms']:8.3f}  "
+         f"DIS-ultrafast {row['dis_ms']:7.3f}  OpenCV/ours {row['ratio_opencv_over_ours']:5.1f}x")
     if "ours_epe" in row:
         s += (f"\n{'':>9}  median EPE (failures counted): ours {row['ours_epe']['median_epe']:.4f} px "
               f"({row['ours_epe']['failures']} failed of {row['ours_epe']['points']})  "

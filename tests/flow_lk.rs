@@ -357,3 +357,42 @@ fn steady_state_does_not_allocate() {
     );
     assert!(f.valid_count() > f.len() / 2);
 }
+
+// ───── the simulator's renderer (sim::render): a textured wall, camera poses, exact flow ─────
+#[test]
+fn looming_rendered_by_the_simulator() {
+    use flow_docking::camera::Intrinsics;
+    use flow_docking::sim::{CameraPose, ProceduralSpec, Renderer, Scene, Texture as SimTexture};
+    use std::sync::Arc;
+
+    let k = Intrinsics::from_hfov(W as u32, H as u32, 60f64.to_radians());
+    for (seed, spec) in [(1u64, ProceduralSpec::mottled(1)), (2, ProceduralSpec::bricks(2))] {
+        let mut scene = Scene::new(200.0);
+        scene.add_wall(2.0, 0.0, 8.0, [0.0, 3.0], Arc::new(SimTexture::procedural(&spec)));
+        let mut r = Renderer::new(scene.clone(), k).unwrap();
+        // 4 cm toward a wall 2 m ahead, turning 0.3° left and pitching 0.2°.
+        let p0 = CameraPose::new(0.0, 0.0, 1.2, 0.0, 0.0, 0.0);
+        let p1 = CameraPose::new(0.04, 0.0, 1.2, 0.3f64.to_radians(), 0.2f64.to_radians(), 0.0);
+        let (mut a, mut b) = (GreyImage::default(), GreyImage::default());
+        r.render_clean(&p0, &mut a);
+        r.render_clean(&p1, &mut b);
+        let truth = |x: f32, y: f32| -> (f32, f32) {
+            let d = p0.pixel_ray(&k, x as f64, y as f64);
+            let Some(hit) = scene.cast(&p0.position, &d) else {
+                return (f32::NAN, f32::NAN);
+            };
+            let q = p0.position + d * hit.lambda;
+            match p1.project(&k, &q) {
+                Some((u, v)) => ((u - x as f64) as f32, (v - y as f64) as f32),
+                None => (f32::NAN, f32::NAN),
+            }
+        };
+        let mut lk = LucasKanade::new(LkParams::default());
+        let f = flow_of(&mut lk, &a, &b, false);
+        let e = flow_errors(&f, W, H, 15.0, |x, y| truth(x, y));
+        eprintln!("sim::render seed {seed}: {e:?}");
+        assert!(e.points > 1000, "{e:?}");
+        assert!(e.median_epe < 0.12, "{e:?}");
+        assert!(e.failure_fraction() < 0.05, "{e:?}");
+    }
+}
