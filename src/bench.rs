@@ -364,6 +364,8 @@ pub struct BenchReport {
     pub reference_ms: Option<f64>,
     pub points: usize,
     pub valid: usize,
+    /// How many vectors ended in each [`crate::vision::FlowStatus`].
+    pub status_counts: std::collections::BTreeMap<String, usize>,
     /// Against the ground truth (synthetic pairs only).
     pub errors: Option<FlowErrors>,
     pub reference_errors: Option<FlowErrors>,
@@ -505,6 +507,10 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
     pyr.remove(0);
     cpu.remove(0);
     let errors = truth.map(|t| flow_errors(&field, w, h, opts.lk.window as f32, |x, y| t.flow(x, y)));
+    let mut status_counts = std::collections::BTreeMap::new();
+    for s in lk.grid_status() {
+        *status_counts.entry(format!("{s:?}")).or_insert(0usize) += 1;
+    }
     if let Some(p) = &opts.flow_out {
         write_flow_csv(&field, p)?;
     }
@@ -577,6 +583,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         reference_ms,
         points: field.len(),
         valid: field.valid_count(),
+        status_counts,
         errors,
         reference_errors,
         truth: truth.map(|t| t.0),
@@ -589,7 +596,7 @@ impl BenchReport {
         let mut s = format!(
             "frames {}x{}  grid step {}  window {}  levels {}  runs {}\n\
              decode_ms {:.3}  flow_ms {:.3}  flow_cpu_ms {:.3} (pyramid {:.3})  pipeline_ms {:.3}  pipeline_cpu_ms {:.3}\n\
-             points {}  valid {}\n",
+             points {}  valid {}  status {:?}\n",
             self.width,
             self.height,
             self.grid_step,
@@ -603,7 +610,8 @@ impl BenchReport {
             self.pipeline_ms,
             self.pipeline_cpu_ms,
             self.points,
-            self.valid
+            self.valid,
+            self.status_counts
         );
         if let Some(e) = &self.errors {
             s += &format!(
