@@ -518,11 +518,13 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
     // Whole pipeline (decode rgb8 → grey → flow → FOE → divergence → τ → command) on the two
     // frames alternately, 30 fps stamps, fallback intrinsics.
     let (pipeline_ms, pipeline_cpu_ms) = {
-        let mut params = crate::params::Params::default();
-        params.lk_grid_step = opts.lk.grid_step as i64;
-        params.lk_window_size = opts.lk.window as i64;
-        params.lk_pyramid_levels = opts.lk.levels as i64;
-        params.lk_max_iterations = opts.lk.max_iterations as i64;
+        let params = crate::params::Params {
+            lk_grid_step: opts.lk.grid_step as i64,
+            lk_window_size: opts.lk.window as i64,
+            lk_pyramid_levels: opts.lk.levels as i64,
+            lk_max_iterations: opts.lk.max_iterations as i64,
+            ..Default::default()
+        };
         let rgb_a = to_rgb8(&a);
         let mut pipe = crate::pipeline::Pipeline::new(params)?;
         let (mut wall, mut cpu) = (Vec::with_capacity(runs), Vec::with_capacity(runs));

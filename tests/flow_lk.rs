@@ -203,7 +203,7 @@ fn textureless_image_gives_invalid_vectors() {
     for reference in [false, true] {
         let mut lk = LucasKanade::new(LkParams::default());
         let f = flow_of(&mut lk, &flat, &flat, reference);
-        assert!(f.len() > 0);
+        assert!(!f.is_empty());
         assert_eq!(f.valid_count(), 0);
         assert!(lk.grid_status().iter().all(|&s| s == FlowStatus::LowEigenvalue));
     }
@@ -389,7 +389,7 @@ fn looming_rendered_by_the_simulator() {
         };
         let mut lk = LucasKanade::new(LkParams::default());
         let f = flow_of(&mut lk, &a, &b, false);
-        let e = flow_errors(&f, W, H, 15.0, |x, y| truth(x, y));
+        let e = flow_errors(&f, W, H, 15.0, truth);
         eprintln!("sim::render seed {seed}: {e:?}");
         assert!(e.points > 1000, "{e:?}");
         assert!(e.median_epe < 0.12, "{e:?}");

@@ -104,7 +104,7 @@ fn check(
             max: MAX_PIXELS,
         });
     }
-    if matches!(layout, Layout::Uyvy | Layout::Yuyv) && width % 2 != 0 {
+    if matches!(layout, Layout::Uyvy | Layout::Yuyv) && !width.is_multiple_of(2) {
         return Err(DecodeError::OddWidthForYuv);
     }
     let row = (width as u64)

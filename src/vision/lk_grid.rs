@@ -119,7 +119,7 @@ fn interp(g: &Grid, a: &[f32], x: f32, y: f32) -> f32 {
 /// Bilinear interpolation of the valid vectors of `f` at `(x, y)` (weights renormalised over
 /// the valid corners); `(0, 0)` when none of the four corners is valid.
 fn interp_valid(f: &FlowField, x: f32, y: f32) -> (f32, f32) {
-    if f.cols == 0 || f.rows == 0 || !(f.step > 0.0) {
+    if f.cols == 0 || f.rows == 0 || f.step.is_nan() || f.step <= 0.0 {
         return (0.0, 0.0);
     }
     let gx = ((x - f.x0) / f.step).clamp(0.0, (f.cols - 1) as f32);

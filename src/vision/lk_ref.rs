@@ -109,7 +109,9 @@ pub fn track_point(
         }
         let det = a11 * a22 - a12 * a12;
         let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
-        if !(min_eig >= p.min_eigenvalue) || !(det > f32::EPSILON * (a11 + a22).powi(2).max(1e-30)) {
+        // Written to reject NaN as well.
+        let trackable = min_eig >= p.min_eigenvalue && det > f32::EPSILON * (a11 + a22).powi(2).max(1e-30);
+        if !trackable {
             if l == 0 {
                 return PointFlow {
                     u: du,
