@@ -36,17 +36,23 @@
 //! false` in the [`FlowField`] (their u, v are not to be used).
 //!
 //! # Two solvers, same equations
-//! [`LucasKanade::grid_flow`] uses the shared-window solver of [`super::lk_grid`]: the windows
-//! of a grid with step 5 and window 15 overlap 9×, so it forms `G` for all grid points from
-//! column sums of `gx², gx·gy, gy²` and, per iteration, warps the current frame once by the
-//! displacement field interpolated bilinearly between the grid estimates and box-sums
-//! `e·gx, e·gy`. Where the flow is smooth over a window (as on a wall) it solves the same normal
-//! equations; on a flow discontinuity it blends neighbours (a mild smoothing). At coarse levels
-//! the grid keeps the same step in that level's pixels (4× fewer points per level), and each
-//! finer level is initialised by bilinear interpolation of `2·d` of the coarser grid.
-//! [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
-//! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`), kept as the reference
-//! the fast solver is tested against.
+//! [`LucasKanade::grid_flow`] uses the grid solver of [`super::lk_grid`]. The windows of a grid
+//! with step 5 and window 15 overlap 9×, so it forms `G` (and the template term `Σ g·I`, since
+//! `b = Σ g·J(p+w+d) − Σ g·I(p+w)`) for all grid points at once from column sums of
+//! `gx², gx·gy, gy², gx·I, gy·I` with prefix sums along x; each Gauss–Newton step then reads
+//! only the current frame's window (one bilinear weight set per window) and the template
+//! gradients, vectorised (AVX-512 or AVX2, chosen at run time). Grid points sit on whole pixels
+//! at every level (coarse levels use a grid spaced at the window half-width, in that level's
+//! pixels), and each finer level starts from the bilinear interpolation of `2·d` of the coarser
+//! grid. [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
+//! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`: template interpolated
+//! at `p/2^L`, each point's own coarse-to-fine chain), kept as the reference the fast solver is
+//! tested against (median difference ~0.005 px on a looming wall).
+//!
+//! (A first version warped the current frame once per iteration by the displacement field
+//! interpolated between grid estimates and box-summed `e·g`; it was abandoned: each point then
+//! sees its own error only through the bilinear hat of the interpolation, ~1/9 of its window,
+//! so grid-scale errors decay by only ~8/9 per iteration.)
 //!
 //! # Buffers
 //! [`LucasKanade::push`] builds the new frame's pyramid and gradients into the buffers of the

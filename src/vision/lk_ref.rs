@@ -1,6 +1,6 @@
 //! Reference pyramidal Lucas–Kanade: one point at a time, as Bouguet (2000) and OpenCV's
 //! `calcOpticalFlowPyrLK` do it. Slow (every point reads its own window) but plain; the fast
-//! shared-window solver in [`super::lk_dense`] is tested against it. See [`super::lk`] for the
+//! grid solver in [`super::lk_grid`] is tested against it. See [`super::lk`] for the
 //! maths and the meaning of each [`FlowStatus`].
 
 use super::lk::{FlowStatus, LkParams};
