@@ -389,24 +389,59 @@ impl Renderer {
                 let (x_lo, y_lo) = (tx * TILE, ty * TILE);
                 let tw = TILE.min(w - x_lo);
                 let th = TILE.min(h - y_lo);
-                // Adaptive supersampling: a pixel whose four corners see the same surface is
-                // shaded once at its centre with the whole-pixel footprint (the mip filter
-                // integrates the texture); pixels on a geometric edge get n×n rays.
-                for cj in 0..=th {
-                    let y = (y_lo + cj) as f32 - 0.5;
-                    for ci in 0..=tw {
-                        let x = (x_lo + ci) as f32 - 0.5;
-                        ids[cj * (TILE + 1) + ci] = match visible(&cand, x, y, inv_near) {
-                            Some((c, ..)) => c as u16,
-                            None => NONE,
-                        };
+                // Tile-level culling from the four tile corners (every quantity is affine in
+                // the pixel position, and a near-clipped rectangle projects convexly):
+                // a plane whose inverse depth is ≤ 0 at all four corners is not visible in the
+                // tile; a surface covering all four corners and nearer than every other one at
+                // all four corners is the only surface seen in the whole tile.
+                let corners = [
+                    (x_lo as i32 as f32 - 0.5, y_lo as i32 as f32 - 0.5),
+                    ((x_lo + tw) as i32 as f32 - 0.5, y_lo as i32 as f32 - 0.5),
+                    (x_lo as i32 as f32 - 0.5, (y_lo + th) as i32 as f32 - 0.5),
+                    ((x_lo + tw) as i32 as f32 - 0.5, (y_lo + th) as i32 as f32 - 0.5),
+                ];
+                let inv_at = |p: &Prep, (x, y): (f32, f32)| p.inv[0] + p.inv[1] * x + p.inv[2] * y;
+                cand.retain(|p| corners.iter().any(|&c| inv_at(p, c) > 0.0));
+                let sole = cand.iter().position(|p| {
+                    corners.iter().all(|&(x, y)| {
+                        let inv = inv_at(p, (x, y));
+                        let a = p.a[0] + p.a[1] * x + p.a[2] * y;
+                        let b = p.b[0] + p.b[1] * x + p.b[2] * y;
+                        inv > 0.0
+                            && inv <= inv_near
+                            && a >= p.s_lo * inv
+                            && a <= p.s_hi * inv
+                            && b >= p.t_lo * inv
+                            && b <= p.t_hi * inv
+                    })
+                });
+                let sole = sole.filter(|&c| {
+                    cand.iter().enumerate().all(|(o, q)| {
+                        o == c || corners.iter().all(|&xy| inv_at(&cand[c], xy) > inv_at(q, xy))
+                    })
+                });
+                if let Some(c) = sole {
+                    ids.fill(c as u16);
+                } else {
+                    // Adaptive supersampling: a pixel whose four corners see the same surface
+                    // is shaded once at its centre with the whole-pixel footprint (the mip
+                    // filter integrates the texture); pixels on a geometric edge get n×n rays.
+                    for cj in 0..=th {
+                        let y = (y_lo + cj) as i32 as f32 - 0.5;
+                        for ci in 0..=tw {
+                            let x = (x_lo + ci) as i32 as f32 - 0.5;
+                            ids[cj * (TILE + 1) + ci] = match visible(&cand, x, y, inv_near) {
+                                Some((c, ..)) => c as u16,
+                                None => NONE,
+                            };
+                        }
                     }
                 }
                 const MIXED: u16 = u16::MAX - 1;
                 let mut row_id = [MIXED; TILE];
                 for j in 0..th {
                     let py = y_lo + j;
-                    let yc = py as f32;
+                    let yc = py as i32 as f32;
                     for (i, r) in row_id.iter_mut().enumerate().take(tw) {
                         let c = ids[j * (TILE + 1) + i];
                         let same = c == ids[j * (TILE + 1) + i + 1]
@@ -430,7 +465,7 @@ impl Renderer {
                             }
                             MIXED => {
                                 for px in i..e {
-                                    let xc = (x_lo + px) as f32;
+                                    let xc = (x_lo + px) as i32 as f32;
                                     let mut acc = [0f32; 3];
                                     for &oy in offsets {
                                         for &ox in offsets {
@@ -453,16 +488,23 @@ impl Renderer {
                             }
                             c => {
                                 // A run of pixels fully inside one surface: one centre ray
-                                // each, plane coefficients stepped incrementally.
+                                // each, plane coefficients stepped incrementally, the level
+                                // of detail interpolated linearly between the run's ends
+                                // (exact at both; lod varies slowly along a row of a plane).
                                 let p = &cand[c as usize];
                                 let tex = &*textures[p.tex as usize];
                                 let tint = tints[p.tex as usize];
-                                let x0 = (x_lo + i) as f32;
+                                let x0 = (x_lo + i) as i32 as f32;
+                                let last = (e - i - 1) as i32 as f32;
                                 let mut inv = p.inv[0] + p.inv[1] * x0 + p.inv[2] * yc;
                                 let mut a = p.a[0] + p.a[1] * x0 + p.a[2] * yc;
                                 let mut b = p.b[0] + p.b[1] * x0 + p.b[2] * yc;
+                                let lod0 = lod_of(p, inv, a, b, 0.0);
+                                let lod1 = lod_of(p, inv + p.inv[1] * last, a + p.a[1] * last, b + p.b[1] * last, 0.0);
+                                let dlod = if e - i > 1 { (lod1 - lod0) / last } else { 0.0 };
+                                let mut lod = lod0;
                                 for px in i..e {
-                                    let v = if inv > 0.0 { shade(p, tex, inv, a, b, 0.0) } else { bg[0] };
+                                    let v = if inv > 0.0 { shade_at(p, tex, inv, a, b, lod) } else { bg[0] };
                                     if RGB {
                                         for k in 0..3 {
                                             row[px * 3 + k] = v * tint[k];
@@ -473,6 +515,7 @@ impl Renderer {
                                     inv += p.inv[1];
                                     a += p.a[1];
                                     b += p.b[1];
+                                    lod += dlod;
                                 }
                             }
                         }
@@ -520,9 +563,15 @@ fn visible(cand: &[Prep], x: f32, y: f32, inv_near: f32) -> Option<(usize, f32, 
 }
 
 /// The shaded texture value of a hit (inverse depth `inv`, plane terms A, B at the sample).
-/// Footprint per the module docs: ∂s/∂x = λ (A_x − σ N_x/h) with σ = s − s_c.
 #[inline(always)]
 fn shade(p: &Prep, tex: &Texture, inv: f32, a: f32, b: f32, lod_bias: f32) -> f32 {
+    shade_at(p, tex, inv, a, b, lod_of(p, inv, a, b, lod_bias))
+}
+
+/// Level of detail of a hit: footprint per the module docs, ∂s/∂x = λ (A_x − σ N_x/h) with
+/// σ = s − s_c, in level-0 texels; minus `lod_bias` (log2 of the supersampling factor).
+#[inline(always)]
+fn lod_of(p: &Prep, inv: f32, a: f32, b: f32, lod_bias: f32) -> f32 {
     let lambda = 1.0 / inv;
     let sig = a * lambda;
     let tau = b * lambda;
@@ -533,8 +582,14 @@ fn shade(p: &Prep, tex: &Texture, inv: f32, a: f32, b: f32, lod_bias: f32) -> f3
     let dsy = (lambda * p.a[2] - sig * ny) * p.tpm[0];
     let dty = (lambda * p.b[2] - tau * ny) * p.tpm[1];
     let rho2 = (dsx * dsx + dtx * dtx).max(dsy * dsy + dty * dty);
-    let lod = 0.5 * fast_log2(rho2) - lod_bias;
-    tex.sample_texels((p.s_base + sig) * p.tpm[0], (p.t_base + tau) * p.tpm[1], lod) * p.shade
+    0.5 * fast_log2(rho2) - lod_bias
+}
+
+/// The texture value at a hit for a given level of detail.
+#[inline(always)]
+fn shade_at(p: &Prep, tex: &Texture, inv: f32, a: f32, b: f32, lod: f32) -> f32 {
+    let lambda = 1.0 / inv;
+    tex.sample_texels((p.s_base + a * lambda) * p.tpm[0], (p.t_base + b * lambda) * p.tpm[1], lod) * p.shade
 }
 
 fn clamp_f32(v: f64) -> f32 {
