@@ -12,7 +12,9 @@
 //!
 //! Jitter is a mean-reverting random walk per angle, `a_k = 0.8 a_{k−1} + N(0, σ)`, so the
 //! frame-to-frame rotation is a few mrad and the absolute angles stay bounded (≈ 1.7 σ).
-//! Frame k is stamped `start_stamp + k / fps`.
+//! Frame k is stamped `start_stamp + k / fps`. Textures are seeded from the scenario seed and
+//! shared through [`Texture::shared`]: building the same scenario again while an earlier
+//! `Scene` is alive costs no baking (bakes take ~1–3 s per scenario at 2048² texels).
 //!
 //! # Ground truth per frame k ([`GtRow`])
 //! - `distance_m`: distance from the optical centre to the first surface along the optical
@@ -188,7 +190,7 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 fn tex(spec: ProceduralSpec) -> Arc<Texture> {
-    Arc::new(Texture::procedural(&spec))
+    Texture::shared(&spec)
 }
 
 /// Builds a named scenario.

@@ -149,6 +149,27 @@ impl Texture {
         Texture::from_texels(&name, w as usize, h as usize, data, size_m, tint)
     }
 
+    /// The baked texture of `spec`, shared: while any `Arc` of an earlier bake of an equal
+    /// spec is alive (e.g. a `Scene` kept by a simulator worker) it is returned instead of
+    /// baking again (a process-wide cache of weak references; nothing is kept alive by it).
+    pub fn shared(spec: &ProceduralSpec) -> std::sync::Arc<Texture> {
+        use std::sync::{Arc, Mutex, OnceLock, Weak};
+        static CACHE: OnceLock<Mutex<Vec<(ProceduralSpec, Weak<Texture>)>>> = OnceLock::new();
+        let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
+        if let Ok(mut c) = cache.lock() {
+            c.retain(|(_, w)| w.strong_count() > 0);
+            if let Some(t) = c.iter().find(|(s, _)| s == spec).and_then(|(_, w)| w.upgrade()) {
+                return t;
+            }
+        }
+        // Bake outside the lock (other threads may bake other textures meanwhile).
+        let t = Arc::new(Texture::procedural(spec));
+        if let Ok(mut c) = cache.lock() {
+            c.push((spec.clone(), Arc::downgrade(&t)));
+        }
+        t
+    }
+
     /// Bakes a procedural texture.
     pub fn procedural(spec: &ProceduralSpec) -> Texture {
         let (w, h, size, data, tint) = spec.bake();
@@ -704,6 +725,16 @@ mod tests {
             let other = Texture::procedural(&ProceduralSpec { seed: 10, ..spec });
             assert_ne!(a.levels[0].data, other.levels[0].data, "{kind:?} seed matters");
         }
+    }
+
+    #[test]
+    fn shared_textures_are_reused_while_alive() {
+        let spec = ProceduralSpec::new(ProceduralKind::FineNoise, 1.0, 32, 77);
+        let a = Texture::shared(&spec);
+        let b = Texture::shared(&spec);
+        assert!(std::sync::Arc::ptr_eq(&a, &b));
+        let c = Texture::shared(&ProceduralSpec { seed: 78, ..spec.clone() });
+        assert!(!std::sync::Arc::ptr_eq(&a, &c));
     }
 
     #[test]
