@@ -38,7 +38,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::scene::{CameraPose, Scene};
-use super::texture::{mix64, Texture};
+use super::texture::{Texture, mix64};
 use crate::camera::{Intrinsics, IntrinsicsError};
 use crate::vision::GreyImage;
 
@@ -73,7 +73,14 @@ pub struct Effects {
 
 impl Default for Effects {
     fn default() -> Self {
-        Self { noise_sigma: 0.0, gain_sigma: 0.0, offset_sigma: 0.0, jitter_position_sigma: 0.0, jitter_angle_sigma: 0.0, seed: 0 }
+        Self {
+            noise_sigma: 0.0,
+            gain_sigma: 0.0,
+            offset_sigma: 0.0,
+            jitter_position_sigma: 0.0,
+            jitter_angle_sigma: 0.0,
+            seed: 0,
+        }
     }
 }
 
@@ -172,7 +179,11 @@ impl Renderer {
         self.textures.clear();
         self.surface_tex.clear();
         for s in &scene.surfaces {
-            let idx = match self.textures.iter().position(|t| Arc::ptr_eq(t, &s.texture)) {
+            let idx = match self
+                .textures
+                .iter()
+                .position(|t| Arc::ptr_eq(t, &s.texture))
+            {
                 Some(i) => i,
                 None => {
                     self.textures.push(s.texture.clone());
@@ -238,7 +249,13 @@ impl Renderer {
         self.render_core::<false>(&info.pose, out);
         if !self.effects.is_clean() {
             let noise_seed = mix64(self.effects.seed ^ mix64(info.frame_index ^ 0xC0FFEE));
-            apply_intensity(&mut out.data, info.gain, info.offset, self.effects.noise_sigma, noise_seed);
+            apply_intensity(
+                &mut out.data,
+                info.gain,
+                info.offset,
+                self.effects.noise_sigma,
+                noise_seed,
+            );
         }
         info
     }
@@ -260,10 +277,20 @@ impl Renderer {
         std::mem::swap(&mut grey.data, &mut self.rgb_acc);
         if !self.effects.is_clean() {
             let noise_seed = mix64(self.effects.seed ^ mix64(info.frame_index ^ 0xC0FFEE));
-            apply_intensity(&mut self.rgb_acc, info.gain, info.offset, self.effects.noise_sigma, noise_seed);
+            apply_intensity(
+                &mut self.rgb_acc,
+                info.gain,
+                info.offset,
+                self.effects.noise_sigma,
+                noise_seed,
+            );
         }
         out.clear();
-        out.extend(self.rgb_acc.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8));
+        out.extend(
+            self.rgb_acc
+                .iter()
+                .map(|&v| v.round().clamp(0.0, 255.0) as u8),
+        );
         info
     }
 
@@ -271,16 +298,31 @@ impl Renderer {
         let frame_index = self.next_frame;
         let e = &self.effects;
         if e.is_clean() {
-            return FrameInfo { frame_index, pose: *pose, gain: 1.0, offset: 0.0 };
+            return FrameInfo {
+                frame_index,
+                pose: *pose,
+                gain: 1.0,
+                offset: 0.0,
+            };
         }
         let mut rng = ChaCha8Rng::seed_from_u64(mix64(e.seed ^ mix64(frame_index)));
         let mut n = || gaussian(&mut rng);
         let dp = Vector3::new(n(), n(), n()) * e.jitter_position_sigma;
         let (a, b, c) = (n(), n(), n());
-        let pose = pose.perturbed(dp, a * e.jitter_angle_sigma, b * e.jitter_angle_sigma, c * e.jitter_angle_sigma);
+        let pose = pose.perturbed(
+            dp,
+            a * e.jitter_angle_sigma,
+            b * e.jitter_angle_sigma,
+            c * e.jitter_angle_sigma,
+        );
         let gain = 1.0 + e.gain_sigma * n() as f32;
         let offset = e.offset_sigma * n() as f32;
-        FrameInfo { frame_index, pose, gain, offset }
+        FrameInfo {
+            frame_index,
+            pose,
+            gain,
+            offset,
+        }
     }
 
     /// Linearises every surface for `pose` and bins finite ones into tiles.
@@ -311,7 +353,11 @@ impl Renderer {
             }
             let ih = 1.0 / hh;
             let aff = |v: &Vector3<f64>, scale: f64| -> [f32; 3] {
-                [(v.dot(&d0) * scale) as f32, (v.dot(&dx) * scale) as f32, (v.dot(&dy) * scale) as f32]
+                [
+                    (v.dot(&d0) * scale) as f32,
+                    (v.dot(&dx) * scale) as f32,
+                    (v.dot(&dy) * scale) as f32,
+                ]
             };
             let rel = c - s.origin;
             let s_c = s.s_axis.dot(&rel);
@@ -340,7 +386,9 @@ impl Renderer {
                     clip_project_bbox(&cam, &k)
                 }
             };
-            let Some((x0, x1, y0, y1)) = bbox else { continue };
+            let Some((x0, x1, y0, y1)) = bbox else {
+                continue;
+            };
             let tx0 = ((x0 - 1.5).max(0.0) as usize / TILE).min(self.tiles_x);
             let tx1 = (((x1 + 1.5).max(0.0) as usize) / TILE).min(self.tiles_x - 1);
             let ty0 = ((y0 - 1.5).max(0.0) as usize / TILE).min(self.tiles_y);
@@ -374,7 +422,11 @@ impl Renderer {
             *o = (i as f32 + 0.5) * inv_n - 0.5;
         }
         let offsets = &offsets[..n];
-        let bg = if RGB { self.scene.background_rgb } else { [self.scene.background; 3] };
+        let bg = if RGB {
+            self.scene.background_rgb
+        } else {
+            [self.scene.background; 3]
+        };
         let inv_near = (1.0 / NEAR) as f32;
         let textures = &self.textures;
         let tints = &self.tints;
@@ -385,7 +437,11 @@ impl Renderer {
         for ty in 0..self.tiles_y {
             for tx in 0..self.tiles_x {
                 cand.clear();
-                cand.extend(self.tiles[ty * self.tiles_x + tx].iter().map(|&i| self.prep[i as usize]));
+                cand.extend(
+                    self.tiles[ty * self.tiles_x + tx]
+                        .iter()
+                        .map(|&i| self.prep[i as usize]),
+                );
                 let (x_lo, y_lo) = (tx * TILE, ty * TILE);
                 let tw = TILE.min(w - x_lo);
                 let th = TILE.min(h - y_lo);
@@ -398,7 +454,10 @@ impl Renderer {
                     (x_lo as i32 as f32 - 0.5, y_lo as i32 as f32 - 0.5),
                     ((x_lo + tw) as i32 as f32 - 0.5, y_lo as i32 as f32 - 0.5),
                     (x_lo as i32 as f32 - 0.5, (y_lo + th) as i32 as f32 - 0.5),
-                    ((x_lo + tw) as i32 as f32 - 0.5, (y_lo + th) as i32 as f32 - 0.5),
+                    (
+                        (x_lo + tw) as i32 as f32 - 0.5,
+                        (y_lo + th) as i32 as f32 - 0.5,
+                    ),
                 ];
                 let inv_at = |p: &Prep, (x, y): (f32, f32)| p.inv[0] + p.inv[1] * x + p.inv[2] * y;
                 cand.retain(|p| corners.iter().any(|&c| inv_at(p, c) > 0.0));
@@ -417,7 +476,10 @@ impl Renderer {
                 });
                 let sole = sole.filter(|&c| {
                     cand.iter().enumerate().all(|(o, q)| {
-                        o == c || corners.iter().all(|&xy| inv_at(&cand[c], xy) > inv_at(q, xy))
+                        o == c
+                            || corners
+                                .iter()
+                                .all(|&xy| inv_at(&cand[c], xy) > inv_at(q, xy))
                     })
                 });
                 if let Some(c) = sole {
@@ -477,8 +539,19 @@ impl Renderer {
                                                 }
                                                 Some((c, inv, a, b)) => {
                                                     let p = &cand[c];
-                                                    let v = shade(p, &textures[p.tex as usize], inv, a, b, lod_bias);
-                                                    add_value::<RGB>(&mut acc, v * weight, &tints[p.tex as usize]);
+                                                    let v = shade(
+                                                        p,
+                                                        &textures[p.tex as usize],
+                                                        inv,
+                                                        a,
+                                                        b,
+                                                        lod_bias,
+                                                    );
+                                                    add_value::<RGB>(
+                                                        &mut acc,
+                                                        v * weight,
+                                                        &tints[p.tex as usize],
+                                                    );
                                                 }
                                             }
                                         }
@@ -500,11 +573,21 @@ impl Renderer {
                                 let mut a = p.a[0] + p.a[1] * x0 + p.a[2] * yc;
                                 let mut b = p.b[0] + p.b[1] * x0 + p.b[2] * yc;
                                 let lod0 = lod_of(p, inv, a, b, 0.0);
-                                let lod1 = lod_of(p, inv + p.inv[1] * last, a + p.a[1] * last, b + p.b[1] * last, 0.0);
+                                let lod1 = lod_of(
+                                    p,
+                                    inv + p.inv[1] * last,
+                                    a + p.a[1] * last,
+                                    b + p.b[1] * last,
+                                    0.0,
+                                );
                                 let dlod = if e - i > 1 { (lod1 - lod0) / last } else { 0.0 };
                                 let mut lod = lod0;
                                 for px in i..e {
-                                    let v = if inv > 0.0 { shade_at(p, tex, inv, a, b, lod) } else { bg[0] };
+                                    let v = if inv > 0.0 {
+                                        shade_at(p, tex, inv, a, b, lod)
+                                    } else {
+                                        bg[0]
+                                    };
                                     if RGB {
                                         for k in 0..3 {
                                             row[px * 3 + k] = v * tint[k];
@@ -589,7 +672,11 @@ fn lod_of(p: &Prep, inv: f32, a: f32, b: f32, lod_bias: f32) -> f32 {
 #[inline(always)]
 fn shade_at(p: &Prep, tex: &Texture, inv: f32, a: f32, b: f32, lod: f32) -> f32 {
     let lambda = 1.0 / inv;
-    tex.sample_texels((p.s_base + a * lambda) * p.tpm[0], (p.t_base + b * lambda) * p.tpm[1], lod) * p.shade
+    tex.sample_texels(
+        (p.s_base + a * lambda) * p.tpm[0],
+        (p.t_base + b * lambda) * p.tpm[1],
+        lod,
+    ) * p.shade
 }
 
 fn clamp_f32(v: f64) -> f32 {
@@ -599,7 +686,12 @@ fn clamp_f32(v: f64) -> f32 {
 /// Clips a camera-frame polygon to z ≥ NEAR (Sutherland–Hodgman), projects it and returns its
 /// pixel bounding box; `None` when it lies entirely behind the near plane.
 fn clip_project_bbox(poly: &[Vector3<f64>], k: &Intrinsics) -> Option<(f64, f64, f64, f64)> {
-    let mut bb = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut bb = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     let mut any = false;
     let mut add = |p: &Vector3<f64>| {
         let x = k.cx + k.fx * p.x / p.z;
@@ -694,7 +786,14 @@ mod tests {
     use crate::sim::texture::{ProceduralKind, ProceduralSpec};
 
     fn k() -> Intrinsics {
-        Intrinsics { width: 64, height: 48, fx: 60.0, fy: 60.0, cx: 31.5, cy: 23.5 }
+        Intrinsics {
+            width: 64,
+            height: 48,
+            fx: 60.0,
+            fy: 60.0,
+            cx: 31.5,
+            cy: 23.5,
+        }
     }
 
     fn wall_scene(kind: ProceduralKind) -> Scene {
@@ -715,7 +814,10 @@ mod tests {
     fn pixel_matches_direct_ray_cast() {
         // The linearised per-frame path must agree with the f64 scene ray cast.
         let scene = wall_scene(ProceduralKind::Checker { square: 0.25 });
-        let mut r = Renderer::new(scene.clone(), k()).unwrap().with_supersample(1).unwrap();
+        let mut r = Renderer::new(scene.clone(), k())
+            .unwrap()
+            .with_supersample(1)
+            .unwrap();
         let pose = CameraPose::new(0.0, 0.1, 1.0, 0.1, 0.05, 0.02);
         let mut img = GreyImage::default();
         r.render_clean(&pose, &mut img);
@@ -734,8 +836,16 @@ mod tests {
                 let sq = 2.0 * (ts / 0.25) / 2.0; // squares per tile
                 let (fu, fv) = ((u * sq).fract(), (v * sq).fract());
                 if fu.min(1.0 - fu) > 0.3 && fv.min(1.0 - fv) > 0.3 {
-                    let want = if ((u * sq).floor() as i64 + (v * sq).floor() as i64) % 2 == 0 { 200.0 } else { 50.0 };
-                    assert!((img.get(x, y) - want).abs() < 2.0, "({x},{y}) {} vs {want}", img.get(x, y));
+                    let want = if ((u * sq).floor() as i64 + (v * sq).floor() as i64) % 2 == 0 {
+                        200.0
+                    } else {
+                        50.0
+                    };
+                    assert!(
+                        (img.get(x, y) - want).abs() < 2.0,
+                        "({x},{y}) {} vs {want}",
+                        img.get(x, y)
+                    );
                     agree += 1;
                 }
             }
@@ -749,14 +859,22 @@ mod tests {
         let mut r = Renderer::new(scene, k()).unwrap();
         let mut img = GreyImage::default();
         // Looking away from the wall: all background.
-        r.render_clean(&CameraPose::new(0.0, 0.0, 1.0, std::f64::consts::PI, 0.0, 0.0), &mut img);
+        r.render_clean(
+            &CameraPose::new(0.0, 0.0, 1.0, std::f64::consts::PI, 0.0, 0.0),
+            &mut img,
+        );
         assert!(img.data.iter().all(|&v| v == 10.0));
         let cap = img.data.capacity();
         let ptr = img.data.as_ptr();
         r.render_clean(&CameraPose::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0), &mut img);
         assert_eq!((cap, ptr), (img.data.capacity(), img.data.as_ptr()));
         assert!(Renderer::new(Scene::default(), Intrinsics { fx: -1.0, ..k() }).is_err());
-        assert!(Renderer::new(Scene::default(), k()).unwrap().with_supersample(9).is_err());
+        assert!(
+            Renderer::new(Scene::default(), k())
+                .unwrap()
+                .with_supersample(9)
+                .is_err()
+        );
     }
 
     #[test]
@@ -771,9 +889,15 @@ mod tests {
         assert_eq!(rgb.len(), 64 * 48 * 3);
         let mut err = 0.0f64;
         for i in 0..64 * 48 {
-            let l = 0.299 * rgb[3 * i] as f32 + 0.587 * rgb[3 * i + 1] as f32 + 0.114 * rgb[3 * i + 2] as f32;
+            let l = 0.299 * rgb[3 * i] as f32
+                + 0.587 * rgb[3 * i + 1] as f32
+                + 0.114 * rgb[3 * i + 2] as f32;
             err += (l - g.data[i]).abs() as f64;
         }
-        assert!(err / (64.0 * 48.0) < 3.0, "mean |luma − grey| = {}", err / 3072.0);
+        assert!(
+            err / (64.0 * 48.0) < 3.0,
+            "mean |luma − grey| = {}",
+            err / 3072.0
+        );
     }
 }

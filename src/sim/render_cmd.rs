@@ -102,9 +102,17 @@ pub struct RenderSummary {
 
 /// Parses `WxH` (e.g. `640x480`).
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("size {s:?} is not WxH"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("bad width in {s:?}"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("bad height in {s:?}"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size {s:?} is not WxH"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in {s:?}"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in {s:?}"))?;
     Ok((w, h))
 }
 
@@ -114,12 +122,22 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<RenderSummary> {
 }
 
 /// As [`run`], also handing every frame to `sink`.
-pub fn run_with_sink(args: &RenderArgs, mut sink: Option<&mut dyn FrameSink>) -> anyhow::Result<RenderSummary> {
-    let opts = ScenarioOptions { frames: args.frames, size: args.size, seed: args.seed, fps: args.fps };
+pub fn run_with_sink(
+    args: &RenderArgs,
+    mut sink: Option<&mut dyn FrameSink>,
+) -> anyhow::Result<RenderSummary> {
+    let opts = ScenarioOptions {
+        frames: args.frames,
+        size: args.size,
+        seed: args.seed,
+        fps: args.fps,
+    };
     let sc = scenario::build(&args.scenario, &opts)?;
     fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let k = sc.intrinsics;
-    let mut r = Renderer::new(sc.scene.clone(), k)?.with_supersample(sc.supersample)?.with_effects(sc.effects);
+    let mut r = Renderer::new(sc.scene.clone(), k)?
+        .with_supersample(sc.supersample)?
+        .with_effects(sc.effects);
     let mut img = GreyImage::default();
     let mut bytes: Vec<u8> = Vec::new();
     let mut times = Vec::with_capacity(sc.frames());
@@ -183,17 +201,27 @@ pub fn run_with_sink(args: &RenderArgs, mut sink: Option<&mut dyn FrameSink>) ->
         "gain_sigma": sc.effects.gain_sigma,
         "offset_sigma": sc.effects.offset_sigma,
     });
-    fs::write(args.out.join("scenario.json"), serde_json::to_string_pretty(&meta)?)?;
+    fs::write(
+        args.out.join("scenario.json"),
+        serde_json::to_string_pretty(&meta)?,
+    )?;
     times.sort_by(f64::total_cmp);
     let median = times.get(times.len() / 2).copied().unwrap_or(0.0);
-    Ok(RenderSummary { frames: sc.frames(), width: k.width, height: k.height, out: args.out.clone(), median_render_ms: median })
+    Ok(RenderSummary {
+        frames: sc.frames(),
+        width: k.width,
+        height: k.height,
+        out: args.out.clone(),
+        median_render_ms: median,
+    })
 }
 
 /// Writes an 8-bit grey PNG.
 pub fn write_png(path: &Path, img: &GreyImage) -> anyhow::Result<()> {
     let buf = image::GrayImage::from_raw(img.width as u32, img.height as u32, img.to_u8())
         .context("image buffer size mismatch")?;
-    buf.save(path).with_context(|| format!("writing {}", path.display()))?;
+    buf.save(path)
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 

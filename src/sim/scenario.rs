@@ -35,11 +35,18 @@ use rand_chacha::ChaCha8Rng;
 
 use super::render::Effects;
 use super::scene::{CameraPose, Scene};
-use super::texture::{mix64, ProceduralKind, ProceduralSpec, Texture};
+use super::texture::{ProceduralKind, ProceduralSpec, Texture, mix64};
 use crate::camera::Intrinsics;
 
 /// Names accepted by [`build`].
-pub const NAMES: &[&str] = &["looming_wall", "looming_bush", "looming_bricks", "fig5", "floor_wall", "pallet"];
+pub const NAMES: &[&str] = &[
+    "looming_wall",
+    "looming_bush",
+    "looming_bricks",
+    "fig5",
+    "floor_wall",
+    "pallet",
+];
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -95,7 +102,8 @@ pub struct GtRow {
 }
 
 /// The `gt.csv` header.
-pub const GT_HEADER: &str = "frame,stamp_s,distance_m,speed_mps,tau_s,yaw_rad,pitch_rad,roll_rad,foe_x,foe_y";
+pub const GT_HEADER: &str =
+    "frame,stamp_s,distance_m,speed_mps,tau_s,yaw_rad,pitch_rad,roll_rad,foe_x,foe_y";
 
 impl GtRow {
     /// A CSV line (no newline); NaN for an undefined distance/τ, empty FOE fields when none.
@@ -103,8 +111,16 @@ impl GtRow {
         let f = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_default();
         format!(
             "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
-            self.frame, self.stamp_s, self.distance_m, self.speed_mps, self.tau_s, self.yaw_rad,
-            self.pitch_rad, self.roll_rad, f(self.foe_x), f(self.foe_y)
+            self.frame,
+            self.stamp_s,
+            self.distance_m,
+            self.speed_mps,
+            self.tau_s,
+            self.yaw_rad,
+            self.pitch_rad,
+            self.roll_rad,
+            f(self.foe_x),
+            f(self.foe_y)
         )
     }
 }
@@ -121,13 +137,29 @@ impl Scenario {
     /// Ground truth of frame k (see the module docs).
     pub fn ground_truth_row(&self, k: usize) -> GtRow {
         let n = self.poses.len();
-        let (a, b) = if k == 0 { (0, 1.min(n - 1)) } else { (k - 1, k) };
+        let (a, b) = if k == 0 {
+            (0, 1.min(n - 1))
+        } else {
+            (k - 1, k)
+        };
         let pose = &self.poses[k];
         let v = (self.poses[b].position - self.poses[a].position) * self.fps;
         let speed = v.dot(&pose.optical_axis());
-        let distance = self.scene.distance_along_optical_axis(pose).unwrap_or(f64::NAN);
-        let tau = if speed.abs() > 1e-12 { distance / speed } else { f64::NAN };
-        let foe = if a != b { self.scene.foe_between(&self.poses[a], &self.poses[b], &self.intrinsics) } else { None };
+        let distance = self
+            .scene
+            .distance_along_optical_axis(pose)
+            .unwrap_or(f64::NAN);
+        let tau = if speed.abs() > 1e-12 {
+            distance / speed
+        } else {
+            f64::NAN
+        };
+        let foe = if a != b {
+            self.scene
+                .foe_between(&self.poses[a], &self.poses[b], &self.intrinsics)
+        } else {
+            None
+        };
         GtRow {
             frame: k,
             stamp_s: self.stamp(k),
@@ -143,7 +175,9 @@ impl Scenario {
     }
 
     pub fn ground_truth(&self) -> Vec<GtRow> {
-        (0..self.poses.len()).map(|k| self.ground_truth_row(k)).collect()
+        (0..self.poses.len())
+            .map(|k| self.ground_truth_row(k))
+            .collect()
     }
 }
 
@@ -178,7 +212,14 @@ pub fn straight_approach(
                 }
             }
             let p = start + dir * (step * k as f64);
-            CameraPose::new(p.x, p.y, p.z, dir.y.atan2(dir.x) + a[0], pitch0 + a[1], a[2])
+            CameraPose::new(
+                p.x,
+                p.y,
+                p.z,
+                dir.y.atan2(dir.x) + a[0],
+                pitch0 + a[1],
+                a[2],
+            )
         })
         .collect()
 }
@@ -216,41 +257,123 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
     // ≈ 60° horizontal field of view unless the paper fixes f.
     let f_per_width = if name == "fig5" { 188.0 / 320.0 } else { 0.875 };
     let f = f_per_width * w as f64;
-    let k = Intrinsics { width: w, height: h, fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 };
-    let indoor = Jitter { yaw: 0.001, pitch: 0.001, roll: 0.0 };
-    let outdoor = Jitter { yaw: 0.0025, pitch: 0.0025, roll: 0.002 };
-    let mild = Effects { noise_sigma: 1.0, seed: ts(99), ..Effects::default() };
-    let outdoor_fx = Effects { noise_sigma: 2.0, gain_sigma: 0.01, offset_sigma: 0.5, seed: ts(99), ..Effects::default() };
+    let k = Intrinsics {
+        width: w,
+        height: h,
+        fx: f,
+        fy: f,
+        cx: (w as f64 - 1.0) / 2.0,
+        cy: (h as f64 - 1.0) / 2.0,
+    };
+    let indoor = Jitter {
+        yaw: 0.001,
+        pitch: 0.001,
+        roll: 0.0,
+    };
+    let outdoor = Jitter {
+        yaw: 0.0025,
+        pitch: 0.0025,
+        roll: 0.002,
+    };
+    let mild = Effects {
+        noise_sigma: 1.0,
+        seed: ts(99),
+        ..Effects::default()
+    };
+    let outdoor_fx = Effects {
+        noise_sigma: 2.0,
+        gain_sigma: 0.01,
+        offset_sigma: 0.5,
+        seed: ts(99),
+        ..Effects::default()
+    };
     let fwd = Vector3::x();
 
     let (description, scene, poses, effects) = match name {
         "looming_wall" => {
             let n = opts.frames.unwrap_or(90);
             let mut s = Scene::new(200.0);
-            s.add_wall(3.0, 0.0, 16.0, [-4.0, 6.0], tex(ProceduralSpec::mottled(ts(1))));
-            let poses = straight_approach(Vector3::new(0.0, 0.0, 1.0), fwd, 0.03, n, 0.0, indoor, ts(2));
-            ("heavily textured wall, 3 cm/frame from 3 m, indoor yaw/pitch jitter", s, poses, mild)
+            s.add_wall(
+                3.0,
+                0.0,
+                16.0,
+                [-4.0, 6.0],
+                tex(ProceduralSpec::mottled(ts(1))),
+            );
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 1.0),
+                fwd,
+                0.03,
+                n,
+                0.0,
+                indoor,
+                ts(2),
+            );
+            (
+                "heavily textured wall, 3 cm/frame from 3 m, indoor yaw/pitch jitter",
+                s,
+                poses,
+                mild,
+            )
         }
         "looming_bush" => {
             let n = opts.frames.unwrap_or(65);
             let mut s = Scene::new(225.0);
             s.add_wall(9.0, 0.0, 40.0, [0.0, 5.0], tex(ProceduralSpec::bush(ts(1))));
             s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
-            let poses = straight_approach(Vector3::new(0.0, 0.0, 1.0), fwd, 0.13, n, 0.0, outdoor, ts(2));
-            ("bush/hedge with grass floor, 13 cm/frame from 9 m, yaw/pitch/roll jitter", s, poses, outdoor_fx)
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 1.0),
+                fwd,
+                0.13,
+                n,
+                0.0,
+                outdoor,
+                ts(2),
+            );
+            (
+                "bush/hedge with grass floor, 13 cm/frame from 9 m, yaw/pitch/roll jitter",
+                s,
+                poses,
+                outdoor_fx,
+            )
         }
         "looming_bricks" => {
             let n = opts.frames.unwrap_or(41);
             let mut s = Scene::new(225.0);
-            s.add_wall(9.0, 0.0, 40.0, [0.0, 6.0], tex(ProceduralSpec::bricks(ts(1))));
+            s.add_wall(
+                9.0,
+                0.0,
+                40.0,
+                [0.0, 6.0],
+                tex(ProceduralSpec::bricks(ts(1))),
+            );
             s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
-            let poses = straight_approach(Vector3::new(0.0, 0.0, 1.0), fwd, 0.205, n, 0.0, outdoor, ts(2));
-            ("brick wall with grass floor, 20.5 cm/frame from 9 m, yaw/pitch/roll jitter", s, poses, outdoor_fx)
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 1.0),
+                fwd,
+                0.205,
+                n,
+                0.0,
+                outdoor,
+                ts(2),
+            );
+            (
+                "brick wall with grass floor, 20.5 cm/frame from 9 m, yaw/pitch/roll jitter",
+                s,
+                poses,
+                outdoor_fx,
+            )
         }
         "fig5" => {
             let n = opts.frames.unwrap_or(105);
             let mut s = Scene::new(200.0);
-            s.add_wall(2.4, 0.0, 40.0, [-10.0, 12.0], tex(ProceduralSpec::mottled(ts(1))));
+            s.add_wall(
+                2.4,
+                0.0,
+                40.0,
+                [-10.0, 12.0],
+                tex(ProceduralSpec::mottled(ts(1))),
+            );
             // 0.5 m/s along the heading from 2.4 m (τ ≤ 4.8 s: for |ω_y| ≤ 0.1 rad/s a zero of
             // the flow exists, T/Z ≥ 2|ω_y|, and lies inside a 188 px-focal image, eq. 23);
             // yaw rate uniform in [−0.1, 0.1] rad/s per frame, its sign flipped when the
@@ -274,26 +397,82 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 }
                 poses.push(CameraPose::new(p.x, p.y, p.z, yaw, 0.0, 0.0));
             }
-            ("Fig. 5: fronto-parallel wall from 2.4 m, f = 188 px, 0.5 m/s, random |ω_y| ≤ 0.1 rad/s", s, poses, Effects::default())
+            (
+                "Fig. 5: fronto-parallel wall from 2.4 m, f = 188 px, 0.5 m/s, random |ω_y| ≤ 0.1 rad/s",
+                s,
+                poses,
+                Effects::default(),
+            )
         }
         "floor_wall" => {
             let n = opts.frames.unwrap_or(170);
             let mut s = Scene::new(190.0);
-            s.add_wall(4.0, 0.0, 20.0, [0.0, 2.5], tex(ProceduralSpec::mottled(ts(1))));
+            s.add_wall(
+                4.0,
+                0.0,
+                20.0,
+                [0.0, 2.5],
+                tex(ProceduralSpec::mottled(ts(1))),
+            );
             s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(Vector3::new(0.0, 0.0, 0.3), fwd, 0.02, n, 0.04, indoor, ts(2));
-            ("textured wall above a visible gravel floor, camera 0.3 m high tilted 2.3° down, 2 cm/frame from 4 m", s, poses, mild)
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 0.3),
+                fwd,
+                0.02,
+                n,
+                0.04,
+                indoor,
+                ts(2),
+            );
+            (
+                "textured wall above a visible gravel floor, camera 0.3 m high tilted 2.3° down, 2 cm/frame from 4 m",
+                s,
+                poses,
+                mild,
+            )
         }
         _ => {
             // "pallet"
             let n = opts.frames.unwrap_or(150);
             let mut s = Scene::new(190.0);
-            s.add_corrugated_wall(5.0, 0.05, 0.5, 6, 12.0, [0.0, 3.0], tex(ProceduralSpec::bricks(ts(1))));
-            let load = tex(ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 1024, ts(4)));
-            s.add_box(Vector3::new(4.0, 0.0, 0.0), [0.8, 1.2, 1.0], 0.0, load, "pallet");
+            s.add_corrugated_wall(
+                5.0,
+                0.05,
+                0.5,
+                6,
+                12.0,
+                [0.0, 3.0],
+                tex(ProceduralSpec::bricks(ts(1))),
+            );
+            let load = tex(ProceduralSpec::new(
+                ProceduralKind::Mottled,
+                2.0,
+                1024,
+                ts(4),
+            ));
+            s.add_box(
+                Vector3::new(4.0, 0.0, 0.0),
+                [0.8, 1.2, 1.0],
+                0.0,
+                load,
+                "pallet",
+            );
             s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(Vector3::new(0.0, 0.0, 0.5), fwd, 0.02, n, 0.0, indoor, ts(2));
-            ("pallet load (box front at 3.6 m) proud of a corrugated brick wall, floor, 2 cm/frame", s, poses, mild)
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 0.5),
+                fwd,
+                0.02,
+                n,
+                0.0,
+                indoor,
+                ts(2),
+            );
+            (
+                "pallet load (box front at 3.6 m) proud of a corrugated brick wall, floor, 2 cm/frame",
+                s,
+                poses,
+                mild,
+            )
         }
     };
     Ok(Scenario {
@@ -315,8 +494,23 @@ mod tests {
 
     #[test]
     fn approach_jitter_is_small_and_bounded() {
-        let p = straight_approach(Vector3::zeros(), Vector3::x(), 0.1, 200, 0.0, Jitter { yaw: 0.003, pitch: 0.003, roll: 0.0 }, 1);
-        let max_step = p.windows(2).map(|w| (w[1].yaw - w[0].yaw).abs()).fold(0.0, f64::max);
+        let p = straight_approach(
+            Vector3::zeros(),
+            Vector3::x(),
+            0.1,
+            200,
+            0.0,
+            Jitter {
+                yaw: 0.003,
+                pitch: 0.003,
+                roll: 0.0,
+            },
+            1,
+        );
+        let max_step = p
+            .windows(2)
+            .map(|w| (w[1].yaw - w[0].yaw).abs())
+            .fold(0.0, f64::max);
         let max_abs = p.iter().map(|q| q.yaw.abs()).fold(0.0, f64::max);
         assert!(max_step < 0.02 && max_step > 0.001, "{max_step}");
         assert!(max_abs < 0.03, "{max_abs}");
@@ -326,12 +520,27 @@ mod tests {
 
     #[test]
     fn bad_options_are_typed_errors() {
-        assert!(matches!(build("nope", &ScenarioOptions::default()), Err(ScenarioError::Unknown(_))));
-        let o = ScenarioOptions { size: Some((8, 8)), ..Default::default() };
+        assert!(matches!(
+            build("nope", &ScenarioOptions::default()),
+            Err(ScenarioError::Unknown(_))
+        ));
+        let o = ScenarioOptions {
+            size: Some((8, 8)),
+            ..Default::default()
+        };
         assert!(matches!(build("fig5", &o), Err(ScenarioError::BadSize(..))));
-        let o = ScenarioOptions { fps: Some(f64::NAN), ..Default::default() };
+        let o = ScenarioOptions {
+            fps: Some(f64::NAN),
+            ..Default::default()
+        };
         assert!(matches!(build("fig5", &o), Err(ScenarioError::BadFps(_))));
-        let o = ScenarioOptions { frames: Some(1), ..Default::default() };
-        assert!(matches!(build("fig5", &o), Err(ScenarioError::BadFrames(1))));
+        let o = ScenarioOptions {
+            frames: Some(1),
+            ..Default::default()
+        };
+        assert!(matches!(
+            build("fig5", &o),
+            Err(ScenarioError::BadFrames(1))
+        ));
     }
 }

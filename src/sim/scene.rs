@@ -38,7 +38,12 @@ pub struct CameraPose {
 
 impl CameraPose {
     pub fn new(x: f64, y: f64, z: f64, yaw: f64, pitch: f64, roll: f64) -> Self {
-        Self { position: Vector3::new(x, y, z), yaw, pitch, roll }
+        Self {
+            position: Vector3::new(x, y, z),
+            yaw,
+            pitch,
+            roll,
+        }
     }
 
     /// A camera mounted on a ground robot at `(x, y)` with heading `heading` (yaw), its optical
@@ -162,13 +167,21 @@ impl Surface {
         let p = o + d * lambda - self.origin;
         let s = p.dot(&self.s_axis);
         let t = p.dot(&self.t_axis);
-        (s >= self.s_range[0] && s <= self.s_range[1] && t >= self.t_range[0] && t <= self.t_range[1])
+        (s >= self.s_range[0]
+            && s <= self.s_range[1]
+            && t >= self.t_range[0]
+            && t <= self.t_range[1])
             .then_some((lambda, s, t))
     }
 
     /// The four corners (world) when the rectangle is finite.
     pub fn corners(&self) -> Option<[Vector3<f64>; 4]> {
-        if !(self.s_range.iter().chain(&self.t_range).all(|v| v.is_finite())) {
+        if !(self
+            .s_range
+            .iter()
+            .chain(&self.t_range)
+            .all(|v| v.is_finite()))
+        {
             return None;
         }
         let c = |s: f64, t: f64| self.origin + self.s_axis * s + self.t_axis * t;
@@ -208,7 +221,15 @@ impl Default for Scene {
 
 impl Scene {
     pub fn new(background: f32) -> Self {
-        Self { surfaces: Vec::new(), background, background_rgb: [background * 0.85, background * 0.95, (background * 1.2).min(255.0)] }
+        Self {
+            surfaces: Vec::new(),
+            background,
+            background_rgb: [
+                background * 0.85,
+                background * 0.95,
+                (background * 1.2).min(255.0),
+            ],
+        }
     }
 
     pub fn add(&mut self, s: Surface) -> usize {
@@ -220,7 +241,14 @@ impl Scene {
     /// `(cos slant, sin slant, 0)` (slant = yaw of the wall; 0 → fronto-parallel to a robot
     /// heading +x), `width` metres wide centred on y = 0, spanning heights `z_range`.
     /// Texture s runs to the robot's right (−y), t downward (image rows upright).
-    pub fn add_wall(&mut self, x_wall: f64, slant: f64, width: f64, z_range: [f64; 2], texture: Arc<Texture>) -> usize {
+    pub fn add_wall(
+        &mut self,
+        x_wall: f64,
+        slant: f64,
+        width: f64,
+        z_range: [f64; 2],
+        texture: Arc<Texture>,
+    ) -> usize {
         let s_axis = Vector3::new(slant.sin(), -slant.cos(), 0.0);
         self.add(Surface {
             origin: Vector3::new(x_wall, 0.0, z_range[1]),
@@ -255,14 +283,27 @@ impl Scene {
     /// An axis-aligned (up to `yaw` about z) box standing on the floor: `centre` = centre of
     /// its footprint (z = bottom), `size` = (depth along x, width along y, height). Adds the
     /// front (−x), back, two sides and the top, each with its own shade (lit from above-front).
-    pub fn add_box(&mut self, centre: Vector3<f64>, size: [f64; 3], yaw: f64, texture: Arc<Texture>, label: &str) {
+    pub fn add_box(
+        &mut self,
+        centre: Vector3<f64>,
+        size: [f64; 3],
+        yaw: f64,
+        texture: Arc<Texture>,
+        label: &str,
+    ) {
         let r = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
         let ex = r * Vector3::x();
         let ey = r * Vector3::y();
         let ez = Vector3::z();
         let [dx, dy, dz] = size;
         let base = centre;
-        let face = |o: Vector3<f64>, s: Vector3<f64>, t: Vector3<f64>, ls: f64, lt: f64, shade: f32, name: &str| Surface {
+        let face = |o: Vector3<f64>,
+                    s: Vector3<f64>,
+                    t: Vector3<f64>,
+                    ls: f64,
+                    lt: f64,
+                    shade: f32,
+                    name: &str| Surface {
             origin: o,
             s_axis: s,
             t_axis: t,
@@ -276,11 +317,51 @@ impl Scene {
         };
         let top = base + ez * dz;
         // Front face (facing −x): s to the right (−y), t down.
-        self.add(face(top - ex * (dx / 2.0) + ey * (dy / 2.0), -ey, -ez, dy, dz, 1.0, "front"));
-        self.add(face(top + ex * (dx / 2.0) - ey * (dy / 2.0), ey, -ez, dy, dz, 0.6, "back"));
-        self.add(face(top - ex * (dx / 2.0) + ey * (dy / 2.0), ex, -ez, dx, dz, 0.8, "left"));
-        self.add(face(top - ex * (dx / 2.0) - ey * (dy / 2.0), ex, -ez, dx, dz, 0.8, "right"));
-        self.add(face(top - ex * (dx / 2.0) + ey * (dy / 2.0), ex, -ey, dx, dy, 1.15, "top"));
+        self.add(face(
+            top - ex * (dx / 2.0) + ey * (dy / 2.0),
+            -ey,
+            -ez,
+            dy,
+            dz,
+            1.0,
+            "front",
+        ));
+        self.add(face(
+            top + ex * (dx / 2.0) - ey * (dy / 2.0),
+            ey,
+            -ez,
+            dy,
+            dz,
+            0.6,
+            "back",
+        ));
+        self.add(face(
+            top - ex * (dx / 2.0) + ey * (dy / 2.0),
+            ex,
+            -ez,
+            dx,
+            dz,
+            0.8,
+            "left",
+        ));
+        self.add(face(
+            top - ex * (dx / 2.0) - ey * (dy / 2.0),
+            ex,
+            -ez,
+            dx,
+            dz,
+            0.8,
+            "right",
+        ));
+        self.add(face(
+            top - ex * (dx / 2.0) + ey * (dy / 2.0),
+            ex,
+            -ey,
+            dx,
+            dy,
+            1.15,
+            "top",
+        ));
     }
 
     /// A non-flat wall: a vertical sinusoidal corrugation `x(y) = x_wall + amplitude·sin(2π y /
@@ -298,7 +379,9 @@ impl Scene {
         z_range: [f64; 2],
         texture: Arc<Texture>,
     ) {
-        let n = ((width / period) * facets_per_period.max(2) as f64).ceil().max(1.0) as usize;
+        let n = ((width / period) * facets_per_period.max(2) as f64)
+            .ceil()
+            .max(1.0) as usize;
         let relief = |y: f64| x_wall + amplitude * (2.0 * std::f64::consts::PI * y / period).sin();
         let mut arc = 0.0;
         for k in 0..n {
@@ -341,7 +424,12 @@ impl Scene {
     }
 
     /// Nearest hit among the surfaces accepted by `keep`.
-    pub fn cast_filtered(&self, o: &Vector3<f64>, d: &Vector3<f64>, keep: impl Fn(&Surface) -> bool) -> Option<Hit> {
+    pub fn cast_filtered(
+        &self,
+        o: &Vector3<f64>,
+        d: &Vector3<f64>,
+        keep: impl Fn(&Surface) -> bool,
+    ) -> Option<Hit> {
         let mut best: Option<Hit> = None;
         for (i, s) in self.surfaces.iter().enumerate() {
             if !keep(s) {
@@ -350,7 +438,12 @@ impl Scene {
             if let Some((lambda, ss, tt)) = s.intersect(o, d)
                 && best.is_none_or(|b| lambda < b.lambda)
             {
-                best = Some(Hit { lambda, surface: i, s: ss, t: tt });
+                best = Some(Hit {
+                    lambda,
+                    surface: i,
+                    s: ss,
+                    t: tt,
+                });
             }
         }
         best
@@ -359,7 +452,8 @@ impl Scene {
     /// Distance (m) from the optical centre to the first docking target (wall, box; not the
     /// floor) along the optical axis.
     pub fn distance_along_optical_axis(&self, pose: &CameraPose) -> Option<f64> {
-        self.cast_target(&pose.position, &pose.optical_axis()).map(|h| h.lambda)
+        self.cast_target(&pose.position, &pose.optical_axis())
+            .map(|h| h.lambda)
     }
 
     /// Distance (m) from the optical centre to the first docking target along a world
@@ -369,12 +463,14 @@ impl Scene {
         if !(n > 1e-12) {
             return None;
         }
-        self.cast_target(&pose.position, &(direction / n)).map(|h| h.lambda)
+        self.cast_target(&pose.position, &(direction / n))
+            .map(|h| h.lambda)
     }
 
     /// Depth (optical z, m) of the scene point seen at pixel (x, y).
     pub fn depth_at(&self, pose: &CameraPose, k: &Intrinsics, x: f64, y: f64) -> Option<f64> {
-        self.cast(&pose.position, &pose.pixel_ray(k, x, y)).map(|h| h.lambda)
+        self.cast(&pose.position, &pose.pixel_ray(k, x, y))
+            .map(|h| h.lambda)
     }
 
     /// True τ along the optical axis: `τ = Z_axis / (v · ẑ_opt)` with `Z_axis` the distance to
@@ -402,7 +498,14 @@ impl Scene {
     /// ```
     /// (the paper's eqs. 7–8 with T_c = (t_x, t_y, t_z), T_r read as forward speed; a static
     /// point moves as Ṗ = −t − ω × P in the camera frame). `None` where the ray misses.
-    pub fn image_velocity(&self, pose: &CameraPose, k: &Intrinsics, m: &CameraMotion, x: f64, y: f64) -> Option<(f64, f64)> {
+    pub fn image_velocity(
+        &self,
+        pose: &CameraPose,
+        k: &Intrinsics,
+        m: &CameraMotion,
+        x: f64,
+        y: f64,
+    ) -> Option<(f64, f64)> {
         let z = self.depth_at(pose, k, x, y)?;
         let (xn, yn) = k.normalise(x, y);
         let (t, w) = (m.t, m.omega);
@@ -414,7 +517,14 @@ impl Scene {
     /// Exact frame-to-frame displacement (px) of the scene point seen at pixel (x, y) from pose
     /// `p0` to pose `p1` (ray cast at p0, reprojected at p1) — the flow Lucas–Kanade should
     /// measure. `None` on a miss or when the point leaves the front of the camera.
-    pub fn displacement(&self, p0: &CameraPose, p1: &CameraPose, k: &Intrinsics, x: f64, y: f64) -> Option<(f64, f64)> {
+    pub fn displacement(
+        &self,
+        p0: &CameraPose,
+        p1: &CameraPose,
+        k: &Intrinsics,
+        x: f64,
+        y: f64,
+    ) -> Option<(f64, f64)> {
         let d = p0.pixel_ray(k, x, y);
         let h = self.cast(&p0.position, &d)?;
         let pw = p0.position + d * h.lambda;
@@ -442,7 +552,12 @@ impl Scene {
     /// True FOE of the discrete motion from `p0` to `p1`: the pixel of frame 0 whose exact
     /// displacement into frame 1 is zero (Newton on [`Scene::displacement`], started at the
     /// projection of the translation direction). This is what the estimator sees for the pair.
-    pub fn foe_between(&self, p0: &CameraPose, p1: &CameraPose, k: &Intrinsics) -> Option<(f64, f64)> {
+    pub fn foe_between(
+        &self,
+        p0: &CameraPose,
+        p1: &CameraPose,
+        k: &Intrinsics,
+    ) -> Option<(f64, f64)> {
         let m = CameraMotion::between(p0, p1, 1.0);
         if m.t.z.abs() < 1e-12 {
             return None;
@@ -481,7 +596,8 @@ fn newton_zero(
         let dy = (-c * u + a * v) / det;
         x -= dx;
         y -= dy;
-        if !(x.is_finite() && y.is_finite()) || (x - k.cx).abs() > lim_x || (y - k.cy).abs() > lim_y {
+        if !(x.is_finite() && y.is_finite()) || (x - k.cx).abs() > lim_x || (y - k.cy).abs() > lim_y
+        {
             return None;
         }
         if dx.hypot(dy) < 1e-9 {
@@ -498,11 +614,23 @@ mod tests {
     use crate::sim::texture::{ProceduralKind, ProceduralSpec};
 
     fn tex() -> Arc<Texture> {
-        Arc::new(Texture::procedural(&ProceduralSpec::new(ProceduralKind::FineNoise, 1.0, 32, 1)))
+        Arc::new(Texture::procedural(&ProceduralSpec::new(
+            ProceduralKind::FineNoise,
+            1.0,
+            32,
+            1,
+        )))
     }
 
     fn k() -> Intrinsics {
-        Intrinsics { width: 320, height: 240, fx: 300.0, fy: 300.0, cx: 159.5, cy: 119.5 }
+        Intrinsics {
+            width: 320,
+            height: 240,
+            fx: 300.0,
+            fy: 300.0,
+            cx: 159.5,
+            cy: 119.5,
+        }
     }
 
     #[test]
@@ -513,8 +641,18 @@ mod tests {
         assert!((r.column(1) - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12); // y down = −z
         assert!((r.column(2) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12); // z forward = x
         // Pitch > 0 looks down, yaw > 0 looks left.
-        assert!(CameraPose::new(0.0, 0.0, 1.0, 0.0, 0.2, 0.0).optical_axis().z < 0.0);
-        assert!(CameraPose::new(0.0, 0.0, 1.0, 0.2, 0.0, 0.0).optical_axis().y > 0.0);
+        assert!(
+            CameraPose::new(0.0, 0.0, 1.0, 0.0, 0.2, 0.0)
+                .optical_axis()
+                .z
+                < 0.0
+        );
+        assert!(
+            CameraPose::new(0.0, 0.0, 1.0, 0.2, 0.0, 0.0)
+                .optical_axis()
+                .y
+                > 0.0
+        );
         // A point up-left of the axis projects up-left of the principal point.
         let (x, y) = p.project(&k(), &Vector3::new(2.0, 0.1, 1.1)).unwrap();
         assert!(x < 159.5 && y < 119.5);
@@ -533,7 +671,10 @@ mod tests {
         // Perpendicular distance h = 4 cos(slant); τ_travel = h / (n·v).
         let tt = s.tau_travel(&p, &v).unwrap();
         assert!((tt - 4.0 * slant.cos() / (0.5 * slant.cos())).abs() < 1e-9);
-        assert!(s.distance_along(&p, &Vector3::new(-1.0, 0.0, 0.0)).is_none());
+        assert!(
+            s.distance_along(&p, &Vector3::new(-1.0, 0.0, 0.0))
+                .is_none()
+        );
     }
 
     #[test]
@@ -542,17 +683,26 @@ mod tests {
         s.add_wall(4.0, 0.0, 40.0, [-10.0, 10.0], tex());
         let p = CameraPose::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0);
         let kk = k();
-        let m = CameraMotion { t: Vector3::new(0.1, -0.05, 1.0), omega: Vector3::zeros() };
+        let m = CameraMotion {
+            t: Vector3::new(0.1, -0.05, 1.0),
+            omega: Vector3::zeros(),
+        };
         let (fx, fy) = s.foe(&p, &kk, &m).unwrap();
         assert!((fx - (159.5 + 30.0)).abs() < 1e-9 && (fy - (119.5 - 15.0)).abs() < 1e-9);
         // Fronto-parallel wall, forward speed T, yaw rate ω_y: eq. 22 with k = x' px:
         // T x'/Z = ω_y (fx + x'²/fx) ⇒ solve for x' and compare.
         let w = 0.05;
-        let m = CameraMotion { t: Vector3::new(0.0, 0.0, 1.0), omega: Vector3::new(0.0, w, 0.0) };
+        let m = CameraMotion {
+            t: Vector3::new(0.0, 0.0, 1.0),
+            omega: Vector3::new(0.0, w, 0.0),
+        };
         let (fx_, fy_) = s.foe(&p, &kk, &m).unwrap();
         let xp = fx_ - kk.cx;
         let z = 4.0; // depth of a fronto-parallel wall is constant
-        assert!((1.0 * xp / z - w * (kk.fx + xp * xp / kk.fx)).abs() < 1e-6, "x' = {xp}");
+        assert!(
+            (1.0 * xp / z - w * (kk.fx + xp * xp / kk.fx)).abs() < 1e-6,
+            "x' = {xp}"
+        );
         assert!((fy_ - kk.cy).abs() < 1e-6);
         let (u, v) = s.image_velocity(&p, &kk, &m, fx_, fy_).unwrap();
         assert!(u.hypot(v) < 1e-5);
@@ -575,14 +725,23 @@ mod tests {
         }
         let (a, b) = s.foe_between(&p0, &p1, &kk).unwrap();
         let (c, d) = s.foe(&p0, &kk, &m).unwrap();
-        assert!((a - c).abs() < 0.05 && (b - d).abs() < 0.05, "{a},{b} vs {c},{d}");
+        assert!(
+            (a - c).abs() < 0.05 && (b - d).abs() < 0.05,
+            "{a},{b} vs {c},{d}"
+        );
     }
 
     #[test]
     fn boxes_and_corrugation_occlude_by_nearest_hit() {
         let mut s = Scene::default();
         s.add_wall(5.0, 0.0, 20.0, [0.0, 3.0], tex());
-        s.add_box(Vector3::new(4.0, 0.0, 0.0), [0.8, 1.2, 1.0], 0.0, tex(), "pallet");
+        s.add_box(
+            Vector3::new(4.0, 0.0, 0.0),
+            [0.8, 1.2, 1.0],
+            0.0,
+            tex(),
+            "pallet",
+        );
         s.add_floor(tex(), 1.0);
         let p = CameraPose::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0);
         assert!((s.distance_along_optical_axis(&p).unwrap() - 3.6).abs() < 1e-9);

@@ -22,7 +22,10 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum TextureError {
     #[error("cannot read texture image {path}: {source}")]
-    Image { path: String, source: image::ImageError },
+    Image {
+        path: String,
+        source: image::ImageError,
+    },
     #[error("texture physical size {0} x {1} m must be finite and > 0")]
     BadSize(f64, f64),
     #[error("texture resolution {0} x {1} must be powers of two between 1 and 8192")]
@@ -76,8 +79,7 @@ impl Texture {
         {
             return Err(TextureError::BadResolution(w, h));
         }
-        if !(size_m[0].is_finite() && size_m[1].is_finite() && size_m[0] > 0.0 && size_m[1] > 0.0)
-        {
+        if !(size_m[0].is_finite() && size_m[1].is_finite() && size_m[0] > 0.0 && size_m[1] > 0.0) {
             return Err(TextureError::BadSize(size_m[0], size_m[1]));
         }
         let mean = (data.iter().map(|&v| v as f64).sum::<f64>() / data.len() as f64) as f32;
@@ -103,7 +105,11 @@ impl Texture {
                     d.push(0.25 * s);
                 }
             }
-            levels.push(Level { w: nw, h: nh, data: d });
+            levels.push(Level {
+                w: nw,
+                h: nh,
+                data: d,
+            });
         }
         Ok(Texture {
             levels,
@@ -119,14 +125,20 @@ impl Texture {
     /// power-of-two size (at most 4096) and repeats periodically beyond its edges; the image's
     /// mean colour becomes the tint.
     pub fn from_image_file(path: &Path, size_m: [f64; 2]) -> Result<Texture, TextureError> {
-        let img = image::open(path)
-            .map_err(|source| TextureError::Image { path: path.display().to_string(), source })?;
+        let img = image::open(path).map_err(|source| TextureError::Image {
+            path: path.display().to_string(),
+            source,
+        })?;
         let rgb = img.to_rgb8();
         let (iw, ih) = rgb.dimensions();
         let p2 = |n: u32| -> u32 {
             let n = n.clamp(1, 4096);
             let lo = 1u32 << (31 - n.leading_zeros());
-            if n - lo <= lo / 2 { lo } else { (lo * 2).min(4096) }
+            if n - lo <= lo / 2 {
+                lo
+            } else {
+                (lo * 2).min(4096)
+            }
         };
         let (w, h) = (p2(iw), p2(ih));
         let resized = if (w, h) == (iw, ih) {
@@ -145,7 +157,10 @@ impl Texture {
             })
             .collect();
         let tint = [sum[0] as f32, sum[1] as f32, sum[2] as f32];
-        let name = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = path
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         Texture::from_texels(&name, w as usize, h as usize, data, size_m, tint)
     }
 
@@ -158,7 +173,11 @@ impl Texture {
         let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
         if let Ok(mut c) = cache.lock() {
             c.retain(|(_, w)| w.strong_count() > 0);
-            if let Some(t) = c.iter().find(|(s, _)| s == spec).and_then(|(_, w)| w.upgrade()) {
+            if let Some(t) = c
+                .iter()
+                .find(|(s, _)| s == spec)
+                .and_then(|(_, w)| w.upgrade())
+            {
                 return t;
             }
         }
@@ -198,7 +217,10 @@ impl Texture {
     /// Tile size in metres (the period of the repetition).
     pub fn tile_size_m(&self) -> [f64; 2] {
         let l = &self.levels[0];
-        [l.w as f64 / self.texels_per_metre[0] as f64, l.h as f64 / self.texels_per_metre[1] as f64]
+        [
+            l.w as f64 / self.texels_per_metre[0] as f64,
+            l.h as f64 / self.texels_per_metre[1] as f64,
+        ]
     }
 
     /// Level-0 resolution.
@@ -216,7 +238,11 @@ impl Texture {
     /// level 0). Texel centres sit at half-integers of the level-0 texel grid.
     #[inline]
     pub fn sample_m(&self, s: f32, t: f32, lod: f32) -> f32 {
-        self.sample_texels(s * self.texels_per_metre[0], t * self.texels_per_metre[1], lod)
+        self.sample_texels(
+            s * self.texels_per_metre[0],
+            t * self.texels_per_metre[1],
+            lod,
+        )
     }
 
     /// Trilinear sample at level-0 texel coordinates.
@@ -325,12 +351,25 @@ pub struct ProceduralSpec {
 
 impl ProceduralSpec {
     pub fn new(kind: ProceduralKind, tile_m: f64, resolution: usize, seed: u64) -> Self {
-        Self { kind, tile_m, resolution, seed }
+        Self {
+            kind,
+            tile_m,
+            resolution,
+            seed,
+        }
     }
 
     /// Standard UK bricks (215 × 65 mm, 10 mm joints), 4.05 m tile at 2048² (≈ 2 mm texels).
     pub fn bricks(seed: u64) -> Self {
-        Self::new(ProceduralKind::Bricks { brick: [0.215, 0.065], mortar: 0.010 }, 4.05, 2048, seed)
+        Self::new(
+            ProceduralKind::Bricks {
+                brick: [0.215, 0.065],
+                mortar: 0.010,
+            },
+            4.05,
+            2048,
+            seed,
+        )
     }
     pub fn mottled(seed: u64) -> Self {
         Self::new(ProceduralKind::Mottled, 4.0, 2048, seed)
@@ -351,7 +390,11 @@ impl ProceduralSpec {
     /// Returns (w, h, size_m, texels, tint).
     fn bake(&self) -> (usize, usize, [f64; 2], Vec<f32>, [f32; 3]) {
         let n = self.resolution.clamp(16, 8192).next_power_of_two();
-        let tile = if self.tile_m.is_finite() && self.tile_m > 0.0 { self.tile_m } else { 4.0 };
+        let tile = if self.tile_m.is_finite() && self.tile_m > 0.0 {
+            self.tile_m
+        } else {
+            4.0
+        };
         let seed = self.seed;
         match &self.kind {
             ProceduralKind::Bricks { brick, mortar } => {
@@ -372,26 +415,50 @@ impl ProceduralSpec {
                         let (x, y) = (i % n, i / n);
                         let cx = (x as f64 + 0.5) / n as f64 * k;
                         let cy = (y as f64 + 0.5) / n as f64 * k;
-                        if (cx.floor() as i64 + cy.floor() as i64) % 2 == 0 { 200.0 } else { 50.0 }
+                        if (cx.floor() as i64 + cy.floor() as i64) % 2 == 0 {
+                            200.0
+                        } else {
+                            50.0
+                        }
                     })
                     .collect();
                 (n, n, size, data, [1.0, 1.0, 1.0])
             }
-            ProceduralKind::Mottled => {
-                (n, n, [tile; 2], bake_mottled(n, tile, seed), [0.9, 1.0, 1.2])
-            }
-            ProceduralKind::Grass => {
-                (n, n, [tile; 2], bake_foliage(n, tile, seed, false), [0.75, 1.15, 0.6])
-            }
-            ProceduralKind::Bush => {
-                (n, n, [tile; 2], bake_foliage(n, tile, seed, true), [0.7, 1.2, 0.65])
-            }
-            ProceduralKind::Gravel { stone } => {
-                (n, n, [tile; 2], bake_gravel(n, tile, *stone, seed), [1.05, 1.0, 0.9])
-            }
-            ProceduralKind::FineNoise => {
-                (n, n, [tile; 2], bake_fine_noise(n, tile, seed), [1.0, 1.0, 1.0])
-            }
+            ProceduralKind::Mottled => (
+                n,
+                n,
+                [tile; 2],
+                bake_mottled(n, tile, seed),
+                [0.9, 1.0, 1.2],
+            ),
+            ProceduralKind::Grass => (
+                n,
+                n,
+                [tile; 2],
+                bake_foliage(n, tile, seed, false),
+                [0.75, 1.15, 0.6],
+            ),
+            ProceduralKind::Bush => (
+                n,
+                n,
+                [tile; 2],
+                bake_foliage(n, tile, seed, true),
+                [0.7, 1.2, 0.65],
+            ),
+            ProceduralKind::Gravel { stone } => (
+                n,
+                n,
+                [tile; 2],
+                bake_gravel(n, tile, *stone, seed),
+                [1.05, 1.0, 0.9],
+            ),
+            ProceduralKind::FineNoise => (
+                n,
+                n,
+                [tile; 2],
+                bake_fine_noise(n, tile, seed),
+                [1.0, 1.0, 1.0],
+            ),
         }
     }
 }
@@ -439,8 +506,10 @@ fn value_noise(n: usize, cells: usize, seed: u64) -> Vec<f32> {
             let tx = tx * tx * (3.0 - 2.0 * tx);
             let x0 = (ix as usize) % cells;
             let x1 = (x0 + 1) % cells;
-            let a = lattice[y0 * cells + x0] + (lattice[y0 * cells + x1] - lattice[y0 * cells + x0]) * tx;
-            let b = lattice[y1 * cells + x0] + (lattice[y1 * cells + x1] - lattice[y1 * cells + x0]) * tx;
+            let a = lattice[y0 * cells + x0]
+                + (lattice[y0 * cells + x1] - lattice[y0 * cells + x0]) * tx;
+            let b = lattice[y1 * cells + x0]
+                + (lattice[y1 * cells + x1] - lattice[y1 * cells + x0]) * tx;
             out[y * n + x] = a + (b - a) * ty;
         }
     }
@@ -457,7 +526,11 @@ fn fbm(n: usize, tile: f64, coarse_m: f64, fine_m: f64, gain: f32, seed: u64) ->
     let mut k = 0u64;
     while feature >= fine_m * 0.999 {
         let cells = ((tile / feature).round() as usize).clamp(1, n);
-        let layer = value_noise(n, cells, mix64(seed ^ (k + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
+        let layer = value_noise(
+            n,
+            cells,
+            mix64(seed ^ (k + 1).wrapping_mul(0xA24B_AED4_963E_E407)),
+        );
         for (o, l) in out.iter_mut().zip(&layer) {
             *o += amp * l;
         }
@@ -474,7 +547,14 @@ fn fbm(n: usize, tile: f64, coarse_m: f64, fine_m: f64, gain: f32, seed: u64) ->
     out
 }
 
-fn bake_bricks(w: usize, h: usize, size: [f64; 2], brick: [f64; 2], mortar: f64, seed: u64) -> Vec<f32> {
+fn bake_bricks(
+    w: usize,
+    h: usize,
+    size: [f64; 2],
+    brick: [f64; 2],
+    mortar: f64,
+    seed: u64,
+) -> Vec<f32> {
     let pw = brick[0] + mortar;
     let ph = brick[1] + mortar;
     let grain = fbm(w, size[0], 0.05, 0.004, 0.6, seed ^ 0x5151);
@@ -514,7 +594,10 @@ fn bake_bricks(w: usize, h: usize, size: [f64; 2], brick: [f64; 2], mortar: f64,
 
 fn bake_mottled(n: usize, tile: f64, seed: u64) -> Vec<f32> {
     let base = fbm(n, tile, 0.6, 0.004, 0.72, seed);
-    let mut out: Vec<f32> = base.iter().map(|&b| (128.0 + 150.0 * b).clamp(0.0, 255.0)).collect();
+    let mut out: Vec<f32> = base
+        .iter()
+        .map(|&b| (128.0 + 150.0 * b).clamp(0.0, 255.0))
+        .collect();
     // Random blobs (ink spots) of 5 mm … 6 cm: strong, sharp-edged texture at all scales.
     let px_per_m = n as f64 / tile;
     let count = (tile * tile * 900.0) as usize;
@@ -524,7 +607,11 @@ fn bake_mottled(n: usize, tile: f64, seed: u64) -> Vec<f32> {
         let cy = unit(mix64(h ^ 1)) as f64 * n as f64;
         let r_m = 0.005 * (12.0f64).powf(unit(mix64(h ^ 2)) as f64); // log-uniform 5 mm–6 cm
         let r = r_m * px_per_m;
-        let val = if unit(mix64(h ^ 3)) < 0.5 { 25.0 } else { 230.0 };
+        let val = if unit(mix64(h ^ 3)) < 0.5 {
+            25.0
+        } else {
+            230.0
+        };
         splat_disc(&mut out, n, cx, cy, r, val, 0.85);
     }
     out
@@ -552,7 +639,15 @@ fn splat_disc(img: &mut [f32], n: usize, cx: f64, cy: f64, r: f64, val: f32, alp
 }
 
 /// Blends a soft line segment (periodic wrap) of half-width `hw` texels.
-fn splat_stroke(img: &mut [f32], n: usize, p: [f64; 2], q: [f64; 2], hw: f64, val: f32, alpha: f32) {
+fn splat_stroke(
+    img: &mut [f32],
+    n: usize,
+    p: [f64; 2],
+    q: [f64; 2],
+    hw: f64,
+    val: f32,
+    alpha: f32,
+) {
     let x0 = (p[0].min(q[0]) - hw - 1.0).floor() as i64;
     let x1 = (p[0].max(q[0]) + hw + 1.0).ceil() as i64;
     let y0 = (p[1].min(q[1]) - hw - 1.0).floor() as i64;
@@ -577,8 +672,10 @@ fn splat_stroke(img: &mut [f32], n: usize, p: [f64; 2], q: [f64; 2], hw: f64, va
 
 fn bake_foliage(n: usize, tile: f64, seed: u64, bush: bool) -> Vec<f32> {
     let base = fbm(n, tile, 0.4, 0.004, 0.65, seed);
-    let mut out: Vec<f32> =
-        base.iter().map(|&b| (if bush { 70.0 } else { 95.0 } + 80.0 * b).clamp(0.0, 255.0)).collect();
+    let mut out: Vec<f32> = base
+        .iter()
+        .map(|&b| (if bush { 70.0 } else { 95.0 } + 80.0 * b).clamp(0.0, 255.0))
+        .collect();
     let px_per_m = n as f64 / tile;
     let shade = fbm(n, tile, 0.8, 0.2, 0.5, seed ^ 0x5AD3);
     if bush {
@@ -593,7 +690,15 @@ fn bake_foliage(n: usize, tile: f64, seed: u64, bush: bool) -> Vec<f32> {
             let tone = 60.0 + 120.0 * unit(mix64(h ^ 3)) + 40.0 * shade[i];
             splat_disc(&mut out, n, cx, cy, r, tone.clamp(10.0, 245.0), 0.9);
             // Highlight on the upper part of the leaf, dark rim underneath.
-            splat_disc(&mut out, n, cx, cy - 0.35 * r, 0.45 * r, (tone + 45.0).min(250.0), 0.6);
+            splat_disc(
+                &mut out,
+                n,
+                cx,
+                cy - 0.35 * r,
+                0.45 * r,
+                (tone + 45.0).min(250.0),
+                0.6,
+            );
             splat_disc(&mut out, n, cx, cy + 0.8 * r, 0.25 * r, 20.0, 0.5);
         }
     } else {
@@ -657,7 +762,11 @@ fn bake_gravel(n: usize, tile: f64, stone: f64, seed: u64) -> Vec<f32> {
             let gap = d2 - d1; // 0 on the cell border
             let tone = 90.0 + 110.0 * unit(mix64(id as u64 ^ seed ^ 0x570E));
             let round = 1.0 - 0.45 * (d1 / 0.8).min(1.0); // darker toward the stone edge
-            let v = if gap < 0.08 { 30.0 + 200.0 * gap } else { tone * round };
+            let v = if gap < 0.08 {
+                30.0 + 200.0 * gap
+            } else {
+                tone * round
+            };
             out[y * n + x] = (v + 18.0 * grain[y * n + x]).clamp(0.0, 255.0);
         }
     }
@@ -665,7 +774,9 @@ fn bake_gravel(n: usize, tile: f64, stone: f64, seed: u64) -> Vec<f32> {
 }
 
 fn bake_fine_noise(n: usize, tile: f64, seed: u64) -> Vec<f32> {
-    let white: Vec<f32> = (0..n * n).map(|i| unit(hash3(seed, i as i64, 77))).collect();
+    let white: Vec<f32> = (0..n * n)
+        .map(|i| unit(hash3(seed, i as i64, 77)))
+        .collect();
     let coarse = fbm(n, tile, 0.2, 0.05, 0.6, seed ^ 0xF17E);
     let mut out = vec![0f32; n * n];
     for y in 0..n {
@@ -701,7 +812,10 @@ mod tests {
     #[test]
     fn textures_are_periodic_and_deterministic() {
         for kind in [
-            ProceduralKind::Bricks { brick: [0.215, 0.065], mortar: 0.01 },
+            ProceduralKind::Bricks {
+                brick: [0.215, 0.065],
+                mortar: 0.01,
+            },
             ProceduralKind::Grass,
             ProceduralKind::Bush,
             ProceduralKind::Gravel { stone: 0.05 },
@@ -723,7 +837,10 @@ mod tests {
             let sd = (l0.iter().map(|v| (v - m) * (v - m)).sum::<f32>() / l0.len() as f32).sqrt();
             assert!(sd > 12.0, "{kind:?} sd {sd}");
             let other = Texture::procedural(&ProceduralSpec { seed: 10, ..spec });
-            assert_ne!(a.levels[0].data, other.levels[0].data, "{kind:?} seed matters");
+            assert_ne!(
+                a.levels[0].data, other.levels[0].data,
+                "{kind:?} seed matters"
+            );
         }
     }
 
@@ -733,7 +850,10 @@ mod tests {
         let a = Texture::shared(&spec);
         let b = Texture::shared(&spec);
         assert!(std::sync::Arc::ptr_eq(&a, &b));
-        let c = Texture::shared(&ProceduralSpec { seed: 78, ..spec.clone() });
+        let c = Texture::shared(&ProceduralSpec {
+            seed: 78,
+            ..spec.clone()
+        });
         assert!(!std::sync::Arc::ptr_eq(&a, &c));
     }
 
