@@ -33,7 +33,7 @@ pub enum TextureError {
 }
 
 /// One mip level: `w × h` texels row-major, `w`, `h` powers of two.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 struct Level {
     w: usize,
     h: usize,
@@ -41,7 +41,7 @@ struct Level {
 }
 
 /// A baked, mip-mapped, periodically repeating grey texture.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Texture {
     levels: Vec<Level>,
     /// Texels per metre along the surface's s and t axes (level 0).
@@ -61,6 +61,20 @@ pub fn normalise_tint(rgb: [f32; 3]) -> [f32; 3] {
         return [1.0; 3];
     }
     [rgb[0] / l, rgb[1] / l, rgb[2] / l]
+}
+
+impl std::fmt::Debug for Texture {
+    /// Summary only (the texels would be millions of numbers).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (w, h) = self.resolution();
+        f.debug_struct("Texture")
+            .field("name", &self.name)
+            .field("resolution", &(w, h))
+            .field("tile_size_m", &self.tile_size_m())
+            .field("mean", &self.mean)
+            .field("tint", &self.tint)
+            .finish()
+    }
 }
 
 impl Texture {
