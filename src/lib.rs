@@ -21,4 +21,5 @@ pub mod estimator;
 pub mod msgs;
 pub mod params;
 pub mod plot;
+pub mod ros;
 pub mod vision;

@@ -16,12 +16,83 @@ enum Cmd {
         #[arg(long)]
         markdown: bool,
     },
+    /// Run the ROS 2 node (takes the usual `--ros-args -p name:=value -r from:=to --params-file F`).
+    Run {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        ros_args: Vec<String>,
+    },
+    /// Dock a simulated robot: the node plus a simulated camera and base over loopback DDS.
+    Demo {
+        /// DDS domain (default: a private one derived from the process id, 150..199).
+        #[arg(long)]
+        domain: Option<u16>,
+        /// Discover over every network interface instead of loopback only.
+        #[arg(long)]
+        network: bool,
+        /// Initial distance of the robot's front to the wall (m).
+        #[arg(long, default_value_t = 2.0)]
+        distance: f64,
+        /// Command the base with TwistStamped (as Jazzy's diff_drive_controller wants).
+        #[arg(long)]
+        stamped: bool,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 60.0)]
+        timeout: f64,
+        /// Node parameters, e.g. `-- --ros-args -p divergence_ref:=0.5`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        ros_args: Vec<String>,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     let cli = Cli::parse();
+    // `run --ros-args --log-level L` sets the default level (RUST_LOG still wins).
+    let run_args = match &cli.command {
+        Cmd::Run { ros_args } => Some(flow_docking::ros::args::RosArgs::from_env_and_args(ros_args)),
+        _ => None,
+    };
+    let level = match &run_args {
+        Some(Ok(a)) => a.log_level.unwrap_or(log::LevelFilter::Info),
+        _ => log::LevelFilter::Info,
+    };
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(format!("{},rustdds=warn,ros2_client=warn", level.as_str().to_ascii_lowercase()))).init();
     match cli.command {
+        Cmd::Run { .. } => {
+            let args = run_args.expect("parsed above")?;
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let s = stop.clone();
+            ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst))?;
+            flow_docking::ros::node::run(args, stop)?;
+        }
+        Cmd::Demo { domain, network, distance, stamped, timeout, ros_args } => {
+            let args = flow_docking::ros::args::RosArgs::from_env_and_args(&ros_args)?;
+            let opts = flow_docking::ros::demo::DemoOptions {
+                domain_id: domain.unwrap_or(150 + (std::process::id() % 50) as u16),
+                localhost_only: !network,
+                start_distance: distance,
+                stamped,
+                timeout,
+            };
+            let world = flow_docking::ros::demo::demo_world(distance, &args.params)?;
+            let r = flow_docking::ros::demo::run_demo(&opts, world, args.params)?;
+            let (med, p99) = flow_docking::ros::node::median_p99(&r.node.latencies_ms);
+            println!(
+                "{}: front of the robot {:.3} m from the wall (camera {:.3} m) after {:.1} s; max speed {:.2} m/s; final state {}",
+                if r.collided { "COLLIDED" } else { "stopped" },
+                r.final_front_distance,
+                r.final_camera_distance,
+                r.duration,
+                r.max_speed,
+                r.final_state.as_deref().unwrap_or("unknown"),
+            );
+            println!(
+                "node: {} frames received, {} processed, {} dropped; image arrival -> cmd_vel published: median {med:.2} ms, p99 {p99:.2} ms",
+                r.node.frames_received, r.node.frames_processed, r.node.frames_dropped
+            );
+            if r.collided {
+                anyhow::bail!("the simulated robot hit the wall");
+            }
+        }
         Cmd::Params { markdown } => {
             let p = flow_docking::params::Params::default();
             if markdown {

@@ -341,6 +341,32 @@ params! {
     /// Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel).
     surface_slant_b: f64 = 0.0, name = "surface.slant_b", unit = "",
         range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;
+
+    // ───────────────────────────── node: ROS interface (src/ros/) ─────────────────────────────
+    /// Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped).
+    enable_stamped_cmd_vel: bool = false, name = "enable_stamped_cmd_vel", unit = "",
+        range = (None, None), choices = [], runtime = false;
+    /// header.frame_id of a stamped cmd_vel.
+    cmd_vel_frame_id: String = "base_link".into(), name = "cmd_vel_frame_id", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Subscribe the image's /compressed topic (sensor_msgs/CompressedImage, JPEG or PNG) instead of the raw image.
+    use_compressed: bool = false, name = "use_compressed", unit = "",
+        range = (None, None), choices = [], runtime = false;
+    /// Subscribe odometry (nav_msgs/Odometry) for the measured forward speed.
+    use_odometry: bool = false, name = "use_odometry", unit = "",
+        range = (None, None), choices = [], runtime = false;
+    /// Publish ~/debug_image (rgb8: flow vectors, FOE cross, divergence patches).
+    publish_debug_image: bool = false, name = "publish_debug_image", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Period of the /diagnostics status.
+    diagnostics_period: f64 = 1.0, name = "diagnostics_period", unit = "s",
+        range = (Some(0.05), Some(60.0)), choices = [], runtime = true;
+    /// History depth of the image and camera_info subscriptions (keep last N).
+    image_qos_depth: i64 = 5, name = "image_qos.depth", unit = "",
+        range = (Some(1.0), Some(100.0)), choices = [], runtime = false;
+    /// Reliability of the image subscriptions; best_effort also hears reliable drivers, reliable hears only reliable ones.
+    image_qos_reliability: String = "best_effort".into(), name = "image_qos.reliability", unit = "",
+        range = (None, None), choices = ["best_effort", "reliable"], runtime = false;
 }
 
 impl Params {

@@ -1,0 +1,47 @@
+# flow_docking parameters (generated from src/params.rs; `flow_docking params --yaml`).
+# Units are SI; see README "Parameters" for each one's meaning and range.
+/**:
+  ros__parameters:
+    divergence_ref: 0.66   # [1/s] Reference divergence D_ref the controller tracks (> 0: approach)
+    gain: 0.5   # [m/s] Gain k of the virtual dynamics v_t = v_{t-1} + Δt·k·(D_ref − D_t) (k = K_p/m of eq
+    max_speed: 0.5   # [m/s] Upper limit of the commanded forward speed
+    max_accel: 0.5   # [m/s^2] Largest increase of the commanded speed per second
+    max_decel: 1.0   # [m/s^2] Largest decrease of the commanded speed per second (braking)
+    allow_reverse: false   # Allow negative (reversing) commands; off: the command is clamped at zero
+    min_speed: 0.01   # [m/s] Speed floor: below it the robot is considered stopped
+    standoff_distance: 0.05   # [m] Stand-off distance Z = τ·v at which the robot stops (beyond the paper)
+    watchdog_timeout: 0.5   # [s] Image watchdog: no frame for this long while moving → zero velocity, abort
+    foe_lost_frames: 10   # [frames] Consecutive frames without a valid FOE before the approach is aborted
+    max_invalid_frames: 5   # [frames] Consecutive invalid estimates (tolerated while braking) before the approach is aborted
+    autostart: false   # Start approaching as soon as the node runs (else wait for ~/start)
+    estimator: "foe"   # Which estimate the controller acts on: "foe" (eq
+    patch:
+      layout: "onboard"   # Divergence patch layout: "onboard" (two 40×40 at ±45° above the FOE, 25 px), "four_45" (four at 45°, 12 px), "single_51" (one 51×51 on the FOE) or "custom" (patch.* below)
+      count: 2   # Custom layout: number of patches, spread evenly over patch.angles' range
+      size: 40.0   # [px] Custom layout: patch side length (at patch.reference_width)
+      distance: 25.0   # [px] Custom layout: distance of patch centres from the FOE (at patch.reference_width)
+      angles: [45.0, 135.0]   # [deg] Custom layout: patch angles in degrees (0 = right, 90 = up in the image); one per patch
+      above_only: true   # Keep only patches above the FOE (a ground robot: avoid the floor)
+      reference_width: 320.0   # [px] Image width the pixel sizes of patches refer to; patches scale with width/reference (0: sizes are used as given, unscaled)
+    camera:
+      fx: 0.0   # [px] Fallback focal length fx when no camera_info arrives (0: from camera.hfov)
+      fy: 0.0   # [px] Fallback focal length fy (0: equal to fx)
+      cx: -1.0   # [px] Fallback principal point x (negative: image centre)
+      cy: -1.0   # [px] Fallback principal point y (negative: image centre)
+      hfov: 60.0   # [deg] Fallback horizontal field of view, used when camera.fx is 0
+    motion:
+      alpha: 0.0   # Camera translation ratio α = t_x/t_z (eq
+      beta: 0.0   # Camera translation ratio β = t_y/t_z (eq
+      gamma: 1.0   # γ = t_z / robot speed (eq
+    surface:
+      slant_a: 0.0   # Assumed surface slant a of Z = Z0 + aX + bY (eq
+      slant_b: 0.0   # Assumed surface tilt b of Z = Z0 + aX + bY (eq
+    enable_stamped_cmd_vel: false   # Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped)
+    cmd_vel_frame_id: "base_link"   # header.frame_id of a stamped cmd_vel
+    use_compressed: false   # Subscribe the image's /compressed topic (sensor_msgs/CompressedImage, JPEG or PNG) instead of the raw image
+    use_odometry: false   # Subscribe odometry (nav_msgs/Odometry) for the measured forward speed
+    publish_debug_image: false   # Publish ~/debug_image (rgb8: flow vectors, FOE cross, divergence patches)
+    diagnostics_period: 1.0   # [s] Period of the /diagnostics status
+    image_qos:
+      depth: 5   # History depth of the image and camera_info subscriptions (keep last N)
+      reliability: "best_effort"   # Reliability of the image subscriptions; best_effort also hears reliable drivers, reliable hears only reliable ones

@@ -1,0 +1,344 @@
+//! `flow_docking demo`: the node and a simulated camera + base as separate DDS participants on
+//! loopback, docking in front of a textured wall.
+//!
+//! The simulated base ([`SimBase`]) is what a real robot looks like to the node: it subscribes
+//! `cmd_vel` (Twist or TwistStamped), integrates the vehicle model, renders the camera view at
+//! the camera rate and publishes `sensor_msgs/Image` (rgb8) + `CameraInfo` with the render
+//! time as stamp. Like a real base it stops when commands stop coming (`cmd_timeout`).
+//! Tests use the same [`SimBase`] as the "camera process" of the end-to-end tests.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ros2_client::{Context, NodeName, NodeOptions, Publisher, Subscription};
+
+use super::node::{make_context, topic, topics};
+use super::qos;
+use crate::camera::Intrinsics;
+use crate::msgs;
+
+/// The simulated robot and its camera, as the demo and the tests see it.
+pub trait World: Send {
+    fn intrinsics(&self) -> Intrinsics;
+    /// Advances the vehicle by `dt` seconds under the speed command `v_cmd` (m/s).
+    fn step(&mut self, v_cmd: f64, dt: f64);
+    /// Renders the current camera view as rgb8 (row-major, no padding) into `out`.
+    fn render_rgb8(&mut self, out: &mut Vec<u8>);
+    /// Distance of the robot's front (bumper) to the wall (m).
+    fn front_distance(&self) -> f64;
+    /// Distance of the camera to the wall along its optical axis (m).
+    fn camera_distance(&self) -> f64;
+    /// Current forward speed (m/s).
+    fn speed(&self) -> f64;
+    fn collided(&self) -> bool {
+        self.front_distance() <= 0.0
+    }
+}
+
+/// One published camera frame and the truth at that instant.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameTruth {
+    pub stamp: f64,
+    pub published: Instant,
+    pub camera_distance: f64,
+    pub front_distance: f64,
+    pub speed: f64,
+}
+
+impl FrameTruth {
+    /// True time to contact of the camera with the wall, Z / v (s; infinite when still).
+    pub fn tau(&self) -> f64 {
+        if self.speed > 1e-9 { self.camera_distance / self.speed } else { f64::INFINITY }
+    }
+}
+
+/// What the simulated base saw and did (shared with the caller while it runs).
+#[derive(Debug, Default)]
+pub struct SimLog {
+    pub frames: Vec<FrameTruth>,
+    /// cmd_vel received: (arrival, linear.x).
+    pub cmds: Vec<(Instant, f64)>,
+    /// TwistStamped header stamps (when stamped).
+    pub cmd_stamps: Vec<f64>,
+}
+
+/// Controls and records of a running [`SimBase`].
+#[derive(Debug, Default)]
+pub struct SimShared {
+    pub log: Mutex<SimLog>,
+    /// Camera publishing (clear it to simulate a dead camera).
+    pub camera_paused: AtomicBool,
+    pub stop: AtomicBool,
+}
+
+/// Configuration of the simulated base.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    pub fps: f64,
+    /// Subscribe cmd_vel as TwistStamped.
+    pub stamped: bool,
+    /// The base stops when no command arrived for this long (s), like a real base driver.
+    pub cmd_timeout: f64,
+    pub image_topic: String,
+    pub info_topic: String,
+    pub cmd_topic: String,
+    pub frame_id: String,
+    /// Give up after this long (s).
+    pub max_duration: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            fps: 30.0,
+            stamped: false,
+            cmd_timeout: 0.5,
+            image_topic: topics::IMAGE.into(),
+            info_topic: topics::CAMERA_INFO.into(),
+            cmd_topic: topics::CMD_VEL.into(),
+            frame_id: "camera_optical_frame".into(),
+            max_duration: 120.0,
+        }
+    }
+}
+
+fn wall_now() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+enum CmdSub {
+    Plain(Subscription<msgs::Twist>),
+    Stamped(Subscription<msgs::TwistStamped>),
+}
+
+/// The simulated camera + base participant.
+pub struct SimBase {
+    _node: ros2_client::Node,
+    image: Publisher<msgs::Image>,
+    info: Publisher<msgs::CameraInfo>,
+    cmd: CmdSub,
+    cfg: SimConfig,
+}
+
+impl SimBase {
+    pub fn new(ctx: &Context, cfg: SimConfig) -> anyhow::Result<Self> {
+        let mut node = ctx
+            .new_node(NodeName::new("/", "flow_docking_sim_base").map_err(|e| anyhow::anyhow!("{e}"))?, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+            .map_err(|e| anyhow::anyhow!("sim node: {e}"))?;
+        let cam = qos::camera_output(5);
+        let image = node.create_publisher(&topic::<msgs::Image>(&node, &cfg.image_topic, &cam)?, Some(cam.clone()))?;
+        let info = node.create_publisher(&topic::<msgs::CameraInfo>(&node, &cfg.info_topic, &cam)?, Some(cam.clone()))?;
+        let rq = qos::reliable_output();
+        let cmd = if cfg.stamped {
+            CmdSub::Stamped(node.create_subscription(&topic::<msgs::TwistStamped>(&node, &cfg.cmd_topic, &rq)?, Some(rq.clone()))?)
+        } else {
+            CmdSub::Plain(node.create_subscription(&topic::<msgs::Twist>(&node, &cfg.cmd_topic, &rq)?, Some(rq))?)
+        };
+        Ok(Self { _node: node, image, info, cmd, cfg })
+    }
+
+    /// Runs until `shared.stop`, a collision or `max_duration`: every 1/fps s it applies the
+    /// latest command, steps `world` by the real elapsed time and publishes the frame.
+    pub fn run(&self, world: &mut dyn World, shared: &SimShared) -> anyhow::Result<()> {
+        let k = world.intrinsics();
+        let period = Duration::from_secs_f64(1.0 / self.cfg.fps.max(1.0));
+        let t0 = Instant::now();
+        let mut last = Instant::now();
+        let mut v_cmd = 0.0;
+        let mut last_cmd: Option<Instant> = None;
+        let mut rgb = Vec::new();
+        let mut next = Instant::now();
+        while !shared.stop.load(Ordering::SeqCst) && t0.elapsed().as_secs_f64() < self.cfg.max_duration {
+            // Commands.
+            loop {
+                let got = match &self.cmd {
+                    CmdSub::Plain(s) => s.take().ok().flatten().map(|(m, _)| (m.linear.x, None)),
+                    CmdSub::Stamped(s) => s.take().ok().flatten().map(|(m, _)| (m.twist.linear.x, Some(m.header.stamp.as_secs()))),
+                };
+                let Some((v, st)) = got else { break };
+                let now = Instant::now();
+                v_cmd = if v.is_finite() { v } else { 0.0 };
+                last_cmd = Some(now);
+                let mut log = shared.log.lock().unwrap();
+                log.cmds.push((now, v));
+                if let Some(s) = st {
+                    log.cmd_stamps.push(s);
+                }
+            }
+            if last_cmd.is_none_or(|t| t.elapsed().as_secs_f64() > self.cfg.cmd_timeout) {
+                v_cmd = 0.0;
+            }
+            let dt = last.elapsed().as_secs_f64();
+            last = Instant::now();
+            world.step(v_cmd, dt);
+            if world.collided() {
+                log::warn!("simulated robot hit the wall");
+                break;
+            }
+            if !shared.camera_paused.load(Ordering::SeqCst) {
+                world.render_rgb8(&mut rgb);
+                let stamp = wall_now();
+                let header = msgs::Header { stamp: msgs::Time::from_secs(stamp), frame_id: self.cfg.frame_id.clone() };
+                let img = msgs::Image {
+                    header: header.clone(),
+                    height: k.height,
+                    width: k.width,
+                    encoding: "rgb8".into(),
+                    is_bigendian: 0,
+                    step: 3 * k.width,
+                    data: std::mem::take(&mut rgb),
+                };
+                let _ = self.info.publish(msgs::CameraInfo::from_intrinsics(header, &k));
+                let published = Instant::now();
+                if let Err(e) = self.image.publish(img) {
+                    log::debug!("sim image publish: {e:?}");
+                }
+                shared.log.lock().unwrap().frames.push(FrameTruth {
+                    stamp,
+                    published,
+                    camera_distance: world.camera_distance(),
+                    front_distance: world.front_distance(),
+                    speed: world.speed(),
+                });
+            }
+            next += period;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            } else {
+                next = now;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Options of `flow_docking demo`.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    pub domain_id: u16,
+    pub localhost_only: bool,
+    pub start_distance: f64,
+    pub stamped: bool,
+    pub timeout: f64,
+}
+
+/// What the demo measured.
+#[derive(Clone, Debug)]
+pub struct DemoReport {
+    pub final_front_distance: f64,
+    pub final_camera_distance: f64,
+    pub max_speed: f64,
+    pub duration: f64,
+    pub collided: bool,
+    pub final_state: Option<String>,
+    pub node: super::node::NodeSummary,
+}
+
+/// Runs the demo: the node (its own participant, autostart) and the simulated base (another
+/// participant) in one process, printing progress; returns when the robot has stopped after
+/// approaching, collided, or `timeout` passed.
+pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::params::Params) -> anyhow::Result<DemoReport> {
+    let mut args = super::args::RosArgs::parse(&[], &|_| None, params)?;
+    args.domain_id = opts.domain_id;
+    args.localhost_only = opts.localhost_only;
+    args.params.autostart = true;
+    args.params.enable_stamped_cmd_vel = opts.stamped;
+    let stop_node = Arc::new(AtomicBool::new(false));
+    let node_thread = {
+        let (args, stop) = (args.clone(), stop_node.clone());
+        std::thread::Builder::new().name("flow_docking node".into()).spawn(move || super::node::run(args, stop))?
+    };
+
+    let ctx = make_context(opts.domain_id, opts.localhost_only)?;
+    let sim = SimBase::new(&ctx, SimConfig { stamped: opts.stamped, max_duration: opts.timeout, ..SimConfig::default() })?;
+    // Progress: the node's ~/status, heard by the sim participant.
+    let mut probe = ctx
+        .new_node(NodeName::new("/", "flow_docking_demo_probe").map_err(|e| anyhow::anyhow!("{e}"))?, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rq = qos::reliable_output();
+    let status: Subscription<msgs::DockingStatus> =
+        probe.create_subscription(&topic::<msgs::DockingStatus>(&probe, &args.resolve(topics::STATUS), &rq)?, Some(rq))?;
+
+    let shared = Arc::new(SimShared::default());
+    let t0 = Instant::now();
+    println!(
+        "flow_docking demo: robot {:.2} m from a textured wall, camera {}x{} at 30 Hz, DDS domain {}{}",
+        world.front_distance(),
+        world.intrinsics().width,
+        world.intrinsics().height,
+        opts.domain_id,
+        if opts.localhost_only { " (localhost only)" } else { "" }
+    );
+    let sim_thread = {
+        let shared = shared.clone();
+        std::thread::scope(|s| -> anyhow::Result<(f64, f64, f64, bool, Option<String>)> {
+            let h = s.spawn(|| sim.run(world.as_mut(), &shared));
+            let mut last_print = Instant::now();
+            let mut max_speed = 0.0f64;
+            let mut moved = false;
+            let mut still_since: Option<Instant> = None;
+            let mut last_status: Option<msgs::DockingStatus> = None;
+            loop {
+                std::thread::sleep(Duration::from_millis(20));
+                while let Ok(Some((m, _))) = status.take() {
+                    last_status = Some(m);
+                }
+                let (front, cam, speed, n) = {
+                    let log = shared.log.lock().unwrap();
+                    let f = log.frames.last().copied();
+                    (f.map_or(f64::NAN, |f| f.front_distance), f.map_or(f64::NAN, |f| f.camera_distance), f.map_or(0.0, |f| f.speed), log.frames.len())
+                };
+                max_speed = max_speed.max(speed);
+                moved |= speed > 0.02;
+                if last_print.elapsed() > Duration::from_millis(500) && n > 0 {
+                    last_print = Instant::now();
+                    let (tau, st) = last_status.as_ref().map_or((f64::NAN, "waiting".to_string()), |s| (s.tau, format!("{} ({})", s.state, s.reason)));
+                    let true_tau = if speed > 1e-6 { cam / speed } else { f64::INFINITY };
+                    println!(
+                        "t={:5.1}s  distance {:5.2} m  speed {:4.2} m/s  tau {:6.2} s (true {:6.2} s)  {}",
+                        t0.elapsed().as_secs_f64(),
+                        front,
+                        speed,
+                        tau,
+                        true_tau,
+                        st
+                    );
+                }
+                let stopped = moved && speed.abs() < 1e-3;
+                still_since = if stopped { still_since.or(Some(Instant::now())) } else { None };
+                let done_state = last_status.as_ref().is_some_and(|s| s.state == "docked" || s.state == "aborted");
+                if still_since.is_some_and(|t| t.elapsed() > Duration::from_millis(if done_state { 300 } else { 2000 }))
+                    || h.is_finished()
+                    || t0.elapsed().as_secs_f64() > opts.timeout
+                {
+                    shared.stop.store(true, Ordering::SeqCst);
+                    let r = h.join().map_err(|_| anyhow::anyhow!("simulated base panicked"))?;
+                    r?;
+                    let collided = front <= 0.0;
+                    return Ok((front, cam, max_speed, collided, last_status.map(|s| format!("{} ({})", s.state, s.reason))));
+                }
+            }
+        })?
+    };
+    stop_node.store(true, Ordering::SeqCst);
+    let node = node_thread.join().map_err(|_| anyhow::anyhow!("node thread panicked"))??;
+    let (final_front_distance, final_camera_distance, max_speed, collided, final_state) = sim_thread;
+    Ok(DemoReport {
+        final_front_distance,
+        final_camera_distance,
+        max_speed,
+        duration: t0.elapsed().as_secs_f64(),
+        collided,
+        final_state,
+        node,
+    })
+}
+
+/// The demo's world: the closed-loop simulator's vehicle and renderer (a textured wall
+/// `start_distance` ahead of the robot's front, camera as in `params`' fallback intrinsics).
+pub fn demo_world(start_distance: f64, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
+    let _ = (start_distance, params);
+    anyhow::bail!("simulator pieces (sim::vehicle, sim::render) are not merged yet")
+}

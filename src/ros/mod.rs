@@ -1,0 +1,23 @@
+//! The ROS 2 node: wires [`crate::pipeline::Pipeline`] to DDS (ros2-client over RustDDS).
+//!
+//! Holds no algorithm: frames in (Image / CompressedImage + CameraInfo, optional Odometry),
+//! commands out (Twist / TwistStamped), plus `~/tau`, `~/status`, `/diagnostics`,
+//! `~/debug_image`, the `~/start` / `~/stop` services and the standard parameter services
+//! (`ros2 param get/set/list/describe`), all declared from [`crate::params::Params::specs`].
+//!
+//! * [`args`] — `--ros-args` (parameters, params files, remapping, namespace, node name, log
+//!   level) and the ROS environment (`ROS_DOMAIN_ID`, localhost-only discovery).
+//! * [`types`] — DDS type names of the message structs of [`crate::msgs`] and the
+//!   `ros2_client::Message` impls (msgs.rs itself stays DDS-free).
+//! * [`qos`] — the QoS profiles of every endpoint.
+//! * [`params_service`] — the six `rcl_interfaces` parameter services.
+//! * [`node`] — the node itself.
+//! * [`demo`] — `flow_docking demo`: the node plus a simulated camera and base over loopback DDS.
+
+pub mod args;
+pub mod debug_image;
+pub mod demo;
+pub mod node;
+pub mod params_service;
+pub mod qos;
+pub mod types;

@@ -1,0 +1,748 @@
+//! The `flow_docking` ROS 2 node: subscriptions → [`Pipeline`] → publications.
+//!
+//! One thread, one async loop (smol): image frames are handled as they arrive (the newest one
+//! when several queued up — older ones are counted as dropped, never processed late); a 20 ms
+//! tick answers services, runs the watchdog (`Pipeline::on_tick`) and publishes diagnostics.
+//!
+//! # Time
+//! Frame stamps come from the images' headers (the estimator's Δt). The watchdog and
+//! start/stop need "now" *in the camera's time base*, which may be offset from the node's
+//! clock (a camera stamping with its own clock, or a bag replayed live). The node therefore
+//! maps its own clock to stamp time through the last frame: `now_stamp = last_stamp +
+//! (now − arrival_of_last_frame)`. The watchdog thus measures time since the last frame
+//! *arrived*, independent of clock offsets. With `use_sim_time` the node's clock is `/clock`
+//! (`rosgraph_msgs/Clock`, subscribed here; ros2-client's own subscription uses a wrong type).
+//! A frame stamped exactly zero (an unconfigured driver) is stamped on arrival, with a warning.
+//!
+//! # Commands
+//! `cmd_vel` is published for every frame while approaching, and a zero command whenever the
+//! state leaves `approaching` (stop, abort, docked, stale camera, shutdown) — repeated for
+//! three outputs so a lost sample cannot leave the base moving. While idle nothing is
+//! published (the node does not fight teleop).
+
+use std::collections::HashMap;
+use std::net::Ipv4Addr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use futures::{FutureExt, StreamExt};
+use ros2_client::dds::rustdds;
+use ros2_client::{Context, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Server, Subscription};
+
+use super::args::RosArgs;
+use super::params_service::{ParamServers, ParamState};
+use super::qos;
+use super::types::{RosMessage, trigger_service_type};
+use crate::camera::Intrinsics;
+use crate::control::command::{Command, DockState, Reason};
+use crate::estimator::types::Estimate;
+use crate::msgs;
+use crate::params::Params;
+use crate::pipeline::{Frame, FrameImage, Output, Pipeline};
+
+/// Default topic names (all remappable with `-r`).
+pub mod topics {
+    pub const IMAGE: &str = "/camera/image_raw";
+    pub const CAMERA_INFO: &str = "/camera/camera_info";
+    pub const ODOM: &str = "/odom";
+    pub const CMD_VEL: &str = "/cmd_vel";
+    pub const CLOCK: &str = "/clock";
+    pub const DIAGNOSTICS: &str = "/diagnostics";
+    pub const TAU: &str = "~/tau";
+    pub const STATUS: &str = "~/status";
+    pub const DEBUG_IMAGE: &str = "~/debug_image";
+    pub const START: &str = "~/start";
+    pub const STOP: &str = "~/stop";
+}
+
+/// Period of the service / watchdog tick.
+const TICK: Duration = Duration::from_millis(20);
+/// Zero commands sent after leaving `approaching`.
+const ZERO_REPEATS: u32 = 3;
+
+/// A DDS participant wrapped as a ROS 2 context on `domain_id`; `localhost_only` restricts
+/// discovery and traffic to 127.0.0.1 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+pub fn make_context(domain_id: u16, localhost_only: bool) -> anyhow::Result<Context> {
+    let mut b = rustdds::DomainParticipantBuilder::new(domain_id);
+    if localhost_only {
+        b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
+    }
+    let dp = b.build().map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
+    Context::from_domain_participant(dp).map_err(|e| anyhow::anyhow!("ROS context: {e:?}"))
+}
+
+/// Creates a topic of message type `M` under the resolved (remapped) name of `name`.
+pub fn topic<M: RosMessage>(node: &Node, fq_name: &str, qos: &QosProfile) -> anyhow::Result<rustdds::Topic> {
+    let n = Name::parse(fq_name).map_err(|e| anyhow::anyhow!("topic name '{fq_name}': {e}"))?;
+    node.create_topic(&n, M::type_name(), qos).map_err(|e| anyhow::anyhow!("topic {fq_name}: {e:?}"))
+}
+
+/// What the node did, returned when it shuts down.
+#[derive(Clone, Debug, Default)]
+pub struct NodeSummary {
+    pub frames_received: u64,
+    pub frames_processed: u64,
+    /// Frames skipped because a newer one was already queued.
+    pub frames_dropped: u64,
+    /// Image arrival → cmd_vel published (ms), per processed frame that published.
+    pub latencies_ms: Vec<f64>,
+    pub final_state: Option<DockState>,
+}
+
+/// Median and 99th percentile of a sample (NaN when empty).
+pub fn median_p99(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+    (q(0.5), q(0.99))
+}
+
+fn wall_now() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+enum CmdPub {
+    Plain(Publisher<msgs::Twist>),
+    Stamped(Publisher<msgs::TwistStamped>),
+}
+
+enum Incoming {
+    Raw(msgs::Image),
+    Compressed(msgs::CompressedImage),
+}
+
+/// Logs a message at most once per 5 s per kind.
+#[derive(Default)]
+struct Throttle(HashMap<String, Instant>);
+
+impl Throttle {
+    fn warn(&mut self, key: &str, msg: &str) {
+        let now = Instant::now();
+        let due = self.0.get(key).is_none_or(|t| now.duration_since(*t) > Duration::from_secs(5));
+        if due {
+            log::warn!("{msg}");
+            self.0.insert(key.to_string(), now);
+        }
+    }
+}
+
+/// Everything but the frame subscription (whose stream borrows it for the loop's life).
+struct Core {
+    args: RosArgs,
+    state: ParamState,
+    pipeline: Pipeline,
+    cmd: CmdPub,
+    tau: Publisher<msgs::Float64>,
+    status: Publisher<msgs::DockingStatus>,
+    diag: Publisher<msgs::DiagnosticArray>,
+    debug: Publisher<msgs::Image>,
+    info_sub: Subscription<msgs::CameraInfo>,
+    odom_sub: Option<Subscription<msgs::Odometry>>,
+    clock_sub: Option<Subscription<msgs::Clock>>,
+    start_srv: Server<msgs::TriggerRequest, msgs::TriggerResponse>,
+    stop_srv: Server<msgs::TriggerRequest, msgs::TriggerResponse>,
+    param_srv: ParamServers,
+    image_topic: String,
+    info_topic: String,
+
+    sim_now: Option<f64>,
+    last_stamp: Option<f64>,
+    last_arrival_node_time: f64,
+    last_frame_instant: Option<Instant>,
+    intrinsics: Option<Result<Intrinsics, String>>,
+    measured_speed: Option<(f64, Instant)>,
+    last_state: DockState,
+    zeros_left: u32,
+    last_output: Option<Output>,
+    last_processing_ms: f64,
+    last_warning: Option<(String, Instant)>,
+    throttle: Throttle,
+    autostart_pending: bool,
+    last_diag: Instant,
+    rate_window: (u64, Instant),
+    image_rate: f64,
+    summary: NodeSummary,
+}
+
+/// Runs the node until `shutdown` becomes true (Ctrl-C / SIGTERM in `flow_docking run`).
+pub fn run(args: RosArgs, shutdown: Arc<AtomicBool>) -> anyhow::Result<NodeSummary> {
+    let ctx = make_context(args.domain_id, args.localhost_only)?;
+    smol::block_on(run_on(&ctx, args, shutdown))
+}
+
+/// Runs the node on an existing context.
+pub async fn run_on(ctx: &Context, args: RosArgs, shutdown: Arc<AtomicBool>) -> anyhow::Result<NodeSummary> {
+    for n in &args.notes {
+        log::warn!("{n}");
+    }
+    let p = args.params.clone();
+    let node_name = NodeName::new(&args.namespace, &args.node_name).map_err(|e| anyhow::anyhow!("node name: {e}"))?;
+    // No ros2-client Spinner: we serve the parameter services and /clock ourselves.
+    let mut node = ctx
+        .new_node(node_name, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+        .map_err(|e| anyhow::anyhow!("creating node: {e}"))?;
+    let fqn = args.fully_qualified_name();
+
+    let image_depth = p.image_qos_depth.max(1) as usize;
+    let sensor = qos::sensor(image_depth, qos::reliability_from_param(&p.image_qos_reliability));
+    let base_image = args.resolve(topics::IMAGE);
+    let (raw_sub, comp_sub, image_topic) = if p.use_compressed {
+        let t = args.resolve(&format!("{base_image}/compressed"));
+        let tp = topic::<msgs::CompressedImage>(&node, &t, &sensor)?;
+        (None, Some(node.create_subscription::<msgs::CompressedImage>(&tp, Some(sensor.clone()))?), t)
+    } else {
+        let tp = topic::<msgs::Image>(&node, &base_image, &sensor)?;
+        (Some(node.create_subscription::<msgs::Image>(&tp, Some(sensor.clone()))?), None, base_image.clone())
+    };
+    let info_topic = args.resolve(topics::CAMERA_INFO);
+    let info_sub = {
+        let tp = topic::<msgs::CameraInfo>(&node, &info_topic, &sensor)?;
+        node.create_subscription(&tp, Some(sensor.clone()))?
+    };
+    let odom_sub = if p.use_odometry {
+        let tp = topic::<msgs::Odometry>(&node, &args.resolve(topics::ODOM), &qos::odometry())?;
+        Some(node.create_subscription(&tp, Some(qos::odometry()))?)
+    } else {
+        None
+    };
+    let clock_sub = if args.use_sim_time {
+        let tp = topic::<msgs::Clock>(&node, &args.resolve(topics::CLOCK), &qos::clock())?;
+        Some(node.create_subscription(&tp, Some(qos::clock()))?)
+    } else {
+        None
+    };
+
+    let out = qos::reliable_output();
+    let cmd_topic = args.resolve(topics::CMD_VEL);
+    let cmd = if p.enable_stamped_cmd_vel {
+        let tp = topic::<msgs::TwistStamped>(&node, &cmd_topic, &out)?;
+        CmdPub::Stamped(node.create_publisher(&tp, Some(out.clone()))?)
+    } else {
+        let tp = topic::<msgs::Twist>(&node, &cmd_topic, &out)?;
+        CmdPub::Plain(node.create_publisher(&tp, Some(out.clone()))?)
+    };
+    let tau = node.create_publisher(&topic::<msgs::Float64>(&node, &args.resolve(topics::TAU), &out)?, Some(out.clone()))?;
+    let status =
+        node.create_publisher(&topic::<msgs::DockingStatus>(&node, &args.resolve(topics::STATUS), &out)?, Some(out.clone()))?;
+    let diag = node
+        .create_publisher(&topic::<msgs::DiagnosticArray>(&node, &args.resolve(topics::DIAGNOSTICS), &out)?, Some(out.clone()))?;
+    let dbg_qos = qos::camera_output(1);
+    let debug = node.create_publisher(&topic::<msgs::Image>(&node, &args.resolve(topics::DEBUG_IMAGE), &dbg_qos)?, Some(dbg_qos))?;
+
+    let srv_qos = qos::service();
+    let srv_name = |s: &str| Name::parse(&args.resolve(s)).map_err(|e| anyhow::anyhow!("service {s}: {e}"));
+    let start_srv = node.create_server(
+        ros2_client::ServiceMapping::Enhanced,
+        &srv_name(topics::START)?,
+        &trigger_service_type(),
+        srv_qos.clone(),
+        srv_qos.clone(),
+    )?;
+    let stop_srv = node.create_server(
+        ros2_client::ServiceMapping::Enhanced,
+        &srv_name(topics::STOP)?,
+        &trigger_service_type(),
+        srv_qos.clone(),
+        srv_qos,
+    )?;
+    let param_srv = ParamServers::new(&mut node, &fqn)?;
+
+    let pipeline = Pipeline::new(p.clone()).map_err(|e| anyhow::anyhow!("parameters: {e}"))?;
+    log::info!(
+        "{fqn}: listening on {image_topic} (+ {info_topic}), commanding {cmd_topic} ({}), domain {}{}{}",
+        if p.enable_stamped_cmd_vel { "TwistStamped" } else { "Twist" },
+        args.domain_id,
+        if args.localhost_only { ", localhost only" } else { "" },
+        if p.autostart { ", autostart" } else { "; call ~/start to dock" },
+    );
+
+    let mut core = Core {
+        state: ParamState { params: p, use_sim_time: args.use_sim_time },
+        args,
+        pipeline,
+        cmd,
+        tau,
+        status,
+        diag,
+        debug,
+        info_sub,
+        odom_sub,
+        clock_sub,
+        start_srv,
+        stop_srv,
+        param_srv,
+        image_topic,
+        info_topic,
+        sim_now: None,
+        last_stamp: None,
+        last_arrival_node_time: 0.0,
+        last_frame_instant: None,
+        intrinsics: None,
+        measured_speed: None,
+        last_state: DockState::Idle,
+        zeros_left: 0,
+        last_output: None,
+        last_processing_ms: f64::NAN,
+        last_warning: None,
+        throttle: Throttle::default(),
+        last_diag: Instant::now(),
+        rate_window: (0, Instant::now()),
+        image_rate: 0.0,
+        autostart_pending: false,
+        summary: NodeSummary::default(),
+    };
+    // autostart: begin the approach with the first frame (when the camera is live and the
+    // stamp base known), not at launch, so a slow camera cannot trip the watchdog at once.
+    core.autostart_pending = core.state.params.autostart;
+
+    // The frame stream: exactly one of the two subscriptions exists.
+    let mut frames: futures::stream::LocalBoxStream<'_, Incoming> = match (&raw_sub, &comp_sub) {
+        (Some(s), _) => s
+            .async_stream()
+            .filter_map(|r| async move {
+                r.map_err(|e| log::warn!("image receive error: {e:?}")).ok().map(|(m, _)| Incoming::Raw(m))
+            })
+            .boxed_local(),
+        (None, Some(s)) => s
+            .async_stream()
+            .filter_map(|r| async move {
+                r.map_err(|e| log::warn!("image receive error: {e:?}")).ok().map(|(m, _)| Incoming::Compressed(m))
+            })
+            .boxed_local(),
+        (None, None) => unreachable!("one image subscription is always created"),
+    };
+    let mut tick = async_io::Timer::interval(TICK);
+
+    while !shutdown.load(Ordering::SeqCst) {
+        futures::select! {
+            f = frames.next().fuse() => {
+                let Some(mut f) = f else { break };
+                let arrival = Instant::now();
+                core.summary.frames_received += 1;
+                // Process only the newest queued frame.
+                loop {
+                    let newer = match (&raw_sub, &comp_sub) {
+                        (Some(s), _) => s.take().ok().flatten().map(|(m, _)| Incoming::Raw(m)),
+                        (_, Some(s)) => s.take().ok().flatten().map(|(m, _)| Incoming::Compressed(m)),
+                        _ => None,
+                    };
+                    match newer {
+                        Some(n) => {
+                            f = n;
+                            core.summary.frames_received += 1;
+                            core.summary.frames_dropped += 1;
+                        }
+                        None => break,
+                    }
+                }
+                core.on_image(f, arrival);
+            }
+            _ = tick.next().fuse() => core.on_tick(),
+        }
+    }
+    core.shutdown();
+    Ok(core.summary)
+}
+
+impl Core {
+    /// The node's clock (s): `/clock` with use_sim_time, else the system clock.
+    fn node_now(&self) -> f64 {
+        if self.args.use_sim_time { self.sim_now.unwrap_or(0.0) } else { wall_now() }
+    }
+
+    /// "Now" in the time base of the frame stamps (see the module docs).
+    fn now_stamp(&self) -> f64 {
+        let now = self.node_now();
+        match self.last_stamp {
+            Some(s) => s + (now - self.last_arrival_node_time).max(0.0),
+            None => now,
+        }
+    }
+
+    fn poll_inputs(&mut self) {
+        if let Some(c) = &self.clock_sub {
+            while let Ok(Some((m, _))) = c.take() {
+                self.sim_now = Some(m.clock.as_secs());
+            }
+        }
+        while let Ok(Some((m, _))) = self.info_sub.take() {
+            self.intrinsics = Some(m.intrinsics().map_err(|e| e.to_string()));
+        }
+        if let Some(o) = &self.odom_sub {
+            while let Ok(Some((m, _))) = o.take() {
+                self.measured_speed = Some((m.twist.twist.linear.x, Instant::now()));
+            }
+        }
+    }
+
+    /// Intrinsics for an image of `w`×`h`: camera_info K (scaled when the image is a uniformly
+    /// resized version of the calibrated one), else `None` — the pipeline then uses the
+    /// camera.* parameters — with a warning.
+    fn intrinsics_for(&mut self, w: u32, h: u32) -> Option<Intrinsics> {
+        match &self.intrinsics {
+            None => {
+                self.throttle.warn(
+                    "no_info",
+                    &format!("no camera_info on {} yet: using the camera.* parameters as intrinsics", self.info_topic),
+                );
+                None
+            }
+            Some(Err(e)) => {
+                let msg = format!("unusable camera_info on {} ({e}): using the camera.* parameters", self.info_topic);
+                self.throttle.warn("bad_info", &msg);
+                None
+            }
+            Some(Ok(k)) if k.width == w && k.height == h => Some(*k),
+            Some(Ok(k)) => {
+                let (sx, sy) = (w as f64 / k.width as f64, h as f64 / k.height as f64);
+                if (sx - sy).abs() < 1e-3 {
+                    Some(k.scaled(sx))
+                } else {
+                    let msg = format!(
+                        "camera_info is for {}x{} but images are {w}x{h}: using the camera.* parameters",
+                        k.width, k.height
+                    );
+                    self.throttle.warn("size_info", &msg);
+                    None
+                }
+            }
+        }
+    }
+
+    fn on_image(&mut self, f: Incoming, arrival: Instant) {
+        self.poll_inputs();
+        let node_now = self.node_now();
+        let decoded;
+        let (header, width, height, encoding, big, step, data): (msgs::Header, u32, u32, &str, bool, u32, &[u8]) = match &f {
+            Incoming::Raw(m) => (m.header.clone(), m.width, m.height, m.encoding.as_str(), m.is_bigendian != 0, m.step, &m.data),
+            Incoming::Compressed(m) => match decode_compressed(m) {
+                Ok(d) => {
+                    decoded = d;
+                    (m.header.clone(), decoded.1, decoded.2, decoded.3, false, decoded.4, &decoded.0)
+                }
+                Err(e) => {
+                    self.throttle.warn("decode", &format!("cannot decode compressed image ({}): {e}", m.format));
+                    // A frame that cannot be used is a bad image: the pipeline's safe answer
+                    // is a zero command, as for any malformed raw frame.
+                    (m.header.clone(), 0, 0, "compressed", false, 0, &[])
+                }
+            },
+        };
+        let mut stamp = header.stamp.as_secs();
+        if header.stamp == msgs::Time::default() {
+            self.throttle.warn("zero_stamp", "image header stamp is zero: stamping frames on arrival");
+            stamp = node_now;
+        }
+        let intrinsics = if width > 0 { self.intrinsics_for(width, height) } else { None };
+        let measured_speed = self
+            .measured_speed
+            .filter(|(_, t)| t.elapsed() < Duration::from_millis(500))
+            .map(|(v, _)| v);
+        let frame = Frame {
+            stamp,
+            image: FrameImage::Raw { width, height, encoding, is_bigendian: big, step, data },
+            intrinsics,
+            measured_speed,
+        };
+        if self.autostart_pending {
+            self.autostart_pending = false;
+            let c = self.pipeline.start(stamp);
+            log::info!("autostart: {} ({})", c.state.as_str(), c.reason.as_str());
+            self.publish_command(&c, false);
+        }
+        let t0 = Instant::now();
+        let out = self.pipeline.on_frame(&frame);
+        self.last_processing_ms = t0.elapsed().as_secs_f64() * 1e3;
+        self.last_stamp = Some(stamp);
+        self.last_arrival_node_time = node_now;
+        self.last_frame_instant = Some(arrival);
+        self.summary.frames_processed += 1;
+
+        if self.publish_command(&out.command, false) {
+            self.summary.latencies_ms.push(arrival.elapsed().as_secs_f64() * 1e3);
+        }
+        if let Some(w) = &out.warning {
+            let key: String = w.chars().take(24).collect();
+            self.throttle.warn(&key, w);
+            self.last_warning = Some((w.clone(), Instant::now()));
+        }
+        if let Some(e) = &out.estimate
+            && e.is_valid()
+        {
+            let _ = self.tau.publish(msgs::Float64 { data: e.tau() });
+        }
+        let st = self.status_msg(&header, &out, measured_speed);
+        if let Err(e) = self.status.publish(st) {
+            log::debug!("status publish: {e:?}");
+        }
+        if self.state.params.publish_debug_image
+            && let Some(img) = super::debug_image::render(&header, &frame.image, out.estimate.as_ref())
+            && let Err(e) = self.debug.publish(img)
+        {
+            log::debug!("debug image publish: {e:?}");
+        }
+        self.last_output = Some(out);
+        self.rate_window.0 += 1;
+    }
+
+    /// Publishes a command if the rules of the module docs say so; returns whether it did.
+    fn publish_command(&mut self, c: &Command, force: bool) -> bool {
+        let moving = c.state == DockState::Approaching;
+        if c.state != self.last_state && !moving {
+            self.zeros_left = ZERO_REPEATS;
+        }
+        if self.last_state != c.state {
+            log::info!("state {} → {} ({})", self.last_state.as_str(), c.state.as_str(), c.reason.as_str());
+        }
+        self.last_state = c.state;
+        let send = force || moving || self.zeros_left > 0;
+        if !send {
+            return false;
+        }
+        let speed = if moving && c.speed.is_finite() { c.speed } else { 0.0 };
+        if !moving {
+            self.zeros_left = self.zeros_left.saturating_sub(1);
+        }
+        let twist = msgs::Twist::forward(speed);
+        let r = match &self.cmd {
+            CmdPub::Plain(p) => p.publish(twist).map_err(|e| format!("{e:?}")),
+            CmdPub::Stamped(p) => p
+                .publish(msgs::TwistStamped {
+                    header: msgs::Header {
+                        stamp: msgs::Time::from_secs(self.node_now()),
+                        frame_id: self.state.params.cmd_vel_frame_id.clone(),
+                    },
+                    twist,
+                })
+                .map_err(|e| format!("{e:?}")),
+        };
+        if let Err(e) = r {
+            self.throttle.warn("cmd_pub", &format!("cmd_vel publish failed: {e}"));
+        }
+        true
+    }
+
+    fn status_msg(&self, header: &msgs::Header, out: &Output, measured: Option<f64>) -> msgs::DockingStatus {
+        let c = &out.command;
+        let nan = f64::NAN;
+        let mut s = msgs::DockingStatus {
+            header: header.clone(),
+            state: c.state.as_str().into(),
+            reason: c.reason.as_str().into(),
+            divergence: nan,
+            divergence_ref: self.state.params.divergence_ref,
+            tau: nan,
+            tau_foe: nan,
+            tau_centre: nan,
+            divergence_foe: nan,
+            divergence_centre: nan,
+            foe_x: nan,
+            foe_y: nan,
+            foe_valid: false,
+            patch_divergence: vec![],
+            valid_vectors: 0,
+            total_vectors: 0,
+            commanded_speed: if c.state == DockState::Approaching { c.speed } else { 0.0 },
+            measured_speed: measured.unwrap_or(nan),
+            standoff_estimate: c.standoff_estimate.unwrap_or(nan),
+            processing_ms: self.last_processing_ms,
+        };
+        if let Some(e) = &out.estimate {
+            fill_estimate(&mut s, e);
+        }
+        s
+    }
+
+    fn on_tick(&mut self) {
+        self.poll_inputs();
+        // Services.
+        let now = self.now_stamp();
+        let mut start_stop: Vec<(bool, ros2_client::RmwRequestId)> = Vec::new();
+        while let Ok(Some((id, _))) = self.start_srv.receive_request() {
+            start_stop.push((true, id));
+        }
+        while let Ok(Some((id, _))) = self.stop_srv.receive_request() {
+            start_stop.push((false, id));
+        }
+        for (start, id) in start_stop {
+            let c = if start { self.pipeline.start(now) } else { self.pipeline.stop(now) };
+            log::info!("~/{}: {} ({})", if start { "start" } else { "stop" }, c.state.as_str(), c.reason.as_str());
+            self.publish_command(&c, !start);
+            let ok = if start { c.state == DockState::Approaching } else { c.speed == 0.0 };
+            let resp = msgs::TriggerResponse { success: ok, message: format!("{} ({})", c.state.as_str(), c.reason.as_str()) };
+            let srv = if start { &self.start_srv } else { &self.stop_srv };
+            if let Err(e) = srv.send_response(id, resp) {
+                log::warn!("trigger reply failed: {e:?}");
+            }
+        }
+        let pipeline = &mut self.pipeline;
+        let mut apply = |p: &Params| pipeline.set_params(p.clone()).map_err(|e| e.to_string());
+        let outcome = self.param_srv.poll(&mut self.state, &mut apply);
+        if !outcome.changed.is_empty() {
+            log::info!("parameters changed at run time: {}", outcome.changed.join(", "));
+        }
+        // Watchdog.
+        if let Some(c) = self.pipeline.on_tick(now) {
+            if c.state != self.last_state || c.speed == 0.0 {
+                log::warn!("watchdog: {} ({})", c.state.as_str(), c.reason.as_str());
+            }
+            self.publish_command(&c, false);
+        }
+        // Diagnostics and image rate.
+        let el = self.rate_window.1.elapsed().as_secs_f64();
+        if el >= 1.0 {
+            self.image_rate = self.rate_window.0 as f64 / el;
+            self.rate_window = (0, Instant::now());
+        }
+        if self.last_diag.elapsed().as_secs_f64() >= self.state.params.diagnostics_period {
+            self.last_diag = Instant::now();
+            let d = self.diagnostics();
+            if let Err(e) = self.diag.publish(d) {
+                log::debug!("diagnostics publish: {e:?}");
+            }
+        }
+    }
+
+    fn diagnostics(&self) -> msgs::DiagnosticArray {
+        let p = &self.state.params;
+        let stale = self.last_frame_instant.is_none_or(|t| t.elapsed().as_secs_f64() > p.watchdog_timeout);
+        let recent_warning = self.last_warning.as_ref().filter(|(_, t)| t.elapsed().as_secs_f64() < 2.0 * p.diagnostics_period);
+        let intrinsics_src = match &self.intrinsics {
+            Some(Ok(_)) => "camera_info".to_string(),
+            Some(Err(e)) => format!("parameters (bad camera_info: {e})"),
+            None => "parameters (no camera_info)".to_string(),
+        };
+        let (level, message) = if self.last_state == DockState::Aborted {
+            (2u8, "aborted".to_string())
+        } else if stale {
+            (3u8, format!("no image on {} for more than {} s", self.image_topic, p.watchdog_timeout))
+        } else if let Some((w, _)) = recent_warning {
+            (1u8, w.clone())
+        } else if !matches!(self.intrinsics, Some(Ok(_))) {
+            (1u8, format!("intrinsics from {intrinsics_src}"))
+        } else {
+            (0u8, self.last_state.as_str().to_string())
+        };
+        let (med, p99) = median_p99(tail(&self.summary.latencies_ms, 300));
+        let est = self.last_output.as_ref().and_then(|o| o.estimate.as_ref());
+        let kv = |k: &str, v: String| msgs::KeyValue { key: k.into(), value: v };
+        let s = &self.summary;
+        let reason = self.last_output.as_ref().map_or("none", |o| o.command.reason.as_str());
+        msgs::DiagnosticArray {
+            header: msgs::Header { stamp: msgs::Time::from_secs(self.node_now()), frame_id: String::new() },
+            status: vec![msgs::DiagnosticStatus {
+                level,
+                name: format!("{}: docking", self.args.node_name),
+                message,
+                hardware_id: self.image_topic.clone(),
+                values: vec![
+                    kv("state", self.last_state.as_str().into()),
+                    kv("reason", reason.into()),
+                    kv("image_topic", self.image_topic.clone()),
+                    kv("image_rate_hz", format!("{:.1}", self.image_rate)),
+                    kv("frames_received", s.frames_received.to_string()),
+                    kv("frames_processed", s.frames_processed.to_string()),
+                    kv("frames_dropped", s.frames_dropped.to_string()),
+                    kv("intrinsics", intrinsics_src),
+                    kv("tau_s", est.map_or("nan".into(), |e| format!("{:.3}", e.tau()))),
+                    kv("divergence", est.map_or("nan".into(), |e| format!("{:.4}", e.divergence()))),
+                    kv("divergence_ref", format!("{}", p.divergence_ref)),
+                    kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
+                    kv("latency_median_ms", format!("{med:.2}")),
+                    kv("latency_p99_ms", format!("{p99:.2}")),
+                ],
+            }],
+        }
+    }
+
+    fn shutdown(&mut self) {
+        let now = self.now_stamp();
+        let state = self.pipeline.state();
+        let c = Command::stop(now, if state == DockState::Approaching { DockState::Idle } else { state }, Reason::Shutdown);
+        let _ = self.pipeline.stop(now);
+        // Zero velocity, repeated so a lost sample cannot leave the base moving, then give the
+        // reliable writer time to deliver before the participant goes away.
+        for _ in 0..ZERO_REPEATS {
+            self.publish_command(&c, true);
+            std::thread::sleep(Duration::from_millis(30));
+        }
+        let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
+        let out = Output { estimate: None, command: c, warning: None };
+        let _ = self.status.publish(self.status_msg(&header, &out, None));
+        std::thread::sleep(Duration::from_millis(150));
+        self.summary.final_state = Some(self.last_state);
+        let (med, p99) = median_p99(&self.summary.latencies_ms);
+        log::info!(
+            "shutdown: zero velocity sent; {} frames received, {} processed, {} dropped; image→cmd_vel latency median {med:.2} ms, p99 {p99:.2} ms",
+            self.summary.frames_received,
+            self.summary.frames_processed,
+            self.summary.frames_dropped
+        );
+    }
+}
+
+fn tail(v: &[f64], n: usize) -> &[f64] {
+    &v[v.len().saturating_sub(n)..]
+}
+
+fn fill_estimate(s: &mut msgs::DockingStatus, e: &Estimate) {
+    s.divergence = e.divergence();
+    s.tau = e.tau();
+    s.tau_foe = e.tau_foe;
+    s.tau_centre = e.tau_centre;
+    s.divergence_foe = e.divergence_foe;
+    s.divergence_centre = e.divergence_centre;
+    s.foe_x = e.foe.x;
+    s.foe_y = e.foe.y;
+    s.foe_valid = e.foe.valid;
+    let patches = match e.selected {
+        crate::estimator::types::EstimatorKind::Foe => &e.patches_foe,
+        crate::estimator::types::EstimatorKind::Centre => &e.patches_centre,
+    };
+    s.patch_divergence = patches.iter().map(|p| if p.valid { p.divergence } else { f64::NAN }).collect();
+    s.valid_vectors = e.valid_vectors as u32;
+    s.total_vectors = e.total_vectors as u32;
+}
+
+/// A decoded CompressedImage: (pixels, width, height, encoding, step).
+type Decoded = (Vec<u8>, u32, u32, &'static str, u32);
+
+/// Decodes a JPEG or PNG CompressedImage (format sniffed from the data) into mono8 or rgb8.
+pub fn decode_compressed(m: &msgs::CompressedImage) -> Result<Decoded, String> {
+    let img = image::load_from_memory(&m.data).map_err(|e| e.to_string())?;
+    let (w, h) = (img.width(), img.height());
+    Ok(match img {
+        image::DynamicImage::ImageLuma8(g) => (g.into_raw(), w, h, "mono8", w),
+        other => (other.to_rgb8().into_raw(), w, h, "rgb8", 3 * w),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let (m, p) = median_p99(&v);
+        assert!((m - 50.0).abs() <= 1.0 && (p - 99.0).abs() <= 1.0);
+        assert!(median_p99(&[]).0.is_nan());
+    }
+
+    #[test]
+    fn compressed_png_and_garbage() {
+        let mut buf = Vec::new();
+        let g = image::GrayImage::from_fn(8, 4, |x, y| image::Luma([(x * 10 + y) as u8]));
+        g.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png).unwrap();
+        let m = msgs::CompressedImage { header: Default::default(), format: "png".into(), data: buf };
+        let (px, w, h, enc, step) = decode_compressed(&m).unwrap();
+        assert_eq!((w, h, enc, step), (8, 4, "mono8", 8));
+        assert_eq!(px[9], 11);
+        let bad = msgs::CompressedImage { header: Default::default(), format: "jpeg".into(), data: vec![1, 2, 3] };
+        assert!(decode_compressed(&bad).is_err());
+    }
+}

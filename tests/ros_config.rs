@@ -1,0 +1,68 @@
+//! Files generated from, or mirroring, the code must not drift from it:
+//! `config/flow_docking.yaml` (from `Params::default().to_yaml()`, i.e. `flow_docking params`)
+//! and `msgs/msg/DockingStatus.msg` (field by field `msgs::DockingStatus`, CDR is positional).
+
+use flow_docking::msgs::DockingStatus;
+use flow_docking::params::Params;
+use flow_docking::ros::args::RosArgs;
+
+fn repo(p: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+#[test]
+fn config_yaml_is_the_generated_one_and_loads() {
+    let path = repo("config/flow_docking.yaml");
+    let committed = std::fs::read_to_string(&path).expect("config/flow_docking.yaml exists");
+    assert!(
+        committed == Params::default().to_yaml(),
+        "config/flow_docking.yaml drifted from src/params.rs: regenerate it with\n  cargo run --release -- params > config/flow_docking.yaml"
+    );
+    let args: Vec<String> = ["--ros-args", "--params-file", path.to_str().unwrap()].iter().map(|s| s.to_string()).collect();
+    let a = RosArgs::parse(&args, &|_| None, Params { gain: 42.0, ..Params::default() }).unwrap();
+    assert_eq!(a.params, Params::default());
+}
+
+/// (name, ROS type) of every field of the .msg file, comments and blank lines skipped.
+fn msg_fields(text: &str) -> Vec<(String, String)> {
+    text.lines()
+        .map(|l| l.split('#').next().unwrap().trim())
+        .filter(|l| !l.is_empty())
+        .map(|l| {
+            let mut it = l.split_whitespace();
+            let t = it.next().unwrap().to_string();
+            (it.next().expect("field name").to_string(), t)
+        })
+        .collect()
+}
+
+/// The ROS type a serialised field value implies (our struct uses only these shapes).
+fn ros_type(v: &serde_yaml::Value) -> &'static str {
+    use serde_yaml::Value as Y;
+    match v {
+        Y::Bool(_) => "bool",
+        Y::String(_) => "string",
+        Y::Number(n) if n.is_u64() => "uint32",
+        Y::Number(_) => "float64",
+        Y::Sequence(_) => "float64[]",
+        Y::Mapping(_) => "std_msgs/Header",
+        _ => "?",
+    }
+}
+
+#[test]
+fn docking_status_msg_matches_the_struct_field_by_field() {
+    let text = std::fs::read_to_string(repo("msgs/msg/DockingStatus.msg")).unwrap();
+    let msg = msg_fields(&text);
+    // Integers as integers, floats with a fraction, one patch value: the YAML shape of each
+    // field then tells its type. serde_yaml keeps the struct's field order.
+    let s = DockingStatus { valid_vectors: 3, total_vectors: 4, divergence: 0.5, patch_divergence: vec![0.5], ..Default::default() };
+    let y = serde_yaml::to_value(&s).unwrap();
+    let fields: Vec<(String, String)> = y
+        .as_mapping()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.as_str().unwrap().to_string(), ros_type(v).to_string()))
+        .collect();
+    assert_eq!(msg, fields, "msgs/msg/DockingStatus.msg and src/msgs.rs::DockingStatus differ");
+}

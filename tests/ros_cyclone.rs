@@ -1,0 +1,108 @@
+//! Interop with an independent DDS implementation: a Python peer on Eclipse Cyclone DDS
+//! (tests/peers/cyclone_camera_base.py, PyPI cyclonedds 11.0.1) is the robot — it publishes
+//! sensor_msgs/Image (640×480 rgb8, 30 Hz) + CameraInfo with ROS 2 type names and XCDR1,
+//! integrates the cmd_vel (geometry_msgs/TwistStamped) it receives from `flow_docking run`,
+//! and decodes our ~/tau and ~/status (flow_docking/msg/DockingStatus built from the .msg
+//! file). Values are checked, not just counts.
+//!
+//! Needs the venv `tests/run.sh` creates (its python in FLOW_DOCKING_PYTHON). Outside
+//! tests/run.sh without the venv the test is skipped with a loud message; inside it
+//! (FLOW_DOCKING_NETNS=1) a missing venv is a failure.
+
+mod ros_support;
+
+use std::process::{Command, Stdio};
+
+use flow_docking::ros::node::median_p99;
+use ros_support::*;
+
+fn python() -> Option<String> {
+    if let Ok(p) = std::env::var("FLOW_DOCKING_PYTHON") {
+        return Some(p);
+    }
+    let venv = repo().join("tests/.venv/bin/python");
+    venv.exists().then(|| venv.display().to_string())
+}
+
+fn num(v: &serde_json::Value, k: &str) -> f64 {
+    v[k].as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn cyclone_camera_and_base_dock_with_the_node() {
+    note_dds_isolation();
+    let Some(py) = python() else {
+        if std::env::var("FLOW_DOCKING_NETNS").as_deref() == Ok("1") {
+            panic!("FLOW_DOCKING_PYTHON unset inside tests/run.sh: the Cyclone DDS venv is missing");
+        }
+        eprintln!("\n\n!!!!!!!! SKIPPED cyclone interop test: no tests/.venv (run `bash tests/run.sh`, which installs cyclonedds==11.0.1) !!!!!!!!\n\n");
+        return;
+    };
+    let d = domain(2);
+    let node = NodeProcess::spawn(d, &["-p", "enable_stamped_cmd_vel:=true", "-p", "autostart:=true", "-p", "cmd_vel_frame_id:=base_footprint"]);
+    let out = Command::new(&py)
+        .arg(repo().join("tests/peers/cyclone_camera_base.py"))
+        .args(["--domain", &d.to_string(), "--distance", "2.0", "--duration", "40", "--stamped", "--loopback"])
+        .arg("--msg")
+        .arg(repo().join("msgs/msg/DockingStatus.msg"))
+        .stderr(Stdio::inherit())
+        .output()
+        .expect("run the Cyclone peer");
+    assert!(out.status.success(), "Cyclone peer failed: {:?}", out.status);
+    let rep: serde_json::Value = serde_json::from_slice(&out.stdout).expect("peer JSON report");
+    drop(node);
+
+    let frames = rep["frames"].as_array().unwrap();
+    let cmds = rep["cmds"].as_array().unwrap();
+    let taus = rep["taus"].as_array().unwrap();
+    let statuses = rep["statuses"].as_array().unwrap();
+    let final_z = rep["final_z"].as_f64().unwrap();
+    println!(
+        "cyclone peer: {} frames (render {:.1} ms), {} cmd_vel, {} tau, {} status; final camera distance {final_z:.3} m",
+        frames.len(),
+        rep["render_ms_median"].as_f64().unwrap_or(f64::NAN),
+        cmds.len(),
+        taus.len(),
+        statuses.len()
+    );
+    assert!(frames.len() > 60, "peer published too few frames");
+    assert!(!cmds.is_empty(), "no cmd_vel reached the Cyclone peer (type names / QoS / XCDR1?)");
+    assert!(statuses.len() > 30, "~/status not decoded by Cyclone with the .msg layout");
+
+    // TwistStamped content: our frame id, a current stamp, pure forward motion.
+    let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+    for c in cmds {
+        assert_eq!(c["frame_id"], "base_footprint");
+        assert!((num(c, "stamp") - wall).abs() < 120.0, "stamp {} not current", num(c, "stamp"));
+        assert_eq!(num(c, "wz"), 0.0);
+    }
+    // Accelerate, then decelerate to zero, without touching the wall.
+    let v: Vec<f64> = cmds.iter().map(|c| num(c, "v")).collect();
+    let (ipk, vpk) = v.iter().copied().enumerate().fold((0, 0.0), |a, (i, x)| if x > a.1 { (i, x) } else { a });
+    println!("cmd_vel peak {vpk:.3} m/s at #{ipk} of {}", v.len());
+    assert!(vpk > 0.05 && ipk > 5 && ipk + 5 < v.len(), "no accelerate-then-decelerate profile");
+    assert_eq!(*v.last().unwrap(), 0.0, "last command not zero");
+    assert!(final_z > 0.02, "the robot hit the wall");
+    assert!(final_z < 0.6, "stopped too far ({final_z:.2} m)");
+
+    // The status decoded by Cyclone carries the values: τ against the peer's truth (by stamp).
+    let mut rel = Vec::new();
+    for s in statuses.iter().filter(|s| s["state"] == "approaching") {
+        let stamp = num(s, "stamp");
+        if let Some(f) = frames.iter().find(|f| (num(f, "stamp") - stamp).abs() < 1e-6) {
+            let (z, vel) = (num(f, "z"), num(f, "v"));
+            let tau = num(s, "tau");
+            if vel > 0.05 && tau.is_finite() && z / vel < 30.0 {
+                rel.push((tau - z / vel).abs() / (z / vel));
+            }
+        }
+        assert!(s["n_patches"].as_u64().unwrap() > 0);
+        assert!(s["total_vectors"].as_u64().unwrap() > 0);
+        assert_eq!(num(s, "divergence_ref"), flow_docking::params::Params::default().divergence_ref);
+    }
+    let (m, p) = median_p99(&rel);
+    println!("tau (decoded by Cyclone) vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * m, 100.0 * p);
+    assert!(rel.len() > 20 && m < 0.25, "tau error median {m:.3} over {} frames", rel.len());
+    let tau_vals: Vec<f64> = taus.iter().map(|t| num(t, "tau")).collect();
+    assert!(tau_vals.iter().all(|t| t.is_finite() && *t > 0.0));
+}

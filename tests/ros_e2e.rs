@@ -1,0 +1,193 @@
+//! End to end over real DDS between processes: `flow_docking run` (child process) ←→ a
+//! simulated camera + base (this process, its own participant) ←→ a probe participant
+//! (subscriptions and service calls, like `ros2 topic echo` / `ros2 service call` /
+//! `ros2 param set`).
+//!
+//! Checks: cmd_vel accelerates then decelerates toward the wall without collision; ~/tau and
+//! ~/status τ close to the simulator's truth; a run-time `set_parameters` of divergence_ref is
+//! applied from the next frames and a bad value refused with its reason (old value kept);
+//! zero velocity on ~/stop, on a dead camera (watchdog) and on SIGTERM; latency image arrival
+//! → cmd_vel published measured (printed; run with --nocapture).
+
+mod ros_support;
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use flow_docking::msgs;
+use flow_docking::params::Params;
+use flow_docking::ros::demo::{SimBase, SimConfig, SimShared, demo_world};
+use flow_docking::ros::node::{make_context, median_p99};
+use ros_support::*;
+
+/// The simulated camera + base on its own participant and thread.
+fn start_sim(domain: u16, distance: f64, stamped: bool) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
+    let shared = Arc::new(SimShared::default());
+    let s = shared.clone();
+    let h = std::thread::spawn(move || {
+        let ctx = make_context(domain, true).unwrap();
+        let sim = SimBase::new(&ctx, SimConfig { stamped, max_duration: 90.0, ..SimConfig::default() }).unwrap();
+        let mut world = demo_world(distance, &Params::default()).unwrap();
+        sim.run(world.as_mut(), &s).unwrap();
+    });
+    (shared, h)
+}
+
+fn cmds_since(shared: &SimShared, t: Instant) -> Vec<f64> {
+    shared.log.lock().unwrap().cmds.iter().filter(|(a, _)| *a >= t).map(|(_, v)| *v).collect()
+}
+
+#[test]
+fn docks_over_dds_with_runtime_parameters() {
+    note_dds_isolation();
+    let d = domain(0);
+    let node = NodeProcess::spawn(d, &[]);
+    let probe = Probe::new(d, "/flow_docking");
+    let (sim, sim_thread) = start_sim(d, 2.0, false);
+    let mut statuses: Vec<(Instant, msgs::DockingStatus)> = Vec::new();
+
+    // The node hears the camera and reports, but stays idle: no cmd_vel before ~/start.
+    assert!(wait_until(Duration::from_secs(20), || {
+        statuses.extend(probe.statuses());
+        statuses.len() > 10
+    }), "no ~/status from the node");
+    assert!(statuses.iter().all(|(_, s)| s.state == "idle"));
+    assert!(sim.log.lock().unwrap().cmds.is_empty(), "idle node must not publish cmd_vel");
+
+    // Run-time parameters through the standard services.
+    let r = probe.set_double("divergence_ref", 0.8);
+    assert!(r.successful, "divergence_ref refused: {}", r.reason);
+    assert_eq!(probe.get_double("divergence_ref"), 0.8);
+    let r = probe.set_double("divergence_ref", -1.0);
+    assert!(!r.successful && r.reason.contains("out of range"), "bad value accepted or no reason: {:?}", r.reason);
+    assert_eq!(probe.get_double("divergence_ref"), 0.8, "old value kept");
+    let r = probe.set_bool("autostart", true);
+    assert!(!r.successful && r.reason.contains("read-only"), "{}", r.reason);
+    let t_set = Instant::now();
+    assert!(wait_until(Duration::from_secs(5), || {
+        statuses.extend(probe.statuses());
+        statuses.iter().any(|(t, s)| *t > t_set && s.divergence_ref == 0.8)
+    }), "new D_ref not applied to the following frames");
+
+    // Dock.
+    let r = probe.start();
+    assert!(r.success, "~/start: {}", r.message);
+    let t_start = Instant::now();
+    let docked = wait_until(Duration::from_secs(45), || {
+        statuses.extend(probe.statuses());
+        statuses.iter().any(|(t, s)| *t > t_start && (s.state == "docked" || s.state == "aborted"))
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    statuses.extend(probe.statuses());
+    let taus = probe.taus();
+    let diags = probe.diagnostics();
+    sim.stop.store(true, Ordering::SeqCst);
+    sim_thread.join().unwrap();
+    let log = sim.log.lock().unwrap();
+    let last = *log.frames.last().unwrap();
+    let final_state = statuses.last().map(|(_, s)| format!("{} ({})", s.state, s.reason)).unwrap();
+    println!("final: front {:.3} m, camera {:.3} m from the wall, state {final_state}", last.front_distance, last.camera_distance);
+    assert!(docked, "did not finish docking in 45 s; last state {final_state}");
+    assert!(final_state.starts_with("docked"), "ended {final_state}");
+    assert!(last.front_distance > 0.0, "collided");
+    assert!(last.camera_distance < 0.6, "stopped too far: camera {:.2} m from the wall", last.camera_distance);
+
+    // cmd_vel: rises from rest to a peak, then falls to exactly zero.
+    let v: Vec<f64> = log.cmds.iter().map(|(_, v)| *v).collect();
+    let (ipk, vpk) = v.iter().copied().enumerate().fold((0, 0.0), |a, (i, x)| if x > a.1 { (i, x) } else { a });
+    println!("cmd_vel: {} messages, peak {vpk:.3} m/s at #{ipk}, last {:.3}", v.len(), v.last().unwrap());
+    assert!(vpk > 0.05, "never moved");
+    assert!(ipk > 5 && ipk + 5 < v.len(), "no acceleration or no deceleration phase");
+    assert!(v[..3].iter().all(|x| *x < 0.5 * vpk), "did not start from rest");
+    assert_eq!(*v.last().unwrap(), 0.0, "last command not zero");
+    let before_stop: Vec<f64> = v.iter().copied().filter(|x| *x > 0.0).collect();
+    assert!(*before_stop.last().unwrap() < 0.5 * vpk, "did not decelerate before stopping");
+
+    // τ against the truth, matched by frame stamp.
+    let mut rel = Vec::new();
+    for (_, s) in statuses.iter().filter(|(_, s)| s.state == "approaching" && s.tau.is_finite()) {
+        let stamp = s.header.stamp.as_secs();
+        if let Some(f) = log.frames.iter().find(|f| (f.stamp - stamp).abs() < 1e-6)
+            && f.speed > 0.05
+            && f.tau() < 30.0
+        {
+            rel.push((s.tau - f.tau()).abs() / f.tau());
+        }
+    }
+    let (med_rel, p99_rel) = median_p99(&rel);
+    println!("tau vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * med_rel, 100.0 * p99_rel);
+    assert!(rel.len() > 30, "too few comparable frames ({})", rel.len());
+    assert!(med_rel < 0.25, "tau median relative error {med_rel:.3}");
+    assert!(taus.len() > 30 && taus.iter().all(|t| t.is_finite() && *t > 0.0), "~/tau: {} values", taus.len());
+
+    // Latency: frame published (sim) → ~/status heard (probe); ~/status is published right
+    // after cmd_vel, so this bounds the cmd_vel latency from above, transport both ways included.
+    let mut lat = Vec::new();
+    for (t, s) in &statuses {
+        let stamp = s.header.stamp.as_secs();
+        if let Some(f) = log.frames.iter().find(|f| (f.stamp - stamp).abs() < 1e-6) {
+            lat.push(t.duration_since(f.published).as_secs_f64() * 1e3);
+        }
+    }
+    let (m, p) = median_p99(&lat);
+    println!("640x480 rgb8 30 Hz: frame published -> ~/status received: median {m:.2} ms, p99 {p:.2} ms ({} frames)", lat.len());
+    let internal = diags.iter().rev().flat_map(|d| d.status.iter()).find_map(|s| {
+        let g = |k: &str| s.values.iter().find(|kv| kv.key == k).map(|kv| kv.value.clone());
+        Some((g("latency_median_ms")?, g("latency_p99_ms")?))
+    });
+    println!("node-internal image arrival -> cmd_vel published (last diagnostics): {internal:?}");
+    assert!(!diags.is_empty(), "no /diagnostics");
+    drop(node);
+}
+
+#[test]
+fn zero_velocity_on_stop_watchdog_and_shutdown() {
+    note_dds_isolation();
+    let d = domain(1);
+    let mut node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=0.4", "-p", "divergence_ref:=0.3"]);
+    let probe = Probe::new(d, "/flow_docking");
+    let (sim, sim_thread) = start_sim(d, 6.0, false);
+    let moving = |since: Instant| cmds_since(&sim, since).iter().any(|v| *v > 0.02);
+
+    // ~/stop while moving → a zero command, then nothing but zeros.
+    let t = Instant::now();
+    assert!(probe.start().success);
+    assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after ~/start");
+    let r = probe.stop();
+    let t_stop = Instant::now();
+    assert!(r.success, "~/stop: {}", r.message);
+    std::thread::sleep(Duration::from_millis(500));
+    let after = cmds_since(&sim, t_stop);
+    assert!(!after.is_empty() && after.iter().all(|v| *v == 0.0), "after ~/stop: {after:?}");
+
+    // Camera dies while moving → watchdog zero within timeout (+ tick + transport).
+    let t = Instant::now();
+    assert!(probe.start().success);
+    assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after 2nd ~/start");
+    sim.camera_paused.store(true, Ordering::SeqCst);
+    let t_dead = Instant::now();
+    assert!(wait_until(Duration::from_secs(2), || cmds_since(&sim, t_dead).contains(&0.0)), "no zero cmd_vel after the camera died");
+    let first_zero = sim.log.lock().unwrap().cmds.iter().find(|(a, v)| *a >= t_dead && *v == 0.0).unwrap().0;
+    let delay = first_zero.duration_since(t_dead).as_secs_f64();
+    println!("watchdog: zero cmd_vel {delay:.3} s after the last frame (timeout 0.4 s)");
+    assert!(delay < 0.4 + 0.3, "watchdog too slow: {delay:.3} s");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(cmds_since(&sim, first_zero).iter().all(|v| *v == 0.0), "moved again with a dead camera");
+
+    // Camera back, dock again, SIGTERM → zero velocity and a clean exit.
+    sim.camera_paused.store(false, Ordering::SeqCst);
+    std::thread::sleep(Duration::from_millis(300));
+    let t = Instant::now();
+    assert!(probe.start().success);
+    assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after 3rd ~/start");
+    let t_term = Instant::now();
+    let status = node.terminate().expect("node exited");
+    assert!(status.success(), "node exit status {status:?}\n{}", node.log_text());
+    std::thread::sleep(Duration::from_millis(200));
+    let after = cmds_since(&sim, t_term);
+    assert!(after.last() == Some(&0.0), "no zero cmd_vel on shutdown: {after:?}");
+    assert!(node.log_text().contains("zero velocity sent"));
+    sim.stop.store(true, Ordering::SeqCst);
+    sim_thread.join().unwrap();
+}
