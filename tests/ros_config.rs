@@ -1,6 +1,6 @@
-//! Files generated from, or mirroring, the code must not drift from it:
-//! `config/flow_docking.yaml` (from `Params::default().to_yaml()`, i.e. `flow_docking params`)
-//! and `msgs/msg/DockingStatus.msg` (field by field `msgs::DockingStatus`, CDR is positional).
+//! Files mirroring the code must not drift from it: `msgs/msg/DockingStatus.msg` (field by
+//! field `msgs::DockingStatus`, CDR is positional), and `config/flow_docking.yaml` must load
+//! through the node's own `--params-file` path (its content is checked by tests/params_docs.rs).
 
 use flow_docking::msgs::DockingStatus;
 use flow_docking::params::Params;
@@ -11,13 +11,8 @@ fn repo(p: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn config_yaml_is_the_generated_one_and_loads() {
+fn config_yaml_loads_through_ros_args() {
     let path = repo("config/flow_docking.yaml");
-    let committed = std::fs::read_to_string(&path).expect("config/flow_docking.yaml exists");
-    assert!(
-        committed == Params::default().to_yaml(),
-        "config/flow_docking.yaml drifted from src/params.rs: regenerate it with\n  cargo run --release -- params > config/flow_docking.yaml"
-    );
     let args: Vec<String> = ["--ros-args", "--params-file", path.to_str().unwrap()].iter().map(|s| s.to_string()).collect();
     let a = RosArgs::parse(&args, &|_| None, Params { gain: 42.0, ..Params::default() }).unwrap();
     assert_eq!(a.params, Params::default());
