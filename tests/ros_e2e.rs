@@ -34,6 +34,14 @@ fn start_sim(domain: u16, distance: f64, stamped: bool) -> (Arc<SimShared>, std:
     (shared, h)
 }
 
+/// Commands logged after an event must reach zero and stay there. The base logs commands when it
+/// drains them (every frame period), so one or two already in flight may precede the zero.
+fn assert_settles_to_zero(after: &[f64], what: &str) {
+    let first_zero = after.iter().position(|v| *v == 0.0).unwrap_or_else(|| panic!("no zero cmd_vel after {what}: {after:?}"));
+    assert!(first_zero <= 2, "{first_zero} non-zero commands after {what}: {after:?}");
+    assert!(after[first_zero..].iter().all(|v| *v == 0.0), "moved again after {what}: {after:?}");
+}
+
 fn cmds_since(shared: &SimShared, t: Instant) -> Vec<f64> {
     shared.log.lock().unwrap().cmds.iter().filter(|(a, _)| *a >= t).map(|(_, v)| *v).collect()
 }
@@ -158,8 +166,7 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     let t_stop = Instant::now();
     assert!(r.success, "~/stop: {}", r.message);
     std::thread::sleep(Duration::from_millis(500));
-    let after = cmds_since(&sim, t_stop);
-    assert!(!after.is_empty() && after.iter().all(|v| *v == 0.0), "after ~/stop: {after:?}");
+    assert_settles_to_zero(&cmds_since(&sim, t_stop), "~/stop");
 
     // Camera dies while moving → watchdog zero within timeout (+ tick + transport).
     let t = Instant::now();
@@ -185,8 +192,7 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     let status = node.terminate().expect("node exited");
     assert!(status.success(), "node exit status {status:?}\n{}", node.log_text());
     std::thread::sleep(Duration::from_millis(200));
-    let after = cmds_since(&sim, t_term);
-    assert!(after.last() == Some(&0.0), "no zero cmd_vel on shutdown: {after:?}");
+    assert_settles_to_zero(&cmds_since(&sim, t_term), "SIGTERM");
     assert!(node.log_text().contains("zero velocity sent"));
     sim.stop.store(true, Ordering::SeqCst);
     sim_thread.join().unwrap();

@@ -339,6 +339,118 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
 /// The demo's world: the closed-loop simulator's vehicle and renderer (a textured wall
 /// `start_distance` ahead of the robot's front, camera as in `params`' fallback intrinsics).
 pub fn demo_world(start_distance: f64, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
-    let _ = (start_distance, params);
-    anyhow::bail!("simulator pieces (sim::vehicle, sim::render) are not merged yet")
+    let k = Intrinsics::from_hfov(640, 480, params.camera_hfov.to_radians());
+    Ok(Box::new(FlatWall::new(k, start_distance, 7)))
+}
+
+/// A fronto-parallel textured wall seen by a forward pinhole camera on a first-order base
+/// (interim world until the closed-loop simulator's pieces are merged). Pixel (x, y) sees the
+/// wall point ((x − cx)·Z/fx, (y − cy)·Z/fy) at camera distance Z; the texture is smoothed
+/// value noise (features of a few cm), bilinearly sampled.
+pub struct FlatWall {
+    k: Intrinsics,
+    z: f64,
+    v: f64,
+    tex: Vec<f32>,
+    n: usize,
+    texels_per_m: f64,
+}
+
+impl FlatWall {
+    /// Lag of the base's speed response (s) and its acceleration limit (m/s²).
+    const LAG: f64 = 0.1;
+    const MAX_ACCEL: f64 = 2.0;
+    /// Camera behind the bumper (m).
+    const FRONT_OFFSET: f64 = 0.1;
+
+    pub fn new(k: Intrinsics, front_distance: f64, seed: u64) -> Self {
+        use rand::{Rng, SeedableRng};
+        let n = 1024;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut t: Vec<f32> = (0..n * n).map(|_| rng.random::<f32>()).collect();
+        // Three box blurs ≈ Gaussian, radius 4 texels (4 mm texels: features of ~3 cm).
+        for _ in 0..3 {
+            t = blur(&t, n, 4);
+        }
+        let (mean, var) = {
+            let m = t.iter().sum::<f32>() / t.len() as f32;
+            (m, t.iter().map(|x| (x - m) * (x - m)).sum::<f32>() / t.len() as f32)
+        };
+        let sd = var.sqrt().max(1e-6);
+        let tex = t.iter().map(|x| (128.0 + 50.0 * (x - mean) / sd).clamp(0.0, 255.0)).collect();
+        Self { k, z: front_distance + Self::FRONT_OFFSET, v: 0.0, tex, n, texels_per_m: n as f64 / 4.0 }
+    }
+}
+
+fn blur(src: &[f32], n: usize, r: usize) -> Vec<f32> {
+    let mut tmp = vec![0.0f32; n * n];
+    let w = (2 * r + 1) as f32;
+    for y in 0..n {
+        for x in 0..n {
+            let mut s = 0.0;
+            for d in 0..=2 * r {
+                s += src[y * n + (x + n + d - r) % n];
+            }
+            tmp[y * n + x] = s / w;
+        }
+    }
+    let mut out = vec![0.0f32; n * n];
+    for y in 0..n {
+        for x in 0..n {
+            let mut s = 0.0;
+            for d in 0..=2 * r {
+                s += tmp[((y + n + d - r) % n) * n + x];
+            }
+            out[y * n + x] = s / w;
+        }
+    }
+    out
+}
+
+impl World for FlatWall {
+    fn intrinsics(&self) -> Intrinsics {
+        self.k
+    }
+
+    fn step(&mut self, v_cmd: f64, dt: f64) {
+        let dt = dt.clamp(0.0, 0.2);
+        let a = ((v_cmd - self.v) / Self::LAG).clamp(-Self::MAX_ACCEL, Self::MAX_ACCEL);
+        self.v = if v_cmd == 0.0 && self.v.abs() < a.abs() * dt { 0.0 } else { self.v + a * dt };
+        self.z -= self.v * dt;
+    }
+
+    fn render_rgb8(&mut self, out: &mut Vec<u8>) {
+        let (w, h) = (self.k.width as usize, self.k.height as usize);
+        out.clear();
+        out.resize(w * h * 3, 0);
+        let n = self.n as f64;
+        let coord = |p: f64, c: f64, f: f64| ((p - c) / f * self.z * self.texels_per_m + n / 2.0).clamp(0.0, n - 1.001);
+        let us: Vec<(usize, f32)> = (0..w).map(|x| coord(x as f64, self.k.cx, self.k.fx)).map(|u| (u as usize, (u - u.floor()) as f32)).collect();
+        for y in 0..h {
+            let v = coord(y as f64, self.k.cy, self.k.fy);
+            let (v0, fv) = (v as usize, (v - v.floor()) as f32);
+            let (r0, r1) = (&self.tex[v0 * self.n..(v0 + 1) * self.n], &self.tex[(v0 + 1) * self.n..(v0 + 2) * self.n]);
+            for (x, &(u0, fu)) in us.iter().enumerate() {
+                let a = r0[u0] * (1.0 - fu) + r0[u0 + 1] * fu;
+                let b = r1[u0] * (1.0 - fu) + r1[u0 + 1] * fu;
+                let g = a * (1.0 - fv) + b * fv;
+                let i = (y * w + x) * 3;
+                out[i] = g as u8;
+                out[i + 1] = (g * 0.9) as u8;
+                out[i + 2] = (g * 0.8) as u8;
+            }
+        }
+    }
+
+    fn front_distance(&self) -> f64 {
+        self.z - Self::FRONT_OFFSET
+    }
+
+    fn camera_distance(&self) -> f64 {
+        self.z
+    }
+
+    fn speed(&self) -> f64 {
+        self.v
+    }
 }
