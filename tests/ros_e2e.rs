@@ -23,11 +23,15 @@ use ros_support::*;
 
 /// The simulated camera + base on its own participant and thread.
 fn start_sim(domain: u16, distance: f64, stamped: bool) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
+    start_sim_with(domain, distance, SimConfig { stamped, max_duration: 90.0, ..SimConfig::default() })
+}
+
+fn start_sim_with(domain: u16, distance: f64, cfg: SimConfig) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
     let shared = Arc::new(SimShared::default());
     let s = shared.clone();
     let h = std::thread::spawn(move || {
         let ctx = make_context(domain, true).unwrap();
-        let sim = SimBase::new(&ctx, SimConfig { stamped, max_duration: 90.0, ..SimConfig::default() }).unwrap();
+        let sim = SimBase::new(&ctx, cfg).unwrap();
         let mut world = demo_world(distance, &Params::default()).unwrap();
         sim.run(world.as_mut(), &s).unwrap();
     });
@@ -153,9 +157,14 @@ fn docks_over_dds_with_runtime_parameters() {
 fn zero_velocity_on_stop_watchdog_and_shutdown() {
     note_dds_isolation();
     let d = domain(1);
-    let mut node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=0.4", "-p", "divergence_ref:=0.3"]);
-    let probe = Probe::new(d, "/flow_docking");
-    let (sim, sim_thread) = start_sim(d, 6.0, false);
+    // Also exercises remapping over DDS: namespace, node name and a remapped cmd_vel.
+    let mut node = NodeProcess::spawn(
+        d,
+        &["-p", "watchdog_timeout:=0.4", "-p", "divergence_ref:=0.3", "-r", "__ns:=/robot1", "-r", "__node:=dock", "-r", "/cmd_vel:=/base/cmd_vel"],
+    );
+    let probe = Probe::new(d, "/robot1/dock");
+    let (sim, sim_thread) =
+        start_sim_with(d, 6.0, SimConfig { cmd_topic: "/base/cmd_vel".into(), max_duration: 90.0, ..SimConfig::default() });
     let moving = |since: Instant| cmds_since(&sim, since).iter().any(|v| *v > 0.02);
 
     // ~/stop while moving → a zero command, then nothing but zeros.
