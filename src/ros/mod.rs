@@ -21,3 +21,9 @@ pub mod node;
 pub mod params_service;
 pub mod qos;
 pub mod types;
+
+/// env_logger filter for the node at `level`: RustDDS and ros2-client are quietened (RustDDS
+/// warns on every fragmented datagram, i.e. on every camera frame).
+pub fn log_filter(level: &str) -> String {
+    format!("{level},rustdds=warn,rustdds::network::udp_sender=error,ros2_client=warn")
+}

@@ -46,7 +46,7 @@ impl NodeProcess {
         cmd.arg("run").arg("--ros-args").args(ros_args);
         cmd.env("ROS_DOMAIN_ID", domain.to_string())
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()))
+            .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| flow_docking::ros::log_filter("info")))
             .stdout(Stdio::null())
             .stderr(f);
         let child = cmd.spawn().expect("spawn flow_docking run");
