@@ -206,3 +206,33 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     sim.stop.store(true, Ordering::SeqCst);
     sim_thread.join().unwrap();
 }
+
+#[test]
+fn use_sim_time_follows_clock_topic() {
+    // /clock as rosgraph_msgs/Clock drives the node's time (its /diagnostics stamps).
+    note_dds_isolation();
+    let d = domain(3);
+    let _node = NodeProcess::spawn(d, &["-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.2"]);
+    let probe = Probe::new(d, "/flow_docking");
+    let mut pnode = probe
+        .ctx
+        .new_node(ros2_client::NodeName::new("/", "test_clock").unwrap(), ros2_client::NodeOptions::new().enable_rosout(false))
+        .unwrap();
+    let cq = flow_docking::ros::qos::camera_output(1);
+    let clock = pnode
+        .create_publisher::<msgs::Clock>(&flow_docking::ros::node::topic::<msgs::Clock>(&pnode, "/clock", &cq).unwrap(), Some(cq))
+        .unwrap();
+    let t0 = Instant::now();
+    let mut stamps = Vec::new();
+    let mut sim_t = 1000.0;
+    while t0.elapsed() < Duration::from_secs(4) && stamps.len() < 5 {
+        sim_t += 0.01;
+        clock.publish(msgs::Clock { clock: msgs::Time::from_secs(sim_t) }).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        stamps.extend(probe.diagnostics().iter().map(|d| d.header.stamp.as_secs()));
+    }
+    println!("diagnostics stamps under /clock: {stamps:?} (clock at {sim_t:.2})");
+    let sim: Vec<f64> = stamps.iter().copied().filter(|s| *s > 999.0).collect();
+    assert!(sim.len() >= 2, "diagnostics not stamped with /clock time: {stamps:?}");
+    assert!(sim.iter().all(|s| *s <= sim_t + 1e-6) && sim.windows(2).all(|w| w[1] >= w[0]));
+}

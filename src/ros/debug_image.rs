@@ -15,7 +15,8 @@ pub struct Canvas {
 }
 
 impl Canvas {
-    /// The frame as rgb8 (mono8/16, rgb8, bgr8, rgba8, bgra8; other encodings give mid-grey).
+    /// The frame as rgb8: colour encodings keep their colour, every other encoding the library
+    /// decodes ([`crate::vision::decode`]) shows as grey; undecodable frames give mid-grey.
     pub fn from_frame(img: &FrameImage) -> Option<Self> {
         match img {
             FrameImage::Raw { width, height, encoding, is_bigendian, step, data } => {
@@ -25,28 +26,24 @@ impl Canvas {
                 }
                 let mut out = vec![128u8; w * h * 3];
                 let bpp = match *encoding {
-                    "mono8" | "8UC1" => 1,
-                    "mono16" | "16UC1" => 2,
                     "rgb8" | "bgr8" => 3,
                     "rgba8" | "bgra8" => 4,
                     _ => 0,
                 };
-                if bpp > 0 && step >= w * bpp && data.len() >= step * (h - 1) + w * bpp {
-                    for y in 0..h {
-                        let row = &data[y * step..y * step + w * bpp];
-                        for x in 0..w {
-                            let p = &row[x * bpp..x * bpp + bpp];
-                            let rgb = match *encoding {
-                                "mono8" | "8UC1" => [p[0]; 3],
-                                "mono16" | "16UC1" => {
-                                    let v = if *is_bigendian { p[0] } else { p[1] };
-                                    [v; 3]
-                                }
-                                "rgb8" | "rgba8" => [p[0], p[1], p[2]],
-                                _ => [p[2], p[1], p[0]],
-                            };
-                            out[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&rgb);
+                if bpp > 0 {
+                    if step >= w * bpp && data.len() >= step * (h - 1) + w * bpp {
+                        let bgr = encoding.starts_with("bgr");
+                        for y in 0..h {
+                            let row = &data[y * step..y * step + w * bpp];
+                            for (x, p) in row.chunks_exact(bpp).enumerate() {
+                                let rgb = if bgr { [p[2], p[1], p[0]] } else { [p[0], p[1], p[2]] };
+                                out[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&rgb);
+                            }
                         }
+                    }
+                } else if let Ok(g) = crate::vision::decode::decode(*width, *height, encoding, *is_bigendian, step as u32, data) {
+                    for (o, v) in out.chunks_exact_mut(3).zip(&g.data) {
+                        o.fill(v.clamp(0.0, 255.0) as u8);
                     }
                 }
                 Some(Self { width: *width, height: *height, data: out })
@@ -159,6 +156,10 @@ mod tests {
         let px = |x: usize, y: usize| &m.data[(y * 64 + x) * 3..(y * 64 + x) * 3 + 3];
         assert_eq!(px(32, 24), &[255, 0, 0]);
         assert_eq!(px(2, 2), &[10, 10, 10]);
+        // mono16 goes through the library's decoder.
+        let m16: Vec<u8> = (0..64 * 48).flat_map(|_| 1000u16.to_le_bytes()).collect();
+        let img16 = FrameImage::Raw { width: 64, height: 48, encoding: "mono16", is_bigendian: false, step: 128, data: &m16 };
+        assert_eq!(render(&msgs::Header::default(), &img16, None).unwrap().data[0], (1000.0f32 / 257.0) as u8);
         // A short buffer is not read out of bounds: the canvas stays grey.
         let short = vec![0u8; 10];
         let bad = FrameImage::Raw { width: 64, height: 48, encoding: "rgb8", is_bigendian: false, step: 192, data: &short };
