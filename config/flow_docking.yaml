@@ -65,3 +65,12 @@
       min_eigenvalue: 0.001   # [(1/px)^2] Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255
       patch_step: 1   # [px] Spacing of the dense flow in divergence patches (1 or 2)
       max_residual: 20.0   # Largest mean absolute window residual of a valid flow vector (grey levels on 0..255)
+    enable_stamped_cmd_vel: false   # Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped)
+    cmd_vel_frame_id: "base_link"   # header.frame_id of a stamped cmd_vel
+    use_compressed: false   # Subscribe the image's /compressed topic (sensor_msgs/CompressedImage, JPEG or PNG) instead of the raw image
+    use_odometry: false   # Subscribe odometry (nav_msgs/Odometry) for the measured forward speed
+    publish_debug_image: false   # Publish ~/debug_image (rgb8: flow vectors, FOE cross, divergence patches)
+    diagnostics_period: 1.0   # [s] Period of the /diagnostics status
+    image_qos:
+      depth: 5   # History depth of the image and camera_info subscriptions (keep last N)
+      reliability: "best_effort"   # Reliability of the image subscriptions; best_effort also hears reliable drivers, reliable hears only reliable ones
