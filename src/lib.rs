@@ -23,4 +23,5 @@ pub mod msgs;
 pub mod params;
 pub mod pipeline;
 pub mod plot;
+pub mod sim;
 pub mod vision;

@@ -292,6 +292,9 @@ params! {
     /// v in Z = τ·v when there is no odometry; 0: the base follows instantly).
     base_lag: f64 = 0.1, name = "base_lag", unit = "s",
         range = (Some(0.0), Some(5.0)), choices = [], runtime = true;
+    /// Longest time after start without a usable estimate while moving (acquisition) before abort.
+    acquire_timeout: f64 = 3.0, name = "acquire_timeout", unit = "s",
+        range = (Some(0.05), Some(600.0)), choices = [], runtime = true;
     /// Consecutive frames with D < 0 while driving forward before the approach is aborted.
     receding_frames: i64 = 15, name = "receding_frames", unit = "frames",
         range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;

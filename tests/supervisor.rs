@@ -140,25 +140,56 @@ fn watchdog_aborts_on_stale_images() {
     assert!(s.on_tick(1e6).is_none());
 }
 
+fn foe_invalid(t: f64) -> Estimate {
+    let mut e = invalid(t, Validity::FoeInvalid);
+    e.foe.valid = false;
+    e.foe.status = FoeStatus::OutsideImage;
+    e
+}
+
 #[test]
-fn foe_lost_aborts_after_its_budget_and_brakes_meanwhile() {
+fn foe_lost_aborts_after_its_budget_and_holds_meanwhile() {
     let p = Params::default();
     let (mut s, mut t) = moving(&p, 30);
     let v0 = s.last_command().speed;
     for i in 1..p.foe_lost_frames {
         t += DT;
-        let mut e = invalid(t, Validity::FoeInvalid);
-        e.foe.valid = false;
-        e.foe.status = FoeStatus::OutsideImage;
-        let c = s.on_estimate(&e, None);
+        let c = s.on_estimate(&foe_invalid(t), None);
         assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::FoeLost), "frame {i}");
-        let want = (v0 - p.max_decel * DT * i as f64).max(0.0);
-        assert!((c.speed - want).abs() < 1e-9, "brakes at max_decel: {} vs {want}", c.speed);
+        assert_eq!(c.speed, v0, "coasts at the last speed");
     }
     t += DT;
-    let mut e = invalid(t, Validity::FoeInvalid);
-    e.foe.valid = false;
-    assert_zero(&s.on_estimate(&e, None), DockState::Aborted, Reason::FoeLost);
+    assert_zero(&s.on_estimate(&foe_invalid(t), None), DockState::Aborted, Reason::FoeLost);
+}
+
+#[test]
+fn acquisition_from_rest_tolerates_missing_flow_then_times_out() {
+    let p = Params::default();
+    let mut s = Supervisor::new(&p);
+    let mut t = 0.0;
+    s.start(t);
+    let mut v_prev = 0.0;
+    // At rest there is no flow: FOE invalid for longer than foe_lost_frames, no abort, and the
+    // law accelerates open loop (D = 0) within the acceleration limit.
+    let n = (p.acquire_timeout / DT) as usize - 2;
+    assert!(n as i64 > 2 * p.foe_lost_frames);
+    for i in 0..n {
+        t += DT;
+        let c = s.on_estimate(&foe_invalid(t), None);
+        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::Started), "frame {i}");
+        assert!(c.speed > v_prev || c.speed == p.max_speed);
+        assert!(c.speed - v_prev <= p.max_accel * DT + 1e-12);
+        v_prev = c.speed;
+    }
+    for _ in 0..3 {
+        t += DT;
+        let c = s.on_estimate(&foe_invalid(t), None);
+        if c.state != DockState::Approaching {
+            assert_zero(&c, DockState::Aborted, Reason::FoeLost);
+            return;
+        }
+    }
+    panic!("no abort after acquire_timeout");
 }
 
 #[test]
@@ -168,9 +199,7 @@ fn foe_recovery_resets_the_budget() {
     for _ in 0..3 {
         for _ in 0..(p.foe_lost_frames - 1) {
             t += DT;
-            let mut e = invalid(t, Validity::FoeInvalid);
-            e.foe.valid = false;
-            s.on_estimate(&e, None);
+            assert_eq!(s.on_estimate(&foe_invalid(t), None).state, DockState::Approaching);
         }
         t += DT;
         assert_eq!(s.on_estimate(&est(t, 0.1), None).state, DockState::Approaching);

@@ -13,21 +13,29 @@
 //!    `dt` is used only for the first frame after `start`).
 //! 2. **Non-finite values** abort immediately (`NonFinite`): a non-finite measured speed, an
 //!    estimate whose verdict is `NonFinite`, or a "valid" estimate with a non-finite D or Δt.
-//! 3. **FOE lost** (FOE estimator selected and the frame's FOE not valid): counted; at
-//!    `foe_lost_frames` consecutive frames → abort (`FoeLost`). Such frames are not counted as
-//!    invalid estimates below (the FOE has its own budget), but without a measurement the
-//!    speed brakes at `max_decel`.
-//! 4. **Invalid estimate** (any other verdict than `Valid`, and frame errors passed to
+//! 3. **Acquisition**: from `start` until the first usable estimate (valid, with a valid FOE
+//!    for the FOE estimator) while the robot moves at ≥ `min_speed`. A robot at rest (or
+//!    slowing after a hand-over without odometry) produces no flow, so no FOE and no
+//!    divergence: that is expected, not a fault. Frames without a usable estimate then run
+//!    eq. 30 open loop with D = 0 (a gentle acceleration k·D_ref within `max_accel`; reason
+//!    `Started`); usable estimates are used as usual. No usable estimate while moving within
+//!    `acquire_timeout` → abort (`FoeLost` or `InvalidEstimate`).
+//! 4. **FOE lost** (after acquisition; FOE estimator selected and the frame's FOE not valid):
+//!    counted; at `foe_lost_frames` consecutive frames → abort (`FoeLost`). Such frames are
+//!    not counted as invalid estimates (the FOE has its own budget) and *hold* the speed
+//!    (braking would remove the very flow the FOE needs; the stand-off rule keeps running on
+//!    the observer's prediction).
+//! 5. **Invalid estimate** (any other verdict than `Valid`, and frame errors passed to
 //!    [`Supervisor::on_frame_error`]): tolerated for `max_invalid_frames` consecutive frames
 //!    while braking at `max_decel` (command reason = the cause), the next one aborts.
-//! 5. **Receding**: D < 0 while the speed acting over the interval is ≥ `min_speed`, for
+//! 6. **Receding**: D < 0 while the speed acting over the interval is ≥ `min_speed`, for
 //!    `receding_frames` consecutive frames → abort (`ImplausibleTau`): the image contracts
 //!    although the robot drives toward the surface.
-//! 6. **Law** (eq. 30, [`Law::step`]) with the speed and rate limits.
-//! 7. **Stand-off observer and stop** (below). A τ measurement outside
+//! 7. **Law** (eq. 30, [`Law::step`]) with the speed and rate limits.
+//! 8. **Stand-off observer and stop** (below). A τ measurement outside
 //!    `[Ẑ/tau_jump_ratio, Ẑ·tau_jump_ratio]` of the observer's prediction is a jump; at
 //!    `implausible_frames` consecutive jumps → abort (`ImplausibleTau`).
-//! 8. **Stall fallback**: once the commanded speed has reached `min_speed` ("armed"), the law
+//! 9. **Stall fallback**: once the commanded speed has reached `min_speed` ("armed"), the law
 //!    braking below `min_speed` ends the approach as docked (`Stalled`): so close to the wall
 //!    that the law has braked below the speed floor, τ·v can no longer be resolved (flow per
 //!    frame → 0) — this is also the paper's own termination (motors stall) and the one used
@@ -161,6 +169,9 @@ pub struct Supervisor {
     last_dt: f64,
     /// Model of the base's actual speed (first-order lag of the commands).
     v_base: f64,
+    /// Acquisition phase (module docs) and its start time.
+    acquiring: bool,
+    acquire_start: f64,
 }
 
 impl Supervisor {
@@ -185,6 +196,8 @@ impl Supervisor {
             observer: StandoffObserver::new(p.standoff_window.max(1) as usize),
             last_dt: 0.0,
             v_base: 0.0,
+            acquiring: false,
+            acquire_start: 0.0,
         };
         s.params_error = Self::check_params(p).err();
         s
@@ -265,6 +278,8 @@ impl Supervisor {
         self.last_stamp = None;
         self.last_input = if now.is_finite() { now } else { f64::NEG_INFINITY };
         self.last_dt = 0.0;
+        self.acquiring = true;
+        self.acquire_start = if now.is_finite() { now } else { 0.0 };
         self.last = Command { stamp: now, speed: v0, state: self.state, reason: Reason::Started, standoff_estimate: None };
         self.last
     }
@@ -352,11 +367,15 @@ impl Supervisor {
         }
     }
 
-    /// Brakes one frame without a measurement; aborts when the budget is exhausted.
-    fn brake_frame(&mut self, stamp: f64, dt: f64, reason: Reason) -> Command {
-        let v_mean = self.base_model(dt);
+    /// A frame without a usable measurement: the odometer advances by the interval's mean speed
+    /// `v_mean`, the virtual state becomes `v_new` (braking, holding or open-loop), and the
+    /// stand-off rule still runs on the observer's prediction.
+    fn blind_frame(&mut self, stamp: f64, dt: f64, v_mean: f64, v_new: f64, reason: Reason) -> Command {
         self.observer.advance(v_mean * dt);
-        self.v = self.law.brake(self.v, dt);
+        self.v = v_new;
+        if dt > 0.0 {
+            self.last_dt = dt;
+        }
         if let Some(c) = self.check_standoff(stamp, dt) {
             return c;
         }
@@ -381,11 +400,20 @@ impl Supervisor {
             Ok(dt) => dt,
             Err(c) => return c,
         };
+        let v_mean = self.base_model(dt);
+        if self.acquiring {
+            if stamp - self.acquire_start > self.params.acquire_timeout {
+                return self.abort(stamp, reason);
+            }
+            let v_new = self.law.step(self.v, dt, 0.0);
+            return self.blind_frame(stamp, dt, v_mean, v_new, Reason::Started);
+        }
         self.invalid_count += 1;
         if self.invalid_count > self.params.max_invalid_frames as u32 {
             return self.abort(stamp, reason);
         }
-        self.brake_frame(stamp, dt, reason)
+        let v_new = self.law.brake(self.v, dt);
+        self.blind_frame(stamp, dt, v_mean, v_new, reason)
     }
 
     /// One estimate (one frame pair) → the speed command for the next interval.
@@ -419,9 +447,21 @@ impl Supervisor {
         if let Some(m) = measured_speed {
             self.last_measured = Some(m);
         }
-        // FOE budget.
         let foe_lost = est.selected == EstimatorKind::Foe && (!est.foe.valid || validity == Validity::FoeInvalid);
-        if foe_lost {
+        let usable = est.is_valid();
+        // Acquisition: until the first usable estimate while moving, missing flow is expected.
+        if self.acquiring {
+            if usable && !foe_lost && v_interval >= self.params.min_speed {
+                self.acquiring = false;
+            } else if stamp - self.acquire_start > self.params.acquire_timeout {
+                return self.abort(stamp, if foe_lost { Reason::FoeLost } else { Reason::InvalidEstimate });
+            } else if !usable {
+                let v_new = self.law.step(self.v, dt, 0.0);
+                return self.blind_frame(stamp, dt, v_interval, v_new, Reason::Started);
+            }
+        }
+        // FOE budget (after acquisition).
+        if foe_lost && !self.acquiring {
             self.foe_lost_count += 1;
             if self.foe_lost_count >= self.params.foe_lost_frames as u32 {
                 return self.abort(stamp, Reason::FoeLost);
@@ -429,15 +469,18 @@ impl Supervisor {
         } else {
             self.foe_lost_count = 0;
         }
-        if !est.is_valid() {
+        if !usable {
             if validity == Validity::FoeInvalid {
-                return self.brake_frame(stamp, dt, Reason::FoeLost);
+                // Coast: hold the speed (braking would remove the very flow the FOE needs).
+                let v_hold = self.v;
+                return self.blind_frame(stamp, dt, v_interval, v_hold, Reason::FoeLost);
             }
             self.invalid_count += 1;
             if self.invalid_count > self.params.max_invalid_frames as u32 {
                 return self.abort(stamp, Reason::InvalidEstimate);
             }
-            return self.brake_frame(stamp, dt, Reason::InvalidEstimate);
+            let v_new = self.law.brake(self.v, dt);
+            return self.blind_frame(stamp, dt, v_interval, v_new, Reason::InvalidEstimate);
         }
         self.invalid_count = 0;
         let d = est.divergence();

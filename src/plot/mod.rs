@@ -3,6 +3,8 @@
 //! Text uses the bundled DejaVu Sans (src/plot/DejaVuSans.ttf, Bitstream Vera/DejaVu licence),
 //! so plotting needs no system font libraries. Call [`init_fonts`] before drawing.
 
+pub mod fig7;
+
 use std::sync::Once;
 
 static FONTS: Once = Once::new();

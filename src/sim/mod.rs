@@ -1,0 +1,5 @@
+//! The simulator (closed-loop docking trials).
+
+pub mod simulate_cmd;
+pub mod trials;
+pub mod vehicle;

@@ -1,0 +1,184 @@
+//! `flow_docking simulate`: randomized closed-loop docking trials with the full rendered
+//! pipeline, a JSON report and the Fig. 7 plot.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::trials::{Outcome, Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed};
+use crate::params::{ParamValue, Params};
+
+/// Command-line options of `simulate`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SimulateArgs {
+    /// Number of randomized trials.
+    #[arg(long, default_value_t = 100)]
+    pub trials: usize,
+    /// Seed of the batch (trial i uses a seed derived from it).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the summary and per-trial results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Draw the Fig. 7 plot (PNG or SVG by extension).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Estimator the controller acts on (overrides the parameter).
+    #[arg(long, value_parser = ["foe", "centre", "center"])]
+    pub estimator: Option<String>,
+    /// ROS 2 parameters file applied before the run.
+    #[arg(long)]
+    pub params_file: Option<PathBuf>,
+    /// Single parameters, `name:=value` (repeatable), applied after the file.
+    #[arg(short = 'p', long = "param")]
+    pub param: Vec<String>,
+    /// Give the simulated robot odometry (measured speed, 2 % noise) for the stand-off.
+    #[arg(long)]
+    pub odometry: bool,
+    /// Image noise (grey levels, 1σ).
+    #[arg(long, default_value_t = 2.0)]
+    pub image_noise: f64,
+    /// Frame rate of the simulated camera (1/s).
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Worker threads (trials run independently; 1 = the one-core figure).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Include every trial's full per-frame record (estimates, commands, poses) in the JSON.
+    #[arg(long)]
+    pub profiles: bool,
+}
+
+/// Parameters for a run: defaults, then the file, then `-p`, then `--estimator`.
+pub fn build_params(args: &SimulateArgs) -> anyhow::Result<Params> {
+    let mut p = Params::default();
+    if let Some(f) = &args.params_file {
+        let text = std::fs::read_to_string(f)?;
+        p.apply_yaml(&text, "flow_docking", "/")?;
+    }
+    for kv in &args.param {
+        let (name, value) = kv.split_once(":=").ok_or_else(|| anyhow::anyhow!("-p expects name:=value, got '{kv}'"))?;
+        let v = Params::parse_value(name, value)?;
+        p.set(name, &v)?;
+    }
+    if let Some(e) = &args.estimator {
+        let e = if e == "center" { "centre" } else { e.as_str() };
+        p.set("estimator", &ParamValue::Str(e.to_string()))?;
+    }
+    Ok(p)
+}
+
+/// Runs the batch; `make_renderer` builds one renderer per worker.
+pub fn run_batch(
+    params: &Params,
+    cfg: &TrialConfig,
+    trials: usize,
+    seed: u64,
+    jobs: usize,
+    make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync),
+    progress: &ProgressBar,
+) -> anyhow::Result<Vec<TrialResult>> {
+    let jobs = jobs.clamp(1, trials.max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(trials));
+    std::thread::scope(|s| -> anyhow::Result<()> {
+        let mut handles = Vec::new();
+        for _ in 0..jobs {
+            handles.push(s.spawn(|| -> anyhow::Result<()> {
+                let mut renderer = make_renderer()?;
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if i >= trials {
+                        return Ok(());
+                    }
+                    let r = run_trial(params, cfg, i, trial_seed(seed, i), renderer.as_mut())?;
+                    progress.set_message(format!(
+                        "trial {i}: {:?} ({}) stop {:.3} m",
+                        r.outcome,
+                        r.reason.as_str(),
+                        r.stop_distance
+                    ));
+                    progress.inc(1);
+                    results.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.push(r);
+                }
+            }));
+        }
+        for h in handles {
+            h.join().map_err(|_| anyhow::anyhow!("a trial thread panicked"))??;
+        }
+        Ok(())
+    })?;
+    let mut v = results.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    v.sort_by_key(|r| r.index);
+    Ok(v)
+}
+
+/// The `simulate` subcommand.
+pub fn run(args: &SimulateArgs, make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync)) -> anyhow::Result<Summary> {
+    let params = build_params(args)?;
+    let mut cfg = TrialConfig { image_noise: args.image_noise, fps: args.fps, ..TrialConfig::default() };
+    if args.odometry {
+        cfg.vehicle.odometry = Some((0.02, 0.002));
+    }
+    let pb = ProgressBar::new(args.trials as u64);
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t0 = Instant::now();
+    let results = run_batch(&params, &cfg, args.trials, args.seed, args.jobs, make_renderer, &pb)?;
+    let wall = t0.elapsed().as_secs_f64();
+    pb.finish_and_clear();
+    let summary = Summary::of(&params, &results, wall);
+    print_summary(&summary, &results);
+    if let Some(path) = &args.json {
+        let mut v = serde_json::to_value(&summary)?;
+        if args.profiles {
+            v["profiles"] = serde_json::to_value(results.iter().map(|r| &r.profile).collect::<Vec<_>>())?;
+        }
+        v["config"] = serde_json::to_value(&cfg)?;
+        std::fs::write(path, serde_json::to_string_pretty(&v)?)?;
+        log::info!("wrote {}", path.display());
+    }
+    if let Some(path) = &args.plot {
+        let title = format!(
+            "Simulated docking, {} estimator: {} trials, {} docked, {} collisions, {} aborted",
+            params.estimator, summary.trials, summary.docked, summary.collisions, summary.aborted
+        );
+        crate::plot::fig7::write_fig7(path, &params, &results, cfg.fps, &title)?;
+        log::info!("wrote {}", path.display());
+    }
+    Ok(summary)
+}
+
+fn print_summary(s: &Summary, results: &[TrialResult]) {
+    println!("trial  start_m  start_v   outcome     reason              stop_m   est_m   time_s");
+    for r in results {
+        println!(
+            "{:5}  {:7.3}  {:7.3}   {:10}  {:18}  {:6.3}  {:6}  {:6.2}",
+            r.index,
+            r.start_distance,
+            r.start_speed,
+            format!("{:?}", r.outcome).to_lowercase(),
+            r.reason.as_str(),
+            r.stop_distance,
+            r.stop_estimate.map_or("-".to_string(), |z| format!("{z:.3}")),
+            r.time_to_dock
+        );
+    }
+    let st = &s.stop_distance_m;
+    println!(
+        "estimator {}: {} trials, {} docked, {} collisions, {} aborted {:?}, {} timeouts",
+        s.estimator, s.trials, s.docked, s.collisions, s.aborted, s.abort_reasons, s.timeouts
+    );
+    println!(
+        "stop distance (docked, requested {:.3} m): mean {:.4} std {:.4} min {:.4} max {:.4}; |error| ≤ 1 cm: {}/{}",
+        s.standoff_requested_m, st.mean, st.std, st.min, st.max, s.within_1cm, s.docked
+    );
+    println!(
+        "time to dock: mean {:.2} s (min {:.2}, max {:.2}); wall time {:.1} s",
+        s.time_to_dock_s.mean, s.time_to_dock_s.min, s.time_to_dock_s.max, s.wall_time_s
+    );
+    let _ = Outcome::Docked;
+}
