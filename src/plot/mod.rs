@@ -20,3 +20,4 @@ pub fn init_fonts() {
         }
     });
 }
+pub mod replay;

@@ -182,3 +182,49 @@ fn print_summary(s: &Summary, results: &[TrialResult]) {
     );
     let _ = Outcome::Docked;
 }
+
+/// The docking world of the trials: an upright, heavily textured ("mottled") wall at x = 0,
+/// 8 m wide and 3 m tall, with a gravel floor, seen through the render helper's ray caster.
+///
+/// The wall texture's tile is 2 m at 4096 texels (≈ 0.5 mm texels) so that it still has detail
+/// at the stand-off (at 5 cm a 320 px image with f = 188 px covers 8.5 cm of wall, 0.27 mm per
+/// pixel); farther away the mip chain filters it.
+pub struct RenderedWall {
+    renderer: crate::sim::render::Renderer,
+    scene: crate::sim::scene::Scene,
+}
+
+impl RenderedWall {
+    pub fn new(k: &crate::camera::Intrinsics, texture_seed: u64, supersample: u32) -> anyhow::Result<Self> {
+        use crate::sim::texture::{ProceduralKind, ProceduralSpec, Texture};
+        use std::sync::Arc;
+        let wall = Arc::new(Texture::procedural(&ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 4096, texture_seed)));
+        let floor = Arc::new(Texture::procedural(&ProceduralSpec::gravel(texture_seed.wrapping_add(1))));
+        let mut scene = crate::sim::scene::Scene::new(200.0);
+        scene.add_wall(0.0, 0.0, 8.0, [0.0, 3.0], wall);
+        scene.add_floor(floor, 0.8);
+        let renderer = crate::sim::render::Renderer::new(scene.clone(), *k)?.with_supersample(supersample)?;
+        Ok(Self { renderer, scene })
+    }
+}
+
+impl WallRenderer for RenderedWall {
+    fn render(&mut self, pose: &super::vehicle::CameraPose, k: &crate::camera::Intrinsics, out: &mut crate::vision::GreyImage) {
+        if self.renderer.intrinsics() != k {
+            match crate::sim::render::Renderer::new(self.scene.clone(), *k) {
+                Ok(r) => self.renderer = r,
+                Err(e) => {
+                    log::error!("renderer: {e}");
+                    return;
+                }
+            }
+        }
+        self.renderer.render_clean(pose, out);
+    }
+}
+
+/// The renderer `flow_docking simulate` uses (320×240, f = 188 px, 2×2 supersampling).
+pub fn default_renderer() -> anyhow::Result<Box<dyn WallRenderer>> {
+    let k = TrialConfig::default().camera;
+    Ok(Box::new(RenderedWall::new(&k, 7, 2)?))
+}

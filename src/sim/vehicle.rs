@@ -21,6 +21,8 @@
 //! Collision: any bumper corner reaches the wall plane.
 
 use rand::{Rng, SeedableRng};
+
+pub use super::scene::CameraPose;
 use rand_chacha::ChaCha8Rng;
 
 /// Geometry and disturbance model of the simulated robot.
@@ -74,21 +76,6 @@ impl Default for VehicleConfig {
             substeps: 8,
         }
     }
-}
-
-/// Position and attitude of the camera in the world (the renderer's input).
-///
-/// Orientation: the camera looks along the robot's heading; yaw ψ about world z (left
-/// positive), then pitch θ about the robot's y (nose down positive, REP-103), then roll φ about
-/// the viewing axis.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct CameraPose {
-    pub x: f64,
-    pub y: f64,
-    pub z: f64,
-    pub yaw: f64,
-    pub pitch: f64,
-    pub roll: f64,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -172,19 +159,21 @@ impl Vehicle {
     pub fn camera_pose(&self) -> CameraPose {
         let yaw = self.yaw();
         let (pitch, roll) = self.attitude();
-        CameraPose {
-            x: self.x + self.cfg.camera_forward * yaw.cos(),
-            y: self.y + self.cfg.camera_forward * yaw.sin(),
-            z: self.cfg.camera_height,
+        // The renderer's convention (sim::scene): yaw left-positive about z, pitch nose-down
+        // positive about y, roll about the viewing axis.
+        CameraPose::new(
+            self.x + self.cfg.camera_forward * yaw.cos(),
+            self.y + self.cfg.camera_forward * yaw.sin(),
+            self.cfg.camera_height,
             yaw,
             pitch,
             roll,
-        }
+        )
     }
 
     /// Distance of the camera's optical centre to the wall along x (m).
     pub fn camera_distance(&self) -> f64 {
-        self.wall_x - self.camera_pose().x
+        self.wall_x - self.camera_pose().position.x
     }
 
     /// Smallest distance of the bumper (both corners) to the wall (m); ≤ 0 is a collision.
