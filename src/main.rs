@@ -100,6 +100,8 @@ enum Cmd {
     Replay(ReplayArgs),
     /// Publish a bag's camera topics (Image/CompressedImage + CameraInfo) on DDS with their recorded timing.
     Play(PlayArgs),
+    /// Randomized closed-loop docking trials in the simulator (rendered camera, full pipeline).
+    Simulate(flow_docking::sim::simulate_cmd::SimulateArgs),
 }
 
 #[derive(clap::Args)]
@@ -332,6 +334,9 @@ fn main() -> anyhow::Result<()> {
                 s.publish_errors,
                 s.max_lag_s * 1e3
             );
+        }
+        Cmd::Simulate(args) => {
+            flow_docking::sim::simulate_cmd::run(&args, &flow_docking::sim::simulate_cmd::default_renderer)?;
         }
     }
     Ok(())
