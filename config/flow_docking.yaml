@@ -17,6 +17,7 @@
     standoff_window: 45   # [frames] Stand-off observer: weighted median over this many recent wall positions τ·v + odometer
     stop_latency: 0.1   # [s] Time from a frame's stamp until a zero command has stopped the base (latency + braking)
     base_lag: 0.1   # [s] Time constant of the base's speed response to a command (first-order lag model used for v in Z = τ·v when there is no odometry; 0: the base follows instantly)
+    acquire_timeout: 3.0   # [s] Longest time after start without a usable estimate while moving (acquisition) before abort
     receding_frames: 15   # [frames] Consecutive frames with D < 0 while driving forward before the approach is aborted
     tau_jump_ratio: 3.0   # τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump
     implausible_frames: 10   # [frames] Consecutive τ jumps before the approach is aborted as implausible
