@@ -6,7 +6,10 @@ pub mod render;
 pub mod render_cmd;
 pub mod scenario;
 pub mod scene;
+pub mod simulate_cmd;
 pub mod texture;
+pub mod trials;
+pub mod vehicle;
 
 pub use render::{Effects, FrameInfo, RenderError, Renderer};
 pub use scene::{CameraMotion, CameraPose, Hit, Scene, Surface};

@@ -1,6 +1,6 @@
 //! Gaussian image pyramid with reflect-padded borders and Scharr gradients.
 //!
-//! Level 0 is the input image; level L+1 is level L blurred by the separable binomial kernel
+//! Level 0 is the input image (stored minus [`LEVEL_OFFSET`]); level L+1 is level L blurred by the separable binomial kernel
 //! `[1 4 6 4 1]/16` (a Gaussian with σ ≈ 1, which suppresses the frequencies that 2× decimation
 //! would alias — a 2×2 mean does not) and sampled at every second pixel:
 //! `I_{L+1}(i, j) = Σ_{a,b} k_a k_b I_L(2i + a, 2j + b)`, `a, b ∈ −2..=2`, size `⌈w/2⌉ × ⌈h/2⌉`.
@@ -48,12 +48,16 @@ pub struct PaddedImage {
 
 impl PaddedImage {
     /// Sets the geometry, reusing the allocation when large enough. Contents are unspecified.
-    pub fn resize(&mut self, width: usize, height: usize, border: usize) {
+    /// Returns true when the geometry changed.
+    pub fn resize(&mut self, width: usize, height: usize, border: usize) -> bool {
+        let changed = (self.width, self.height, self.border) != (width, height, border)
+            || self.data.len() != (width + 2 * border) * (height + 2 * border);
         self.width = width;
         self.height = height;
         self.border = border;
         self.stride = width + 2 * border;
         self.data.resize(self.stride * (height + 2 * border), 0.0);
+        changed
     }
 
     /// Buffer index of image pixel `(x, y)`; valid for `−border ≤ x < width + border`.
@@ -74,17 +78,20 @@ impl PaddedImage {
         &self.data[s..s + self.stride]
     }
 
-    /// Copies `img` into the interior and fills the border by reflection.
-    pub fn copy_from(&mut self, img: &GreyImage, border: usize) {
+    /// Copies `img − offset` into the interior and fills the border by reflection.
+    pub fn copy_from(&mut self, img: &GreyImage, border: usize, offset: f32) {
         self.resize(img.width, img.height, border);
         for y in 0..img.height {
             let s = self.index(0, y as isize);
-            self.data[s..s + img.width].copy_from_slice(img.row(y));
+            for (d, &v) in self.data[s..s + img.width].iter_mut().zip(img.row(y)) {
+                *d = v - offset;
+            }
         }
         self.fill_border();
     }
 
     /// Fills the border from the interior by reflect-101.
+    #[inline]
     pub fn fill_border(&mut self) {
         let (w, h, b) = (self.width as isize, self.height as isize, self.border as isize);
         if w == 0 || h == 0 {
@@ -153,6 +160,10 @@ pub struct Pyramid {
     tmp: Vec<f32>,
 }
 
+/// Pyramid levels store intensity − 128 (grey levels centred on zero), so that the LK sums of
+/// products `Σ g·I` stay small and exact enough in f32. Differences and gradients are unchanged.
+pub const LEVEL_OFFSET: f32 = 128.0;
+
 /// Binomial (Gaussian σ≈1) decimation kernel.
 const K5: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
 
@@ -195,77 +206,107 @@ impl Pyramid {
     /// Builds up to `max_levels` levels (see [`Pyramid::usable_levels`]) with `border` pixels of
     /// reflect padding (at least 2), and their gradients. Reuses all buffers.
     pub fn build(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU supports AVX2 and FMA (checked above).
+                unsafe { self.build_avx2(img, max_levels, border, min_size) };
+                return;
+            }
+        }
+        self.build_impl(img, max_levels, border, min_size);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn build_avx2(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+        self.build_impl(img, max_levels, border, min_size);
+    }
+
+    #[inline(always)]
+    fn build_impl(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
         let border = border.max(2);
         let n = Self::usable_levels(img.width, img.height, max_levels.max(1), min_size);
         while self.levels.len() < n {
             self.levels.push(PyramidLevel::default());
         }
         self.count = n;
-        self.levels[0].img.copy_from(img, border);
+        self.levels[0].img.copy_from(img, border, LEVEL_OFFSET);
         for l in 1..n {
             let (lo, hi) = self.levels.split_at_mut(l);
             downsample(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp);
         }
         for lvl in &mut self.levels[..n] {
-            scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy);
+            scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy, &mut self.tmp);
         }
     }
 }
 
-/// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded.
+/// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded. Vertical
+/// pass first (contiguous rows, vectorised), then the horizontal pass decimates one row.
+#[inline(always)]
 fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut Vec<f32>) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     dst.resize(w, h, border);
-    // Horizontal pass over the source rows −2 ..= 2h (needs src.border ≥ 2): tmp row r holds
-    // source row r−2 filtered and decimated.
-    let rows = 2 * h + 3;
-    tmp.resize(rows * w, 0.0);
-    for r in 0..rows {
-        let sy = r as isize - 2;
-        let srow = src.padded_row(sy);
-        let b = src.border;
-        let out = &mut tmp[r * w..(r + 1) * w];
-        for (i, o) in out.iter_mut().enumerate() {
-            let c = b + 2 * i;
-            *o = K5[0] * (srow[c - 2] + srow[c + 2]) + K5[1] * (srow[c - 1] + srow[c + 1]) + K5[2] * srow[c];
-        }
-    }
+    // Source columns −2 ..= 2w (needs src.border ≥ 2).
+    let span = 2 * w + 3;
+    tmp.resize(span, 0.0);
+    let v = &mut tmp[..span];
     for j in 0..h {
+        let row = |k: isize| {
+            let s = src.index(-2, 2 * j as isize + k);
+            &src.data[s..s + span]
+        };
+        let (r0, r1, r2, r3, r4) = (row(-2), row(-1), row(0), row(1), row(2));
+        for x in 0..span {
+            v[x] = K5[0] * (r0[x] + r4[x]) + K5[1] * (r1[x] + r3[x]) + K5[2] * r2[x];
+        }
         let d = dst.index(0, j as isize);
-        let t = |k: usize| &tmp[(2 * j + k) * w..(2 * j + k + 1) * w];
-        let (t0, t1, t2, t3, t4) = (t(0), t(1), t(2), t(3), t(4));
         let out = &mut dst.data[d..d + w];
-        for i in 0..w {
-            out[i] = K5[0] * (t0[i] + t4[i]) + K5[1] * (t1[i] + t3[i]) + K5[2] * t2[i];
+        for (i, o) in out.iter_mut().enumerate() {
+            let c = 2 * i; // v[c + 2] is source column 2i
+            *o = K5[0] * (v[c] + v[c + 4]) + K5[1] * (v[c + 1] + v[c + 3]) + K5[2] * v[c + 2];
         }
     }
     dst.fill_border();
 }
 
 /// Normalised Scharr gradients of `img` inside the image (reading the reflected border), zero in
-/// the border. Needs `img.border ≥ 1`.
-fn scharr(img: &PaddedImage, gx: &mut PaddedImage, gy: &mut PaddedImage) {
-    gx.resize(img.width, img.height, img.border);
-    gy.resize(img.width, img.height, img.border);
-    gx.data.fill(0.0);
-    gy.data.fill(0.0);
+/// the border. Needs `img.border ≥ 1`. Separable per row: `sm = 3·(up + dn) + 10·mid` and
+/// `df = dn − up`, then `gx = (sm[x+1] − sm[x−1])/32`, `gy = (3·(df[x−1] + df[x+1]) + 10·df[x])/32`.
+#[inline(always)]
+fn scharr(img: &PaddedImage, gx: &mut PaddedImage, gy: &mut PaddedImage, tmp: &mut Vec<f32>) {
+    // Only the interior is written below: the zero border survives rebuilds of the same size.
+    if gx.resize(img.width, img.height, img.border) {
+        gx.data.fill(0.0);
+    }
+    if gy.resize(img.width, img.height, img.border) {
+        gy.data.fill(0.0);
+    }
     let s = img.stride;
     let (b, w) = (img.border, img.width);
+    // Columns −1 ..= w of the image (buffer columns b−1 .. b+w+1).
+    let span = w + 2;
+    tmp.resize(2 * span, 0.0);
+    let (sm, df) = tmp.split_at_mut(span);
     const A: f32 = 3.0 / 32.0;
     const B: f32 = 10.0 / 32.0;
     for r in b..b + img.height {
-        let up = &img.data[(r - 1) * s..r * s];
-        let mid = &img.data[r * s..(r + 1) * s];
-        let dn = &img.data[(r + 1) * s..(r + 2) * s];
+        let o = b - 1;
+        let up = &img.data[(r - 1) * s + o..(r - 1) * s + o + span];
+        let mid = &img.data[r * s + o..r * s + o + span];
+        let dn = &img.data[(r + 1) * s + o..(r + 1) * s + o + span];
+        for x in 0..span {
+            sm[x] = A * (up[x] + dn[x]) + B * mid[x];
+            df[x] = dn[x] - up[x];
+        }
         let ox = &mut gx.data[r * s + b..r * s + b + w];
-        for (k, o) in ox.iter_mut().enumerate() {
-            let x = b + k;
-            *o = A * (up[x + 1] - up[x - 1] + dn[x + 1] - dn[x - 1]) + B * (mid[x + 1] - mid[x - 1]);
+        for (k, g) in ox.iter_mut().enumerate() {
+            *g = sm[k + 2] - sm[k];
         }
         let oy = &mut gy.data[r * s + b..r * s + b + w];
-        for (k, o) in oy.iter_mut().enumerate() {
-            let x = b + k;
-            *o = A * (dn[x - 1] - up[x - 1] + dn[x + 1] - up[x + 1]) + B * (dn[x] - up[x]);
+        for (k, g) in oy.iter_mut().enumerate() {
+            *g = A * (df[k] + df[k + 2]) + B * df[k + 1];
         }
     }
 }
@@ -285,7 +326,7 @@ mod tests {
     fn padding_reflects_even_beyond_a_tiny_image() {
         let img = GreyImage::from_vec(2, 1, vec![1.0, 2.0]).unwrap();
         let mut p = PaddedImage::default();
-        p.copy_from(&img, 3);
+        p.copy_from(&img, 3, 0.0);
         assert_eq!(p.padded_row(0), &[2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0]);
         assert_eq!(p.padded_row(-3), p.padded_row(0));
     }
@@ -314,11 +355,11 @@ mod tests {
         // Decimated ramp: level-1 pixel i sits at level-0 pixel 2i, value preserved in the interior.
         let l1 = &p.levels()[1].img;
         assert_eq!((l1.width, l1.height), (10, 6));
-        assert!((l1.get(3, 2) - (2.0 * 6.0 + 0.5 * 4.0)).abs() < 1e-3);
+        assert!((l1.get(3, 2) + LEVEL_OFFSET - (2.0 * 6.0 + 0.5 * 4.0)).abs() < 1e-3);
         let c = GreyImage::from_vec(9, 9, vec![7.0; 81]).unwrap();
         p.build(&c, 3, 5, 2);
         for l in p.levels() {
-            assert!(l.img.data.iter().all(|&v| (v - 7.0).abs() < 1e-4));
+            assert!(l.img.data.iter().all(|&v| (v + LEVEL_OFFSET - 7.0).abs() < 1e-4));
             assert!(l.gx.data.iter().all(|&v| v.abs() < 1e-4));
         }
     }
