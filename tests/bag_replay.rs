@@ -167,6 +167,17 @@ fn looming_sequence_tau_is_recovered() {
     replay(&bag, Params::default(), &opts2).unwrap();
     assert_eq!(std::fs::read(&csv).unwrap(), std::fs::read(&csv2).unwrap());
     assert!(std::fs::read_to_string(tmp.path().join("replay.svg")).unwrap().contains("<svg"));
+    // FLOW_DOCKING_TEST_OUT=dir keeps the figure, CSV and bag for a look
+    if let Some(out) = std::env::var_os("FLOW_DOCKING_TEST_OUT") {
+        let out = std::path::PathBuf::from(out);
+        std::fs::create_dir_all(out.join("looming")).unwrap();
+        for f in ["replay.png", "replay.svg", "replay.csv"] {
+            std::fs::copy(tmp.path().join(f), out.join(f)).unwrap();
+        }
+        for f in ["looming/metadata.yaml", "looming/looming_0.mcap", "gt.csv"] {
+            std::fs::copy(data.join(f), out.join(f)).unwrap();
+        }
+    }
     // the summary errors agree with recomputing them from the rows
     let gt = GroundTruth::load(&data.join("gt.csv")).unwrap();
     assert_eq!(tau_errors(&report.rows, &gt), (foe, centre));

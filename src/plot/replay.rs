@@ -102,12 +102,13 @@ where
         .y_label_area_size(56)
         .caption("time to contact", ("sans-serif", 16))
         .build_cartesian_2d(frames.clone(), 0f64..tmax)?;
-    c.configure_mesh().x_desc("frame").y_desc("τ (s)").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh().x_label_formatter(&|x| format!("{x:.0}")).x_desc("frame").y_desc("τ (s)").light_line_style(WHITE.mix(0.0)).draw()?;
     let in_range = |v: f64| finite(v).filter(|v| *v >= 0.0 && *v <= tmax);
     let mut labelled = false;
+    // centre first so that the FOE estimate (the one the paper argues for) is drawn on top
     for (name, colour, pick) in [
-        ("τ FOE (eq. 20/21)", foe_c, (|x: &crate::bag::replay::ReplayRow| x.tau_foe_s) as fn(&_) -> f64),
-        ("τ centre (eq. 2)", centre_c, |x| x.tau_centre_s),
+        ("τ centre (eq. 2)", centre_c, (|x: &crate::bag::replay::ReplayRow| x.tau_centre_s) as fn(&_) -> f64),
+        ("τ FOE (eq. 20/21)", foe_c, |x| x.tau_foe_s),
     ] {
         let segs = runs(r.rows.iter().map(|x| (x.frame as f64, in_range(pick(x)))));
         let mut first = true;
@@ -145,7 +146,7 @@ where
         .y_label_area_size(56)
         .caption("focus of expansion", ("sans-serif", 16))
         .build_cartesian_2d(frames.clone(), lo..hi)?;
-    c.configure_mesh().x_desc("frame").y_desc("FOE (px)").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh().x_label_formatter(&|x| format!("{x:.0}")).x_desc("frame").y_desc("FOE (px)").light_line_style(WHITE.mix(0.0)).draw()?;
     let in_range = |v: f64| finite(v).filter(|v| *v >= lo && *v <= hi);
     for (name, colour, pick) in [
         ("FOE x", foe_c, (|x: &crate::bag::replay::ReplayRow| x.foe_x) as fn(&_) -> f64),
@@ -166,7 +167,7 @@ where
         .y_label_area_size(56)
         .caption("commanded speed (open loop) and measured speed", ("sans-serif", 16))
         .build_cartesian_2d(frames, lo..hi)?;
-    c.configure_mesh().x_desc("frame").y_desc("speed (m/s)").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh().x_label_formatter(&|x| format!("{x:.0}")).x_desc("frame").y_desc("speed (m/s)").light_line_style(WHITE.mix(0.0)).draw()?;
     let in_range = |v: f64| finite(v).map(|v| v.clamp(lo, hi));
     for (name, colour, pick) in [
         ("commanded", foe_c, (|x: &crate::bag::replay::ReplayRow| x.cmd_speed) as fn(&_) -> f64),
