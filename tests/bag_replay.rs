@@ -318,3 +318,53 @@ fn throughput_640x480() {
         println!("{r}");
     }
 }
+
+/// Unknown encodings, wrong steps and corrupt messages: counted and reported per message, the
+/// replay goes on with the readable frames and never moves the robot on a bad one.
+#[test]
+fn bad_messages_are_reported_and_skipped() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("bad");
+    let k = Intrinsics { width: 64, height: 48, fx: 55.0, fy: 55.0, cx: 31.5, cy: 23.5 };
+    let mut w = RosbagWriter::create(&dir, WriteOptions::default()).unwrap();
+    w.add_topic("/cam/image_raw", msgdefs::IMAGE, &[]).unwrap();
+    w.add_topic("/cam/camera_info", msgdefs::CAMERA_INFO, &[]).unwrap();
+    for i in 0..10i64 {
+        let t = 5_000_000_000 + i * 50_000_000;
+        let header = Header { stamp: Time::from_nanos(t), frame_id: "c".into() };
+        if i == 3 {
+            // not CDR at all
+            w.write("/cam/image_raw", t, &[0x00, 0x03, 0x00, 0x00, 1, 2, 3]).unwrap();
+            continue;
+        }
+        let (encoding, step) = match i {
+            5 => ("weird16", 128),
+            7 => ("mono8", 10), // step shorter than a row
+            _ => ("mono8", 64),
+        };
+        let img = Image {
+            header: header.clone(),
+            height: 48,
+            width: 64,
+            encoding: encoding.into(),
+            is_bigendian: 0,
+            step,
+            data: (0..48 * step as usize).map(|p| (p % 251) as u8).collect(),
+        };
+        w.write_msg("/cam/image_raw", t, &img).unwrap();
+        w.write_msg("/cam/camera_info", t + 1, &CameraInfo::from_intrinsics(header, &k)).unwrap();
+    }
+    w.finish().unwrap();
+    let bag = Bag::open(&dir).unwrap();
+    let r = replay(&bag, Params::default(), &ReplayOptions::default()).unwrap();
+    assert_eq!(r.frames.decode_errors, 1);
+    assert_eq!(r.rows.len(), 9);
+    for row in &r.rows {
+        if row.stamp_ns == 5_250_000_000 || row.stamp_ns == 5_350_000_000 {
+            assert!(row.warning.is_some(), "frame at {} ns must carry a warning", row.stamp_ns);
+            assert_eq!(row.cmd_speed, 0.0);
+        }
+    }
+    let s = r.summary();
+    assert!(s.contains("1 undecodable images"), "{s}");
+}
