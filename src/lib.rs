@@ -24,4 +24,5 @@ pub mod msgs;
 pub mod params;
 pub mod pipeline;
 pub mod plot;
+pub mod sim;
 pub mod vision;

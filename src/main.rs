@@ -48,6 +48,28 @@ enum Cmd {
         #[arg(long)]
         save_pair: Option<std::path::PathBuf>,
     },
+    /// Render a scenario (looming_wall, looming_bush, looming_bricks, fig5, floor_wall, pallet)
+    /// to DIR/frame_%05d.png + DIR/gt.csv.
+    Render {
+        scenario: String,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Image size WxH (focal length scales with the width).
+        #[arg(long, value_parser = flow_docking::sim::render_cmd::parse_size)]
+        size: Option<(u32, u32)>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        fps: Option<f64>,
+        /// Encoding of the bag's image messages: mono8, rgb8 or bgr8 (tinted colour render).
+        #[arg(long, default_value = "mono8")]
+        encoding: flow_docking::sim::render_cmd::FrameEncoding,
+        /// Do not write the rosbag2 (MCAP) DIR/bag.
+        #[arg(long)]
+        no_bag: bool,
+    },
     /// Run the docking pipeline open loop over a rosbag2 (MCAP or sqlite3): CSV, figure, τ errors.
     Replay(ReplayArgs),
     /// Publish a bag's camera topics (Image/CompressedImage + CameraInfo) on DDS with their recorded timing.
@@ -154,6 +176,20 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", report.text());
             }
+        }
+        Cmd::Render { scenario, out, frames, size, seed, fps, encoding, no_bag } => {
+            let args = flow_docking::sim::render_cmd::RenderArgs { scenario, out, frames, size, seed, fps, encoding };
+            let s = if no_bag {
+                flow_docking::sim::render_cmd::run(&args)?
+            } else {
+                std::fs::create_dir_all(&args.out)?;
+                let mut sink = flow_docking::bag::render_sink::BagSink::create(&args.out.join("bag"))?;
+                flow_docking::sim::render_cmd::run_with_sink(&args, Some(&mut sink))?
+            };
+            println!(
+                "rendered {} frames {}x{} to {} (median {:.2} ms/frame)",
+                s.frames, s.width, s.height, s.out.display(), s.median_render_ms
+            );
         }
         Cmd::Replay(a) => {
             use flow_docking::bag::replay;
