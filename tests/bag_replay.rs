@@ -368,3 +368,41 @@ fn bad_messages_are_reported_and_skipped() {
     let s = r.summary();
     assert!(s.contains("1 undecodable images"), "{s}");
 }
+
+/// The project's renderer (`flow_docking render looming_wall`: textured wall, 3 cm/frame from
+/// 3 m at 10 Hz, small yaw/pitch jitter, sensor noise) into a bag through the renderer's bag
+/// sink, replayed against its gt.csv.
+#[test]
+fn rendered_looming_wall_replay() {
+    use flow_docking::sim::render_cmd::{FrameEncoding, RenderArgs, run_with_sink};
+    let tmp = tempfile::tempdir().unwrap();
+    let args = RenderArgs {
+        scenario: "looming_wall".into(),
+        out: tmp.path().to_path_buf(),
+        frames: Some(60),
+        size: Some((320, 240)),
+        seed: 3,
+        fps: None,
+        encoding: FrameEncoding::Rgb8,
+    };
+    let mut sink = flow_docking::bag::render_sink::BagSink::create(&tmp.path().join("bag")).unwrap();
+    run_with_sink(&args, Some(&mut sink)).unwrap();
+    let bag = Bag::open(tmp.path().join("bag")).unwrap();
+    let opts = ReplayOptions {
+        gt: Some(tmp.path().join("gt.csv")),
+        plot: Some(tmp.path().join("replay.png")),
+        ..Default::default()
+    };
+    let r = replay(&bag, Params::default(), &opts).unwrap();
+    println!("{}", r.summary());
+    assert_eq!(r.rows.len(), 60);
+    let (foe, centre) = r.tau_errors.unwrap();
+    // measured when written (60 frames, seed 3): see the printed summary in the report
+    assert!(foe.n * 10 >= foe.of * 9, "{} of {}", foe.n, foe.of);
+    assert!(foe.median < 0.06 && foe.p90 < 0.15, "tau_foe errors {foe:?}");
+    assert!(centre.median < 0.08, "tau_centre errors {centre:?}");
+    if let Some(out) = std::env::var_os("FLOW_DOCKING_TEST_OUT") {
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::copy(tmp.path().join("replay.png"), std::path::Path::new(&out).join("rendered_replay.png")).unwrap();
+    }
+}

@@ -132,6 +132,9 @@ pub struct GtRow {
     pub frame: Option<usize>,
     pub stamp_s: Option<f64>,
     pub tau_s: f64,
+    /// True FOE in pixels (optional `foe_x`, `foe_y` columns; NaN when absent).
+    pub foe_x: f64,
+    pub foe_y: f64,
 }
 
 impl GroundTruth {
@@ -143,6 +146,7 @@ impl GroundTruth {
         let col = |n: &str| h.iter().position(|x| x == n);
         let tau = col("tau_s").ok_or_else(|| err("no tau_s column".into()))?;
         let (frame, stamp) = (col("frame"), col("stamp_s"));
+        let (fx, fy) = (col("foe_x"), col("foe_y"));
         if frame.is_none() && stamp.is_none() {
             return Err(err("needs a frame or stamp_s column".into()));
         }
@@ -154,24 +158,31 @@ impl GroundTruth {
                 frame: f(frame).filter(|v| *v >= 0.0).map(|v| v as usize),
                 stamp_s: f(stamp),
                 tau_s: f(Some(tau)).unwrap_or(f64::NAN),
+                foe_x: f(fx).unwrap_or(f64::NAN),
+                foe_y: f(fy).unwrap_or(f64::NAN),
             });
         }
         Ok(GroundTruth { rows })
     }
 
-    /// True τ for a replay row: by stamp (nearest within 1 ms) when the truth has stamps,
-    /// else by frame index.
-    pub fn tau_for(&self, row: &ReplayRow) -> Option<f64> {
+    /// The truth row of a replay row: by stamp (nearest within 1 ms) when the truth has
+    /// stamps, else by frame index.
+    pub fn row_for(&self, row: &ReplayRow) -> Option<&GtRow> {
         if self.rows.iter().any(|r| r.stamp_s.is_some()) {
-            let best = self
+            let (d, r) = self
                 .rows
                 .iter()
-                .filter_map(|r| r.stamp_s.map(|s| ((s - row.stamp_s).abs(), r.tau_s)))
+                .filter_map(|r| r.stamp_s.map(|s| ((s - row.stamp_s).abs(), r)))
                 .min_by(|a, b| a.0.total_cmp(&b.0))?;
-            (best.0 <= 1e-3).then_some(best.1).filter(|t| t.is_finite())
+            (d <= 1e-3).then_some(r)
         } else {
-            self.rows.iter().find(|r| r.frame == Some(row.frame)).map(|r| r.tau_s).filter(|t| t.is_finite())
+            self.rows.iter().find(|r| r.frame == Some(row.frame))
         }
+    }
+
+    /// True τ for a replay row (see [`row_for`](Self::row_for)), if finite.
+    pub fn tau_for(&self, row: &ReplayRow) -> Option<f64> {
+        self.row_for(row).map(|r| r.tau_s).filter(|t| t.is_finite())
     }
 }
 

@@ -138,8 +138,16 @@ where
         c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw()?;
     }
 
-    // (b) FOE track
-    let (lo, hi) = range(r.rows.iter().flat_map(|x| [x.foe_x, x.foe_y]), false);
+    // (b) FOE track (with the true FOE when the ground truth has it)
+    let true_foe: Vec<(f64, f64)> = r
+        .rows
+        .iter()
+        .map(|row| r.truth.as_ref().and_then(|g| g.row_for(row)).map_or((f64::NAN, f64::NAN), |g| (g.foe_x, g.foe_y)))
+        .collect();
+    let (lo, hi) = range(
+        r.rows.iter().flat_map(|x| [x.foe_x, x.foe_y]).chain(true_foe.iter().flat_map(|&(a, b)| [a, b])),
+        false,
+    );
     let mut c = ChartBuilder::on(&panels[1])
         .margin(8)
         .x_label_area_size(28)
@@ -156,6 +164,19 @@ where
         c.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, colour.filled())))?
             .label(name)
             .legend(move |(x, y)| Circle::new((x + 9, y), 3, colour.filled()));
+    }
+    for (name, colour, k) in [("true FOE x", foe_c, 0usize), ("true FOE y", centre_c, 1)] {
+        let segs = runs(
+            r.rows.iter().zip(&true_foe).map(|(x, t)| (x.frame as f64, in_range(if k == 0 { t.0 } else { t.1 }))),
+        );
+        let mut first = true;
+        for s in segs {
+            let series = c.draw_series(LineSeries::new(s, colour.mix(0.6).stroke_width(2)))?;
+            if first {
+                series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.mix(0.6).stroke_width(2)));
+                first = false;
+            }
+        }
     }
     c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw()?;
 
