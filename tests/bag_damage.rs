@@ -11,13 +11,25 @@ use flow_docking::msgs::*;
 const N: usize = 40;
 
 fn write(dir: &std::path::Path, compression: Compression, t0: i64) {
-    let mut w = RosbagWriter::create(dir, WriteOptions { compression, chunk_size: 4096 }).unwrap();
+    let mut w = RosbagWriter::create(
+        dir,
+        WriteOptions {
+            compression,
+            chunk_size: 4096,
+        },
+    )
+    .unwrap();
     w.add_topic("/cam/image", msgdefs::IMAGE, &[]).unwrap();
     for i in 0..N {
-        let data: Vec<u8> = (0..32 * 24).map(|p| ((p * 31 + i * 17) % 256) as u8).collect();
+        let data: Vec<u8> = (0..32 * 24)
+            .map(|p| ((p * 31 + i * 17) % 256) as u8)
+            .collect();
         let t = t0 + i as i64 * 50_000_000;
         let img = Image {
-            header: Header { stamp: Time::from_nanos(t), frame_id: "c".into() },
+            header: Header {
+                stamp: Time::from_nanos(t),
+                frame_id: "c".into(),
+            },
             height: 24,
             width: 32,
             encoding: "mono8".into(),
@@ -52,10 +64,16 @@ fn truncated_mcap_reads_the_readable_prefix() {
         let msgs: Vec<_> = it.by_ref().collect();
         let st = it.stats();
         assert!(st.truncated, "{c:?}: truncation reported");
-        assert!(msgs.len() >= N / 3 && msgs.len() < N, "{c:?}: kept {} of {N}", msgs.len());
+        assert!(
+            msgs.len() >= N / 3 && msgs.len() < N,
+            "{c:?}: kept {} of {N}",
+            msgs.len()
+        );
         for (i, m) in msgs.iter().enumerate() {
             assert_eq!(m.log_time, 1_000_000_000 + i as i64 * 50_000_000);
-            let CameraMessage::Image(img) = decode(m).unwrap() else { panic!() };
+            let CameraMessage::Image(img) = decode(m).unwrap() else {
+                panic!()
+            };
             assert_eq!(img.data[1], ((31 + i * 17) % 256) as u8);
         }
     }
@@ -70,7 +88,12 @@ fn corrupt_compressed_chunk_is_skipped_and_counted() {
     let mut bytes = std::fs::read(&p).unwrap();
     // the zstd frame magic of the 3rd chunk → garbage
     let magic = [0x28u8, 0xB5, 0x2F, 0xFD];
-    let pos: Vec<usize> = bytes.windows(4).enumerate().filter(|(_, w)| *w == magic).map(|(i, _)| i).collect();
+    let pos: Vec<usize> = bytes
+        .windows(4)
+        .enumerate()
+        .filter(|(_, w)| *w == magic)
+        .map(|(i, _)| i)
+        .collect();
     assert!(pos.len() > 4, "several zstd chunks");
     for b in &mut bytes[pos[2]..pos[2] + 40] {
         *b ^= 0x5A;
@@ -80,7 +103,7 @@ fn corrupt_compressed_chunk_is_skipped_and_counted() {
     let mut it = bag.messages(&[]).unwrap();
     let n = it.by_ref().count();
     assert_eq!(it.stats().bad_chunks, 1);
-    assert!(n < N && n >= N - 10, "lost one chunk only: {n}");
+    assert!((N - 10..N).contains(&n), "lost one chunk only: {n}");
 }
 
 #[test]
@@ -93,8 +116,16 @@ fn corrupt_message_is_a_decode_error_others_decode() {
     // each message starts with CDR_LE header + stamp; break the 5th message's encapsulation and
     // give the 31st an absurd data length
     let hdr = [0u8, 1, 0, 0];
-    let starts: Vec<usize> = bytes.windows(4).enumerate().filter(|(_, w)| *w == hdr).map(|(i, _)| i).collect();
-    let msg_starts: Vec<usize> = starts.into_iter().filter(|&i| bytes.get(i + 4 + 8 + 4..i + 4 + 8 + 6) == Some(b"c\0")).collect();
+    let starts: Vec<usize> = bytes
+        .windows(4)
+        .enumerate()
+        .filter(|(_, w)| *w == hdr)
+        .map(|(i, _)| i)
+        .collect();
+    let msg_starts: Vec<usize> = starts
+        .into_iter()
+        .filter(|&i| bytes.get(i + 4 + 8 + 4..i + 4 + 8 + 6) == Some(b"c\0"))
+        .collect();
     assert_eq!(msg_starts.len(), N);
     bytes[msg_starts[4] + 1] = 0x07;
     // body layout: stamp 0..8, frame_id len 8 + "c\0" 12..14, height 16, width 20,
@@ -114,9 +145,19 @@ fn corrupt_message_is_a_decode_error_others_decode() {
     assert_eq!(ok, N - 2);
     assert_eq!(errs.len(), 2);
     let mut it = bag.messages(&[]).unwrap();
-    assert_eq!(it.by_ref().count(), N, "chunks with a bad CRC keep their messages");
+    assert_eq!(
+        it.by_ref().count(),
+        N,
+        "chunks with a bad CRC keep their messages"
+    );
     assert_eq!(it.stats().crc_mismatches, 2);
-    assert!(errs.iter().any(|e| matches!(e, DecodeError::Cdr { source: flow_docking::bag::CdrError::Encapsulation(0, 7), .. })));
+    assert!(errs.iter().any(|e| matches!(
+        e,
+        DecodeError::Cdr {
+            source: flow_docking::bag::CdrError::Encapsulation(0, 7),
+            ..
+        }
+    )));
     assert!(errs.iter().all(|e| e.to_string().contains("/cam/image")));
 }
 
@@ -129,7 +170,10 @@ fn multi_file_bag_is_merged_in_time_order() {
     write(&b, Compression::None, 25_000_000); // interleaves with a
     std::fs::rename(mcap_path(&b), a.join("a_1.mcap")).unwrap();
     let meta = std::fs::read_to_string(a.join("metadata.yaml")).unwrap();
-    let meta = meta.replace("relative_file_paths:\n  - a_0.mcap", "relative_file_paths:\n  - a_0.mcap\n  - a_1.mcap");
+    let meta = meta.replace(
+        "relative_file_paths:\n  - a_0.mcap",
+        "relative_file_paths:\n  - a_0.mcap\n  - a_1.mcap",
+    );
     assert!(meta.contains("a_1.mcap"), "{meta}");
     std::fs::write(a.join("metadata.yaml"), meta).unwrap();
     let bag = Bag::open(&a).unwrap();
@@ -153,14 +197,21 @@ fn directory_without_metadata_and_non_bags() {
     let junk = tmp.path().join("junk.mcap");
     std::fs::write(&junk, b"hello world, not a bag at all").unwrap();
     assert!(matches!(Bag::open(&junk), Err(BagError::NoFiles(_))));
-    assert!(matches!(Bag::open(tmp.path().join("nope")), Err(BagError::NotABag(_))));
+    assert!(matches!(
+        Bag::open(tmp.path().join("nope")),
+        Err(BagError::NotABag(_))
+    ));
     let e = tmp.path().join("empty");
     std::fs::create_dir(&e).unwrap();
     assert!(Bag::open(&e).is_err());
     // bad metadata.yaml is a clear error
     let d2 = tmp.path().join("badmeta");
     write(&d2, Compression::None, 0);
-    std::fs::write(d2.join("metadata.yaml"), "rosbag2_bagfile_information: [1, 2").unwrap();
+    std::fs::write(
+        d2.join("metadata.yaml"),
+        "rosbag2_bagfile_information: [1, 2",
+    )
+    .unwrap();
     let err = Bag::open(&d2).unwrap_err().to_string();
     assert!(err.contains("metadata"), "{err}");
 }
@@ -169,7 +220,11 @@ fn directory_without_metadata_and_non_bags() {
 fn corrupt_sqlite_row_is_a_decode_error() {
     let tmp = tempfile::tempdir().unwrap();
     let p = tmp.path().join("x.db3");
-    std::fs::copy(bag_util::fixtures().join("bags/sqlite_rgb8/sqlite_rgb8.db3"), &p).unwrap();
+    std::fs::copy(
+        bag_util::fixtures().join("bags/sqlite_rgb8/sqlite_rgb8.db3"),
+        &p,
+    )
+    .unwrap();
     {
         let c = rusqlite::Connection::open(&p).unwrap();
         c.execute(
@@ -179,6 +234,10 @@ fn corrupt_sqlite_row_is_a_decode_error() {
         .unwrap();
     }
     let bag = Bag::open(&p).unwrap();
-    let r: Vec<_> = bag.messages(&["/camera/image_raw".into()]).unwrap().map(|m| decode(&m).is_ok()).collect();
+    let r: Vec<_> = bag
+        .messages(&["/camera/image_raw".into()])
+        .unwrap()
+        .map(|m| decode(&m).is_ok())
+        .collect();
     assert_eq!(r, vec![false, true, true]);
 }

@@ -39,11 +39,18 @@ fn mono8(i: usize, step: usize) -> Vec<u8> {
 }
 
 fn stamp(v: &Value) -> (i64, u64) {
-    (v["stamp"][0].as_i64().unwrap(), v["stamp"][1].as_u64().unwrap())
+    (
+        v["stamp"][0].as_i64().unwrap(),
+        v["stamp"][1].as_u64().unwrap(),
+    )
 }
 
 fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 /// Reads bag `name` and checks every message against expected.json; returns the images.
@@ -61,11 +68,18 @@ fn check(name: &str, storage: Storage) -> Vec<CameraMessage> {
     for (m, e) in got.iter().zip(exp) {
         assert_eq!(&*m.topic, e["topic"].as_str().unwrap());
         assert_eq!(&*m.type_name, e["type"].as_str().unwrap());
-        assert_eq!(m.log_time, e["log_time"].as_i64().unwrap(), "{name}: log-time order");
+        assert_eq!(
+            m.log_time,
+            e["log_time"].as_i64().unwrap(),
+            "{name}: log-time order"
+        );
         let d = decode(m).unwrap();
         match &d {
             CameraMessage::Image(im) => {
-                assert_eq!((im.header.stamp.sec as i64, im.header.stamp.nanosec as u64), stamp(e));
+                assert_eq!(
+                    (im.header.stamp.sec as i64, im.header.stamp.nanosec as u64),
+                    stamp(e)
+                );
                 assert_eq!(im.header.frame_id, e["frame_id"].as_str().unwrap());
                 assert_eq!(im.height as u64, e["height"].as_u64().unwrap());
                 assert_eq!(im.width as u64, e["width"].as_u64().unwrap());
@@ -77,7 +91,10 @@ fn check(name: &str, storage: Storage) -> Vec<CameraMessage> {
                 images.push(d.clone());
             }
             CameraMessage::Compressed(c) => {
-                assert_eq!((c.header.stamp.sec as i64, c.header.stamp.nanosec as u64), stamp(e));
+                assert_eq!(
+                    (c.header.stamp.sec as i64, c.header.stamp.nanosec as u64),
+                    stamp(e)
+                );
                 assert_eq!(c.header.frame_id, e["frame_id"].as_str().unwrap());
                 assert_eq!(c.format, e["format"].as_str().unwrap());
                 assert_eq!(c.data.len() as u64, e["data_len"].as_u64().unwrap());
@@ -85,7 +102,10 @@ fn check(name: &str, storage: Storage) -> Vec<CameraMessage> {
                 images.push(d.clone());
             }
             CameraMessage::Info(ci) => {
-                assert_eq!((ci.header.stamp.sec as i64, ci.header.stamp.nanosec as u64), stamp(e));
+                assert_eq!(
+                    (ci.header.stamp.sec as i64, ci.header.stamp.nanosec as u64),
+                    stamp(e)
+                );
                 assert_eq!(ci.header.frame_id, e["frame_id"].as_str().unwrap());
                 assert_eq!(ci.height as u64, e["height"].as_u64().unwrap());
                 assert_eq!(ci.width as u64, e["width"].as_u64().unwrap());
@@ -97,10 +117,16 @@ fn check(name: &str, storage: Storage) -> Vec<CameraMessage> {
                 assert_eq!(ci.binning_x as u64, e["binning_x"].as_u64().unwrap());
                 assert_eq!(ci.binning_y as u64, e["binning_y"].as_u64().unwrap());
                 let k = ci.intrinsics().unwrap();
-                assert_eq!((k.width, k.height, k.fx, k.fy, k.cx, k.cy), (64, 48, 58.5, 59.25, 31.75, 23.5));
+                assert_eq!(
+                    (k.width, k.height, k.fx, k.fy, k.cx, k.cy),
+                    (64, 48, 58.5, 59.25, 31.75, 23.5)
+                );
             }
             CameraMessage::Odometry(o) => {
-                assert_eq!((o.header.stamp.sec as i64, o.header.stamp.nanosec as u64), stamp(e));
+                assert_eq!(
+                    (o.header.stamp.sec as i64, o.header.stamp.nanosec as u64),
+                    stamp(e)
+                );
                 assert_eq!(o.header.frame_id, e["frame_id"].as_str().unwrap());
                 assert_eq!(o.child_frame_id, e["child_frame_id"].as_str().unwrap());
                 assert_eq!(o.pose.pose.position.x, e["x"].as_f64().unwrap());
@@ -134,7 +160,9 @@ fn mcap_rgb8_out_of_order_written() {
 #[test]
 fn mcap_zstd_chunks_mono8_padded_rows() {
     // the fixture really is zstd-chunked
-    let bytes = std::fs::read(bag_util::fixtures().join("bags/mcap_zstd_mono8/mcap_zstd_mono8.mcap")).unwrap();
+    let bytes =
+        std::fs::read(bag_util::fixtures().join("bags/mcap_zstd_mono8/mcap_zstd_mono8.mcap"))
+            .unwrap();
     assert!(bytes.windows(4).any(|w| w == b"zstd"));
     let imgs = check("mcap_zstd_mono8", Storage::Mcap);
     assert_eq!(imgs.len(), 5);
@@ -161,7 +189,9 @@ fn sqlite_compressed_png() {
     let imgs = check("sqlite_png", Storage::Sqlite3);
     assert_eq!(imgs.len(), 3);
     for (i, m) in imgs.iter().enumerate() {
-        let CameraMessage::Compressed(c) = m else { panic!() };
+        let CameraMessage::Compressed(c) = m else {
+            panic!()
+        };
         let png = image::load_from_memory(&c.data).unwrap().into_luma8();
         assert_eq!(png.as_raw(), &mono8(i, 64));
     }
@@ -173,7 +203,10 @@ fn single_storage_file_without_directory() {
     let bag = Bag::open(&p).unwrap();
     assert!(bag.info.is_none());
     assert_eq!(bag.topics().len(), 3);
-    assert_eq!(bag.messages(&["/camera/image_raw".into()]).unwrap().count(), 3);
+    assert_eq!(
+        bag.messages(&["/camera/image_raw".into()]).unwrap().count(),
+        3
+    );
     let p = bag_util::fixtures().join("bags/mcap_rgb8/mcap_rgb8.mcap");
     assert_eq!(Bag::open(&p).unwrap().messages(&[]).unwrap().count(), 12);
 }

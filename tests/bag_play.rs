@@ -20,21 +20,40 @@ const DOMAIN: u16 = 87;
 
 #[test]
 fn play_publishes_recorded_images_with_recorded_timing() {
-    let dp = rustdds::DomainParticipantBuilder::new(DOMAIN).with_only_networks([std::net::Ipv4Addr::LOCALHOST]).build().unwrap();
+    let dp = rustdds::DomainParticipantBuilder::new(DOMAIN)
+        .with_only_networks([std::net::Ipv4Addr::LOCALHOST])
+        .build()
+        .unwrap();
     let ctx = Context::from_domain_participant(dp).unwrap();
-    let mut node = ctx.new_node(NodeName::new("/", "play_test").unwrap(), NodeOptions::new()).unwrap();
+    let mut node = ctx
+        .new_node(NodeName::new("/", "play_test").unwrap(), NodeOptions::new())
+        .unwrap();
     let qos = QosProfile::subscription_default()
-        .reliability(Reliability::Reliable { when_full: ros2_client::qos::WhenFull::Block })
+        .reliability(Reliability::Reliable {
+            when_full: ros2_client::qos::WhenFull::Block,
+        })
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 20 });
     let ti = node
-        .create_topic(&Name::parse("/replayed/image").unwrap(), MessageTypeName::new("sensor_msgs", "Image"), &qos)
+        .create_topic(
+            &Name::parse("/replayed/image").unwrap(),
+            MessageTypeName::new("sensor_msgs", "Image"),
+            &qos,
+        )
         .unwrap();
     let tc = node
-        .create_topic(&Name::parse("/camera/camera_info").unwrap(), MessageTypeName::new("sensor_msgs", "CameraInfo"), &qos)
+        .create_topic(
+            &Name::parse("/camera/camera_info").unwrap(),
+            MessageTypeName::new("sensor_msgs", "CameraInfo"),
+            &qos,
+        )
         .unwrap();
-    let si = node.create_subscription::<Image>(&ti, Some(qos.clone())).unwrap();
-    let sc = node.create_subscription::<CameraInfo>(&tc, Some(qos.clone())).unwrap();
+    let si = node
+        .create_subscription::<Image>(&ti, Some(qos.clone()))
+        .unwrap();
+    let sc = node
+        .create_subscription::<CameraInfo>(&tc, Some(qos.clone()))
+        .unwrap();
 
     let bag_path = bag_util::fixtures().join("bags/mcap_rgb8");
     let stop = Arc::new(AtomicBool::new(false));
@@ -81,15 +100,31 @@ fn play_publishes_recorded_images_with_recorded_timing() {
     assert_eq!(infos[0].k[0], 58.5);
     // recorded spacing 0.1 s: playback cannot be faster than the schedule
     let span = images[3].0 - images[0].0;
-    assert!(span >= Duration::from_millis(280), "4 frames at 10 Hz span ≥ 0.3 s, got {span:?}");
+    assert!(
+        span >= Duration::from_millis(280),
+        "4 frames at 10 Hz span ≥ 0.3 s, got {span:?}"
+    );
     assert!(span < Duration::from_secs(3), "{span:?}");
 }
 
 #[test]
 fn play_rejects_bad_options() {
     let bag = Bag::open(bag_util::fixtures().join("bags/mcap_rgb8")).unwrap();
-    let o = PlayOptions { rate: 0.0, localhost_only: true, domain_id: DOMAIN, ..Default::default() };
+    let o = PlayOptions {
+        rate: 0.0,
+        localhost_only: true,
+        domain_id: DOMAIN,
+        ..Default::default()
+    };
     assert!(play(&bag, &o).is_err());
-    let o = PlayOptions { topics: vec!["/odom".into()], localhost_only: true, domain_id: DOMAIN, ..Default::default() };
-    assert!(play(&bag, &o).is_err(), "odometry is not a camera topic unless include_odom");
+    let o = PlayOptions {
+        topics: vec!["/odom".into()],
+        localhost_only: true,
+        domain_id: DOMAIN,
+        ..Default::default()
+    };
+    assert!(
+        play(&bag, &o).is_err(),
+        "odometry is not a camera topic unless include_odom"
+    );
 }

@@ -81,13 +81,37 @@ const FRAMES: usize = 90;
 
 /// Camera moving at `speed` toward the wall from `z0`, 30 Hz; bag + gt.csv into `dir`.
 fn looming_bag(dir: &Path, with_info: bool) -> Sequence {
-    let k = Intrinsics { width: 320, height: 240, fx: 277.0, fy: 277.0, cx: 159.5, cy: 119.5 };
+    let k = Intrinsics {
+        width: 320,
+        height: 240,
+        fx: 277.0,
+        fy: 277.0,
+        cx: 159.5,
+        cy: 119.5,
+    };
     let (z0, speed, rate, n) = (1.6, 0.25, 30.0, FRAMES);
     let bag = dir.join("looming");
-    let mut w = RosbagWriter::create(&bag, WriteOptions { compression: Compression::Zstd, chunk_size: 1 << 20 }).unwrap();
-    w.add_topic("/camera/image_raw", msgdefs::IMAGE, &[QosProfile::sensor_data()]).unwrap();
+    let mut w = RosbagWriter::create(
+        &bag,
+        WriteOptions {
+            compression: Compression::Zstd,
+            chunk_size: 1 << 20,
+        },
+    )
+    .unwrap();
+    w.add_topic(
+        "/camera/image_raw",
+        msgdefs::IMAGE,
+        &[QosProfile::sensor_data()],
+    )
+    .unwrap();
     if with_info {
-        w.add_topic("/camera/camera_info", msgdefs::CAMERA_INFO, &[QosProfile::sensor_data()]).unwrap();
+        w.add_topic(
+            "/camera/camera_info",
+            msgdefs::CAMERA_INFO,
+            &[QosProfile::sensor_data()],
+        )
+        .unwrap();
     }
     w.add_topic("/odom", msgdefs::ODOMETRY, &[]).unwrap();
     let mut gt = String::from("frame,stamp_s,distance_m,speed_mps,tau_s\n");
@@ -95,7 +119,10 @@ fn looming_bag(dir: &Path, with_info: bool) -> Sequence {
     for i in 0..n {
         let t = t0 + (i as f64 * 1e9 / rate).round() as i64;
         let z = z0 - speed * i as f64 / rate;
-        let header = Header { stamp: Time::from_nanos(t), frame_id: "camera_optical".into() };
+        let header = Header {
+            stamp: Time::from_nanos(t),
+            frame_id: "camera_optical".into(),
+        };
         let img = Image {
             header: header.clone(),
             height: k.height,
@@ -105,18 +132,32 @@ fn looming_bag(dir: &Path, with_info: bool) -> Sequence {
             step: k.width * 3,
             data: render(&k, z, 0.013, -0.021),
         };
-        w.write_msg("/camera/image_raw", t + 3_000_000, &img).unwrap();
+        w.write_msg("/camera/image_raw", t + 3_000_000, &img)
+            .unwrap();
         if with_info {
-            w.write_msg("/camera/camera_info", t + 3_100_000, &CameraInfo::from_intrinsics(header.clone(), &k)).unwrap();
+            w.write_msg(
+                "/camera/camera_info",
+                t + 3_100_000,
+                &CameraInfo::from_intrinsics(header.clone(), &k),
+            )
+            .unwrap();
         }
         let od = Odometry {
             header,
             child_frame_id: "base_link".into(),
-            twist: TwistWithCovariance { twist: Twist::forward(speed), ..Default::default() },
+            twist: TwistWithCovariance {
+                twist: Twist::forward(speed),
+                ..Default::default()
+            },
             ..Default::default()
         };
         w.write_msg("/odom", t + 1_000_000, &od).unwrap();
-        gt.push_str(&format!("{i},{}.{:09},{z},{speed},{}\n", t / 1_000_000_000, t % 1_000_000_000, z / speed));
+        gt.push_str(&format!(
+            "{i},{}.{:09},{z},{speed},{}\n",
+            t / 1_000_000_000,
+            t % 1_000_000_000,
+            z / speed
+        ));
     }
     w.finish().unwrap();
     std::fs::write(dir.join("gt.csv"), gt).unwrap();
@@ -142,15 +183,40 @@ fn looming_sequence_tau_is_recovered() {
     assert_eq!(report.rows.len(), seq.frames);
     assert!(report.frames.read.clean());
     let (foe, centre) = report.tau_errors.unwrap();
-    println!("tau_foe median {:.3} p90 {:.3}; tau_centre median {:.3} p90 {:.3}", foe.median, foe.p90, centre.median, centre.p90);
+    println!(
+        "tau_foe median {:.3} p90 {:.3}; tau_centre median {:.3} p90 {:.3}",
+        foe.median, foe.p90, centre.median, centre.p90
+    );
     // with a fronto-parallel wall and no rotation both estimators see τ = Z/v
-    assert!(foe.n * 10 >= foe.of * 8, "FOE estimates on ≥ 80 % of evaluated frames: {} of {}", foe.n, foe.of);
+    assert!(
+        foe.n * 10 >= foe.of * 8,
+        "FOE estimates on ≥ 80 % of evaluated frames: {} of {}",
+        foe.n,
+        foe.of
+    );
     // measured when written: medians 0.009 / 0.008, p90 0.015 / 0.015
-    assert!(foe.median < 0.05, "tau_foe median relative error {}", foe.median);
+    assert!(
+        foe.median < 0.05,
+        "tau_foe median relative error {}",
+        foe.median
+    );
     assert!(foe.p90 < 0.10, "tau_foe p90 relative error {}", foe.p90);
-    assert!(centre.median < 0.05, "tau_centre median relative error {}", centre.median);
-    assert!(centre.p90 < 0.10, "tau_centre p90 relative error {}", centre.p90);
-    assert!(std::fs::metadata(tmp.path().join("replay.png")).unwrap().len() > 10_000);
+    assert!(
+        centre.median < 0.05,
+        "tau_centre median relative error {}",
+        centre.median
+    );
+    assert!(
+        centre.p90 < 0.10,
+        "tau_centre p90 relative error {}",
+        centre.p90
+    );
+    assert!(
+        std::fs::metadata(tmp.path().join("replay.png"))
+            .unwrap()
+            .len()
+            > 10_000
+    );
     // the CSV has one row per image and the header the tools expect
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
@@ -163,10 +229,18 @@ fn looming_sequence_tau_is_recovered() {
     assert_eq!(lines.count(), seq.frames);
     // same bag twice → byte-identical CSV (timing column empty), SVG figure too
     let csv2 = tmp.path().join("replay2.csv");
-    let opts2 = ReplayOptions { csv: Some(csv2.clone()), plot: Some(tmp.path().join("replay.svg")), ..opts.clone() };
+    let opts2 = ReplayOptions {
+        csv: Some(csv2.clone()),
+        plot: Some(tmp.path().join("replay.svg")),
+        ..opts.clone()
+    };
     replay(&bag, Params::default(), &opts2).unwrap();
     assert_eq!(std::fs::read(&csv).unwrap(), std::fs::read(&csv2).unwrap());
-    assert!(std::fs::read_to_string(tmp.path().join("replay.svg")).unwrap().contains("<svg"));
+    assert!(
+        std::fs::read_to_string(tmp.path().join("replay.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
     // FLOW_DOCKING_TEST_OUT=dir keeps the figure, CSV and bag for a look
     if let Some(out) = std::env::var_os("FLOW_DOCKING_TEST_OUT") {
         let out = std::path::PathBuf::from(out);
@@ -190,20 +264,35 @@ fn missing_camera_info_falls_back_to_parameters() {
     let bag = Bag::open(data.join("looming")).unwrap();
     let mut p = Params::default();
     // the true camera: 320 px wide, fx = 277 → hfov = 2·atan(160/277)
-    p.set("camera.hfov", &flow_docking::params::ParamValue::Double(2.0 * (160.0f64 / 277.0).atan().to_degrees()))
-        .unwrap();
-    let opts = ReplayOptions { gt: Some(data.join("gt.csv")), ..Default::default() };
+    p.set(
+        "camera.hfov",
+        &flow_docking::params::ParamValue::Double(2.0 * (160.0f64 / 277.0).atan().to_degrees()),
+    )
+    .unwrap();
+    let opts = ReplayOptions {
+        gt: Some(data.join("gt.csv")),
+        ..Default::default()
+    };
     let report = replay(&bag, p, &opts).unwrap();
     assert_eq!(report.rows.len(), seq.frames);
     assert!(report.topics.camera_info.is_none());
     println!("{}", report.summary());
     let (foe, _) = report.tau_errors.unwrap();
-    assert!(foe.median < 0.05, "with the right hfov the fallback camera is exact: {}", foe.median);
+    assert!(
+        foe.median < 0.05,
+        "with the right hfov the fallback camera is exact: {}",
+        foe.median
+    );
 }
 
 #[test]
 fn fixture_bags_replay_every_image() {
-    for (name, images) in [("mcap_rgb8", 4), ("mcap_zstd_mono8", 5), ("sqlite_rgb8", 3), ("sqlite_png", 3)] {
+    for (name, images) in [
+        ("mcap_rgb8", 4),
+        ("mcap_zstd_mono8", 5),
+        ("sqlite_rgb8", 3),
+        ("sqlite_png", 3),
+    ] {
         let bag = Bag::open(bag_util::fixtures().join("bags").join(name)).unwrap();
         let r = replay(&bag, Params::default(), &ReplayOptions::default()).unwrap();
         assert_eq!(r.rows.len(), images, "{name}");
@@ -226,11 +315,20 @@ fn truncated_bag_replays_its_readable_part() {
     }
     let p = tmp.path().join("looming/looming_0.mcap");
     let len = std::fs::metadata(&p).unwrap().len();
-    std::fs::OpenOptions::new().write(true).open(&p).unwrap().set_len(len / 2).unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&p)
+        .unwrap()
+        .set_len(len / 2)
+        .unwrap();
     let bag = Bag::open(tmp.path().join("looming")).unwrap();
     let r = replay(&bag, Params::default(), &ReplayOptions::default()).unwrap();
     assert!(r.frames.read.truncated);
-    assert!(r.rows.len() > 10 && r.rows.len() < seq.frames, "{}", r.rows.len());
+    assert!(
+        r.rows.len() > 10 && r.rows.len() < seq.frames,
+        "{}",
+        r.rows.len()
+    );
     assert!(r.summary().contains("truncated"));
 }
 
@@ -250,7 +348,11 @@ fn cli_replay_with_ros_args() {
         .args(["--ros-args", "-p", "max_speed:=0.3"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("frames 5"), "{stdout}");
     assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 6);
@@ -270,18 +372,37 @@ fn cli_replay_with_ros_args() {
 #[ignore = "measurement, run by hand"]
 fn throughput_640x480() {
     let tmp = tempfile::tempdir().unwrap();
-    let k = Intrinsics { width: 640, height: 480, fx: 554.0, fy: 554.0, cx: 319.5, cy: 239.5 };
+    let k = Intrinsics {
+        width: 640,
+        height: 480,
+        fx: 554.0,
+        fy: 554.0,
+        cx: 319.5,
+        cy: 239.5,
+    };
     let n = 90;
     let mut results = Vec::new();
     for (name, c) in [("none", Compression::None), ("zstd", Compression::Zstd)] {
         let dir = tmp.path().join(name);
-        let mut w = RosbagWriter::create(&dir, WriteOptions { compression: c, chunk_size: 768 * 1024 }).unwrap();
-        w.add_topic("/camera/image_raw", msgdefs::IMAGE, &[]).unwrap();
-        w.add_topic("/camera/camera_info", msgdefs::CAMERA_INFO, &[]).unwrap();
+        let mut w = RosbagWriter::create(
+            &dir,
+            WriteOptions {
+                compression: c,
+                chunk_size: 768 * 1024,
+            },
+        )
+        .unwrap();
+        w.add_topic("/camera/image_raw", msgdefs::IMAGE, &[])
+            .unwrap();
+        w.add_topic("/camera/camera_info", msgdefs::CAMERA_INFO, &[])
+            .unwrap();
         let t_write = std::time::Instant::now();
         for i in 0..n {
             let t = 1_000_000_000i64 + i as i64 * 33_333_333;
-            let header = Header { stamp: Time::from_nanos(t), frame_id: "c".into() };
+            let header = Header {
+                stamp: Time::from_nanos(t),
+                frame_id: "c".into(),
+            };
             let img = Image {
                 header: header.clone(),
                 height: 480,
@@ -292,20 +413,32 @@ fn throughput_640x480() {
                 data: render(&k, 1.6 - 0.25 * i as f64 / 30.0, 0.0, 0.0),
             };
             w.write_msg("/camera/image_raw", t, &img).unwrap();
-            w.write_msg("/camera/camera_info", t + 1, &CameraInfo::from_intrinsics(header, &k)).unwrap();
+            w.write_msg(
+                "/camera/camera_info",
+                t + 1,
+                &CameraInfo::from_intrinsics(header, &k),
+            )
+            .unwrap();
         }
         w.finish().unwrap();
         let _ = t_write;
         let bag = Bag::open(&dir).unwrap();
         let mut reads = Vec::new();
         for _ in 0..3 {
-            reads.push(flow_docking::bag::replay::read_only(&bag, &ReplayOptions::default()).unwrap().frames_per_s());
+            reads.push(
+                flow_docking::bag::replay::read_only(&bag, &ReplayOptions::default())
+                    .unwrap()
+                    .frames_per_s(),
+            );
         }
         reads.sort_by(f64::total_cmp);
         let t = std::time::Instant::now();
         let r = replay(&bag, Params::default(), &ReplayOptions::default()).unwrap();
         let replay_fps = r.rows.len() as f64 / t.elapsed().as_secs_f64();
-        let size = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().metadata().unwrap().len()).sum::<u64>();
+        let size = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().metadata().unwrap().len())
+            .sum::<u64>();
         results.push(format!(
             "640x480 rgb8, {n} frames, compression {name} ({:.1} MB): read+decode median {:.0} frames/s; replay {:.1} frames/s (pipeline mean {:.2} ms/frame)",
             size as f64 / 1e6,
@@ -325,16 +458,28 @@ fn throughput_640x480() {
 fn bad_messages_are_reported_and_skipped() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("bad");
-    let k = Intrinsics { width: 64, height: 48, fx: 55.0, fy: 55.0, cx: 31.5, cy: 23.5 };
+    let k = Intrinsics {
+        width: 64,
+        height: 48,
+        fx: 55.0,
+        fy: 55.0,
+        cx: 31.5,
+        cy: 23.5,
+    };
     let mut w = RosbagWriter::create(&dir, WriteOptions::default()).unwrap();
     w.add_topic("/cam/image_raw", msgdefs::IMAGE, &[]).unwrap();
-    w.add_topic("/cam/camera_info", msgdefs::CAMERA_INFO, &[]).unwrap();
+    w.add_topic("/cam/camera_info", msgdefs::CAMERA_INFO, &[])
+        .unwrap();
     for i in 0..10i64 {
         let t = 5_000_000_000 + i * 50_000_000;
-        let header = Header { stamp: Time::from_nanos(t), frame_id: "c".into() };
+        let header = Header {
+            stamp: Time::from_nanos(t),
+            frame_id: "c".into(),
+        };
         if i == 3 {
             // not CDR at all
-            w.write("/cam/image_raw", t, &[0x00, 0x03, 0x00, 0x00, 1, 2, 3]).unwrap();
+            w.write("/cam/image_raw", t, &[0x00, 0x03, 0x00, 0x00, 1, 2, 3])
+                .unwrap();
             continue;
         }
         let (encoding, step) = match i {
@@ -352,7 +497,12 @@ fn bad_messages_are_reported_and_skipped() {
             data: (0..48 * step as usize).map(|p| (p % 251) as u8).collect(),
         };
         w.write_msg("/cam/image_raw", t, &img).unwrap();
-        w.write_msg("/cam/camera_info", t + 1, &CameraInfo::from_intrinsics(header, &k)).unwrap();
+        w.write_msg(
+            "/cam/camera_info",
+            t + 1,
+            &CameraInfo::from_intrinsics(header, &k),
+        )
+        .unwrap();
     }
     w.finish().unwrap();
     let bag = Bag::open(&dir).unwrap();
@@ -361,7 +511,11 @@ fn bad_messages_are_reported_and_skipped() {
     assert_eq!(r.rows.len(), 9);
     for row in &r.rows {
         if row.stamp_ns == 5_250_000_000 || row.stamp_ns == 5_350_000_000 {
-            assert!(row.warning.is_some(), "frame at {} ns must carry a warning", row.stamp_ns);
+            assert!(
+                row.warning.is_some(),
+                "frame at {} ns must carry a warning",
+                row.stamp_ns
+            );
             assert_eq!(row.cmd_speed, 0.0);
         }
     }
@@ -385,7 +539,8 @@ fn rendered_looming_wall_replay() {
         fps: None,
         encoding: FrameEncoding::Rgb8,
     };
-    let mut sink = flow_docking::bag::render_sink::BagSink::create(&tmp.path().join("bag")).unwrap();
+    let mut sink =
+        flow_docking::bag::render_sink::BagSink::create(&tmp.path().join("bag")).unwrap();
     run_with_sink(&args, Some(&mut sink)).unwrap();
     let bag = Bag::open(tmp.path().join("bag")).unwrap();
     let opts = ReplayOptions {
@@ -399,10 +554,17 @@ fn rendered_looming_wall_replay() {
     let (foe, centre) = r.tau_errors.unwrap();
     // measured when written (60 frames, seed 3): see the printed summary in the report
     assert!(foe.n * 10 >= foe.of * 9, "{} of {}", foe.n, foe.of);
-    assert!(foe.median < 0.06 && foe.p90 < 0.15, "tau_foe errors {foe:?}");
+    assert!(
+        foe.median < 0.06 && foe.p90 < 0.15,
+        "tau_foe errors {foe:?}"
+    );
     assert!(centre.median < 0.08, "tau_centre errors {centre:?}");
     if let Some(out) = std::env::var_os("FLOW_DOCKING_TEST_OUT") {
         std::fs::create_dir_all(&out).unwrap();
-        std::fs::copy(tmp.path().join("replay.png"), std::path::Path::new(&out).join("rendered_replay.png")).unwrap();
+        std::fs::copy(
+            tmp.path().join("replay.png"),
+            std::path::Path::new(&out).join("rendered_replay.png"),
+        )
+        .unwrap();
     }
 }

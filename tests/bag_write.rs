@@ -8,9 +8,17 @@ use flow_docking::camera::Intrinsics;
 use flow_docking::msgs::*;
 
 fn image(i: u32, w: u32, h: u32) -> Image {
-    let data: Vec<u8> = (0..w * h * 3).map(|p| ((p * 7 + i * 13) % 251) as u8).collect();
+    let data: Vec<u8> = (0..w * h * 3)
+        .map(|p| ((p * 7 + i * 13) % 251) as u8)
+        .collect();
     Image {
-        header: Header { stamp: Time { sec: 100 + i as i32, nanosec: 5_000_000 * i }, frame_id: "camera_optical".into() },
+        header: Header {
+            stamp: Time {
+                sec: 100 + i as i32,
+                nanosec: 5_000_000 * i,
+            },
+            frame_id: "camera_optical".into(),
+        },
         height: h,
         width: w,
         encoding: "rgb8".into(),
@@ -20,11 +28,35 @@ fn image(i: u32, w: u32, h: u32) -> Image {
     }
 }
 
-fn write_bag(dir: &std::path::Path, compression: Compression, reverse: bool) -> (Vec<Image>, CameraInfo) {
-    let k = Intrinsics { width: 64, height: 48, fx: 60.0, fy: 61.0, cx: 31.5, cy: 23.5 };
-    let mut w = RosbagWriter::create(dir, WriteOptions { compression, chunk_size: 16 * 1024 }).unwrap();
-    w.add_topic("/camera/image_raw", msgdefs::IMAGE, &[QosProfile::sensor_data()]).unwrap();
-    w.add_topic("/camera/camera_info", msgdefs::CAMERA_INFO, &[]).unwrap();
+fn write_bag(
+    dir: &std::path::Path,
+    compression: Compression,
+    reverse: bool,
+) -> (Vec<Image>, CameraInfo) {
+    let k = Intrinsics {
+        width: 64,
+        height: 48,
+        fx: 60.0,
+        fy: 61.0,
+        cx: 31.5,
+        cy: 23.5,
+    };
+    let mut w = RosbagWriter::create(
+        dir,
+        WriteOptions {
+            compression,
+            chunk_size: 16 * 1024,
+        },
+    )
+    .unwrap();
+    w.add_topic(
+        "/camera/image_raw",
+        msgdefs::IMAGE,
+        &[QosProfile::sensor_data()],
+    )
+    .unwrap();
+    w.add_topic("/camera/camera_info", msgdefs::CAMERA_INFO, &[])
+        .unwrap();
     w.add_topic("/odom", msgdefs::ODOMETRY, &[]).unwrap();
     let imgs: Vec<Image> = (0..12).map(|i| image(i, 64, 48)).collect();
     let ci = CameraInfo::from_intrinsics(imgs[0].header.clone(), &k);
@@ -33,13 +65,17 @@ fn write_bag(dir: &std::path::Path, compression: Compression, reverse: bool) -> 
         order.reverse();
     }
     for &i in &order {
-        let t = (imgs[i].header.stamp.sec as i64) * 1_000_000_000 + imgs[i].header.stamp.nanosec as i64;
+        let t =
+            (imgs[i].header.stamp.sec as i64) * 1_000_000_000 + imgs[i].header.stamp.nanosec as i64;
         w.write_msg("/camera/image_raw", t, &imgs[i]).unwrap();
         w.write_msg("/camera/camera_info", t + 1, &ci).unwrap();
         let od = Odometry {
             header: imgs[i].header.clone(),
             child_frame_id: "base_link".into(),
-            twist: TwistWithCovariance { twist: Twist::forward(0.1 * i as f64), ..Default::default() },
+            twist: TwistWithCovariance {
+                twist: Twist::forward(0.1 * i as f64),
+                ..Default::default()
+            },
             ..Default::default()
         };
         w.write_msg("/odom", t + 2, &od).unwrap();
@@ -52,7 +88,10 @@ fn write_bag(dir: &std::path::Path, compression: Compression, reverse: bool) -> 
 fn check_own_reader(dir: &std::path::Path, imgs: &[Image], ci: &CameraInfo) {
     let bag = Bag::open(dir).unwrap();
     assert_eq!(bag.topics().len(), 3);
-    assert_eq!(bag.topic("/camera/image_raw").unwrap().type_name, msgdefs::IMAGE);
+    assert_eq!(
+        bag.topic("/camera/image_raw").unwrap().type_name,
+        msgdefs::IMAGE
+    );
     assert_eq!(bag.topic("/odom").unwrap().message_count, Some(12));
     let mut it = bag.messages(&[]).unwrap();
     let mut last = i64::MIN;
@@ -66,7 +105,7 @@ fn check_own_reader(dir: &std::path::Path, imgs: &[Image], ci: &CameraInfo) {
                 ni += 1;
             }
             CameraMessage::Info(c) => {
-                assert_eq!(&c, ci);
+                assert_eq!(&*c, ci);
                 nc += 1;
             }
             CameraMessage::Odometry(o) => {
@@ -85,11 +124,17 @@ fn check_own_reader(dir: &std::path::Path, imgs: &[Image], ci: &CameraInfo) {
 
 fn check_rosbags(dir: &std::path::Path, imgs: &[Image], ci: &CameraInfo) {
     let j = bag_util::rosbags_dump(dir);
-    assert_eq!(j["topics"]["/camera/image_raw"]["type"], "sensor_msgs/msg/Image");
+    assert_eq!(
+        j["topics"]["/camera/image_raw"]["type"],
+        "sensor_msgs/msg/Image"
+    );
     assert_eq!(j["topics"]["/camera/image_raw"]["count"], 12);
     let msgs = j["messages"].as_array().unwrap();
     assert_eq!(msgs.len(), 36);
-    let ims: Vec<&serde_json::Value> = msgs.iter().filter(|m| m["topic"] == "/camera/image_raw").collect();
+    let ims: Vec<&serde_json::Value> = msgs
+        .iter()
+        .filter(|m| m["topic"] == "/camera/image_raw")
+        .collect();
     for (m, im) in ims.iter().zip(imgs) {
         assert_eq!(m["stamp"][0], im.header.stamp.sec);
         assert_eq!(m["stamp"][1], im.header.stamp.nanosec);
@@ -100,19 +145,33 @@ fn check_rosbags(dir: &std::path::Path, imgs: &[Image], ci: &CameraInfo) {
         assert_eq!(m["step"], 192);
         assert_eq!(m["data_md5"], bag_util::md5_hex(&im.data));
     }
-    let c = msgs.iter().find(|m| m["topic"] == "/camera/camera_info").unwrap();
-    let k: Vec<f64> = c["k"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let c = msgs
+        .iter()
+        .find(|m| m["topic"] == "/camera/camera_info")
+        .unwrap();
+    let k: Vec<f64> = c["k"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     assert_eq!(k, ci.k.to_vec());
     assert_eq!(c["distortion_model"], "plumb_bob");
-    let o: Vec<f64> =
-        msgs.iter().filter(|m| m["topic"] == "/odom").map(|m| m["vx"].as_f64().unwrap()).collect();
+    let o: Vec<f64> = msgs
+        .iter()
+        .filter(|m| m["topic"] == "/odom")
+        .map(|m| m["vx"].as_f64().unwrap())
+        .collect();
     assert!((o[11] - 1.1).abs() < 1e-12);
 }
 
 #[test]
 fn md5_helper_matches_rfc1321() {
     assert_eq!(bag_util::md5_hex(b""), "d41d8cd98f00b204e9800998ecf8427e");
-    assert_eq!(bag_util::md5_hex(b"abc"), "900150983cd24fb0d6963f7d28e17f72");
+    assert_eq!(
+        bag_util::md5_hex(b"abc"),
+        "900150983cd24fb0d6963f7d28e17f72"
+    );
 }
 
 #[test]
@@ -143,20 +202,40 @@ fn metadata_yaml_has_rosbag2_layout() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("meta");
     write_bag(&dir, Compression::None, false);
-    let y: serde_yaml::Value = serde_yaml::from_str(&std::fs::read_to_string(dir.join("metadata.yaml")).unwrap()).unwrap();
+    let y: serde_yaml::Value =
+        serde_yaml::from_str(&std::fs::read_to_string(dir.join("metadata.yaml")).unwrap()).unwrap();
     let i = &y["rosbag2_bagfile_information"];
     assert_eq!(i["version"].as_u64(), Some(8));
     assert_eq!(i["storage_identifier"].as_str(), Some("mcap"));
     assert_eq!(i["relative_file_paths"][0].as_str(), Some("meta_0.mcap"));
     assert_eq!(i["message_count"].as_u64(), Some(36));
-    assert_eq!(i["starting_time"]["nanoseconds_since_epoch"].as_i64(), Some(100_000_000_000));
+    assert_eq!(
+        i["starting_time"]["nanoseconds_since_epoch"].as_i64(),
+        Some(100_000_000_000)
+    );
     assert_eq!(i["duration"]["nanoseconds"].as_i64(), Some(11_055_000_002));
     let t = &i["topics_with_message_count"][0];
-    assert_eq!(t["topic_metadata"]["name"].as_str(), Some("/camera/image_raw"));
-    assert!(t["topic_metadata"]["type_description_hash"].as_str().unwrap().starts_with("RIHS01_"));
-    let q: serde_yaml::Value = serde_yaml::from_str(t["topic_metadata"]["offered_qos_profiles"].as_str().unwrap()).unwrap();
+    assert_eq!(
+        t["topic_metadata"]["name"].as_str(),
+        Some("/camera/image_raw")
+    );
+    assert!(
+        t["topic_metadata"]["type_description_hash"]
+            .as_str()
+            .unwrap()
+            .starts_with("RIHS01_")
+    );
+    let q: serde_yaml::Value = serde_yaml::from_str(
+        t["topic_metadata"]["offered_qos_profiles"]
+            .as_str()
+            .unwrap(),
+    )
+    .unwrap();
     assert_eq!(q[0]["reliability"].as_u64(), Some(2));
-    assert!(RosbagWriter::create(&dir, WriteOptions::default()).is_err(), "refuses a non-empty directory");
+    assert!(
+        RosbagWriter::create(&dir, WriteOptions::default()).is_err(),
+        "refuses a non-empty directory"
+    );
 }
 
 #[test]
@@ -170,23 +249,44 @@ fn writer_rejects_bad_use() {
     assert!(w.write("/a", -1, &[0, 1, 0, 0]).is_err());
     drop(w); // finishes: metadata.yaml exists even without finish()
     assert!(tmp.path().join("x/metadata.yaml").is_file());
-    assert_eq!(Bag::open(tmp.path().join("x")).unwrap().messages(&[]).unwrap().count(), 0);
+    assert_eq!(
+        Bag::open(tmp.path().join("x"))
+            .unwrap()
+            .messages(&[])
+            .unwrap()
+            .count(),
+        0
+    );
 }
 
 /// Our schema texts and RIHS01 hashes against the ones the independent `rosbags` typestore
 /// generates for ROS 2 Jazzy.
 #[test]
 fn message_definitions_and_hashes_match_rosbags() {
-    let types: Vec<String> = msgdefs::known_types().into_iter().filter(|t| !t.starts_with("flow_docking/")).collect();
+    let types: Vec<String> = msgdefs::known_types()
+        .into_iter()
+        .filter(|t| !t.starts_with("flow_docking/"))
+        .collect();
     let script = format!(
         "import json\nfrom rosbags.typesys import Stores, get_typestore\nts = get_typestore(Stores.ROS2_JAZZY)\nout = {{}}\nfor t in {types:?}:\n    out[t] = [ts.generate_msgdef(t, ros_version=2)[0], ts.hash_rihs01(t)]\nprint(json.dumps(out))\n"
     );
-    let out = std::process::Command::new(bag_util::python()).args(["-c", &script]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = std::process::Command::new(bag_util::python())
+        .args(["-c", &script])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for t in &types {
         let ours = msgdefs::ros2msg_definition(t).unwrap();
-        assert_eq!(ours.trim_end(), j[t][0].as_str().unwrap().trim_end(), "definition of {t}");
+        assert_eq!(
+            ours.trim_end(),
+            j[t][0].as_str().unwrap().trim_end(),
+            "definition of {t}"
+        );
         let h = msgdefs::type_hash(t);
         if !h.is_empty() {
             assert_eq!(h, j[t][1].as_str().unwrap(), "RIHS01 of {t}");

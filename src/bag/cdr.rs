@@ -18,7 +18,9 @@ pub const CDR_LE_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 pub enum CdrError {
     #[error("serialized message too short ({0} bytes; a CDR message has a 4-byte header)")]
     TooShort(usize),
-    #[error("unsupported CDR encapsulation {0:02x} {1:02x} (ROS 2 uses 00 01 = CDR_LE or 00 00 = CDR_BE)")]
+    #[error(
+        "unsupported CDR encapsulation {0:02x} {1:02x} (ROS 2 uses 00 01 = CDR_LE or 00 00 = CDR_BE)"
+    )]
     Encapsulation(u8, u8),
     #[error("malformed CDR body: {0}")]
     Body(String),
@@ -26,7 +28,8 @@ pub enum CdrError {
 
 /// Serializes `value` as a complete ROS 2 message (CDR_LE header + body).
 pub fn encode<T: Serialize>(value: &T) -> Result<Vec<u8>, CdrError> {
-    let body = cdr_encoding::to_vec::<T, LittleEndian>(value).map_err(|e| CdrError::Body(e.to_string()))?;
+    let body = cdr_encoding::to_vec::<T, LittleEndian>(value)
+        .map_err(|e| CdrError::Body(e.to_string()))?;
     let mut out = Vec::with_capacity(4 + body.len());
     out.extend_from_slice(&CDR_LE_HEADER);
     out.extend_from_slice(&body);
@@ -57,7 +60,10 @@ mod tests {
     #[test]
     fn image_layout_is_ros2_cdr() {
         let img = Image {
-            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "cam".into() },
+            header: Header {
+                stamp: Time { sec: 1, nanosec: 2 },
+                frame_id: "cam".into(),
+            },
             height: 1,
             width: 2,
             encoding: "mono8".into(),
@@ -86,20 +92,46 @@ mod tests {
 
     #[test]
     fn camera_info_round_trip_with_f64_alignment() {
-        let k = crate::camera::Intrinsics { width: 64, height: 48, fx: 50.0, fy: 51.0, cx: 31.5, cy: 23.5 };
-        let ci = CameraInfo::from_intrinsics(Header { stamp: Time { sec: 3, nanosec: 4 }, frame_id: "c".into() }, &k);
+        let k = crate::camera::Intrinsics {
+            width: 64,
+            height: 48,
+            fx: 50.0,
+            fy: 51.0,
+            cx: 31.5,
+            cy: 23.5,
+        };
+        let ci = CameraInfo::from_intrinsics(
+            Header {
+                stamp: Time { sec: 3, nanosec: 4 },
+                frame_id: "c".into(),
+            },
+            &k,
+        );
         let b = encode(&ci).unwrap();
         // header(8) + "c\0" string (4 + 2) → 14; u32 h, w → 22; "plumb_bob\0" at 24 (pad 2) …
         assert_eq!(decode::<CameraInfo>(&b).unwrap(), ci);
-        let odom = Odometry { child_frame_id: "base_link".into(), ..Default::default() };
+        let odom = Odometry {
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
         assert_eq!(decode::<Odometry>(&encode(&odom).unwrap()).unwrap(), odom);
     }
 
     #[test]
     fn bad_input_is_an_error_not_a_panic() {
-        assert!(matches!(decode::<Image>(&[0, 1]), Err(CdrError::TooShort(2))));
-        assert!(matches!(decode::<Image>(&[0, 3, 0, 0, 1, 2, 3, 4]), Err(CdrError::Encapsulation(0, 3))));
-        let mut b = encode(&Image { data: vec![1; 100], ..Default::default() }).unwrap();
+        assert!(matches!(
+            decode::<Image>(&[0, 1]),
+            Err(CdrError::TooShort(2))
+        ));
+        assert!(matches!(
+            decode::<Image>(&[0, 3, 0, 0, 1, 2, 3, 4]),
+            Err(CdrError::Encapsulation(0, 3))
+        ));
+        let mut b = encode(&Image {
+            data: vec![1; 100],
+            ..Default::default()
+        })
+        .unwrap();
         b.truncate(b.len() - 10);
         assert!(matches!(decode::<Image>(&b), Err(CdrError::Body(_))));
         // absurd sequence length must not allocate or panic

@@ -9,8 +9,8 @@ use super::{BagMessage, CdrError, msgdefs};
 pub enum CameraMessage {
     Image(Image),
     Compressed(CompressedImage),
-    Info(CameraInfo),
-    Odometry(Odometry),
+    Info(Box<CameraInfo>),
+    Odometry(Box<Odometry>),
 }
 
 /// Why a message could not be decoded.
@@ -21,7 +21,11 @@ pub enum DecodeError {
     #[error("topic {topic}: type {type_name} is not one replay decodes")]
     Type { topic: String, type_name: String },
     #[error("topic {topic} at {log_time} ns: {source}")]
-    Cdr { topic: String, log_time: i64, source: CdrError },
+    Cdr {
+        topic: String,
+        log_time: i64,
+        source: CdrError,
+    },
 }
 
 /// True for the types [`decode`] understands.
@@ -35,15 +39,27 @@ pub fn is_camera_type(type_name: &str) -> bool {
 /// Decodes `msg` by its recorded type.
 pub fn decode(msg: &BagMessage) -> Result<CameraMessage, DecodeError> {
     if !msg.serialization_format.is_empty() && &*msg.serialization_format != "cdr" {
-        return Err(DecodeError::Format { topic: msg.topic.to_string(), format: msg.serialization_format.to_string() });
+        return Err(DecodeError::Format {
+            topic: msg.topic.to_string(),
+            format: msg.serialization_format.to_string(),
+        });
     }
-    let err = |source| DecodeError::Cdr { topic: msg.topic.to_string(), log_time: msg.log_time, source };
+    let err = |source| DecodeError::Cdr {
+        topic: msg.topic.to_string(),
+        log_time: msg.log_time,
+        source,
+    };
     let d = &msg.data;
     Ok(match &*msg.type_name {
         msgdefs::IMAGE => CameraMessage::Image(super::cdr::decode(d).map_err(err)?),
         msgdefs::COMPRESSED_IMAGE => CameraMessage::Compressed(super::cdr::decode(d).map_err(err)?),
-        msgdefs::CAMERA_INFO => CameraMessage::Info(super::cdr::decode(d).map_err(err)?),
-        msgdefs::ODOMETRY => CameraMessage::Odometry(super::cdr::decode(d).map_err(err)?),
-        other => return Err(DecodeError::Type { topic: msg.topic.to_string(), type_name: other.to_string() }),
+        msgdefs::CAMERA_INFO => CameraMessage::Info(Box::new(super::cdr::decode(d).map_err(err)?)),
+        msgdefs::ODOMETRY => CameraMessage::Odometry(Box::new(super::cdr::decode(d).map_err(err)?)),
+        other => {
+            return Err(DecodeError::Type {
+                topic: msg.topic.to_string(),
+                type_name: other.to_string(),
+            });
+        }
     })
 }

@@ -21,7 +21,11 @@ pub enum FrameError {
     #[error("topic {name} is not in the bag (topics: {available})")]
     TopicNotFound { name: String, available: String },
     #[error("topic {topic} has type {type_name}, expected {expected}")]
-    WrongType { topic: String, type_name: String, expected: String },
+    WrongType {
+        topic: String,
+        type_name: String,
+        expected: String,
+    },
 }
 
 /// The topics a replay reads.
@@ -44,13 +48,18 @@ impl TopicSelection {
 }
 
 fn list(bag: &Bag) -> String {
-    bag.topics().iter().map(|t| format!("{} [{}]", t.name, t.type_name)).collect::<Vec<_>>().join(", ")
+    bag.topics()
+        .iter()
+        .map(|t| format!("{} [{}]", t.name, t.type_name))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn require(bag: &Bag, name: &str, types: &[&str]) -> Result<String, FrameError> {
-    let t = bag
-        .topic(name)
-        .ok_or_else(|| FrameError::TopicNotFound { name: name.into(), available: list(bag) })?;
+    let t = bag.topic(name).ok_or_else(|| FrameError::TopicNotFound {
+        name: name.into(),
+        available: list(bag),
+    })?;
     if !types.contains(&t.type_name.as_str()) {
         return Err(FrameError::WrongType {
             topic: name.into(),
@@ -77,20 +86,34 @@ pub fn select_topics(
     let (image, ty) = match image {
         Some(n) => (n.to_string(), require(bag, n, &image_types)?),
         None => {
-            let cands: Vec<_> = bag.topics().iter().filter(|t| image_types.contains(&t.type_name.as_str())).collect();
-            let raw: Vec<_> = cands.iter().filter(|t| t.type_name == msgdefs::IMAGE).collect();
+            let cands: Vec<_> = bag
+                .topics()
+                .iter()
+                .filter(|t| image_types.contains(&t.type_name.as_str()))
+                .collect();
+            let raw: Vec<_> = cands
+                .iter()
+                .filter(|t| t.type_name == msgdefs::IMAGE)
+                .collect();
             let pick = match cands.len() {
                 0 => return Err(FrameError::NoImageTopic(list(bag))),
                 1 => cands[0],
                 _ => {
                     // one camera: raw X plus X/compressed (or other transports of X)
                     let one_cam = raw.len() == 1
-                        && cands.iter().all(|t| t.name == raw[0].name || t.name.starts_with(&format!("{}/", raw[0].name)));
+                        && cands.iter().all(|t| {
+                            t.name == raw[0].name
+                                || t.name.starts_with(&format!("{}/", raw[0].name))
+                        });
                     if one_cam {
                         raw[0]
                     } else {
                         return Err(FrameError::AmbiguousImageTopic(
-                            cands.iter().map(|t| t.name.clone()).collect::<Vec<_>>().join(", "),
+                            cands
+                                .iter()
+                                .map(|t| t.name.clone())
+                                .collect::<Vec<_>>()
+                                .join(", "),
                         ));
                     }
                 }
@@ -105,7 +128,11 @@ pub fn select_topics(
             Some(n.to_string())
         }
         None => {
-            let base = if compressed { image.rsplit_once('/').map_or("", |x| x.0) } else { image.as_str() };
+            let base = if compressed {
+                image.rsplit_once('/').map_or("", |x| x.0)
+            } else {
+                image.as_str()
+            };
             let ns = base.rsplit_once('/').map_or("", |x| x.0);
             let sibling = format!("{ns}/camera_info");
             let infos = bag.topics_of_type(msgdefs::CAMERA_INFO);
@@ -125,10 +152,19 @@ pub fn select_topics(
         }
         None => {
             let o = bag.topics_of_type(msgdefs::ODOMETRY);
-            if o.len() == 1 { Some(o[0].name.clone()) } else { None }
+            if o.len() == 1 {
+                Some(o[0].name.clone())
+            } else {
+                None
+            }
         }
     };
-    Ok(TopicSelection { image, compressed, camera_info, odom })
+    Ok(TopicSelection {
+        image,
+        compressed,
+        camera_info,
+        odom,
+    })
 }
 
 /// An image as a frame needs it (a raw sensor_msgs/Image layout; compressed images are
@@ -158,16 +194,34 @@ impl RawImage {
     /// Decodes a CompressedImage (PNG or JPEG, as image_transport writes them) to mono8 for
     /// grey sources and rgb8 otherwise.
     pub fn from_compressed(m: &CompressedImage) -> Result<Self, String> {
-        let img = image::load_from_memory(&m.data).map_err(|e| format!("format {:?}: {e}", m.format))?;
+        let img =
+            image::load_from_memory(&m.data).map_err(|e| format!("format {:?}: {e}", m.format))?;
         let grey = matches!(
             img.color(),
-            image::ColorType::L8 | image::ColorType::L16 | image::ColorType::La8 | image::ColorType::La16
+            image::ColorType::L8
+                | image::ColorType::L16
+                | image::ColorType::La8
+                | image::ColorType::La16
         );
         let (w, h) = (img.width(), img.height());
         Ok(if grey {
-            Self { width: w, height: h, encoding: "mono8".into(), is_bigendian: false, step: w, data: img.into_luma8().into_raw() }
+            Self {
+                width: w,
+                height: h,
+                encoding: "mono8".into(),
+                is_bigendian: false,
+                step: w,
+                data: img.into_luma8().into_raw(),
+            }
         } else {
-            Self { width: w, height: h, encoding: "rgb8".into(), is_bigendian: false, step: 3 * w, data: img.into_rgb8().into_raw() }
+            Self {
+                width: w,
+                height: h,
+                encoding: "rgb8".into(),
+                is_bigendian: false,
+                step: 3 * w,
+                data: img.into_rgb8().into_raw(),
+            }
         })
     }
 }
@@ -225,7 +279,7 @@ pub struct FrameReader {
 }
 
 fn rate_limited(count: u64) -> bool {
-    count <= 5 || count % 100 == 0
+    count <= 5 || count.is_multiple_of(100)
 }
 
 impl FrameReader {
@@ -250,7 +304,9 @@ impl FrameReader {
                 }
             }
             if intrinsics.is_none() {
-                log::warn!("{ci}: no usable camera_info; the pipeline falls back to the camera.* parameters");
+                log::warn!(
+                    "{ci}: no usable camera_info; the pipeline falls back to the camera.* parameters"
+                );
             }
         } else {
             log::warn!("no camera_info topic; the pipeline falls back to the camera.* parameters");
@@ -327,7 +383,10 @@ impl FrameReader {
             if stamp.sec == 0 && stamp.nanosec == 0 {
                 self.stats.zero_stamps += 1;
                 if self.stats.zero_stamps == 1 {
-                    log::warn!("{}: images have no header stamp; using the bag's log time", self.sel.image);
+                    log::warn!(
+                        "{}: images have no header stamp; using the bag's log time",
+                        self.sel.image
+                    );
                 }
                 stamp_ns = m.log_time;
             }
@@ -373,7 +432,10 @@ impl Iterator for FrameReader {
             if self.last_stamp.is_some_and(|l| f.stamp <= l) {
                 self.stats.dropped_out_of_order += 1;
                 if rate_limited(self.stats.dropped_out_of_order) {
-                    log::warn!("dropping image stamped {:.6} s: not after the previous image", f.stamp);
+                    log::warn!(
+                        "dropping image stamped {:.6} s: not after the previous image",
+                        f.stamp
+                    );
                 }
                 continue;
             }

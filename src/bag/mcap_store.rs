@@ -71,8 +71,14 @@ impl Ord for Entry {
 }
 
 enum Mode {
-    Indexed { chunks: Vec<mcap::records::ChunkIndex>, next_chunk: usize },
-    Linear { reader: Box<LinearReader>, done: bool },
+    Indexed {
+        chunks: Vec<mcap::records::ChunkIndex>,
+        next_chunk: usize,
+    },
+    Linear {
+        reader: Box<LinearReader>,
+        done: bool,
+    },
 }
 
 /// One MCAP file opened for reading.
@@ -96,8 +102,9 @@ pub struct McapFile {
 fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, BagError> {
     let len = file.seek(SeekFrom::End(0))?;
     file.seek(SeekFrom::Start(0))?;
-    let mut reader =
-        SummaryReader::new_with_options(mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len));
+    let mut reader = SummaryReader::new_with_options(
+        mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len),
+    );
     while let Some(event) = reader.next_event() {
         match event? {
             SummaryReadEvent::ReadRequest(need) => {
@@ -125,7 +132,10 @@ impl McapFile {
         let summary = match read_summary(&mut f) {
             Ok(s) => s,
             Err(e) => {
-                log::warn!("{}: no readable summary ({e}); reading the file linearly", path.display());
+                log::warn!(
+                    "{}: no readable summary ({e}); reading the file linearly",
+                    path.display()
+                );
                 None
             }
         };
@@ -135,7 +145,10 @@ impl McapFile {
             schemas: HashMap::new(),
             channels: BTreeMap::new(),
             wanted: wanted.map(|w| w.iter().cloned().collect()),
-            mode: Mode::Linear { reader: Box::new(LinearReader::new()), done: false },
+            mode: Mode::Linear {
+                reader: Box::new(LinearReader::new()),
+                done: false,
+            },
             heap: BinaryHeap::new(),
             heap_bytes: 0,
             seq: 0,
@@ -147,20 +160,34 @@ impl McapFile {
         match summary {
             Some(s) if !s.chunk_indexes.is_empty() => {
                 for (id, ch) in &s.channels {
-                    let (type_name, schema_encoding) =
-                        ch.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap_or_default();
+                    let (type_name, schema_encoding) = ch
+                        .schema
+                        .as_ref()
+                        .map(|s| (s.name.clone(), s.encoding.clone()))
+                        .unwrap_or_default();
                     me.channels.insert(
                         *id,
-                        ChannelInfo { topic: ch.topic.clone(), type_name, encoding: ch.message_encoding.clone(), schema_encoding },
+                        ChannelInfo {
+                            topic: ch.topic.clone(),
+                            type_name,
+                            encoding: ch.message_encoding.clone(),
+                            schema_encoding,
+                        },
                     );
                 }
                 let mut chunks = s.chunk_indexes.clone();
                 chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
-                me.mode = Mode::Indexed { chunks, next_chunk: 0 };
+                me.mode = Mode::Indexed {
+                    chunks,
+                    next_chunk: 0,
+                };
             }
             _ => {
                 if summary.is_some() {
-                    log::debug!("{}: summary without chunk indexes; reading linearly", path.display());
+                    log::debug!(
+                        "{}: summary without chunk indexes; reading linearly",
+                        path.display()
+                    );
                 }
                 me.file.seek(SeekFrom::Start(0))?;
                 // Linear mode learns channels as it goes; scan ahead for them so that
@@ -193,10 +220,12 @@ impl McapFile {
     fn on_record(&mut self, rec: Record<'_>) {
         match rec {
             Record::Schema { header, .. } => {
-                self.schemas.insert(header.id, (header.name, header.encoding));
+                self.schemas
+                    .insert(header.id, (header.name, header.encoding));
             }
             Record::Channel(c) => {
-                let (type_name, schema_encoding) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let (type_name, schema_encoding) =
+                    self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
                 self.channels.entry(c.id).or_insert(ChannelInfo {
                     topic: c.topic,
                     type_name,
@@ -215,7 +244,11 @@ impl McapFile {
                 self.heap.push(Entry {
                     log_time: header.log_time,
                     seq: self.seq,
-                    msg: FileMessage { channel: header.channel_id, log_time: header.log_time, data },
+                    msg: FileMessage {
+                        channel: header.channel_id,
+                        log_time: header.log_time,
+                        data,
+                    },
                 });
             }
             _ => {}
@@ -231,7 +264,8 @@ impl McapFile {
     /// [`ReadStats::crc_mismatches`]; any other failure counts as a bad chunk.
     fn load_chunk(&mut self, idx: &mcap::records::ChunkIndex) {
         let r = (|| -> Result<(), BagError> {
-            let len = usize::try_from(idx.chunk_length).map_err(|_| BagError::Corrupt("chunk length".into()))?;
+            let len = usize::try_from(idx.chunk_length)
+                .map_err(|_| BagError::Corrupt("chunk length".into()))?;
             if !(9..=(1usize << 34)).contains(&len) {
                 return Err(BagError::Corrupt(format!("chunk length {len}")));
             }
@@ -239,7 +273,10 @@ impl McapFile {
             let mut buf = vec![0u8; len];
             self.file.read_exact(&mut buf)?;
             if buf[0] != mcap::records::op::CHUNK {
-                return Err(BagError::Corrupt(format!("no chunk record at offset {}", idx.chunk_start_offset)));
+                return Err(BagError::Corrupt(format!(
+                    "no chunk record at offset {}",
+                    idx.chunk_start_offset
+                )));
             }
             let rec = mcap::parse_record(mcap::records::op::CHUNK, &buf[9..])?;
             let Record::Chunk { header, data } = rec else {
@@ -278,7 +315,9 @@ impl McapFile {
     /// `until_message`, until the first message record), the file ends or is unreadable.
     fn fill_linear(&mut self, until_message: bool) -> Result<(), BagError> {
         loop {
-            let Mode::Linear { reader, done } = &mut self.mode else { return Ok(()) };
+            let Mode::Linear { reader, done } = &mut self.mode else {
+                return Ok(());
+            };
             if *done {
                 return Ok(());
             }
@@ -301,16 +340,21 @@ impl McapFile {
                     let n = self.file.read(buf)?;
                     reader.notify_read(n);
                 }
-                Ok(LinearReadEvent::Record { data, opcode }) => match mcap::parse_record(opcode, data) {
-                    Ok(rec) => {
-                        let rec = rec.into_owned();
-                        self.on_record(rec);
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    match mcap::parse_record(opcode, data) {
+                        Ok(rec) => {
+                            let rec = rec.into_owned();
+                            self.on_record(rec);
+                        }
+                        Err(e) => {
+                            self.stats.bad_records += 1;
+                            log::warn!(
+                                "{}: skipping malformed record (opcode {opcode:#x}): {e}",
+                                self.path.display()
+                            );
+                        }
                     }
-                    Err(e) => {
-                        self.stats.bad_records += 1;
-                        log::warn!("{}: skipping malformed record (opcode {opcode:#x}): {e}", self.path.display());
-                    }
-                },
+                }
                 Err(e) => {
                     *done = true;
                     self.stats.truncated = true;
@@ -343,7 +387,10 @@ impl McapFile {
                 }
                 Mode::Linear { .. } => {
                     if let Err(e) = self.fill_linear(false) {
-                        log::warn!("{}: read error, stopping this file: {e}", self.path.display());
+                        log::warn!(
+                            "{}: read error, stopping this file: {e}",
+                            self.path.display()
+                        );
                         self.stats.truncated = true;
                         if let Mode::Linear { done, .. } = &mut self.mode {
                             *done = true;

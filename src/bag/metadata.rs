@@ -109,14 +109,19 @@ impl BagInfo {
         let info = f.rosbag2_bagfile_information;
         if info.version > 9 {
             // Newer layouts have so far only added keys: read on, but say so.
-            log::warn!("rosbag2 metadata version {} is newer than 9; reading it as version 9", info.version);
+            log::warn!(
+                "rosbag2 metadata version {} is newer than 9; reading it as version 9",
+                info.version
+            );
         }
         Ok(info)
     }
 
     /// Serialises as the text of a `metadata.yaml`.
     pub fn to_yaml(&self) -> String {
-        let f = MetadataFile { rosbag2_bagfile_information: self.clone() };
+        let f = MetadataFile {
+            rosbag2_bagfile_information: self.clone(),
+        };
         serde_yaml::to_string(&f).expect("metadata serialises")
     }
 }
@@ -136,15 +141,33 @@ pub struct QosProfile {
 impl QosProfile {
     /// Reliable, volatile, keep-last 10 (ROS 2 default for topics).
     pub fn reliable() -> Self {
-        Self { history: 1, depth: 10, reliability: 1, durability: 2, liveliness: 1 }
+        Self {
+            history: 1,
+            depth: 10,
+            reliability: 1,
+            durability: 2,
+            liveliness: 1,
+        }
     }
     /// Best-effort, volatile, keep-last 5 (`rclcpp::SensorDataQoS`).
     pub fn sensor_data() -> Self {
-        Self { history: 1, depth: 5, reliability: 2, durability: 2, liveliness: 1 }
+        Self {
+            history: 1,
+            depth: 5,
+            reliability: 2,
+            durability: 2,
+            liveliness: 1,
+        }
     }
     /// Reliable, transient-local, keep-last 1 (latched, e.g. camera_info of some drivers).
     pub fn latched() -> Self {
-        Self { history: 1, depth: 1, reliability: 1, durability: 1, liveliness: 1 }
+        Self {
+            history: 1,
+            depth: 1,
+            reliability: 1,
+            durability: 1,
+            liveliness: 1,
+        }
     }
 }
 
@@ -172,33 +195,57 @@ mod tests {
         let v9 = "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  duration:\n    nanoseconds: 5\n  starting_time:\n    nanoseconds_since_epoch: 7\n  message_count: 2\n  topics_with_message_count:\n    - topic_metadata:\n        name: /a\n        type: sensor_msgs/msg/Image\n        serialization_format: cdr\n        offered_qos_profiles:\n          - history: keep_last\n            depth: 1\n        type_description_hash: RIHS01_x\n      message_count: 2\n  compression_format: ''\n  compression_mode: ''\n  relative_file_paths:\n    - a_0.mcap\n  files: []\n  custom_data: ~\n  ros_distro: jazzy\n";
         let i = BagInfo::parse(v9).unwrap();
         assert_eq!(i.version, 9);
-        assert_eq!(i.topics_with_message_count[0].topic_metadata.type_name, "sensor_msgs/msg/Image");
-        assert!(i.topics_with_message_count[0].topic_metadata.offered_qos_profiles.is_sequence());
+        assert_eq!(
+            i.topics_with_message_count[0].topic_metadata.type_name,
+            "sensor_msgs/msg/Image"
+        );
+        assert!(
+            i.topics_with_message_count[0]
+                .topic_metadata
+                .offered_qos_profiles
+                .is_sequence()
+        );
         let v5 = "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: sqlite3\n  relative_file_paths: [x_0.db3]\n  topics_with_message_count:\n    - topic_metadata: {name: /b, type: nav_msgs/msg/Odometry, serialization_format: cdr, offered_qos_profiles: \"- history: 3\\n  depth: 0\"}\n      message_count: 1\n";
         let i = BagInfo::parse(v5).unwrap();
         assert_eq!(i.storage_identifier, "sqlite3");
-        assert!(i.topics_with_message_count[0].topic_metadata.offered_qos_profiles.is_string());
+        assert!(
+            i.topics_with_message_count[0]
+                .topic_metadata
+                .offered_qos_profiles
+                .is_string()
+        );
         assert!(BagInfo::parse("foo: 1").is_err());
     }
 
     #[test]
     fn written_yaml_reads_back() {
-        let mut i = BagInfo { version: WRITE_VERSION, storage_identifier: "mcap".into(), ..Default::default() };
+        let mut i = BagInfo {
+            version: WRITE_VERSION,
+            storage_identifier: "mcap".into(),
+            ..Default::default()
+        };
         i.topics_with_message_count.push(TopicWithCount {
             topic_metadata: TopicMetadata {
                 name: "/cam".into(),
                 type_name: "sensor_msgs/msg/Image".into(),
                 serialization_format: "cdr".into(),
-                offered_qos_profiles: serde_yaml::Value::String(qos_profiles_yaml(&[QosProfile::sensor_data()])),
+                offered_qos_profiles: serde_yaml::Value::String(qos_profiles_yaml(&[
+                    QosProfile::sensor_data(),
+                ])),
                 type_description_hash: String::new(),
             },
             message_count: 3,
         });
         let back = BagInfo::parse(&i.to_yaml()).unwrap();
         assert_eq!(back, i);
-        let q: serde_yaml::Value =
-            serde_yaml::from_str(back.topics_with_message_count[0].topic_metadata.offered_qos_profiles.as_str().unwrap())
-                .unwrap();
+        let q: serde_yaml::Value = serde_yaml::from_str(
+            back.topics_with_message_count[0]
+                .topic_metadata
+                .offered_qos_profiles
+                .as_str()
+                .unwrap(),
+        )
+        .unwrap();
         assert_eq!(q[0]["reliability"].as_u64(), Some(2));
         assert_eq!(q[0]["deadline"]["nsec"].as_u64(), Some(854775807));
     }

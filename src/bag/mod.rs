@@ -50,7 +50,9 @@ pub enum BagError {
     Exists(PathBuf),
     #[error("storage {0:?} is not supported (mcap, sqlite3)")]
     Storage(String),
-    #[error("bag uses rosbag2 {0} compression; decompress it first (`ros2 bag convert` / `ros2 bag decompress`)")]
+    #[error(
+        "bag uses rosbag2 {0} compression; decompress it first (`ros2 bag convert` / `ros2 bag decompress`)"
+    )]
     Compressed(String),
     #[error("none of the bag's files can be read: {0}")]
     NoFiles(String),
@@ -170,7 +172,10 @@ impl Bag {
                 let i = BagInfo::parse(&std::fs::read_to_string(&meta)?)?;
                 let mode = i.compression_mode.to_ascii_lowercase();
                 if !mode.is_empty() && mode != "none" {
-                    return Err(BagError::Compressed(format!("{} {}", i.compression_mode, i.compression_format)));
+                    return Err(BagError::Compressed(format!(
+                        "{} {}",
+                        i.compression_mode, i.compression_format
+                    )));
                 }
                 if !matches!(i.storage_identifier.as_str(), "mcap" | "sqlite3" | "") {
                     return Err(BagError::Storage(i.storage_identifier.clone()));
@@ -178,17 +183,26 @@ impl Bag {
                 for rel in &i.relative_file_paths {
                     // rosbag2 writes names relative to the bag directory (older versions
                     // prefixed the directory name): use the file name, as rosbag2 does.
-                    let name = Path::new(rel).file_name().map(PathBuf::from).unwrap_or_else(|| rel.into());
+                    let name = Path::new(rel)
+                        .file_name()
+                        .map(PathBuf::from)
+                        .unwrap_or_else(|| rel.into());
                     let p = path.join(name);
                     if p.is_file() {
                         files.push(p);
                     } else {
-                        log::warn!("{}: listed file {rel} is missing; reading the others", path.display());
+                        log::warn!(
+                            "{}: listed file {rel} is missing; reading the others",
+                            path.display()
+                        );
                     }
                 }
                 info = Some(i);
             } else {
-                log::warn!("{}: no metadata.yaml; reading every .mcap/.db3 file in it", path.display());
+                log::warn!(
+                    "{}: no metadata.yaml; reading every .mcap/.db3 file in it",
+                    path.display()
+                );
             }
             if files.is_empty() {
                 let mut found: Vec<PathBuf> = std::fs::read_dir(&path)?
@@ -220,7 +234,12 @@ impl Bag {
         for p in &problems {
             log::warn!("{p}");
         }
-        let mut bag = Bag { path, files: typed, info, topics: Vec::new() };
+        let mut bag = Bag {
+            path,
+            files: typed,
+            info,
+            topics: Vec::new(),
+        };
         bag.topics = bag.scan_topics()?;
         Ok(bag)
     }
@@ -243,7 +262,11 @@ impl Bag {
         };
         if let Some(i) = &self.info {
             for t in &i.topics_with_message_count {
-                push(&t.topic_metadata.name, &t.topic_metadata.type_name, &t.topic_metadata.serialization_format);
+                push(
+                    &t.topic_metadata.name,
+                    &t.topic_metadata.type_name,
+                    &t.topic_metadata.serialization_format,
+                );
             }
         }
         let mut readable = 0;
@@ -272,13 +295,20 @@ impl Bag {
         }
         if readable == 0 {
             return Err(BagError::NoFiles(
-                self.files.iter().map(|f| f.0.display().to_string()).collect::<Vec<_>>().join(", "),
+                self.files
+                    .iter()
+                    .map(|f| f.0.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
             ));
         }
         if let Some(i) = &self.info {
             for t in &mut out {
-                t.message_count =
-                    i.topics_with_message_count.iter().find(|x| x.topic_metadata.name == t.name).map(|x| x.message_count);
+                t.message_count = i
+                    .topics_with_message_count
+                    .iter()
+                    .find(|x| x.topic_metadata.name == t.name)
+                    .map(|x| x.message_count);
             }
         }
         out.sort_by(|a, b| a.name.cmp(&b.name));
@@ -296,22 +326,36 @@ impl Bag {
 
     /// Topics of one ROS type.
     pub fn topics_of_type(&self, type_name: &str) -> Vec<&TopicInfo> {
-        self.topics.iter().filter(|t| t.type_name == type_name).collect()
+        self.topics
+            .iter()
+            .filter(|t| t.type_name == type_name)
+            .collect()
     }
 
     /// Streams the messages of `topics` (all when empty) in log-time order across all files.
     /// Files that cannot be opened are skipped with a warning (an error only if none opens).
     pub fn messages(&self, topics: &[String]) -> Result<Messages, BagError> {
-        let wanted = if topics.is_empty() { None } else { Some(topics) };
+        let wanted = if topics.is_empty() {
+            None
+        } else {
+            Some(topics)
+        };
         let mut readers = Vec::new();
         let mut errors = Vec::new();
         for (f, s) in &self.files {
             let r = match s {
                 Storage::Mcap => mcap_store::McapFile::open(f, wanted).map(FileReader::Mcap),
-                Storage::Sqlite3 => sqlite_store::SqliteFile::open(f, wanted).map(FileReader::Sqlite),
+                Storage::Sqlite3 => {
+                    sqlite_store::SqliteFile::open(f, wanted).map(FileReader::Sqlite)
+                }
             };
             match r {
-                Ok(r) => readers.push(FileState { reader: r, head: None, names: HashMap::new(), done: false }),
+                Ok(r) => readers.push(FileState {
+                    reader: r,
+                    head: None,
+                    names: HashMap::new(),
+                    done: false,
+                }),
                 Err(e) => {
                     log::warn!("{}: skipped: {e}", f.display());
                     errors.push(format!("{}: {e}", f.display()));
@@ -321,7 +365,10 @@ impl Bag {
         if readers.is_empty() {
             return Err(BagError::NoFiles(errors.join("; ")));
         }
-        Ok(Messages { files: readers, skipped_files: errors.len() })
+        Ok(Messages {
+            files: readers,
+            skipped_files: errors.len(),
+        })
     }
 }
 
@@ -330,10 +377,13 @@ enum FileReader {
     Sqlite(sqlite_store::SqliteFile),
 }
 
+/// (topic, type, serialization format) of a file-local topic or channel id.
+type TopicNames = (Arc<str>, Arc<str>, Arc<str>);
+
 struct FileState {
     reader: FileReader,
     head: Option<BagMessage>,
-    names: HashMap<i64, (Arc<str>, Arc<str>, Arc<str>)>,
+    names: HashMap<i64, TopicNames>,
     done: bool,
 }
 
@@ -377,7 +427,13 @@ impl FileState {
         };
         match next {
             Some(((topic, type_name, fmt), log_time, data)) => {
-                self.head = Some(BagMessage { topic, type_name, serialization_format: fmt, log_time, data })
+                self.head = Some(BagMessage {
+                    topic,
+                    type_name,
+                    serialization_format: fmt,
+                    log_time,
+                    data,
+                })
             }
             None => self.done = true,
         }
@@ -385,7 +441,10 @@ impl FileState {
 
     fn stats(&self) -> ReadStats {
         match &self.reader {
-            FileReader::Mcap(m) => ReadStats { late: m.late, ..m.stats },
+            FileReader::Mcap(m) => ReadStats {
+                late: m.late,
+                ..m.stats
+            },
             FileReader::Sqlite(s) => s.stats,
         }
     }
@@ -420,10 +479,12 @@ impl Iterator for Messages {
         let mut best: Option<usize> = None;
         for i in 0..self.files.len() {
             self.files[i].advance();
-            if let Some(h) = &self.files[i].head {
-                if best.is_none_or(|b| h.log_time < self.files[b].head.as_ref().map_or(i64::MAX, |x| x.log_time)) {
-                    best = Some(i);
-                }
+            if let Some(h) = &self.files[i].head
+                && best.is_none_or(|b| {
+                    h.log_time < self.files[b].head.as_ref().map_or(i64::MAX, |x| x.log_time)
+                })
+            {
+                best = Some(i);
             }
         }
         best.and_then(|b| self.files[b].head.take())

@@ -19,7 +19,11 @@ struct Def {
 }
 
 const DEFS: &[Def] = &[
-    Def { name: "builtin_interfaces/Time", text: "int32 sec\nuint32 nanosec\n", deps: &[] },
+    Def {
+        name: "builtin_interfaces/Time",
+        text: "int32 sec\nuint32 nanosec\n",
+        deps: &[],
+    },
     Def {
         name: "std_msgs/Header",
         text: "builtin_interfaces/Time stamp\nstring frame_id\n",
@@ -45,9 +49,21 @@ const DEFS: &[Def] = &[
         text: "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n",
         deps: &["std_msgs/Header", "sensor_msgs/RegionOfInterest"],
     },
-    Def { name: "geometry_msgs/Vector3", text: "float64 x\nfloat64 y\nfloat64 z\n", deps: &[] },
-    Def { name: "geometry_msgs/Point", text: "float64 x\nfloat64 y\nfloat64 z\n", deps: &[] },
-    Def { name: "geometry_msgs/Quaternion", text: "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n", deps: &[] },
+    Def {
+        name: "geometry_msgs/Vector3",
+        text: "float64 x\nfloat64 y\nfloat64 z\n",
+        deps: &[],
+    },
+    Def {
+        name: "geometry_msgs/Point",
+        text: "float64 x\nfloat64 y\nfloat64 z\n",
+        deps: &[],
+    },
+    Def {
+        name: "geometry_msgs/Quaternion",
+        text: "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n",
+        deps: &[],
+    },
     Def {
         name: "geometry_msgs/Pose",
         text: "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
@@ -76,11 +92,27 @@ const DEFS: &[Def] = &[
     Def {
         name: "nav_msgs/Odometry",
         text: "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n",
-        deps: &["std_msgs/Header", "geometry_msgs/PoseWithCovariance", "geometry_msgs/TwistWithCovariance"],
+        deps: &[
+            "std_msgs/Header",
+            "geometry_msgs/PoseWithCovariance",
+            "geometry_msgs/TwistWithCovariance",
+        ],
     },
-    Def { name: "std_msgs/Float64", text: "float64 data\n", deps: &[] },
-    Def { name: "rosgraph_msgs/Clock", text: "builtin_interfaces/Time clock\n", deps: &["builtin_interfaces/Time"] },
-    Def { name: "diagnostic_msgs/KeyValue", text: "string key\nstring value\n", deps: &[] },
+    Def {
+        name: "std_msgs/Float64",
+        text: "float64 data\n",
+        deps: &[],
+    },
+    Def {
+        name: "rosgraph_msgs/Clock",
+        text: "builtin_interfaces/Time clock\n",
+        deps: &["builtin_interfaces/Time"],
+    },
+    Def {
+        name: "diagnostic_msgs/KeyValue",
+        text: "string key\nstring value\n",
+        deps: &[],
+    },
     Def {
         name: "diagnostic_msgs/DiagnosticStatus",
         text: "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values\n",
@@ -148,15 +180,33 @@ pub fn ros2msg_definition(type_name: &str) -> Option<String> {
 /// RIHS01 type hash of a standard type (Jazzy), or "" when unknown (allowed by rosbag2).
 pub fn type_hash(type_name: &str) -> &'static str {
     match type_name {
-        "sensor_msgs/msg/Image" => "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47",
-        "sensor_msgs/msg/CompressedImage" => "RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a",
-        "sensor_msgs/msg/CameraInfo" => "RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275",
-        "nav_msgs/msg/Odometry" => "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
-        "geometry_msgs/msg/Twist" => "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a",
-        "geometry_msgs/msg/TwistStamped" => "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64",
-        "std_msgs/msg/Float64" => "RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a",
-        "rosgraph_msgs/msg/Clock" => "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
-        "diagnostic_msgs/msg/DiagnosticArray" => "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
+        "sensor_msgs/msg/Image" => {
+            "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47"
+        }
+        "sensor_msgs/msg/CompressedImage" => {
+            "RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a"
+        }
+        "sensor_msgs/msg/CameraInfo" => {
+            "RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275"
+        }
+        "nav_msgs/msg/Odometry" => {
+            "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
+        }
+        "geometry_msgs/msg/Twist" => {
+            "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
+        }
+        "geometry_msgs/msg/TwistStamped" => {
+            "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64"
+        }
+        "std_msgs/msg/Float64" => {
+            "RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a"
+        }
+        "rosgraph_msgs/msg/Clock" => {
+            "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564"
+        }
+        "diagnostic_msgs/msg/DiagnosticArray" => {
+            "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e"
+        }
         _ => "",
     }
 }
@@ -177,7 +227,14 @@ mod tests {
     fn camera_info_definition_lists_nested_types_depth_first() {
         let d = ros2msg_definition(CAMERA_INFO).unwrap();
         let msgs: Vec<&str> = d.lines().filter_map(|l| l.strip_prefix("MSG: ")).collect();
-        assert_eq!(msgs, ["std_msgs/Header", "builtin_interfaces/Time", "sensor_msgs/RegionOfInterest"]);
+        assert_eq!(
+            msgs,
+            [
+                "std_msgs/Header",
+                "builtin_interfaces/Time",
+                "sensor_msgs/RegionOfInterest"
+            ]
+        );
         assert!(d.starts_with("std_msgs/Header header\nuint32 height\n"));
         assert_eq!(d.matches(&"=".repeat(80)).count(), 3);
     }
@@ -185,7 +242,11 @@ mod tests {
     #[test]
     fn odometry_nests_every_geometry_type_once() {
         let d = ros2msg_definition("nav_msgs/msg/Odometry").unwrap();
-        for t in ["geometry_msgs/Pose", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"] {
+        for t in [
+            "geometry_msgs/Pose",
+            "geometry_msgs/Vector3",
+            "geometry_msgs/Quaternion",
+        ] {
             assert_eq!(d.matches(&format!("MSG: {t}\n")).count(), 1, "{t}");
         }
         assert!(ros2msg_definition("foo_msgs/msg/Bar").is_none());

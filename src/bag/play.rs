@@ -78,25 +78,43 @@ impl PlayOptions {
                 .parse::<u16>()
                 .ok()
                 .filter(|d| *d <= 232)
-                .ok_or_else(|| anyhow::anyhow!("ROS_DOMAIN_ID={d:?} is not an integer in 0..=232"))?;
+                .ok_or_else(|| {
+                    anyhow::anyhow!("ROS_DOMAIN_ID={d:?} is not an integer in 0..=232")
+                })?;
         }
-        match std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref().map(str::trim) {
+        match std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .as_deref()
+            .map(str::trim)
+        {
             Ok("LOCALHOST") | Ok("OFF") => self.localhost_only = true,
             Ok("SUBNET") | Ok("SYSTEM_DEFAULT") => {}
-            _ => self.localhost_only |= std::env::var("ROS_LOCALHOST_ONLY").as_deref().map(str::trim) == Ok("1"),
+            _ => {
+                self.localhost_only |= std::env::var("ROS_LOCALHOST_ONLY")
+                    .as_deref()
+                    .map(str::trim)
+                    == Ok("1")
+            }
         }
         let mut i = 0;
         while i < args.len() {
             match args[i].as_str() {
                 "--ros-args" | "--" => {}
                 "-r" | "--remap" => {
-                    let kv = args.get(i + 1).ok_or_else(|| anyhow::anyhow!("-r needs from:=to"))?;
-                    let (a, b) = kv.split_once(":=").ok_or_else(|| anyhow::anyhow!("-r expects from:=to, got {kv:?}"))?;
+                    let kv = args
+                        .get(i + 1)
+                        .ok_or_else(|| anyhow::anyhow!("-r needs from:=to"))?;
+                    let (a, b) = kv
+                        .split_once(":=")
+                        .ok_or_else(|| anyhow::anyhow!("-r expects from:=to, got {kv:?}"))?;
                     self.remaps.push((a.to_string(), b.to_string()));
                     i += 1;
                 }
                 "-p" | "--param" | "--params-file" | "--log-level" | "-e" | "--enclave" => {
-                    log::info!("play ignores {} {}", args[i], args.get(i + 1).map_or("", |s| s.as_str()));
+                    log::info!(
+                        "play ignores {} {}",
+                        args[i],
+                        args.get(i + 1).map_or("", |s| s.as_str())
+                    );
                     i += 1;
                 }
                 other => anyhow::bail!("unexpected argument {other:?} in --ros-args"),
@@ -107,7 +125,10 @@ impl PlayOptions {
     }
 
     fn remap(&self, topic: &str) -> String {
-        self.remaps.iter().find(|(a, _)| a == topic).map_or_else(|| topic.to_string(), |(_, b)| b.clone())
+        self.remaps
+            .iter()
+            .find(|(a, _)| a == topic)
+            .map_or_else(|| topic.to_string(), |(_, b)| b.clone())
     }
 }
 
@@ -131,7 +152,9 @@ enum Pub {
 
 fn qos() -> QosProfile {
     QosProfile::publisher_default()
-        .reliability(Reliability::Reliable { when_full: WhenFull::Wait(Duration::from_millis(50)) })
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(50)),
+        })
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
 }
@@ -141,7 +164,9 @@ fn context(domain_id: u16, localhost_only: bool) -> anyhow::Result<Context> {
     if localhost_only {
         b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
     }
-    let dp = b.build().map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
+    let dp = b
+        .build()
+        .map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
     Context::from_domain_participant(dp).map_err(|e| anyhow::anyhow!("ROS context: {e:?}"))
 }
 
@@ -155,8 +180,16 @@ fn split_type(t: &str) -> Option<(&str, &str)> {
 
 /// Plays `bag` (see the module docs). Returns when the bag ends (or, looping, when stopped).
 pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
-    anyhow::ensure!(opts.rate.is_finite() && opts.rate > 0.0, "--rate must be > 0, got {}", opts.rate);
-    let mut wanted_types = vec![msgdefs::IMAGE, msgdefs::COMPRESSED_IMAGE, msgdefs::CAMERA_INFO];
+    anyhow::ensure!(
+        opts.rate.is_finite() && opts.rate > 0.0,
+        "--rate must be > 0, got {}",
+        opts.rate
+    );
+    let mut wanted_types = vec![
+        msgdefs::IMAGE,
+        msgdefs::COMPRESSED_IMAGE,
+        msgdefs::CAMERA_INFO,
+    ];
     if opts.include_odom {
         wanted_types.push(msgdefs::ODOMETRY);
     }
@@ -168,17 +201,24 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
         .cloned()
         .collect();
     for t in &opts.topics {
-        anyhow::ensure!(topics.iter().any(|x| &x.name == t), "topic {t} is not a camera topic of the bag");
+        anyhow::ensure!(
+            topics.iter().any(|x| &x.name == t),
+            "topic {t} is not a camera topic of the bag"
+        );
     }
     anyhow::ensure!(!topics.is_empty(), "the bag has no camera topics to play");
     let ctx = context(opts.domain_id, opts.localhost_only)?;
     let mut node = ctx
-        .new_node(NodeName::new("/", "flow_docking_play").map_err(|e| anyhow::anyhow!("{e}"))?, NodeOptions::new())
+        .new_node(
+            NodeName::new("/", "flow_docking_play").map_err(|e| anyhow::anyhow!("{e}"))?,
+            NodeOptions::new(),
+        )
         .map_err(|e| anyhow::anyhow!("ROS node: {e:?}"))?;
     let mut pubs: HashMap<String, Pub> = HashMap::new();
     for t in &topics {
         let out = opts.remap(&t.name);
-        let (pkg, name) = split_type(&t.type_name).ok_or_else(|| anyhow::anyhow!("bad type {}", t.type_name))?;
+        let (pkg, name) =
+            split_type(&t.type_name).ok_or_else(|| anyhow::anyhow!("bad type {}", t.type_name))?;
         let n = Name::parse(&out).map_err(|e| anyhow::anyhow!("topic name {out:?}: {e}"))?;
         let topic = node
             .create_topic(&n, MessageTypeName::new(pkg, name), &qos())
@@ -186,11 +226,22 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
         let err = |e| anyhow::anyhow!("publisher {out}: {e:?}");
         let p = match t.type_name.as_str() {
             msgdefs::IMAGE => Pub::Image(node.create_publisher(&topic, None).map_err(err)?),
-            msgdefs::COMPRESSED_IMAGE => Pub::Compressed(node.create_publisher(&topic, None).map_err(err)?),
+            msgdefs::COMPRESSED_IMAGE => {
+                Pub::Compressed(node.create_publisher(&topic, None).map_err(err)?)
+            }
             msgdefs::CAMERA_INFO => Pub::Info(node.create_publisher(&topic, None).map_err(err)?),
             _ => Pub::Odom(node.create_publisher(&topic, None).map_err(err)?),
         };
-        log::info!("publishing {} [{}]{}", out, t.type_name, if out != t.name { format!(" (from {})", t.name) } else { String::new() });
+        log::info!(
+            "publishing {} [{}]{}",
+            out,
+            t.type_name,
+            if out != t.name {
+                format!(" (from {})", t.name)
+            } else {
+                String::new()
+            }
+        );
         pubs.insert(t.name.clone(), p);
     }
     let names: Vec<String> = topics.iter().map(|t| t.name.clone()).collect();
@@ -204,7 +255,8 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
                 return Ok(summary);
             }
             let first = *t0.get_or_insert(m.log_time);
-            let due = start + Duration::from_secs_f64(((m.log_time - first).max(0) as f64 * 1e-9) / opts.rate);
+            let due = start
+                + Duration::from_secs_f64(((m.log_time - first).max(0) as f64 * 1e-9) / opts.rate);
             sleep_until(due, &opts.stop);
             let lag = Instant::now().saturating_duration_since(due).as_secs_f64();
             summary.max_lag_s = summary.max_lag_s.max(lag);
@@ -212,7 +264,7 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
                 Ok(d) => d,
                 Err(e) => {
                     summary.decode_errors += 1;
-                    if summary.decode_errors <= 5 || summary.decode_errors % 100 == 0 {
+                    if summary.decode_errors <= 5 || summary.decode_errors.is_multiple_of(100) {
                         log::warn!("not publishing: {e}");
                     }
                     continue;
@@ -236,13 +288,13 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
                     if opts.restamp {
                         x.header.stamp = now;
                     }
-                    p.publish(x).map_err(|e| format!("{e:?}"))
+                    p.publish(*x).map_err(|e| format!("{e:?}"))
                 }
                 (Some(Pub::Odom(p)), CameraMessage::Odometry(mut x)) => {
                     if opts.restamp {
                         x.header.stamp = now;
                     }
-                    p.publish(x).map_err(|e| format!("{e:?}"))
+                    p.publish(*x).map_err(|e| format!("{e:?}"))
                 }
                 _ => Err("message type does not match its topic".to_string()),
             };
@@ -250,7 +302,7 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
                 Ok(()) => *summary.published.entry(m.topic.to_string()).or_default() += 1,
                 Err(e) => {
                     summary.publish_errors += 1;
-                    if summary.publish_errors <= 5 || summary.publish_errors % 100 == 0 {
+                    if summary.publish_errors <= 5 || summary.publish_errors.is_multiple_of(100) {
                         log::warn!("publishing on {} failed: {e}", m.topic);
                     }
                 }
@@ -265,7 +317,9 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
 }
 
 fn restamp_time() -> Time {
-    let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    let d = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
     Time::from_nanos(d.as_nanos() as i64)
 }
 

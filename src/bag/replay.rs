@@ -27,7 +27,10 @@ pub enum ReplayError {
     #[error("parameters: {0}")]
     Params(#[from] ParamError),
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("ground truth {path}: {msg}")]
     GroundTruth { path: PathBuf, msg: String },
     #[error("plot {path}: {msg}")]
@@ -82,11 +85,19 @@ pub struct ReplayRow {
 pub const CSV_HEADER: &str = "frame,stamp_s,tau_s,tau_foe_s,tau_centre_s,divergence_foe,divergence_centre,foe_x,foe_y,foe_valid,valid_vectors,total_vectors,cmd_speed,state,reason,measured_speed,process_ms,warning";
 
 fn num(v: f64) -> String {
-    if v.is_finite() { format!("{v}") } else { String::new() }
+    if v.is_finite() {
+        format!("{v}")
+    } else {
+        String::new()
+    }
 }
 
 fn quote(s: &str) -> String {
-    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
 }
 
 impl ReplayRow {
@@ -114,7 +125,11 @@ impl ReplayRow {
             self.state.to_string(),
             self.reason.to_string(),
             num(self.measured_speed),
-            if no_timing { String::new() } else { format!("{:.3}", self.process_ms) },
+            if no_timing {
+                String::new()
+            } else {
+                format!("{:.3}", self.process_ms)
+            },
             quote(self.warning.as_deref().unwrap_or("")),
         ]
         .join(",")
@@ -140,8 +155,14 @@ pub struct GtRow {
 impl GroundTruth {
     /// Reads a CSV with a header naming at least `tau_s` and one of `frame` / `stamp_s`.
     pub fn load(path: &Path) -> Result<GroundTruth, ReplayError> {
-        let err = |msg: String| ReplayError::GroundTruth { path: path.to_path_buf(), msg };
-        let mut r = csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| err(e.to_string()))?;
+        let err = |msg: String| ReplayError::GroundTruth {
+            path: path.to_path_buf(),
+            msg,
+        };
+        let mut r = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_path(path)
+            .map_err(|e| err(e.to_string()))?;
         let h = r.headers().map_err(|e| err(e.to_string()))?.clone();
         let col = |n: &str| h.iter().position(|x| x == n);
         let tau = col("tau_s").ok_or_else(|| err("no tau_s column".into()))?;
@@ -153,7 +174,10 @@ impl GroundTruth {
         let mut rows = Vec::new();
         for (i, rec) in r.records().enumerate() {
             let rec = rec.map_err(|e| err(format!("row {}: {e}", i + 2)))?;
-            let f = |c: Option<usize>| c.and_then(|c| rec.get(c)).and_then(|s| s.parse::<f64>().ok());
+            let f = |c: Option<usize>| {
+                c.and_then(|c| rec.get(c))
+                    .and_then(|s| s.parse::<f64>().ok())
+            };
             rows.push(GtRow {
                 frame: f(frame).filter(|v| *v >= 0.0).map(|v| v as usize),
                 stamp_s: f(stamp),
@@ -223,7 +247,12 @@ pub fn tau_errors(rows: &[ReplayRow], gt: &GroundTruth) -> (TauErrors, TauErrors
             }
         }
         e.sort_by(f64::total_cmp);
-        TauErrors { n: e.len(), of, median: percentile(&e, 0.5), p90: percentile(&e, 0.9) }
+        TauErrors {
+            n: e.len(),
+            of,
+            median: percentile(&e, 0.5),
+            p90: percentile(&e, 0.9),
+        }
     };
     (eval(|r| r.tau_foe_s), eval(|r| r.tau_centre_s))
 }
@@ -250,7 +279,11 @@ impl ReplayReport {
         s.push_str(&format!(
             "image topic {}{}; camera_info {}; odometry {}\n",
             self.topics.image,
-            if self.topics.compressed { " (compressed)" } else { "" },
+            if self.topics.compressed {
+                " (compressed)"
+            } else {
+                ""
+            },
             self.topics.camera_info.as_deref().unwrap_or("none"),
             self.topics.odom.as_deref().unwrap_or("none")
         ));
@@ -259,10 +292,15 @@ impl ReplayReport {
             self.rows.len(),
             self.estimates,
             self.mean_process_ms,
-            if self.wall_s > 0.0 { self.rows.len() as f64 / self.wall_s } else { 0.0 }
+            if self.wall_s > 0.0 {
+                self.rows.len() as f64 / self.wall_s
+            } else {
+                0.0
+            }
         ));
         let r = &f.read;
-        if !r.clean() || f.decode_errors > 0 || f.dropped_out_of_order > 0 || f.bad_camera_info > 0 {
+        if !r.clean() || f.decode_errors > 0 || f.dropped_out_of_order > 0 || f.bad_camera_info > 0
+        {
             s.push_str(&format!(
                 "warnings: {} undecodable images, {} bad camera_info, {} out-of-order/duplicate images dropped, {} unreadable chunks, {} unreadable records{}\n",
                 f.decode_errors,
@@ -286,7 +324,11 @@ impl ReplayReport {
 }
 
 /// Replays `bag` through a fresh [`Pipeline`] with `params`.
-pub fn replay(bag: &Bag, params: Params, opts: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
+pub fn replay(
+    bag: &Bag,
+    params: Params,
+    opts: &ReplayOptions,
+) -> Result<ReplayReport, ReplayError> {
     let sel = select_topics(
         bag,
         opts.image_topic.as_deref(),
@@ -308,7 +350,9 @@ pub fn replay(bag: &Bag, params: Params, opts: &ReplayOptions) -> Result<ReplayR
             None => indicatif::ProgressBar::new_spinner(),
         };
         b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-        if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}") {
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} frames {per_sec} eta {eta}",
+        ) {
             b.set_style(style);
         }
         Some(b)
@@ -317,9 +361,15 @@ pub fn replay(bag: &Bag, params: Params, opts: &ReplayOptions) -> Result<ReplayR
     };
     let mut csv = match &opts.csv {
         Some(p) => {
-            let f = std::fs::File::create(p).map_err(|source| ReplayError::Io { path: p.clone(), source })?;
+            let f = std::fs::File::create(p).map_err(|source| ReplayError::Io {
+                path: p.clone(),
+                source,
+            })?;
             let mut w = std::io::BufWriter::new(f);
-            writeln!(w, "{CSV_HEADER}").map_err(|source| ReplayError::Io { path: p.clone(), source })?;
+            writeln!(w, "{CSV_HEADER}").map_err(|source| ReplayError::Io {
+                path: p.clone(),
+                source,
+            })?;
             Some((p.clone(), w))
         }
         None => None,
@@ -328,7 +378,7 @@ pub fn replay(bag: &Bag, params: Params, opts: &ReplayOptions) -> Result<ReplayR
     let mut rows = Vec::new();
     let t_start = Instant::now();
     let mut started = false;
-    while let Some(f) = reader.next() {
+    for f in reader.by_ref() {
         if opts.max_frames.is_some_and(|m| rows.len() >= m) {
             break;
         }
@@ -376,7 +426,10 @@ pub fn replay(bag: &Bag, params: Params, opts: &ReplayOptions) -> Result<ReplayR
             warning: out.warning.clone(),
         };
         if let Some((p, w)) = &mut csv {
-            writeln!(w, "{}", row.csv_line(opts.no_timing)).map_err(|source| ReplayError::Io { path: p.clone(), source })?;
+            writeln!(w, "{}", row.csv_line(opts.no_timing)).map_err(|source| ReplayError::Io {
+                path: p.clone(),
+                source,
+            })?;
         }
         rows.push(row);
         if let Some(b) = &bar {
@@ -388,18 +441,35 @@ pub fn replay(bag: &Bag, params: Params, opts: &ReplayOptions) -> Result<ReplayR
         b.finish_and_clear();
     }
     if let Some((p, mut w)) = csv {
-        w.flush().map_err(|source| ReplayError::Io { path: p.clone(), source })?;
+        w.flush().map_err(|source| ReplayError::Io {
+            path: p.clone(),
+            source,
+        })?;
     }
     let mut frames = reader.stats.clone();
     frames.read = reader.read_stats();
     let estimates = rows.iter().filter(|r| r.tau_s.is_finite()).count();
-    let mean_process_ms =
-        if rows.is_empty() { 0.0 } else { rows.iter().map(|r| r.process_ms).sum::<f64>() / rows.len() as f64 };
+    let mean_process_ms = if rows.is_empty() {
+        0.0
+    } else {
+        rows.iter().map(|r| r.process_ms).sum::<f64>() / rows.len() as f64
+    };
     let tau_errors = truth.as_ref().map(|gt| tau_errors(&rows, gt));
-    let report = ReplayReport { topics: sel, rows, frames, estimates, mean_process_ms, wall_s, tau_errors, truth };
+    let report = ReplayReport {
+        topics: sel,
+        rows,
+        frames,
+        estimates,
+        mean_process_ms,
+        wall_s,
+        tau_errors,
+        truth,
+    };
     if let Some(p) = &opts.plot {
-        crate::plot::replay::plot_replay(&report, p)
-            .map_err(|msg| ReplayError::Plot { path: p.clone(), msg })?;
+        crate::plot::replay::plot_replay(&report, p).map_err(|msg| ReplayError::Plot {
+            path: p.clone(),
+            msg,
+        })?;
     }
     Ok(report)
 }
@@ -414,31 +484,42 @@ pub const NODE_NAME: &str = "flow_docking";
 pub fn apply_ros_args(params: &mut Params, args: &[String]) -> Result<(), ParamError> {
     let mut i = 0;
     let arg = |i: usize, what: &str| {
-        args.get(i).cloned().ok_or_else(|| ParamError::File(format!("{what} needs an argument")))
+        args.get(i)
+            .cloned()
+            .ok_or_else(|| ParamError::File(format!("{what} needs an argument")))
     };
     while i < args.len() {
         match args[i].as_str() {
             "--ros-args" | "--" => {}
             "-p" | "--param" => {
                 let kv = arg(i + 1, &args[i])?;
-                let (name, value) = kv
-                    .split_once(":=")
-                    .ok_or_else(|| ParamError::File(format!("-p expects name:=value, got {kv:?}")))?;
+                let (name, value) = kv.split_once(":=").ok_or_else(|| {
+                    ParamError::File(format!("-p expects name:=value, got {kv:?}"))
+                })?;
                 let v = Params::parse_value(name, value)?;
                 params.set(name, &v)?;
                 i += 1;
             }
             "--params-file" => {
                 let f = arg(i + 1, "--params-file")?;
-                let text = std::fs::read_to_string(&f).map_err(|e| ParamError::File(format!("{f}: {e}")))?;
+                let text = std::fs::read_to_string(&f)
+                    .map_err(|e| ParamError::File(format!("{f}: {e}")))?;
                 params.apply_yaml(&text, NODE_NAME, "/")?;
                 i += 1;
             }
             "-r" | "--remap" | "--log-level" | "-e" | "--enclave" => {
-                log::debug!("replay ignores {} {}", args[i], args.get(i + 1).map_or("", |s| s.as_str()));
+                log::debug!(
+                    "replay ignores {} {}",
+                    args[i],
+                    args.get(i + 1).map_or("", |s| s.as_str())
+                );
                 i += 1;
             }
-            other => return Err(ParamError::File(format!("unexpected argument {other:?} in --ros-args"))),
+            other => {
+                return Err(ParamError::File(format!(
+                    "unexpected argument {other:?} in --ros-args"
+                )));
+            }
         }
         i += 1;
     }
@@ -456,7 +537,11 @@ pub struct ReadThroughput {
 
 impl ReadThroughput {
     pub fn frames_per_s(&self) -> f64 {
-        if self.seconds > 0.0 { self.frames as f64 / self.seconds } else { 0.0 }
+        if self.seconds > 0.0 {
+            self.frames as f64 / self.seconds
+        } else {
+            0.0
+        }
     }
 }
 
@@ -477,5 +562,9 @@ pub fn read_only(bag: &Bag, opts: &ReplayOptions) -> Result<ReadThroughput, Repl
         frames += 1;
         bytes += f.image.data.len() as u64;
     }
-    Ok(ReadThroughput { frames, bytes, seconds: t.elapsed().as_secs_f64() })
+    Ok(ReadThroughput {
+        frames,
+        bytes,
+        seconds: t.elapsed().as_secs_f64(),
+    })
 }

@@ -33,12 +33,20 @@ pub struct SqliteFile {
 
 impl SqliteFile {
     pub fn open(path: &Path, wanted: Option<&[String]>) -> Result<SqliteFile, BagError> {
-        let conn = Connection::open_with_flags(path, OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX)?;
+        let conn = Connection::open_with_flags(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )?;
         let mut topics = HashMap::new();
         {
             let mut st = conn.prepare("SELECT id, name, type, serialization_format FROM topics")?;
             let rows = st.query_map([], |r| {
-                Ok(SqliteTopic { id: r.get(0)?, name: r.get(1)?, type_name: r.get(2)?, serialization_format: r.get(3)? })
+                Ok(SqliteTopic {
+                    id: r.get(0)?,
+                    name: r.get(1)?,
+                    type_name: r.get(2)?,
+                    serialization_format: r.get(3)?,
+                })
             })?;
             for t in rows {
                 let t = t?;
@@ -52,22 +60,43 @@ impl SqliteFile {
             .collect();
         let mut index = Vec::new();
         if !ids.is_empty() {
-            let list = ids.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",");
+            let list = ids
+                .iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(",");
             let mut st = conn.prepare(&format!(
                 "SELECT timestamp, id, topic_id FROM messages WHERE topic_id IN ({list}) ORDER BY timestamp, id"
             ))?;
-            let rows = st.query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?)))?;
+            let rows = st.query_map([], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, i64>(2)?,
+                ))
+            })?;
             for row in rows {
                 match row {
                     Ok(x) => index.push(x),
                     Err(e) => {
-                        log::warn!("{}: message index unreadable past {} rows: {e}", path.display(), index.len());
+                        log::warn!(
+                            "{}: message index unreadable past {} rows: {e}",
+                            path.display(),
+                            index.len()
+                        );
                         break;
                     }
                 }
             }
         }
-        Ok(SqliteFile { path: path.to_path_buf(), conn, topics, index, next: 0, stats: ReadStats::default() })
+        Ok(SqliteFile {
+            path: path.to_path_buf(),
+            conn,
+            topics,
+            index,
+            next: 0,
+            stats: ReadStats::default(),
+        })
     }
 
     pub fn topics(&self) -> impl Iterator<Item = &SqliteTopic> {
@@ -103,7 +132,10 @@ impl SqliteFile {
                 }
                 Err(e) => {
                     self.stats.bad_records += 1;
-                    log::warn!("{}: skipping unreadable message row {id}: {e}", self.path.display());
+                    log::warn!(
+                        "{}: skipping unreadable message row {id}: {e}",
+                        self.path.display()
+                    );
                 }
             }
         }

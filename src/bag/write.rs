@@ -20,8 +20,8 @@ use serde::Serialize;
 
 use super::BagError;
 use super::metadata::{
-    BagInfo, FileInfo, Nanoseconds, QosProfile, StartingTime, TopicMetadata, TopicWithCount, WRITE_VERSION,
-    qos_profiles_yaml,
+    BagInfo, FileInfo, Nanoseconds, QosProfile, StartingTime, TopicMetadata, TopicWithCount,
+    WRITE_VERSION, qos_profiles_yaml,
 };
 use super::msgdefs;
 
@@ -56,7 +56,10 @@ pub struct WriteOptions {
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        Self { compression: Compression::None, chunk_size: 768 * 1024 }
+        Self {
+            compression: Compression::None,
+            chunk_size: 768 * 1024,
+        }
     }
 }
 
@@ -111,7 +114,11 @@ impl RosbagWriter {
         };
         let writer = mcap::WriteOptions::new()
             .profile("ros2")
-            .library(concat!("flow_docking ", env!("CARGO_PKG_VERSION"), " (mcap-rs)"))
+            .library(concat!(
+                "flow_docking ",
+                env!("CARGO_PKG_VERSION"),
+                " (mcap-rs)"
+            ))
             .compression(compression)
             .chunk_size(Some(options.chunk_size.max(1024)))
             .create(BufWriter::with_capacity(1 << 20, file))?;
@@ -137,19 +144,29 @@ impl RosbagWriter {
     /// Declares a topic of ROS 2 type `type_name` (`pkg/msg/Type`) with the QoS profiles its
     /// publisher offered (empty: the ROS 2 default, reliable keep-last 10). Adding the same
     /// topic twice with the same type is a no-op; with another type it is an error.
-    pub fn add_topic(&mut self, name: &str, type_name: &str, qos_profiles: &[QosProfile]) -> Result<(), BagError> {
+    pub fn add_topic(
+        &mut self,
+        name: &str,
+        type_name: &str,
+        qos_profiles: &[QosProfile],
+    ) -> Result<(), BagError> {
         if let Some(&i) = self.by_name.get(name) {
             if self.topics[i].type_name == type_name {
                 return Ok(());
             }
-            return Err(BagError::TopicType { topic: name.into(), existing: self.topics[i].type_name.clone() });
+            return Err(BagError::TopicType {
+                topic: name.into(),
+                existing: self.topics[i].type_name.clone(),
+            });
         }
         let w = self.mcap.as_mut().ok_or(BagError::Finished)?;
         let schema_id = match self.schemas.get(type_name) {
             Some(&id) => id,
             None => {
                 let def = msgdefs::ros2msg_definition(type_name).unwrap_or_else(|| {
-                    log::warn!("no message definition known for {type_name}; its schema is left empty");
+                    log::warn!(
+                        "no message definition known for {type_name}; its schema is left empty"
+                    );
                     String::new()
                 });
                 let id = w.add_schema(type_name, "ros2msg", def.as_bytes())?;
@@ -157,11 +174,18 @@ impl RosbagWriter {
                 id
             }
         };
-        let profiles = if qos_profiles.is_empty() { vec![QosProfile::reliable()] } else { qos_profiles.to_vec() };
+        let profiles = if qos_profiles.is_empty() {
+            vec![QosProfile::reliable()]
+        } else {
+            qos_profiles.to_vec()
+        };
         let qos_yaml = qos_profiles_yaml(&profiles);
         let mut meta = BTreeMap::new();
         meta.insert("offered_qos_profiles".to_string(), qos_yaml.clone());
-        meta.insert("topic_type_hash".to_string(), msgdefs::type_hash(type_name).to_string());
+        meta.insert(
+            "topic_type_hash".to_string(),
+            msgdefs::type_hash(type_name).to_string(),
+        );
         let channel_id = w.add_channel(schema_id, name, "cdr", &meta)?;
         self.by_name.insert(name.to_string(), self.topics.len());
         self.topics.push(TopicState {
@@ -176,8 +200,16 @@ impl RosbagWriter {
 
     /// Writes one serialized message (CDR header + body) received at `log_time_ns` (ns since
     /// the epoch, ≥ 0) on a topic declared with [`add_topic`](Self::add_topic).
-    pub fn write(&mut self, topic: &str, log_time_ns: i64, cdr_bytes: &[u8]) -> Result<(), BagError> {
-        let &i = self.by_name.get(topic).ok_or_else(|| BagError::UnknownTopic(topic.into()))?;
+    pub fn write(
+        &mut self,
+        topic: &str,
+        log_time_ns: i64,
+        cdr_bytes: &[u8],
+    ) -> Result<(), BagError> {
+        let &i = self
+            .by_name
+            .get(topic)
+            .ok_or_else(|| BagError::UnknownTopic(topic.into()))?;
         if log_time_ns < 0 {
             return Err(BagError::NegativeTime(log_time_ns));
         }
@@ -199,7 +231,12 @@ impl RosbagWriter {
     }
 
     /// Serializes `msg` (one of [`crate::msgs`]) as CDR and writes it.
-    pub fn write_msg<T: Serialize>(&mut self, topic: &str, log_time_ns: i64, msg: &T) -> Result<(), BagError> {
+    pub fn write_msg<T: Serialize>(
+        &mut self,
+        topic: &str,
+        log_time_ns: i64,
+        msg: &T,
+    ) -> Result<(), BagError> {
         let bytes = super::cdr::encode(msg)?;
         self.write(topic, log_time_ns, &bytes)
     }
@@ -212,12 +249,20 @@ impl RosbagWriter {
     /// The metadata describing what was written so far.
     pub fn info(&self) -> BagInfo {
         let start = self.first_ns.unwrap_or(0) as i64;
-        let duration = if self.count > 0 { (self.last_ns - self.first_ns.unwrap_or(0)) as i64 } else { 0 };
+        let duration = if self.count > 0 {
+            (self.last_ns - self.first_ns.unwrap_or(0)) as i64
+        } else {
+            0
+        };
         BagInfo {
             version: WRITE_VERSION,
             storage_identifier: "mcap".into(),
-            duration: Nanoseconds { nanoseconds: duration },
-            starting_time: StartingTime { nanoseconds_since_epoch: start },
+            duration: Nanoseconds {
+                nanoseconds: duration,
+            },
+            starting_time: StartingTime {
+                nanoseconds_since_epoch: start,
+            },
             message_count: self.count,
             topics_with_message_count: self
                 .topics
@@ -240,8 +285,12 @@ impl RosbagWriter {
             relative_file_paths: vec![self.file_name.clone()],
             files: vec![FileInfo {
                 path: self.file_name.clone(),
-                starting_time: StartingTime { nanoseconds_since_epoch: start },
-                duration: Nanoseconds { nanoseconds: duration },
+                starting_time: StartingTime {
+                    nanoseconds_since_epoch: start,
+                },
+                duration: Nanoseconds {
+                    nanoseconds: duration,
+                },
                 message_count: self.count,
             }],
             custom_data: None,
@@ -255,7 +304,10 @@ impl RosbagWriter {
         let yaml = info.to_yaml();
         let mut md = BTreeMap::new();
         md.insert("serialized_metadata".to_string(), yaml.clone());
-        w.write_metadata(&mcap::records::Metadata { name: "rosbag2".into(), metadata: md })?;
+        w.write_metadata(&mcap::records::Metadata {
+            name: "rosbag2".into(),
+            metadata: md,
+        })?;
         w.finish()?;
         let mut inner = w.into_inner();
         std::io::Write::flush(&mut inner)?;

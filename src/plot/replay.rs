@@ -14,7 +14,11 @@ const SIZE: (u32, u32) = (1000, 960);
 /// Draws the figure of `report` into `path` (`.png` or `.svg`).
 pub fn plot_replay(report: &ReplayReport, path: &Path) -> Result<(), String> {
     super::init_fonts();
-    let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).unwrap_or_default();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
     match ext.as_str() {
         "svg" => draw(SVGBackend::new(path, SIZE).into_drawing_area(), report),
         "png" => draw(BitMapBackend::new(path, SIZE).into_drawing_area(), report),
@@ -49,13 +53,20 @@ fn range(values: impl Iterator<Item = f64>, floor_zero: bool) -> (f64, f64) {
     // robust: ignore the extreme 2 % so a few wild estimates do not flatten the plot
     let lo = v[(v.len() as f64 * 0.02) as usize];
     let hi = v[((v.len() as f64 * 0.98) as usize).min(v.len() - 1)];
-    let (mut lo, mut hi) = if floor_zero { (lo.min(0.0), hi.max(0.0)) } else { (lo, hi) };
+    let (mut lo, mut hi) = if floor_zero {
+        (lo.min(0.0), hi.max(0.0))
+    } else {
+        (lo, hi)
+    };
     if hi - lo < 1e-9 {
         lo -= 0.5;
         hi += 0.5;
     }
     let pad = 0.08 * (hi - lo);
-    (lo - if floor_zero && lo == 0.0 { 0.0 } else { pad }, hi + pad)
+    (
+        lo - if floor_zero && lo == 0.0 { 0.0 } else { pad },
+        hi + pad,
+    )
 }
 
 type DErr<DB> = DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>;
@@ -68,14 +79,22 @@ where
     root.present().map_err(|e| e.to_string())
 }
 
-fn inner<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &ReplayReport) -> Result<(), DErr<DB>>
+fn inner<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    r: &ReplayReport,
+) -> Result<(), DErr<DB>>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
     let (title, rest) = root.split_vertically(36);
     title.titled(
-        &format!("Replay of {} — {} frames, {} estimates", r.topics.image, r.rows.len(), r.estimates),
+        &format!(
+            "Replay of {} — {} frames, {} estimates",
+            r.topics.image,
+            r.rows.len(),
+            r.estimates
+        ),
         ("sans-serif", 20),
     )?;
     let panels = rest.split_evenly((3, 1));
@@ -86,10 +105,17 @@ where
     let truth_c = RGBColor(0, 0, 0);
 
     // (a) τ per frame
-    let truth: Vec<Option<f64>> =
-        r.rows.iter().map(|row| r.truth.as_ref().and_then(|g| g.tau_for(row))).collect();
+    let truth: Vec<Option<f64>> = r
+        .rows
+        .iter()
+        .map(|row| r.truth.as_ref().and_then(|g| g.tau_for(row)))
+        .collect();
     let (_, tmax) = range(
-        r.rows.iter().flat_map(|x| [x.tau_foe_s, x.tau_centre_s]).chain(truth.iter().flatten().copied()).filter(|t| *t > 0.0),
+        r.rows
+            .iter()
+            .flat_map(|x| [x.tau_foe_s, x.tau_centre_s])
+            .chain(truth.iter().flatten().copied())
+            .filter(|t| *t > 0.0),
         true,
     );
     let tmax = match truth.iter().flatten().copied().reduce(f64::max) {
@@ -102,12 +128,21 @@ where
         .y_label_area_size(56)
         .caption("time to contact", ("sans-serif", 16))
         .build_cartesian_2d(frames.clone(), 0f64..tmax)?;
-    c.configure_mesh().x_label_formatter(&|x| format!("{x:.0}")).x_desc("frame").y_desc("τ (s)").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh()
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .x_desc("frame")
+        .y_desc("τ (s)")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     let in_range = |v: f64| finite(v).filter(|v| *v >= 0.0 && *v <= tmax);
     let mut labelled = false;
     // centre first so that the FOE estimate (the one the paper argues for) is drawn on top
     for (name, colour, pick) in [
-        ("τ centre (eq. 2)", centre_c, (|x: &crate::bag::replay::ReplayRow| x.tau_centre_s) as fn(&_) -> f64),
+        (
+            "τ centre (eq. 2)",
+            centre_c,
+            (|x: &crate::bag::replay::ReplayRow| x.tau_centre_s) as fn(&_) -> f64,
+        ),
         ("τ FOE (eq. 20/21)", foe_c, |x| x.tau_foe_s),
     ] {
         let segs = runs(r.rows.iter().map(|x| (x.frame as f64, in_range(pick(x)))));
@@ -115,7 +150,9 @@ where
         for s in segs {
             let series = c.draw_series(LineSeries::new(s.clone(), colour.stroke_width(1)))?;
             if first {
-                series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+                series.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
                 first = false;
                 labelled = true;
             }
@@ -123,29 +160,49 @@ where
         }
     }
     if truth.iter().any(|t| t.is_some()) {
-        let segs = runs(r.rows.iter().zip(&truth).map(|(x, t)| (x.frame as f64, t.and_then(in_range))));
+        let segs = runs(
+            r.rows
+                .iter()
+                .zip(&truth)
+                .map(|(x, t)| (x.frame as f64, t.and_then(in_range))),
+        );
         let mut first = true;
         for s in segs {
             let series = c.draw_series(LineSeries::new(s, truth_c.stroke_width(2)))?;
             if first {
-                series.label("ground truth").legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], truth_c.stroke_width(2)));
+                series.label("ground truth").legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], truth_c.stroke_width(2))
+                });
                 first = false;
                 labelled = true;
             }
         }
     }
     if labelled {
-        c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw()?;
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()?;
     }
 
     // (b) FOE track (with the true FOE when the ground truth has it)
     let true_foe: Vec<(f64, f64)> = r
         .rows
         .iter()
-        .map(|row| r.truth.as_ref().and_then(|g| g.row_for(row)).map_or((f64::NAN, f64::NAN), |g| (g.foe_x, g.foe_y)))
+        .map(|row| {
+            r.truth
+                .as_ref()
+                .and_then(|g| g.row_for(row))
+                .map_or((f64::NAN, f64::NAN), |g| (g.foe_x, g.foe_y))
+        })
         .collect();
     let (lo, hi) = range(
-        r.rows.iter().flat_map(|x| [x.foe_x, x.foe_y]).chain(true_foe.iter().flat_map(|&(a, b)| [a, b])),
+        r.rows
+            .iter()
+            .flat_map(|x| [x.foe_x, x.foe_y])
+            .chain(true_foe.iter().flat_map(|&(a, b)| [a, b])),
         false,
     );
     let mut c = ChartBuilder::on(&panels[1])
@@ -154,44 +211,82 @@ where
         .y_label_area_size(56)
         .caption("focus of expansion", ("sans-serif", 16))
         .build_cartesian_2d(frames.clone(), lo..hi)?;
-    c.configure_mesh().x_label_formatter(&|x| format!("{x:.0}")).x_desc("frame").y_desc("FOE (px)").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh()
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .x_desc("frame")
+        .y_desc("FOE (px)")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     let in_range = |v: f64| finite(v).filter(|v| *v >= lo && *v <= hi);
     for (name, colour, pick) in [
-        ("FOE x", foe_c, (|x: &crate::bag::replay::ReplayRow| x.foe_x) as fn(&_) -> f64),
+        (
+            "FOE x",
+            foe_c,
+            (|x: &crate::bag::replay::ReplayRow| x.foe_x) as fn(&_) -> f64,
+        ),
         ("FOE y", centre_c, |x| x.foe_y),
     ] {
-        let pts: Vec<(f64, f64)> = r.rows.iter().filter_map(|x| in_range(pick(x)).map(|v| (x.frame as f64, v))).collect();
+        let pts: Vec<(f64, f64)> = r
+            .rows
+            .iter()
+            .filter_map(|x| in_range(pick(x)).map(|v| (x.frame as f64, v)))
+            .collect();
         c.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, colour.filled())))?
             .label(name)
             .legend(move |(x, y)| Circle::new((x + 9, y), 3, colour.filled()));
     }
     for (name, colour, k) in [("true FOE x", foe_c, 0usize), ("true FOE y", centre_c, 1)] {
         let segs = runs(
-            r.rows.iter().zip(&true_foe).map(|(x, t)| (x.frame as f64, in_range(if k == 0 { t.0 } else { t.1 }))),
+            r.rows
+                .iter()
+                .zip(&true_foe)
+                .map(|(x, t)| (x.frame as f64, in_range(if k == 0 { t.0 } else { t.1 }))),
         );
         let mut first = true;
         for s in segs {
             let series = c.draw_series(LineSeries::new(s, colour.mix(0.6).stroke_width(2)))?;
             if first {
-                series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.mix(0.6).stroke_width(2)));
+                series.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.mix(0.6).stroke_width(2))
+                });
                 first = false;
             }
         }
     }
-    c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw()?;
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
 
     // (c) speeds
-    let (lo, hi) = range(r.rows.iter().flat_map(|x| [x.cmd_speed, x.measured_speed]), true);
+    let (lo, hi) = range(
+        r.rows.iter().flat_map(|x| [x.cmd_speed, x.measured_speed]),
+        true,
+    );
     let mut c = ChartBuilder::on(&panels[2])
         .margin(8)
         .x_label_area_size(28)
         .y_label_area_size(56)
-        .caption("commanded speed (open loop) and measured speed", ("sans-serif", 16))
+        .caption(
+            "commanded speed (open loop) and measured speed",
+            ("sans-serif", 16),
+        )
         .build_cartesian_2d(frames, lo..hi)?;
-    c.configure_mesh().x_label_formatter(&|x| format!("{x:.0}")).x_desc("frame").y_desc("speed (m/s)").light_line_style(WHITE.mix(0.0)).draw()?;
+    c.configure_mesh()
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .x_desc("frame")
+        .y_desc("speed (m/s)")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
     let in_range = |v: f64| finite(v).map(|v| v.clamp(lo, hi));
     for (name, colour, pick) in [
-        ("commanded", foe_c, (|x: &crate::bag::replay::ReplayRow| x.cmd_speed) as fn(&_) -> f64),
+        (
+            "commanded",
+            foe_c,
+            (|x: &crate::bag::replay::ReplayRow| x.cmd_speed) as fn(&_) -> f64,
+        ),
         ("measured (odometry)", truth_c, |x| x.measured_speed),
     ] {
         let segs = runs(r.rows.iter().map(|x| (x.frame as f64, in_range(pick(x)))));
@@ -199,12 +294,19 @@ where
         for s in segs {
             let series = c.draw_series(LineSeries::new(s, colour.stroke_width(2)))?;
             if first {
-                series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+                series.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
                 first = false;
             }
         }
     }
-    c.configure_series_labels().position(SeriesLabelPosition::UpperRight).background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw()?;
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
     Ok(())
 }
 
@@ -214,7 +316,15 @@ mod tests {
 
     #[test]
     fn runs_split_at_gaps() {
-        let r = runs([(0.0, Some(1.0)), (1.0, None), (2.0, Some(2.0)), (3.0, Some(3.0))].into_iter());
+        let r = runs(
+            [
+                (0.0, Some(1.0)),
+                (1.0, None),
+                (2.0, Some(2.0)),
+                (3.0, Some(3.0)),
+            ]
+            .into_iter(),
+        );
         assert_eq!(r, vec![vec![(0.0, 1.0)], vec![(2.0, 2.0), (3.0, 3.0)]]);
         assert_eq!(range([f64::NAN].into_iter(), true), (0.0, 1.0));
     }
