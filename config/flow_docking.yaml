@@ -28,7 +28,7 @@
       size: 40.0   # [px] Custom layout: patch side length (at patch.reference_width)
       distance: 25.0   # [px] Custom layout: distance of patch centres from the FOE (at patch.reference_width)
       angles: [45.0, 135.0]   # [deg] Custom layout: patch angles in degrees (0 = right, 90 = up in the image); one per patch
-      above_only: true   # Keep only patches above the FOE (a ground robot: avoid the floor)
+      above_only: false   # Drop patches whose centre lies below the anchor (a ground robot: avoid the floor)
       reference_width: 320.0   # [px] Image width the pixel sizes of patches refer to; patches scale with width/reference (0: sizes are used as given, unscaled)
       min_vectors: 12   # Minimum valid vectors per patch for its divergence to count
     foe:

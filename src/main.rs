@@ -38,6 +38,9 @@ enum Cmd {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 60.0)]
         timeout: f64,
+        /// Camera image size WxH (the estimator's cost grows with the pixel count).
+        #[arg(long, default_value = "320x240")]
+        size: String,
         /// Node parameters, e.g. `-- --ros-args -p divergence_ref:=0.5`.
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         ros_args: Vec<String>,
@@ -74,6 +77,22 @@ enum Cmd {
         #[arg(long)]
         save_pair: Option<std::path::PathBuf>,
     },
+    /// Render a scenario (looming_wall, looming_bush, looming_bricks, fig5, floor_wall, pallet)
+    /// to DIR/frame_%05d.png + DIR/gt.csv.
+    Render {
+        scenario: String,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Image size WxH (focal length scales with the width).
+        #[arg(long, value_parser = flow_docking::sim::render_cmd::parse_size)]
+        size: Option<(u32, u32)>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        fps: Option<f64>,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -96,7 +115,12 @@ fn main() -> anyhow::Result<()> {
             ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst))?;
             flow_docking::ros::node::run(args, stop)?;
         }
-        Cmd::Demo { domain, network, distance, stamped, timeout, ros_args } => {
+        Cmd::Demo { domain, network, distance, stamped, timeout, size, ros_args } => {
+            let (w, h) = size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+                .filter(|(w, h)| (16..=4096).contains(w) && (16..=4096).contains(h))
+                .ok_or_else(|| anyhow::anyhow!("--size {size}: expected WxH, e.g. 640x480"))?;
             let args = flow_docking::ros::args::RosArgs::from_env_and_args(&ros_args)?;
             let opts = flow_docking::ros::demo::DemoOptions {
                 domain_id: domain.unwrap_or(150 + (std::process::id() % 50) as u16),
@@ -105,7 +129,7 @@ fn main() -> anyhow::Result<()> {
                 stamped,
                 timeout,
             };
-            let world = flow_docking::ros::demo::demo_world(distance, &args.params)?;
+            let world = flow_docking::ros::demo::demo_world_sized(distance, w, h, &args.params)?;
             let r = flow_docking::ros::demo::run_demo(&opts, world, args.params)?;
             let (med, p99) = flow_docking::ros::node::median_p99(&r.node.latencies_ms);
             println!(
@@ -152,6 +176,14 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", report.text());
             }
+        }
+        Cmd::Render { scenario, out, frames, size, seed, fps } => {
+            let args = flow_docking::sim::render_cmd::RenderArgs { scenario, out, frames, size, seed, fps };
+            let s = flow_docking::sim::render_cmd::run(&args)?;
+            println!(
+                "rendered {} frames {}x{} to {} (median {:.2} ms/frame)",
+                s.frames, s.width, s.height, s.out.display(), s.median_render_ms
+            );
         }
     }
     Ok(())

@@ -126,9 +126,11 @@ fn draw_flow(canvas: &mut Canvas, f: &FlowField) {
 }
 
 /// The debug image message for a frame, or `None` when the frame has no pixels.
-pub fn render(header: &msgs::Header, img: &FrameImage, est: Option<&Estimate>) -> Option<msgs::Image> {
+pub fn render(header: &msgs::Header, img: &FrameImage, est: Option<&Estimate>, flow: Option<&FlowField>) -> Option<msgs::Image> {
     let mut c = Canvas::from_frame(img)?;
-    draw(&mut c, est, None);
+    // The grid flow is in the estimator's image; draw it only when the sizes agree.
+    let flow = flow.filter(|f| f.cols > 0 && f.x0 + (f.cols as f32 - 1.0) * f.step < c.width as f32 + f.step);
+    draw(&mut c, est, flow);
     Some(msgs::Image {
         header: header.clone(),
         height: c.height,
@@ -151,7 +153,7 @@ mod tests {
         let img = FrameImage::Raw { width: 64, height: 48, encoding: "bgr8", is_bigendian: false, step: 192, data: &data };
         let mut e = Estimate::invalid(0.0, 0.0, EstimatorKind::Foe, Validity::Valid);
         e.foe = Foe { x: 32.0, y: 24.0, valid: true, status: FoeStatus::Ok };
-        let m = render(&msgs::Header::default(), &img, Some(&e)).unwrap();
+        let m = render(&msgs::Header::default(), &img, Some(&e), None).unwrap();
         assert_eq!((m.width, m.height, m.step, m.data.len()), (64, 48, 192, 64 * 48 * 3));
         let px = |x: usize, y: usize| &m.data[(y * 64 + x) * 3..(y * 64 + x) * 3 + 3];
         assert_eq!(px(32, 24), &[255, 0, 0]);
@@ -159,10 +161,10 @@ mod tests {
         // mono16 goes through the library's decoder.
         let m16: Vec<u8> = (0..64 * 48).flat_map(|_| 1000u16.to_le_bytes()).collect();
         let img16 = FrameImage::Raw { width: 64, height: 48, encoding: "mono16", is_bigendian: false, step: 128, data: &m16 };
-        assert_eq!(render(&msgs::Header::default(), &img16, None).unwrap().data[0], (1000.0f32 / 257.0) as u8);
+        assert_eq!(render(&msgs::Header::default(), &img16, None, None).unwrap().data[0], (1000.0f32 / 257.0) as u8);
         // A short buffer is not read out of bounds: the canvas stays grey.
         let short = vec![0u8; 10];
         let bad = FrameImage::Raw { width: 64, height: 48, encoding: "rgb8", is_bigendian: false, step: 192, data: &short };
-        assert_eq!(render(&msgs::Header::default(), &bad, None).unwrap().data[0], 128);
+        assert_eq!(render(&msgs::Header::default(), &bad, None, None).unwrap().data[0], 128);
     }
 }

@@ -480,7 +480,8 @@ impl Core {
             log::debug!("status publish: {e:?}");
         }
         if self.state.params.publish_debug_image
-            && let Some(img) = super::debug_image::render(&header, &frame.image, out.estimate.as_ref())
+            && let Some(img) =
+                super::debug_image::render(&header, &frame.image, out.estimate.as_ref(), Some(self.pipeline.estimator().grid_flow()))
             && let Err(e) = self.debug.publish(img)
         {
             log::debug!("debug image publish: {e:?}");
@@ -671,7 +672,7 @@ impl Core {
             std::thread::sleep(Duration::from_millis(30));
         }
         let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
-        let out = Output { estimate: None, command: c, warning: None };
+        let out = Output { estimate: None, command: c, warning: None, process_ms: f64::NAN };
         let _ = self.status.publish(self.status_msg(&header, &out, None));
         std::thread::sleep(Duration::from_millis(150));
         self.summary.final_state = Some(self.last_state);
