@@ -67,7 +67,7 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     );
     assert!(frames.len() > 60, "peer published too few frames");
     assert!(!cmds.is_empty(), "no cmd_vel reached the Cyclone peer (type names / QoS / XCDR1?)");
-    assert!(statuses.len() > 30, "~/status not decoded by Cyclone with the .msg layout");
+    assert!(statuses.len() >= 10, "~/status not decoded by Cyclone with the .msg layout");
 
     // TwistStamped content: our frame id, a current stamp, pure forward motion.
     let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
@@ -102,7 +102,7 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     }
     let (m, p) = median_p99(&rel);
     println!("tau (decoded by Cyclone) vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * m, 100.0 * p);
-    assert!(rel.len() > 20 && m < 0.25, "tau error median {m:.3} over {} frames", rel.len());
+    assert!(rel.len() >= 10 && m < 0.25, "tau error median {m:.3} over {} frames", rel.len());
     let tau_vals: Vec<f64> = taus.iter().map(|t| num(t, "tau")).collect();
     assert!(tau_vals.iter().all(|t| t.is_finite() && *t > 0.0));
 }

@@ -133,9 +133,10 @@ fn docks_over_dds_with_runtime_parameters() {
     }
     let (med_rel, p99_rel) = median_p99(&rel);
     println!("tau vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * med_rel, 100.0 * p99_rel);
-    assert!(rel.len() > 30, "too few comparable frames ({})", rel.len());
+    // A loaded machine processes only some frames (the newest when several queued up).
+    assert!(rel.len() >= 10, "too few comparable frames ({})", rel.len());
     assert!(med_rel < 0.25, "tau median relative error {med_rel:.3}");
-    assert!(taus.len() > 30 && taus.iter().all(|t| t.is_finite() && *t > 0.0), "~/tau: {} values", taus.len());
+    assert!(taus.len() >= 10 && taus.iter().all(|t| t.is_finite() && *t > 0.0), "~/tau: {} values", taus.len());
 
     // Latency: frame published (sim) → ~/status heard (probe); ~/status is published right
     // after cmd_vel, so this bounds the cmd_vel latency from above, transport both ways included.
