@@ -50,7 +50,9 @@ fn cyclone_camera_and_base_dock_with_the_node() {
         .expect("run the Cyclone peer");
     assert!(out.status.success(), "Cyclone peer failed: {:?}", out.status);
     let rep: serde_json::Value = serde_json::from_slice(&out.stdout).expect("peer JSON report");
+    let log_path = node.log.clone();
     drop(node);
+    let node_log = std::fs::read_to_string(&log_path).unwrap_or_default();
 
     let frames = rep["frames"].as_array().unwrap();
     let cmds = rep["cmds"].as_array().unwrap();
@@ -103,6 +105,22 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     let (m, p) = median_p99(&rel);
     println!("tau (decoded by Cyclone) vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * m, 100.0 * p);
     assert!(rel.len() >= 10 && m < 0.25, "tau error median {m:.3} over {} frames", rel.len());
+    // Latency at 640x480 rgb8 30 Hz from a foreign camera: frame written (Cyclone) → ~/status
+    // read (Cyclone), both on the peer's clock; ~/status follows cmd_vel, so this bounds the
+    // cmd_vel latency from above, DDS transport both ways included. The node's own figure
+    // (image arrival → cmd_vel published) is in its shutdown log line.
+    let mut lat = Vec::new();
+    for s in statuses {
+        let stamp = num(s, "stamp");
+        if let Some(f) = frames.iter().find(|f| (num(f, "stamp") - stamp).abs() < 1e-6) {
+            lat.push((num(s, "t") - num(f, "t")) * 1e3);
+        }
+    }
+    let (lm, lp) = median_p99(&lat);
+    println!("640x480 rgb8 30 Hz, Cyclone camera: frame written -> ~/status read: median {lm:.1} ms, p99 {lp:.1} ms ({} frames)", lat.len());
+    if let Some(line) = node_log.lines().find(|l| l.contains("latency median")) {
+        println!("node: {}", line.split("shutdown: ").nth(1).unwrap_or(line));
+    }
     let tau_vals: Vec<f64> = taus.iter().map(|t| num(t, "tau")).collect();
     assert!(tau_vals.iter().all(|t| t.is_finite() && *t > 0.0));
 }
