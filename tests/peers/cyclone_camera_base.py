@@ -230,25 +230,48 @@ def main():
     next_t = t0
     moved_and_stopped_since = None
     render_ms = []
+    # Readers poll in their own thread (1 ms), so receipt times are not quantised to the frame
+    # period; the render/publish loop below only reads the latest command.
+    import threading
+    lock = threading.Lock()
+    latest = {"v": 0.0, "at": None}
+    stop = threading.Event()
+
+    def read_loop():
+        while not stop.is_set():
+            got = False
+            for s in cmd_r.take(N=100):
+                got = True
+                now = time.time()
+                if a.stamped:
+                    vx = s.twist.linear.x
+                    c = {"t": now - t0, "v": vx, "stamp": s.header.stamp.sec + s.header.stamp.nanosec * 1e-9,
+                         "frame_id": s.header.frame_id, "wz": s.twist.angular.z}
+                else:
+                    vx = s.linear.x
+                    c = {"t": now - t0, "v": vx, "wz": s.angular.z}
+                with lock:
+                    cmds.append(c)
+                    latest["v"], latest["at"] = (vx if math.isfinite(vx) else 0.0), now
+            for s in tau_r.take(N=100):
+                got = True
+                taus.append({"t": time.time() - t0, "tau": s.data})
+            for s in st_r.take(N=100):
+                got = True
+                statuses.append({"t": time.time() - t0, "stamp": s.header.stamp.sec + s.header.stamp.nanosec * 1e-9,
+                                 "state": s.state, "reason": s.reason, "tau": s.tau, "divergence": s.divergence,
+                                 "divergence_ref": s.divergence_ref, "foe_x": s.foe_x, "foe_y": s.foe_y,
+                                 "commanded_speed": s.commanded_speed, "n_patches": len(s.patch_divergence),
+                                 "total_vectors": s.total_vectors})
+            if not got:
+                time.sleep(0.001)
+
+    reader = threading.Thread(target=read_loop, daemon=True)
+    reader.start()
     while time.time() - t0 < a.duration:
         now = time.time()
-        for s in cmd_r.take(N=100):
-            if a.stamped:
-                vx = s.twist.linear.x
-                cmds.append({"t": now - t0, "v": vx, "stamp": s.header.stamp.sec + s.header.stamp.nanosec * 1e-9,
-                             "frame_id": s.header.frame_id, "wz": s.twist.angular.z})
-            else:
-                vx = s.linear.x
-                cmds.append({"t": now - t0, "v": vx, "wz": s.angular.z})
-            v_cmd, last_cmd = (vx if math.isfinite(vx) else 0.0), now
-        for s in tau_r.take(N=100):
-            taus.append({"t": now - t0, "tau": s.data})
-        for s in st_r.take(N=100):
-            statuses.append({"t": now - t0, "stamp": s.header.stamp.sec + s.header.stamp.nanosec * 1e-9,
-                             "state": s.state, "reason": s.reason, "tau": s.tau, "divergence": s.divergence,
-                             "divergence_ref": s.divergence_ref, "foe_x": s.foe_x, "foe_y": s.foe_y,
-                             "commanded_speed": s.commanded_speed, "n_patches": len(s.patch_divergence),
-                             "total_vectors": s.total_vectors})
+        with lock:
+            v_cmd, last_cmd = latest["v"], latest["at"]
         if last_cmd is None or now - last_cmd > 0.5:
             v_cmd = 0.0
         dt = now - t_prev
@@ -283,6 +306,8 @@ def main():
             time.sleep(sl)
         else:
             next_t = time.time()
+    stop.set()
+    reader.join(timeout=1.0)
     json.dump({"frames": frames, "cmds": cmds, "taus": taus, "statuses": statuses,
                "final_z": z, "render_ms_median": float(np.median(render_ms)) if render_ms else None},
               sys.stdout)
