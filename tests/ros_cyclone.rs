@@ -98,9 +98,11 @@ fn cyclone_camera_and_base_dock_with_the_node() {
                 rel.push((tau - z / vel).abs() / (z / vel));
             }
         }
-        assert!(s["n_patches"].as_u64().unwrap() > 0);
-        assert!(s["total_vectors"].as_u64().unwrap() > 0);
         assert_eq!(num(s, "divergence_ref"), flow_docking::params::Params::default().divergence_ref);
+        if num(s, "tau").is_finite() {
+            // A frame with an estimate carries its patches and flow statistics.
+            assert!(s["n_patches"].as_u64().unwrap() > 0 && s["total_vectors"].as_u64().unwrap() > 0, "{s}");
+        }
     }
     let (m, p) = median_p99(&rel);
     println!("tau (decoded by Cyclone) vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * m, 100.0 * p);

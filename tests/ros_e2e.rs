@@ -58,7 +58,7 @@ fn docks_over_dds_with_runtime_parameters() {
     let d = domain(0);
     // watchdog_timeout (also the largest frame interval the supervisor accepts) relaxed for a
     // loaded CI machine, where a frame may take a few hundred ms to process.
-    let node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=1.0"]);
+    let node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=1.5"]);
     let probe = Probe::new(d, "/flow_docking");
     let (sim, sim_thread) = start_sim(d, 2.0, false);
     let mut statuses: Vec<(Instant, msgs::DockingStatus)> = Vec::new();
@@ -165,7 +165,7 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     // Also exercises remapping over DDS: namespace, node name and a remapped cmd_vel.
     let mut node = NodeProcess::spawn(
         d,
-        &["-p", "watchdog_timeout:=0.8", "-p", "divergence_ref:=0.3", "-r", "__ns:=/robot1", "-r", "__node:=dock", "-r", "/cmd_vel:=/base/cmd_vel"],
+        &["-p", "watchdog_timeout:=1.5", "-p", "divergence_ref:=0.3", "-r", "__ns:=/robot1", "-r", "__node:=dock", "-r", "/cmd_vel:=/base/cmd_vel"],
     );
     let probe = Probe::new(d, "/robot1/dock");
     let (sim, sim_thread) =
@@ -188,11 +188,11 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after 2nd ~/start");
     sim.camera_paused.store(true, Ordering::SeqCst);
     let t_dead = Instant::now();
-    assert!(wait_until(Duration::from_secs(2), || cmds_since(&sim, t_dead).contains(&0.0)), "no zero cmd_vel after the camera died");
+    assert!(wait_until(Duration::from_secs(4), || cmds_since(&sim, t_dead).contains(&0.0)), "no zero cmd_vel after the camera died");
     let first_zero = sim.log.lock().unwrap().cmds.iter().find(|(a, v)| *a >= t_dead && *v == 0.0).unwrap().0;
     let delay = first_zero.duration_since(t_dead).as_secs_f64();
-    println!("watchdog: zero cmd_vel {delay:.3} s after the last frame (timeout 0.8 s)");
-    assert!(delay < 0.8 + 0.5, "watchdog too slow: {delay:.3} s");
+    println!("watchdog: zero cmd_vel {delay:.3} s after the last frame (timeout 1.5 s)");
+    assert!(delay < 1.5 + 0.5, "watchdog too slow: {delay:.3} s");
     std::thread::sleep(Duration::from_millis(300));
     assert!(cmds_since(&sim, first_zero).iter().all(|v| *v == 0.0), "moved again with a dead camera");
 

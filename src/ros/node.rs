@@ -588,10 +588,17 @@ impl Core {
         }
         // Watchdog.
         if let Some(c) = self.pipeline.on_tick(now) {
-            if c.state != self.last_state || c.speed == 0.0 {
+            let changed = c.state != self.last_state;
+            if changed || c.speed == 0.0 {
                 log::warn!("watchdog: {} ({})", c.state.as_str(), c.reason.as_str());
             }
             self.publish_command(&c, false);
+            if changed {
+                // No frame carries this change: report it on ~/status from here.
+                let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
+                let out = Output { estimate: None, command: c, warning: None, process_ms: f64::NAN };
+                let _ = self.status.publish(self.status_msg(&header, &out, None));
+            }
         }
         // Diagnostics and image rate.
         let el = self.rate_window.1.elapsed().as_secs_f64();

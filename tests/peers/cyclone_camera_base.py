@@ -308,9 +308,19 @@ def main():
             next_t = time.time()
     stop.set()
     reader.join(timeout=1.0)
-    json.dump({"frames": frames, "cmds": cmds, "taus": taus, "statuses": statuses,
-               "final_z": z, "render_ms_median": float(np.median(render_ms)) if render_ms else None},
-              sys.stdout)
+    def finite(x):
+        # JSON has no NaN/Infinity: non-finite numbers (e.g. tau while no estimate) become null.
+        if isinstance(x, float):
+            return x if math.isfinite(x) else None
+        if isinstance(x, dict):
+            return {k: finite(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [finite(v) for v in x]
+        return x
+
+    json.dump(finite({"frames": frames, "cmds": cmds, "taus": taus, "statuses": statuses,
+               "final_z": z, "render_ms_median": float(np.median(render_ms)) if render_ms else None}),
+              sys.stdout, allow_nan=False)
     sys.stdout.write("\n")
 
 
