@@ -38,6 +38,9 @@ enum Cmd {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 60.0)]
         timeout: f64,
+        /// Camera image size WxH (the estimator's cost grows with the pixel count).
+        #[arg(long, default_value = "320x240")]
+        size: String,
         /// Node parameters, e.g. `-- --ros-args -p divergence_ref:=0.5`.
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         ros_args: Vec<String>,
@@ -196,7 +199,12 @@ fn main() -> anyhow::Result<()> {
             ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst))?;
             flow_docking::ros::node::run(args, stop)?;
         }
-        Cmd::Demo { domain, network, distance, stamped, timeout, ros_args } => {
+        Cmd::Demo { domain, network, distance, stamped, timeout, size, ros_args } => {
+            let (w, h) = size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+                .filter(|(w, h)| (16..=4096).contains(w) && (16..=4096).contains(h))
+                .ok_or_else(|| anyhow::anyhow!("--size {size}: expected WxH, e.g. 640x480"))?;
             let args = flow_docking::ros::args::RosArgs::from_env_and_args(&ros_args)?;
             let opts = flow_docking::ros::demo::DemoOptions {
                 domain_id: domain.unwrap_or(150 + (std::process::id() % 50) as u16),
@@ -205,7 +213,7 @@ fn main() -> anyhow::Result<()> {
                 stamped,
                 timeout,
             };
-            let world = flow_docking::ros::demo::demo_world(distance, &args.params)?;
+            let world = flow_docking::ros::demo::demo_world_sized(distance, w, h, &args.params)?;
             let r = flow_docking::ros::demo::run_demo(&opts, world, args.params)?;
             let (med, p99) = flow_docking::ros::node::median_p99(&r.node.latencies_ms);
             println!(

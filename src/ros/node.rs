@@ -480,7 +480,8 @@ impl Core {
             log::debug!("status publish: {e:?}");
         }
         if self.state.params.publish_debug_image
-            && let Some(img) = super::debug_image::render(&header, &frame.image, out.estimate.as_ref())
+            && let Some(img) =
+                super::debug_image::render(&header, &frame.image, out.estimate.as_ref(), Some(self.pipeline.estimator().grid_flow()))
             && let Err(e) = self.debug.publish(img)
         {
             log::debug!("debug image publish: {e:?}");
@@ -587,10 +588,17 @@ impl Core {
         }
         // Watchdog.
         if let Some(c) = self.pipeline.on_tick(now) {
-            if c.state != self.last_state || c.speed == 0.0 {
+            let changed = c.state != self.last_state;
+            if changed || c.speed == 0.0 {
                 log::warn!("watchdog: {} ({})", c.state.as_str(), c.reason.as_str());
             }
             self.publish_command(&c, false);
+            if changed {
+                // No frame carries this change: report it on ~/status from here.
+                let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
+                let out = Output { estimate: None, command: c, warning: None, process_ms: f64::NAN };
+                let _ = self.status.publish(self.status_msg(&header, &out, None));
+            }
         }
         // Diagnostics and image rate.
         let el = self.rate_window.1.elapsed().as_secs_f64();
@@ -671,7 +679,7 @@ impl Core {
             std::thread::sleep(Duration::from_millis(30));
         }
         let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
-        let out = Output { estimate: None, command: c, warning: None, process_ms: 0.0 };
+        let out = Output { estimate: None, command: c, warning: None, process_ms: f64::NAN };
         let _ = self.status.publish(self.status_msg(&header, &out, None));
         std::thread::sleep(Duration::from_millis(150));
         self.summary.final_state = Some(self.last_state);
