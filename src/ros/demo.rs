@@ -336,53 +336,44 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
     })
 }
 
-/// The demo's world: the simulator's ray-cast renderer ([`crate::sim::Renderer`]) looking at a
-/// mottled wall above a gravel floor (as the `floor_wall` scenario) from a camera 0.3 m high,
-/// tilted 2.3° down, on a velocity-controlled base `start_distance` (front) from the wall.
-/// Mild sensor noise (σ = 1 grey level) as a real camera has.
+/// The demo's world: the closed-loop simulator's vehicle ([`crate::sim::vehicle::Vehicle`]:
+/// speed lag, acceleration limit, yaw oscillation and random walk, pitch/roll bumps) carrying a
+/// camera in front of a mottled wall above a gravel floor, drawn by the simulator's ray-cast
+/// renderer ([`crate::sim::Renderer`]) with mild sensor noise (σ = 1 grey level).
 pub fn demo_world(start_distance: f64, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
     demo_world_sized(start_distance, 640, 480, params)
 }
 
-/// [`demo_world`] with a `width`×`height` camera (field of view `camera.hfov`).
+/// [`demo_world`] with a `width`×`height` camera (field of view `camera.hfov`); the robot's
+/// front starts `start_distance` from the wall.
 pub fn demo_world_sized(start_distance: f64, width: u32, height: u32, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
     let k = Intrinsics::from_hfov(width, height, params.camera_hfov.to_radians());
     Ok(Box::new(RenderedWorld::new(k, start_distance, 7)?))
 }
 
-/// A textured wall and floor rendered for a camera on a first-order velocity-controlled base.
-/// Base dynamics: `v̇ = (v_cmd − v)/lag` with |v̇| ≤ `MAX_ACCEL` (the base's motor controller).
+/// The simulator's vehicle and renderer behind the [`World`] interface.
 pub struct RenderedWorld {
     renderer: crate::sim::Renderer,
+    vehicle: crate::sim::vehicle::Vehicle,
     k: Intrinsics,
-    /// Camera x in the world (m); the wall is the plane x = `x_wall`.
-    x: f64,
-    x_wall: f64,
-    v: f64,
 }
 
 impl RenderedWorld {
-    const LAG: f64 = 0.1;
-    const MAX_ACCEL: f64 = 2.0;
-    /// The robot's front is this far ahead of the camera (m).
+    /// The robot's bumper is this far ahead of the camera (m).
     const FRONT_OFFSET: f64 = 0.1;
-    const CAMERA_HEIGHT: f64 = 0.3;
-    const PITCH: f64 = 0.04;
 
     pub fn new(k: Intrinsics, front_distance: f64, seed: u64) -> anyhow::Result<Self> {
+        use crate::sim::vehicle::{Vehicle, VehicleConfig};
         use crate::sim::{ProceduralSpec, Scene, Texture};
-        let x_wall = front_distance + Self::FRONT_OFFSET;
+        let cfg = VehicleConfig { front_offset: Self::FRONT_OFFSET, ..VehicleConfig::default() };
+        let vehicle = Vehicle::new(cfg, front_distance + Self::FRONT_OFFSET, 0.0, 0.0, 0.0, seed);
         let mut scene = Scene::new(190.0);
-        scene.add_wall(x_wall, 0.0, 20.0, [0.0, 2.5], Arc::new(Texture::procedural(&ProceduralSpec::mottled(seed))));
+        scene.add_wall(vehicle.wall_x, 0.0, 20.0, [0.0, 2.5], Arc::new(Texture::procedural(&ProceduralSpec::mottled(seed))));
         scene.add_floor(Arc::new(Texture::procedural(&ProceduralSpec::gravel(seed ^ 0x5EED))), 0.85);
         let renderer = crate::sim::Renderer::new(scene, k)?
             .with_supersample(1)?
             .with_effects(crate::sim::Effects { noise_sigma: 1.0, seed, ..Default::default() });
-        Ok(Self { renderer, k, x: 0.0, x_wall, v: 0.0 })
-    }
-
-    fn pose(&self) -> crate::sim::CameraPose {
-        crate::sim::CameraPose::on_robot(self.x, 0.0, 0.0, Self::CAMERA_HEIGHT, Self::PITCH)
+        Ok(Self { renderer, vehicle, k })
     }
 }
 
@@ -392,31 +383,28 @@ impl World for RenderedWorld {
     }
 
     fn step(&mut self, v_cmd: f64, dt: f64) {
-        let dt = dt.clamp(0.0, 0.2);
-        let a = ((v_cmd - self.v) / Self::LAG).clamp(-Self::MAX_ACCEL, Self::MAX_ACCEL);
-        self.v += a * dt;
-        // A stopped base stands still (its controller holds zero), it does not creep.
-        if v_cmd == 0.0 && self.v.abs() < 1e-3 {
-            self.v = 0.0;
-        }
-        self.x += self.v * dt;
+        self.vehicle.step(v_cmd, dt.clamp(0.0, 0.2));
     }
 
     fn render_rgb8(&mut self, out: &mut Vec<u8>) {
-        let pose = self.pose();
+        let pose = self.vehicle.camera_pose();
         self.renderer.render_rgb8(&pose, out);
     }
 
     fn front_distance(&self) -> f64 {
-        self.camera_distance() - Self::FRONT_OFFSET
+        self.vehicle.front_distance()
     }
 
     fn camera_distance(&self) -> f64 {
-        self.x_wall - self.x
+        self.vehicle.camera_distance()
     }
 
     fn speed(&self) -> f64 {
-        self.v
+        self.vehicle.speed
+    }
+
+    fn collided(&self) -> bool {
+        self.vehicle.collided || self.front_distance() <= 0.0
     }
 }
 
@@ -427,36 +415,20 @@ mod tests {
     #[test]
     fn world_renders_vga_and_stops_on_zero() {
         let mut w = demo_world(2.0, &crate::params::Params::default()).unwrap();
+        assert!((w.front_distance() - 2.0).abs() < 0.02, "front {}", w.front_distance());
         let mut rgb = Vec::new();
         w.render_rgb8(&mut rgb);
-        let t = Instant::now();
-        for _ in 0..5 {
-            w.render_rgb8(&mut rgb);
-        }
-        let per_frame = t.elapsed().as_secs_f64() / 5.0;
-        let mut g = crate::vision::GreyImage::default();
-        let t = Instant::now();
-        let mut rw = RenderedWorld::new(Intrinsics::from_hfov(640, 480, 1.0), 2.0, 7).unwrap();
-        let p = rw.pose();
-        rw.renderer.render(&p, &mut g);
-        let t = Instant::now();
-        for _ in 0..5 {
-            let p = rw.pose();
-            rw.renderer.render(&p, &mut g);
-        }
-        println!("grey render {:.1} ms", t.elapsed().as_secs_f64() / 5.0 * 1e3);
         assert_eq!(rgb.len(), 640 * 480 * 3);
         let mean = rgb.iter().map(|&b| b as f64).sum::<f64>() / rgb.len() as f64;
         assert!(mean > 20.0 && mean < 235.0, "image mean {mean}");
-        println!("demo world render: {:.1} ms per 640x480 frame", per_frame * 1e3);
         for _ in 0..30 {
             w.step(0.3, 1.0 / 30.0);
         }
         assert!(w.speed() > 0.25 && w.front_distance() < 2.0);
-        for _ in 0..30 {
+        for _ in 0..60 {
             w.step(0.0, 1.0 / 30.0);
         }
-        assert_eq!(w.speed(), 0.0);
-        assert!((w.camera_distance() - w.front_distance() - RenderedWorld::FRONT_OFFSET).abs() < 1e-12);
+        assert!(w.speed().abs() < 1e-3, "still moving at {}", w.speed());
+        assert!(w.camera_distance() > w.front_distance());
     }
 }
