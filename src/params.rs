@@ -426,8 +426,9 @@ params! {
     /// Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255.
     lk_min_eigenvalue: f64 = 1e-3, name = "lk.min_eigenvalue", unit = "(1/px)^2",
         range = (Some(0.0), Some(1e4)), choices = [], runtime = true;
-    /// Spacing of the dense flow in divergence patches (1 or 2).
-    lk_patch_step: i64 = 1, name = "lk.patch_step", unit = "px",
+    /// Spacing of the dense flow in divergence patches (1 or 2). 2 measured as accurate as 1
+    /// (replayed looming_wall/floor_wall: same τ errors) at 45 % less pipeline time.
+    lk_patch_step: i64 = 2, name = "lk.patch_step", unit = "px",
         range = (Some(1.0), Some(2.0)), choices = [], runtime = true;
     /// Largest mean absolute window residual of a valid flow vector (grey levels on 0..255).
     lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",

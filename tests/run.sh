@@ -22,7 +22,7 @@ export FLOW_DOCKING_PYTHON="$VENV/bin/python"
 cargo build --release --all-targets
 
 run_tests() {
-  cargo test --release --offline -- "$@"
+  cargo test --release --offline --no-fail-fast -- "$@"
 }
 
 if [ "${FLOW_DOCKING_NO_NETNS:-0}" != "1" ] && unshare --net true 2>/dev/null; then

@@ -96,7 +96,7 @@ impl Default for LkParams {
             max_iterations: 10,
             epsilon: 0.01,
             min_eigenvalue: 1e-3,
-            patch_step: 1,
+            patch_step: 2,
             max_residual: 20.0,
         }
     }
