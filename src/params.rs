@@ -263,8 +263,9 @@ params! {
     /// Allow negative (reversing) commands; off: the command is clamped at zero.
     allow_reverse: bool = false, name = "allow_reverse", unit = "",
         range = (None, None), choices = [], runtime = true;
-    /// Speed floor: below it the robot is considered stopped.
-    min_speed: f64 = 0.01, name = "min_speed", unit = "m/s",
+    /// Speed floor: once moving, the law braking below it ends the approach (docked, "stalled":
+    /// the fallback stop when v is too small to resolve Z = τ·v, about Z ≈ 2·min_speed/D_ref).
+    min_speed: f64 = 0.005, name = "min_speed", unit = "m/s",
         range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
     /// Stand-off distance Z = τ·v at which the robot stops (beyond the paper).
     standoff_distance: f64 = 0.05, name = "standoff_distance", unit = "m",
@@ -272,8 +273,10 @@ params! {
     /// Image watchdog: no frame for this long while moving → zero velocity, abort.
     watchdog_timeout: f64 = 0.5, name = "watchdog_timeout", unit = "s",
         range = (Some(0.01), Some(60.0)), choices = [], runtime = true;
-    /// Consecutive frames without a valid FOE before the approach is aborted.
-    foe_lost_frames: i64 = 10, name = "foe_lost_frames", unit = "frames",
+    /// Consecutive frames without a valid FOE (after acquisition; the speed is held meanwhile)
+    /// before the approach is aborted. Far from the wall, heading jitter can push the FOE out of
+    /// the image for a while (paper Sec. IV-E), hence about 1 s at 30 frames/s.
+    foe_lost_frames: i64 = 30, name = "foe_lost_frames", unit = "frames",
         range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;
     /// Consecutive invalid estimates (tolerated while braking) before the approach is aborted.
     max_invalid_frames: i64 = 5, name = "max_invalid_frames", unit = "frames",
@@ -295,6 +298,9 @@ params! {
     /// Longest time after start without a usable estimate while moving (acquisition) before abort.
     acquire_timeout: f64 = 3.0, name = "acquire_timeout", unit = "s",
         range = (Some(0.05), Some(600.0)), choices = [], runtime = true;
+    /// Consecutive frames with the law below min_speed before the stall fallback stops.
+    stall_frames: i64 = 5, name = "stall_frames", unit = "frames",
+        range = (Some(1.0), Some(1000.0)), choices = [], runtime = true;
     /// Consecutive frames with D < 0 while driving forward before the approach is aborted.
     receding_frames: i64 = 15, name = "receding_frames", unit = "frames",
         range = (Some(1.0), Some(10000.0)), choices = [], runtime = true;

@@ -36,7 +36,8 @@
 //!    `[Ẑ/tau_jump_ratio, Ẑ·tau_jump_ratio]` of the observer's prediction is a jump; at
 //!    `implausible_frames` consecutive jumps → abort (`ImplausibleTau`).
 //! 9. **Stall fallback**: once the commanded speed has reached `min_speed` ("armed"), the law
-//!    braking below `min_speed` ends the approach as docked (`Stalled`): so close to the wall
+//!    holding below `min_speed` for `stall_frames` frames ends the approach as docked
+//!    (`Stalled`): so close to the wall
 //!    that the law has braked below the speed floor, τ·v can no longer be resolved (flow per
 //!    frame → 0) — this is also the paper's own termination (motors stall) and the one used
 //!    with `standoff_distance = 0`.
@@ -48,7 +49,10 @@
 //! # Stand-off stop (beyond the paper)
 //! τ = Z/v and the speed v over the frame interval is known (the mean of the last two odometry
 //! speeds when given, else the mean over the interval of a first-order-lag model of the base,
-//! time constant `base_lag`, driven by the commands), so Z = τ·v is observable. For a fronto-parallel
+//! time constant `base_lag`, driven by the commands), so Z = τ·v is observable. Without
+//! odometry a frame is used only when the base is near steady state (command within 20 % of
+//! the modelled speed), so a wrong `base_lag` costs little; while accelerating from rest it is
+//! not (nor needed: the wall is far). For a fronto-parallel
 //! wall the divergence of the displacement field between frames t−1 and t, per second, is
 //! exactly `2·v/Z_t`, so `τ_t·v` is the camera's distance at the *current* frame.
 //! Single-frame τ is noisy (and the paper used it unfiltered for the law, as we do), so the
@@ -164,6 +168,7 @@ pub struct Supervisor {
     foe_lost_count: u32,
     receding_count: u32,
     implausible_count: u32,
+    stall_count: u32,
     last_measured: Option<f64>,
     observer: StandoffObserver,
     last_dt: f64,
@@ -192,6 +197,7 @@ impl Supervisor {
             foe_lost_count: 0,
             receding_count: 0,
             implausible_count: 0,
+            stall_count: 0,
             last_measured: None,
             observer: StandoffObserver::new(p.standoff_window.max(1) as usize),
             last_dt: 0.0,
@@ -274,6 +280,7 @@ impl Supervisor {
         self.foe_lost_count = 0;
         self.receding_count = 0;
         self.implausible_count = 0;
+        self.stall_count = 0;
         self.observer = StandoffObserver::new(self.params.standoff_window.max(1) as usize);
         self.last_stamp = None;
         self.last_input = if now.is_finite() { now } else { f64::NEG_INFINITY };
@@ -496,7 +503,16 @@ impl Supervisor {
         // Stand-off observer.
         self.observer.advance(v_interval * dt);
         let tau = est.tau();
-        if self.armed && d > 0.0 && tau.is_finite() && tau > 0.0 && v_interval >= self.params.min_speed.max(1e-6) {
+        // Without odometry the speed is only known well near steady state (the lag model's
+        // error scales with |command − model|): feed the observer only then.
+        let speed_known = measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
+        if self.armed
+            && speed_known
+            && d > 0.0
+            && tau.is_finite()
+            && tau > 0.0
+            && v_interval >= self.params.min_speed.max(1e-6)
+        {
             let z_meas = tau * v_interval;
             if let Some(z_hat) = self.observer.z().filter(|z| *z > 0.0) {
                 let r = self.params.tau_jump_ratio;
@@ -522,9 +538,16 @@ impl Supervisor {
         if let Some(c) = self.check_standoff(stamp, dt) {
             return c;
         }
-        if self.armed && self.v < self.params.min_speed && self.v < v_before {
-            let z = self.standoff_estimate();
-            return self.dock(stamp, Reason::Stalled, z);
+        if self.armed && self.v < self.params.min_speed && (self.v < v_before || self.stall_count > 0) {
+            // One noisy frame can brake the law below the floor; stall only when it stays there
+            // (`stall_frames`; at < min_speed the robot moves < 1 mm meanwhile).
+            self.stall_count += 1;
+            if self.stall_count >= self.params.stall_frames.max(1) as u32 {
+                let z = self.standoff_estimate();
+                return self.dock(stamp, Reason::Stalled, z);
+            }
+        } else {
+            self.stall_count = 0;
         }
         self.v_acting = self.v;
         self.last = Command {

@@ -223,8 +223,9 @@ impl WallRenderer for RenderedWall {
     }
 }
 
-/// The renderer `flow_docking simulate` uses (320×240, f = 188 px, 2×2 supersampling).
+/// The renderer `flow_docking simulate` uses (320×240, f = 188 px, no supersampling: the wall
+/// is a flat textured plane, which the mip chain already filters; 2×2 would cost 4×).
 pub fn default_renderer() -> anyhow::Result<Box<dyn WallRenderer>> {
     let k = TrialConfig::default().camera;
-    Ok(Box::new(RenderedWall::new(&k, 7, 2)?))
+    Ok(Box::new(RenderedWall::new(&k, 7, 1)?))
 }
