@@ -3,20 +3,22 @@
 /**:
   ros__parameters:
     divergence_ref: 0.66   # [1/s] Reference divergence D_ref the controller tracks (> 0: approach)
-    gain: 0.5   # [m/s] Gain k of the virtual dynamics v_t = v_{t-1} + Δt·k·(D_ref − D_t) (k = K_p/m of eq. 26)
+    gain: 0.3   # [m/s] Gain k of the virtual dynamics v_t = v_{t-1} + Δt·k·(D_ref − D_t) (k = K_p/m of eq. 26; the paper's ΔK_p/m = 0.0325 per frame is k = 0.0325 m/s if its speeds are m/s)
     max_speed: 0.5   # [m/s] Upper limit of the commanded forward speed
     max_accel: 0.5   # [m/s^2] Largest increase of the commanded speed per second
     max_decel: 1.0   # [m/s^2] Largest decrease of the commanded speed per second (braking)
     allow_reverse: false   # Allow negative (reversing) commands; off: the command is clamped at zero
-    min_speed: 0.01   # [m/s] Speed floor: below it the robot is considered stopped
+    min_speed: 0.005   # [m/s] Speed floor: once moving, the law braking below it ends the approach (docked, "stalled": the fallback stop when v is too small to resolve Z = τ·v, about Z ≈ 2·min_speed/D_ref)
     standoff_distance: 0.05   # [m] Stand-off distance Z = τ·v at which the robot stops (beyond the paper)
     watchdog_timeout: 0.5   # [s] Image watchdog: no frame for this long while moving → zero velocity, abort
-    foe_lost_frames: 10   # [frames] Consecutive frames without a valid FOE before the approach is aborted
+    foe_lost_frames: 30   # [frames] Consecutive frames without a valid FOE (after acquisition; the speed is held meanwhile) before the approach is aborted
     max_invalid_frames: 5   # [frames] Consecutive invalid estimates (tolerated while braking) before the approach is aborted
     camera_front_offset: 0.0   # [m] Distance from the camera's optical centre forward to the robot's front (bumper); the stand-off is measured from the front, Z_front = τ·v − camera_front_offset
     standoff_window: 45   # [frames] Stand-off observer: weighted median over this many recent wall positions τ·v + odometer
     stop_latency: 0.1   # [s] Time from a frame's stamp until a zero command has stopped the base (latency + braking)
     base_lag: 0.1   # [s] Time constant of the base's speed response to a command (first-order lag model used for v in Z = τ·v when there is no odometry; 0: the base follows instantly)
+    acquire_timeout: 3.0   # [s] Longest time after start without a usable estimate while moving (acquisition) before abort
+    stall_frames: 5   # [frames] Consecutive frames with the law below min_speed before the stall fallback stops
     receding_frames: 15   # [frames] Consecutive frames with D < 0 while driving forward before the approach is aborted
     tau_jump_ratio: 3.0   # τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump
     implausible_frames: 10   # [frames] Consecutive τ jumps before the approach is aborted as implausible

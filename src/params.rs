@@ -248,8 +248,10 @@ params! {
     /// frame at 30 fps is 0.66 1/s, i.e. a constant time-to-contact of 2/D_ref ≈ 3 s.
     divergence_ref: f64 = 0.66, name = "divergence_ref", unit = "1/s",
         range = (Some(0.01), Some(10.0)), choices = [], runtime = true;
-    /// Gain k of the virtual dynamics v_t = v_{t-1} + Δt·k·(D_ref − D_t) (k = K_p/m of eq. 26).
-    gain: f64 = 0.5, name = "gain", unit = "m/s",
+    /// Gain k of the virtual dynamics v_t = v_{t-1} + Δt·k·(D_ref − D_t) (k = K_p/m of eq. 26;
+    /// the paper's ΔK_p/m = 0.0325 per frame is k = 0.0325 m/s if its speeds are m/s). Chosen by
+    /// a rendered 8-trial sweep at 30 fps: k = 0.3 stopped closer to the stand-off than 0.5.
+    gain: f64 = 0.3, name = "gain", unit = "m/s",
         range = (Some(0.0), Some(100.0)), choices = [], runtime = true;
     /// Upper limit of the commanded forward speed.
     max_speed: f64 = 0.5, name = "max_speed", unit = "m/s",
