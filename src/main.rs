@@ -98,6 +98,9 @@ struct PlayArgs {
     /// Seconds to wait for subscribers to be discovered before the first message.
     #[arg(long, default_value_t = 0.5)]
     delay: f64,
+    /// Before playing, wait (up to 30 s) until every topic has a matched subscriber.
+    #[arg(long)]
+    wait_for_subscribers: bool,
     /// `--ros-args -r from:=to ...`; ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are honoured.
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
     ros_args: Vec<String>,
@@ -242,6 +245,7 @@ fn main() -> anyhow::Result<()> {
                 include_odom: a.include_odom,
                 topics: a.topics,
                 delay: std::time::Duration::from_secs_f64(a.delay),
+                wait_for_subscribers: a.wait_for_subscribers,
                 ..Default::default()
             };
             opts.apply_ros_env_and_args(&a.ros_args)?;

@@ -62,7 +62,9 @@ fn play_publishes_recorded_images_with_recorded_timing() {
         remaps: vec![("/camera/image_raw".into(), "/replayed/image".into())],
         domain_id: DOMAIN,
         localhost_only: true,
-        delay: Duration::from_secs(3),
+        delay: Duration::from_millis(300),
+        wait_for_subscribers: true,
+        subscriber_timeout: Duration::from_secs(20),
         stop: stop.clone(),
         ..Default::default()
     };

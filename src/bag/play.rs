@@ -45,6 +45,13 @@ pub struct PlayOptions {
     pub localhost_only: bool,
     /// Wait this long after creating the publishers (discovery) before the first message.
     pub delay: Duration,
+    /// Before playing, wait (up to `subscriber_timeout`) until every published topic has a
+    /// matched subscriber, so that nothing is sent before the node listens.
+    pub wait_for_subscribers: bool,
+    pub subscriber_timeout: Duration,
+    /// Keep the publishers alive this long after the last message, so that reliable
+    /// subscribers can still get retransmissions of the last samples.
+    pub linger: Duration,
     /// Set to stop playing (e.g. from a Ctrl-C handler).
     pub stop: Arc<AtomicBool>,
 }
@@ -61,6 +68,9 @@ impl Default for PlayOptions {
             domain_id: 0,
             localhost_only: false,
             delay: Duration::from_millis(500),
+            wait_for_subscribers: false,
+            subscriber_timeout: Duration::from_secs(30),
+            linger: Duration::from_secs(1),
             stop: Arc::new(AtomicBool::new(false)),
         }
     }
@@ -150,6 +160,17 @@ enum Pub {
     Odom(Publisher<Odometry>),
 }
 
+impl Pub {
+    fn subscribers(&self, node: &ros2_client::Node) -> usize {
+        match self {
+            Pub::Image(p) => p.get_subscription_count(node),
+            Pub::Compressed(p) => p.get_subscription_count(node),
+            Pub::Info(p) => p.get_subscription_count(node),
+            Pub::Odom(p) => p.get_subscription_count(node),
+        }
+    }
+}
+
 fn qos() -> QosProfile {
     QosProfile::publisher_default()
         .reliability(Reliability::Reliable {
@@ -214,6 +235,17 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
             NodeOptions::new(),
         )
         .map_err(|e| anyhow::anyhow!("ROS node: {e:?}"))?;
+    // The spinner tracks matched subscriptions (and stops when the node is dropped).
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("ROS spinner: {e:?}"))?;
+    std::thread::Builder::new()
+        .name("play-spinner".into())
+        .spawn(move || {
+            if let Err(e) = smol::block_on(spinner.spin()) {
+                log::warn!("spinner stopped: {e:?}");
+            }
+        })?;
     let mut pubs: HashMap<String, Pub> = HashMap::new();
     for t in &topics {
         let out = opts.remap(&t.name);
@@ -246,13 +278,35 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
     }
     let names: Vec<String> = topics.iter().map(|t| t.name.clone()).collect();
     let mut summary = PlaySummary::default();
+    if opts.wait_for_subscribers {
+        let deadline = Instant::now() + opts.subscriber_timeout;
+        loop {
+            let missing: Vec<&str> = pubs
+                .iter()
+                .filter(|(_, p)| p.subscribers(&node) == 0)
+                .map(|(t, _)| t.as_str())
+                .collect();
+            if missing.is_empty() {
+                break;
+            }
+            if Instant::now() >= deadline || opts.stop.load(Ordering::Relaxed) {
+                log::warn!(
+                    "no subscriber on {} after {:?}; playing anyway",
+                    missing.join(", "),
+                    opts.subscriber_timeout
+                );
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
     sleep_until(Instant::now() + opts.delay, &opts.stop);
     loop {
         let mut t0: Option<i64> = None;
         let start = Instant::now();
         for m in bag.messages(&names)? {
             if opts.stop.load(Ordering::Relaxed) {
-                return Ok(summary);
+                break;
             }
             let first = *t0.get_or_insert(m.log_time);
             let due = start
@@ -313,6 +367,7 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
             break;
         }
     }
+    sleep_until(Instant::now() + opts.linger, &opts.stop);
     Ok(summary)
 }
 
