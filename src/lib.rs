@@ -24,5 +24,6 @@ pub mod msgs;
 pub mod params;
 pub mod pipeline;
 pub mod plot;
+pub mod ros;
 pub mod sim;
 pub mod vision;

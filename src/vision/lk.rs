@@ -36,17 +36,23 @@
 //! false` in the [`FlowField`] (their u, v are not to be used).
 //!
 //! # Two solvers, same equations
-//! [`LucasKanade::grid_flow`] uses the shared-window solver of [`super::lk_dense`]: the windows
-//! of a grid with step 5 and window 15 overlap 9×, so it forms `G` for all grid points from
-//! column sums of `gx², gx·gy, gy²` and, per iteration, warps the current frame once by the
-//! displacement field interpolated bilinearly between the grid estimates and box-sums
-//! `e·gx, e·gy`. Where the flow is smooth over a window (as on a wall) it solves the same normal
-//! equations; on a flow discontinuity it blends neighbours (a mild smoothing). At coarse levels
-//! the grid keeps the same step in that level's pixels (4× fewer points per level), and each
-//! finer level is initialised by bilinear interpolation of `2·d` of the coarser grid.
-//! [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
-//! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`), kept as the reference
-//! the fast solver is tested against.
+//! [`LucasKanade::grid_flow`] uses the grid solver of [`super::lk_grid`]. The windows of a grid
+//! with step 5 and window 15 overlap 9×, so it forms `G` (and the template term `Σ g·I`, since
+//! `b = Σ g·J(p+w+d) − Σ g·I(p+w)`) for all grid points at once from column sums of
+//! `gx², gx·gy, gy², gx·I, gy·I` with prefix sums along x; each Gauss–Newton step then reads
+//! only the current frame's window (one bilinear weight set per window) and the template
+//! gradients, vectorised (AVX-512 or AVX2, chosen at run time). Grid points sit on whole pixels
+//! at every level (coarse levels use a grid spaced at the window half-width, in that level's
+//! pixels), and each finer level starts from the bilinear interpolation of `2·d` of the coarser
+//! grid. [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
+//! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`: template interpolated
+//! at `p/2^L`, each point's own coarse-to-fine chain), kept as the reference the fast solver is
+//! tested against (median difference ~0.005 px on a looming wall).
+//!
+//! (A first version warped the current frame once per iteration by the displacement field
+//! interpolated between grid estimates and box-summed `e·g`; it was abandoned: each point then
+//! sees its own error only through the bilinear hat of the interpolation, ~1/9 of its window,
+//! so grid-scale errors decay by only ~8/9 per iteration.)
 //!
 //! # Buffers
 //! [`LucasKanade::push`] builds the new frame's pyramid and gradients into the buffers of the
@@ -55,7 +61,7 @@
 
 use super::flow::FlowField;
 use super::image::GreyImage;
-use super::lk_dense::{DenseGrid, DenseSolver};
+use super::lk_grid::{Grid, GridSolver, MAX_LANES};
 use super::lk_ref::{self, RefScratch};
 use super::pyramid::Pyramid;
 use crate::params::Params;
@@ -90,7 +96,7 @@ impl Default for LkParams {
             max_iterations: 10,
             epsilon: 0.01,
             min_eigenvalue: 1e-3,
-            patch_step: 1,
+            patch_step: 2,
             max_residual: 20.0,
         }
     }
@@ -139,7 +145,7 @@ impl LkParams {
 
     /// Border of the padded pyramid levels.
     pub(crate) fn border(&self) -> usize {
-        self.radius() + 3
+        self.radius() + MAX_LANES + 2
     }
 
     /// A vector whose last update is at least this long after `max_iterations` is `NotConverged`.
@@ -180,7 +186,8 @@ pub struct LucasKanade {
     status: Vec<FlowStatus>,
     residual: Vec<f32>,
     region_status: Vec<FlowStatus>,
-    dense: DenseSolver,
+    region_residual: Vec<f32>,
+    solver: GridSolver,
     scratch: RefScratch,
 }
 
@@ -196,7 +203,8 @@ impl LucasKanade {
             status: Vec::new(),
             residual: Vec::new(),
             region_status: Vec::new(),
-            dense: DenseSolver::default(),
+            region_residual: Vec::new(),
+            solver: GridSolver::default(),
             scratch: RefScratch::default(),
         }
     }
@@ -257,8 +265,8 @@ impl LucasKanade {
 
     /// The level-0 grid geometry of [`LucasKanade::grid_flow`] for a `w×h` image: points
     /// `x0 + i·step` covering `0..w` centred (x0 integer), same for y.
-    pub fn grid_geometry(w: usize, h: usize, step: usize) -> DenseGrid {
-        DenseGrid::covering(w, h, step)
+    pub fn grid_geometry(w: usize, h: usize, step: usize) -> Grid {
+        Grid::covering(w, h, step)
     }
 
     /// Status of every vector of the last [`LucasKanade::grid_flow`] (same order as the field).
@@ -295,7 +303,7 @@ impl LucasKanade {
             self.residual.clear();
             return false;
         }
-        self.dense.grid_flow(
+        self.solver.grid_flow(
             &self.prev,
             &self.cur,
             &self.params,
@@ -320,7 +328,7 @@ impl LucasKanade {
                 return;
             }
         };
-        let g = DenseGrid::covering(w, h, self.params.grid_step);
+        let g = Grid::covering(w, h, self.params.grid_step);
         let f = &mut self.last_grid;
         f.reset(g.cols, g.rows, g.x0 as f32, g.y0 as f32, g.step as f32);
         for j in 0..g.rows {
@@ -374,7 +382,7 @@ impl LucasKanade {
             out.reset(0, 0, 0.0, 0.0, step_px as f32);
             return;
         };
-        let Some(grid) = DenseGrid::in_rect(w, h, x0, y0, x1, y1, step_px) else {
+        let Some(grid) = Grid::in_rect(w, h, x0, y0, x1, y1, step_px) else {
             out.reset(0, 0, 0.0, 0.0, step_px as f32);
             return;
         };
@@ -382,7 +390,7 @@ impl LucasKanade {
             out.reset(0, 0, 0.0, 0.0, step_px as f32);
             return;
         }
-        self.dense.region_flow(
+        self.solver.region_flow(
             &self.prev,
             &self.cur,
             &self.params,
@@ -390,6 +398,7 @@ impl LucasKanade {
             &self.last_grid,
             out,
             &mut self.region_status,
+            &mut self.region_residual,
         );
     }
 }
