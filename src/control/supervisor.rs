@@ -397,7 +397,8 @@ impl Supervisor {
         self.last
     }
 
-    /// An undecodable frame or missing intrinsics: counted like an invalid estimate.
+    /// An undecodable frame or unusable intrinsics: commands exactly zero for this frame and
+    /// counts like an invalid estimate (abort after `max_invalid_frames` in a row).
     pub fn on_frame_error(&mut self, stamp: f64, reason: Reason) -> Command {
         if self.state != DockState::Approaching {
             self.observe_idle(stamp, None);
@@ -408,19 +409,16 @@ impl Supervisor {
             Err(c) => return c,
         };
         let v_mean = self.base_model(dt);
-        if self.acquiring {
-            if stamp - self.acquire_start > self.params.acquire_timeout {
-                return self.abort(stamp, reason);
-            }
-            let v_new = self.law.step(self.v, dt, 0.0);
-            return self.blind_frame(stamp, dt, v_mean, v_new, Reason::Started);
-        }
+        // Bad input while moving → an exact zero command for this frame (the virtual dynamics
+        // restart from rest), never an open-loop acceleration on an image we cannot read; too
+        // many in a row abort.
         self.invalid_count += 1;
-        if self.invalid_count > self.params.max_invalid_frames as u32 {
+        if self.invalid_count > self.params.max_invalid_frames as u32
+            || (self.acquiring && stamp - self.acquire_start > self.params.acquire_timeout)
+        {
             return self.abort(stamp, reason);
         }
-        let v_new = self.law.brake(self.v, dt);
-        self.blind_frame(stamp, dt, v_mean, v_new, reason)
+        self.blind_frame(stamp, dt, v_mean, 0.0, reason)
     }
 
     /// One estimate (one frame pair) → the speed command for the next interval.
