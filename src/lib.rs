@@ -27,3 +27,5 @@ pub mod plot;
 pub mod ros;
 pub mod sim;
 pub mod vision;
+#[doc(hidden)]
+pub mod fuzzing;

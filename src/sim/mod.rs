@@ -2,6 +2,7 @@
 //! ground truth. Pure library code (no ROS, no DDS, no bag I/O except in `render_cmd`, which
 //! writes PNG/CSV files).
 
+pub mod faults;
 pub mod render;
 pub mod render_cmd;
 pub mod scenario;

@@ -1,0 +1,5 @@
+#![no_main]
+//! Fuzz target: see `flow_docking::fuzzing::ros_args` for the input layout and the properties checked.
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| flow_docking::fuzzing::ros_args(data));
