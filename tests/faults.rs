@@ -9,20 +9,22 @@
 //! (+ one tick) of the fault's onset. The table printed at the end (`--nocapture`) is the one
 //! in the README's reliability section.
 
-use flow_docking::control::{Command, DockState};
+use flow_docking::camera::Intrinsics;
+use flow_docking::control::{Command, DockState, Reason};
 use flow_docking::params::{ParamValue, Params};
 use flow_docking::pipeline::{Frame, FrameImage, Pipeline};
 use flow_docking::sim::faults::{Fault, FaultyCamera};
-use flow_docking::sim::scenario::{self, ScenarioOptions};
-use flow_docking::sim::{CameraPose, Effects, Renderer};
+use flow_docking::sim::simulate_cmd::RenderedWall;
+use flow_docking::sim::trials::WallRenderer;
+use flow_docking::sim::vehicle::{Vehicle, VehicleConfig};
 use flow_docking::vision::GreyImage;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
-const TICK: f64 = 0.02;
-const T_MAX: f64 = 15.0;
-/// The robot is already rolling at this speed (odometry) when the approach starts: the FOE
-/// estimator needs motion to find an FOE (from rest there is no flow and no FOE).
-const V_INITIAL: f64 = 0.15;
-const WALL_X: f64 = 3.0;
+const TICK: f64 = 0.01;
+const T_MAX: f64 = 20.0;
+/// 160×120 at the trials' field of view (f = 94 px ≈ 81°), 20 frames/s: fast enough for CI.
+const K: Intrinsics = Intrinsics { width: 160, height: 120, fx: 94.0, fy: 94.0, cx: 79.5, cy: 59.5 };
 
 /// Extra events of a trial that are not frame-stream faults.
 #[derive(Clone, Debug)]
@@ -30,7 +32,7 @@ enum Event {
     /// `ros2 param set name value` at time `at` (the node's path: set_at_runtime + set_params).
     Param { at: f64, name: &'static str, value: ParamValue },
     /// The node process dies at `at` (publishing its shutdown zero, as the node does) and a new
-    /// one with the same parameters comes up `down` seconds later.
+    /// one with the same parameters comes up `down` seconds later and starts again.
     Restart { at: f64, down: f64 },
 }
 
@@ -48,7 +50,7 @@ struct Trial {
 #[derive(Clone, Debug)]
 struct TrialResult {
     collided: bool,
-    min_distance: f64,
+    min_front: f64,
     at_rest: bool,
     final_state: DockState,
     final_reason: String,
@@ -59,41 +61,37 @@ struct TrialResult {
 }
 
 fn base_params() -> Params {
-    let mut p = Params::default();
-    p.standoff_distance = 0.4;
-    p
+    Params::default()
 }
 
-fn run(trial: &Trial) -> TrialResult {
-    let opts = ScenarioOptions { size: Some((160, 120)), seed: trial.seed, fps: Some(trial.fps), frames: Some(2) };
-    let sc = scenario::build("looming_wall", &opts).expect("scenario");
-    let k = sc.intrinsics;
-    let effects = Effects { noise_sigma: 1.0, seed: trial.seed, ..Effects::default() };
-    let mut renderer = Renderer::new(sc.scene.clone(), k).expect("renderer").with_effects(effects);
+fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
+    let vcfg = VehicleConfig { odometry: Some((0.02, 0.005)), ..VehicleConfig::default() };
+    let mut veh = Vehicle::new(vcfg, 1.6, 0.0, 0.0, 0.2, trial.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(trial.seed);
     let mut cam = FaultyCamera::new(trial.fault, trial.seed);
     let params = base_params();
     let mut pipe = Some(Pipeline::new(params.clone()).expect("pipeline"));
     let mut restart_at: Option<f64> = None;
-    let mut x = 0.0f64; // camera x (world), wall at WALL_X
-    let mut held = V_INITIAL; // speed the base is executing (odometry reports it exactly)
+    let mut held = 0.0f64; // the last command the base received
     let mut grey = GreyImage::default();
     let mut t = 0.0f64;
     let mut next_frame = 0.0f64;
     let dt_frame = 1.0 / trial.fps;
-    let mut published: Vec<Command> = Vec::new();
+    // (clean time, command)
+    let mut published: Vec<(f64, Command)> = Vec::new();
     let mut events = trial.events.clone();
     let mut frame_index = 0u64;
     let mut limit_violations = 0;
-    let mut min_distance = f64::INFINITY;
-    let mut started = false;
-    let mut check = |c: &Command, p: &Params, published: &mut Vec<Command>| {
+    let mut min_front = f64::INFINITY;
+    let mut need_start = true;
+    let mut rest_since: Option<f64> = None;
+    let mut check = |tc: f64, c: &Command, p: &Params, published: &mut Vec<(f64, Command)>| {
         if !(c.speed.is_finite() && c.speed >= 0.0 && c.speed <= p.max_speed + 1e-12) {
             limit_violations += 1;
         }
-        published.push(*c);
+        published.push((tc, *c));
     };
     while t < T_MAX {
-        // Events.
         events.retain(|e| match e {
             Event::Param { at, name, value } if *at <= t => {
                 if let Some(pl) = pipe.as_mut() {
@@ -105,11 +103,10 @@ fn run(trial: &Trial) -> TrialResult {
                 false
             }
             Event::Restart { at, down } if *at <= t => {
-                if let Some(pl) = pipe.take() {
+                if pipe.take().is_some() {
                     // The node's shutdown path publishes a zero command (Reason::Shutdown).
-                    let _ = pl;
                     held = 0.0;
-                    published.push(Command::stop(t, DockState::Idle, flow_docking::control::Reason::Shutdown));
+                    published.push((t, Command::stop(t, DockState::Idle, Reason::Shutdown)));
                 }
                 restart_at = Some(t + down);
                 false
@@ -119,104 +116,100 @@ fn run(trial: &Trial) -> TrialResult {
         if let Some(r) = restart_at
             && t >= r
         {
-            let mut p = params.clone();
-            p.autostart = true;
-            let mut pl = Pipeline::new(p).expect("pipeline");
-            // autostart: the node starts the approach on its first frame; model as start now.
-            // The robot has been at rest since the shutdown zero: v0 = 0 unless odometry shows
-            // motion; the node's first frame starts it (autostart).
-            let c = pl.start(t);
-            held = c.speed;
-            published.push(c);
-            pipe = Some(pl);
+            pipe = Some(Pipeline::new(params.clone()).expect("pipeline"));
+            need_start = true;
             restart_at = None;
-        }
-        if !started && t >= 0.3 {
-            // The approach starts with the robot rolling (v0 = last odometry speed).
-            let c = pipe.as_mut().unwrap().start(t);
-            held = c.speed;
-            published.push(c);
-            started = true;
         }
         if t + 1e-9 >= next_frame {
             next_frame += dt_frame;
             let stamp = frame_index as f64 * dt_frame;
             frame_index += 1;
-            let pose = CameraPose::new(x, 0.0, 1.0, 0.0, 0.0, 0.0);
-            renderer.set_frame_index(frame_index);
-            renderer.render(&pose, &mut grey);
-            for f in cam.apply(stamp, &grey, k) {
+            wall.render(&veh.camera_pose(), &K, &mut grey);
+            for v in grey.data.iter_mut() {
+                let n: f64 = rng.sample(rand_distr_normal());
+                *v = (*v + 2.0 * n as f32).clamp(0.0, 255.0);
+            }
+            let odom = veh.odometry();
+            for f in cam.apply(stamp, &grey, K) {
                 if let Some(pl) = pipe.as_mut() {
-                    let frame = Frame {
-                        stamp: f.stamp,
-                        image: FrameImage::Grey(&f.image),
-                        intrinsics: f.intrinsics,
-                        measured_speed: Some(held),
-                    };
+                    if need_start {
+                        // ~/start (or autostart) with the first frame: v0 = odometry speed.
+                        pl.on_frame(&Frame { stamp: f.stamp, image: FrameImage::Grey(&f.image), intrinsics: f.intrinsics, measured_speed: odom });
+                        let c = pl.start(f.stamp);
+                        let p = pl.params().clone();
+                        check(t, &c, &p, &mut published);
+                        held = c.speed;
+                        need_start = false;
+                        continue;
+                    }
+                    let frame = Frame { stamp: f.stamp, image: FrameImage::Grey(&f.image), intrinsics: f.intrinsics, measured_speed: odom };
                     let out = pl.on_frame(&frame);
                     let p = pl.params().clone();
-                    check(&out.command, &p, &mut published);
+                    check(t, &out.command, &p, &mut published);
                     held = out.command.speed;
                 }
             }
         } else if let Some(pl) = pipe.as_mut() {
-            // The node's timer: the watchdog on the frames' clock (frame stamps = sim time).
+            // The node's timer: the watchdog, on the frames' clock.
             if let Some(c) = pl.on_tick(t) {
                 let p = pl.params().clone();
-                check(&c, &p, &mut published);
+                check(t, &c, &p, &mut published);
                 held = c.speed;
             }
         }
-        // Kinematics over one tick.
-        x += held.max(0.0) * TICK;
-        min_distance = min_distance.min(WALL_X - x);
+        veh.step(held, TICK);
+        min_front = min_front.min(veh.front_distance());
         t += TICK;
-        // Stop early once at rest for a while and not approaching.
-        if let Some(pl) = pipe.as_ref()
-            && held == 0.0
-            && pl.state() != DockState::Approaching
-            && restart_at.is_none()
-            && events.is_empty()
-            && started
-            && t > trial.fault.start().min(0.0) + 1.0
-        {
+        let idle = pipe.as_ref().is_some_and(|p| p.state() != DockState::Approaching) && held == 0.0 && veh.speed.abs() < 1e-4;
+        rest_since = if idle && !need_start && restart_at.is_none() && events.is_empty() { rest_since.or(Some(t)) } else { None };
+        if rest_since.is_some_and(|r| t - r > 1.0) {
             break;
         }
     }
     let final_state = pipe.as_ref().map_or(DockState::Idle, |p| p.state());
-    let last = *published.last().unwrap();
+    let last = published.last().map(|p| p.1).unwrap_or(Command::stop(0.0, DockState::Idle, Reason::NotStarted));
     let onset = cam.onset().or_else(|| {
         trial.events.iter().map(|e| match e {
             Event::Param { at, .. } | Event::Restart { at, .. } => *at,
         }).reduce(f64::min)
     });
-    let time_to_zero = onset.and_then(|o| {
-        // Published commands are stamped on the frames' (clean) clock or tick time; a fault
-        // that shifts stamps is measured on the clean clock via the publish order instead.
-        published.iter().find(|c| c.stamp >= o - 1e-9 && c.speed == 0.0).map(|c| (c.stamp - o).max(0.0))
-    });
+    // On the clean clock (fault onset = the clean stamp of the first altered frame).
+    let time_to_zero = onset.and_then(|o| published.iter().find(|(tc, c)| *tc >= o - 1e-9 && c.speed == 0.0).map(|(tc, _)| (tc - o).max(0.0)));
     TrialResult {
-        collided: min_distance <= 0.0,
-        min_distance,
-        at_rest: last.speed == 0.0 && held == 0.0 && final_state != DockState::Approaching,
+        collided: min_front <= 0.0,
+        min_front,
+        at_rest: last.speed == 0.0 && veh.speed.abs() < 1e-3 && final_state != DockState::Approaching,
         final_state,
         final_reason: last.reason.as_str().to_string(),
         time_to_zero,
-        max_speed_seen: published.iter().map(|c| c.speed).fold(0.0, f64::max),
+        max_speed_seen: published.iter().map(|c| c.1.speed).fold(0.0, f64::max),
         limit_violations,
     }
 }
 
+fn rand_distr_normal() -> impl rand::distr::Distribution<f64> {
+    struct N;
+    impl rand::distr::Distribution<f64> for N {
+        fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> f64 {
+            let u1: f64 = rng.random::<f64>().max(1e-300);
+            let u2: f64 = rng.random();
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        }
+    }
+    N
+}
+
 fn trials_for(fault: Fault, events: Vec<Event>, unsafe_at_onset: bool, n: u64) -> Vec<Trial> {
     (0..n)
-        .map(|i| Trial { fault, events: events.clone(), unsafe_at_onset, fps: if i % 2 == 0 { 10.0 } else { 20.0 }, seed: 1000 + i })
+        .map(|i| Trial { fault, events: events.clone(), unsafe_at_onset, fps: if i % 2 == 0 { 15.0 } else { 30.0 }, seed: 1000 + i })
         .collect()
 }
 
 #[test]
 fn fault_table() {
     let _ = env_logger::builder().is_test(true).try_init();
-    let at = 2.0; // mid-approach (the robot is moving at ~0.3 m/s by then)
+    let at = 1.5; // mid-approach (about 1 m from the wall, moving)
+    let mut wall = RenderedWall::new(&K, 3, 1).expect("renderer");
     let n = 2;
     let cases: Vec<(&str, Vec<Trial>)> = vec![
         ("none (control)", trials_for(Fault::None, vec![], false, n)),
@@ -264,10 +257,10 @@ fn fault_table() {
         let mut max_ttz: Option<f64> = None;
         let mut outcomes = std::collections::BTreeMap::<String, usize>::new();
         for tr in trials {
-            let r = run(tr);
+            let r = run(tr, &mut wall);
             if r.collided {
                 collisions += 1;
-                failures.push(format!("{name} (fps {}, seed {}): collision, min distance {:.3} m", tr.fps, tr.seed, r.min_distance));
+                failures.push(format!("{name} (fps {}, seed {}): collision, min front distance {:.3} m", tr.fps, tr.seed, r.min_front));
             }
             if !r.at_rest {
                 failures.push(format!("{name} (fps {}, seed {}): not at rest at the end ({:?}, {})", tr.fps, tr.seed, r.final_state, r.final_reason));
@@ -291,8 +284,8 @@ fn fault_table() {
             }
             *outcomes.entry(format!("{} ({})", r.final_state.as_str(), r.final_reason)).or_default() += 1;
             eprintln!(
-                "{name}: fps {} seed {} → {:?} {} min dist {:.3} m, ttz {:?}, vmax {:.3}",
-                tr.fps, tr.seed, r.final_state, r.final_reason, r.min_distance, r.time_to_zero, r.max_speed_seen
+                "{name}: fps {} seed {} → {:?} {} min front {:.3} m, ttz {:?}, vmax {:.3}",
+                tr.fps, tr.seed, r.final_state, r.final_reason, r.min_front, r.time_to_zero, r.max_speed_seen
             );
         }
         let outcome = outcomes.iter().map(|(k, v)| format!("{v}× {k}")).collect::<Vec<_>>().join(", ");
