@@ -178,3 +178,34 @@ fn write_seeds() {
     d.extend([5]);
     put("pipeline_frames", "approach", &d);
 }
+
+/// Non-guided mutation run (not libFuzzer: no coverage feedback) of every harness from its
+/// seeds — for machines without the fuzz build. `FUZZ_EXECS` (default 10⁶) per target,
+/// bounded by `FUZZ_SECS` (default 60) per target; prints the counts.
+#[test]
+#[ignore]
+fn mutate_seeds() {
+    use rand::{Rng, SeedableRng};
+    let execs: u64 = std::env::var("FUZZ_EXECS").ok().and_then(|s| s.parse().ok()).unwrap_or(1_000_000);
+    let secs: f64 = std::env::var("FUZZ_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(60.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+    for (name, h) in TARGETS {
+        let seeds: Vec<Vec<u8>> = files(&root().join("corpus").join(name)).iter().map(|f| std::fs::read(f).unwrap()).collect();
+        let t0 = std::time::Instant::now();
+        let mut n = 0u64;
+        while n < execs && t0.elapsed().as_secs_f64() < secs {
+            let mut d = seeds[rng.random_range(0..seeds.len())].clone();
+            for _ in 0..rng.random_range(1..8) {
+                match rng.random_range(0..4) {
+                    0 if !d.is_empty() => { let i = rng.random_range(0..d.len()); d[i] ^= 1 << rng.random_range(0..8); }
+                    1 if !d.is_empty() => { let i = rng.random_range(0..d.len()); d[i] = rng.random(); }
+                    2 => { let i = rng.random_range(0..=d.len()); d.insert(i, rng.random()); }
+                    _ => { let n = rng.random_range(0..=d.len()); d.truncate(n); }
+                }
+            }
+            h(&d);
+            n += 1;
+        }
+        eprintln!("{name}: {n} executions in {:.1} s", t0.elapsed().as_secs_f64());
+    }
+}
