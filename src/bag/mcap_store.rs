@@ -297,7 +297,26 @@ impl McapFile {
             };
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
-                    let buf = reader.insert(need.max(64 * 1024));
+                    // A corrupted record length can ask for more than the file holds (the
+                    // reader would allocate it: found by fuzzing, an abort on an exabyte
+                    // allocation). More than the rest of the file = truncated/corrupt.
+                    use std::io::Seek;
+                    let left = match (self.file.get_ref().metadata(), self.file.stream_position()) {
+                        (Ok(m), Ok(pos)) => m.len().saturating_sub(pos),
+                        _ => 0,
+                    };
+                    if need as u64 > left {
+                        *done = true;
+                        self.stats.truncated = true;
+                        log::warn!(
+                            "{}: a record claims {need} bytes but only {left} remain (truncated or corrupt); {} messages before it are used",
+                            self.path.display(),
+                            self.seq
+                        );
+                        continue;
+                    }
+                    let want = need.max(64 * 1024);
+                    let buf = reader.insert(want);
                     let n = self.file.read(buf)?;
                     reader.notify_read(n);
                 }
