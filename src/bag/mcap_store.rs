@@ -135,7 +135,14 @@ impl McapFile {
             schemas: HashMap::new(),
             channels: BTreeMap::new(),
             wanted: wanted.map(|w| w.iter().cloned().collect()),
-            mode: Mode::Linear { reader: Box::new(LinearReader::new()), done: false },
+            // The record length limit keeps a corrupted length (also inside compressed chunks) from
+            // becoming a huge allocation (fuzz finding: abort on a 1.5e18-byte reserve).
+            mode: Mode::Linear {
+                reader: Box::new(LinearReader::new_with_options(
+                    mcap::sans_io::linear_reader::LinearReaderOptions::default().with_record_length_limit(1 << 30),
+                )),
+                done: false,
+            },
             heap: BinaryHeap::new(),
             heap_bytes: 0,
             seq: 0,
