@@ -145,8 +145,12 @@ impl McapFile {
             schemas: HashMap::new(),
             channels: BTreeMap::new(),
             wanted: wanted.map(|w| w.iter().cloned().collect()),
+            // The record length limit keeps a corrupted length (also inside compressed chunks) from
+            // becoming a huge allocation (fuzz finding: abort on a 1.5e18-byte reserve).
             mode: Mode::Linear {
-                reader: Box::new(LinearReader::new()),
+                reader: Box::new(LinearReader::new_with_options(
+                    mcap::sans_io::linear_reader::LinearReaderOptions::default().with_record_length_limit(1 << 30),
+                )),
                 done: false,
             },
             heap: BinaryHeap::new(),
@@ -336,7 +340,26 @@ impl McapFile {
             };
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
-                    let buf = reader.insert(need.max(64 * 1024));
+                    // A corrupted record length can ask for more than the file holds (the
+                    // reader would allocate it: found by fuzzing, an abort on an exabyte
+                    // allocation). More than the rest of the file = truncated/corrupt.
+                    use std::io::Seek;
+                    let left = match (self.file.get_ref().metadata(), self.file.stream_position()) {
+                        (Ok(m), Ok(pos)) => m.len().saturating_sub(pos),
+                        _ => 0,
+                    };
+                    if need as u64 > left {
+                        *done = true;
+                        self.stats.truncated = true;
+                        log::warn!(
+                            "{}: a record claims {need} bytes but only {left} remain (truncated or corrupt); {} messages before it are used",
+                            self.path.display(),
+                            self.seq
+                        );
+                        continue;
+                    }
+                    let want = need.max(64 * 1024);
+                    let buf = reader.insert(want);
                     let n = self.file.read(buf)?;
                     reader.notify_read(n);
                 }
