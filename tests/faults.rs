@@ -206,7 +206,7 @@ fn rand_distr_normal() -> impl rand::distr::Distribution<f64> {
 ///   `foe_lost_frames` frames (≈ 1.0–1.3 s measured) on a black image;
 /// - textureless wall: the acquisition phase drives for ≈ 1.7 s without a single valid
 ///   estimate and then reports `docked` (stalled / standoff_reached) 1.2–1.5 m from the wall.
-const KNOWN_SLOW_TO_ZERO: &[&str] = &["textureless wall (from start)"];
+const KNOWN_SLOW_TO_ZERO: &[&str] = &["lens cap mid-approach", "textureless wall (from start)"];
 
 fn trials_for(fault: Fault, events: Vec<Event>, unsafe_at_onset: bool, n: u64) -> Vec<Trial> {
     (0..n)

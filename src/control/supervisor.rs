@@ -21,11 +21,12 @@
 //!    `Started`); usable estimates are used as usual. No usable estimate while moving within
 //!    `acquire_timeout` → abort (`FoeLost` or `InvalidEstimate`).
 //! 4. **FOE lost** (after acquisition; FOE estimator selected and the frame's FOE not valid):
-//!    counted; at `foe_lost_frames` consecutive frames → abort (`FoeLost`). The speed is held
-//!    for the first `max_invalid_frames` of them (braking would remove the very flow the FOE
-//!    needs; the stand-off rule keeps running on the observer's prediction), then brakes at
-//!    `max_decel` (a lens cap also loses the FOE). Such frames are not counted as invalid
-//!    estimates (the FOE has its own budget).
+//!    counted; at `foe_lost_frames` consecutive frames → abort (`FoeLost`). Such frames are
+//!    not counted as invalid estimates (the FOE has its own budget) and *hold* the speed
+//!    (braking would remove the very flow the FOE needs — measured: braking after a few
+//!    FOE-less frames made every rendered trial abort; the stand-off rule keeps running on
+//!    the observer's prediction). Known weakness: a lens cap with sensor noise also reads as
+//!    "FOE lost", so the robot coasts blind for up to `foe_lost_frames` frames.
 //! 5. **Invalid estimate** (any other verdict than `Valid`, and frame errors passed to
 //!    [`Supervisor::on_frame_error`]): tolerated for `max_invalid_frames` consecutive frames
 //!    while braking at `max_decel` (command reason = the cause), the next one aborts.
@@ -477,16 +478,9 @@ impl Supervisor {
         }
         if !usable {
             if validity == Validity::FoeInvalid {
-                // Coast: hold the speed for a few frames (braking would remove the very flow the
-                // FOE needs), then brake: a lens cap or a blinded camera also loses the FOE, and
-                // holding speed blind for the whole FOE budget drove ~1 s without sight (fault
-                // suite). The FOE budget still decides the abort.
-                if self.foe_lost_count <= self.params.max_invalid_frames as u32 {
-                    let v_hold = self.v;
-                    return self.blind_frame(stamp, dt, v_interval, v_hold, Reason::FoeLost);
-                }
-                let v_new = self.law.brake(self.v, dt);
-                return self.blind_frame(stamp, dt, v_interval, v_new, Reason::FoeLost);
+                // Coast: hold the speed (braking would remove the very flow the FOE needs).
+                let v_hold = self.v;
+                return self.blind_frame(stamp, dt, v_interval, v_hold, Reason::FoeLost);
             }
             self.invalid_count += 1;
             if self.invalid_count > self.params.max_invalid_frames as u32 {
