@@ -53,13 +53,15 @@ fn cmds_since(shared: &SimShared, t: Instant) -> Vec<f64> {
 }
 
 #[test]
-#[ignore = "known failure (issue 4 closing note): in the 320x240 wall+floor world over DDS the robot reaches the wall (stand-off not detected); run with --ignored"]
 fn docks_over_dds_with_runtime_parameters() {
     note_dds_isolation();
     let d = domain(0);
     // watchdog_timeout (also the largest frame interval the supervisor accepts) relaxed for a
     // loaded CI machine, where a frame may take a few hundred ms to process.
-    let node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=1.5"]);
+    // The simulated robot's bumper is `demo_front_offset` ahead of its camera: the node measures
+    // the stand-off from there (left at 0 the robot docked with its camera, bumper on the wall).
+    let offset = format!("camera_front_offset:={}", flow_docking::ros::demo::demo_front_offset(&Params::default()));
+    let node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=1.5", "-p", &offset]);
     let probe = Probe::new(d, "/flow_docking");
     let (sim, sim_thread) = start_sim(d, 2.0, false);
     let mut statuses: Vec<(Instant, msgs::DockingStatus)> = Vec::new();
@@ -137,7 +139,9 @@ fn docks_over_dds_with_runtime_parameters() {
     // A loaded machine processes only some frames (the newest when several queued up).
     assert!(rel.len() >= 10, "too few comparable frames ({})", rel.len());
     assert!(med_rel < 0.25, "tau median relative error {med_rel:.3}");
-    assert!(taus.len() >= 10 && taus.iter().all(|t| t.is_finite() && *t > 0.0), "~/tau: {} values", taus.len());
+    // ~/tau is NaN while there is no estimate (at rest before the first flow, after docking).
+    let good = taus.iter().filter(|t| t.is_finite() && **t > 0.0).count();
+    assert!(taus.len() >= 10 && good * 10 >= taus.len() * 9, "~/tau: {good} of {} finite and positive", taus.len());
 
     // Latency: frame published (sim) → ~/status heard (probe); ~/status is published right
     // after cmd_vel, so this bounds the cmd_vel latency from above, transport both ways included.

@@ -245,6 +245,9 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
     args.localhost_only = opts.localhost_only;
     args.params.autostart = true;
     args.params.enable_stamped_cmd_vel = opts.stamped;
+    // The node measures the stand-off from the robot's front: tell it where the simulated
+    // robot's bumper is (it drove into the wall when this was left at 0).
+    args.params.camera_front_offset = demo_front_offset(&args.params);
     let stop_node = Arc::new(AtomicBool::new(false));
     let node_thread = {
         let (args, stop) = (args.clone(), stop_node.clone());
@@ -294,12 +297,15 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
                 moved |= speed > 0.02;
                 if last_print.elapsed() > Duration::from_millis(500) && n > 0 {
                     last_print = Instant::now();
-                    let (tau, st) = last_status.as_ref().map_or((f64::NAN, "waiting".to_string()), |s| (s.tau, format!("{} ({})", s.state, s.reason)));
+                    let (tau, st, zhat) = last_status
+                        .as_ref()
+                        .map_or((f64::NAN, "waiting".to_string(), f64::NAN), |s| (s.tau, format!("{} ({})", s.state, s.reason), s.standoff_estimate));
                     let true_tau = if speed > 1e-6 { cam / speed } else { f64::INFINITY };
                     println!(
-                        "t={:5.1}s  distance {:5.2} m  speed {:4.2} m/s  tau {:6.2} s (true {:6.2} s)  {}",
+                        "t={:5.1}s  distance {:5.2} m (estimated {:5.2} m)  speed {:4.2} m/s  tau {:6.2} s (true {:6.2} s)  {}",
                         t0.elapsed().as_secs_f64(),
                         front,
+                        zhat,
                         speed,
                         tau,
                         true_tau,
@@ -348,7 +354,13 @@ pub fn demo_world(start_distance: f64, params: &crate::params::Params) -> anyhow
 /// front starts `start_distance` from the wall.
 pub fn demo_world_sized(start_distance: f64, width: u32, height: u32, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
     let k = Intrinsics::from_hfov(width, height, params.camera_hfov.to_radians());
-    Ok(Box::new(RenderedWorld::new(k, start_distance, 7)?))
+    Ok(Box::new(RenderedWorld::new(k, start_distance, demo_front_offset(params), 7)?))
+}
+
+/// The simulated robot's bumper distance ahead of the camera: `camera_front_offset` when set,
+/// else 0.1 m. The node run by the demo is given the same value.
+pub fn demo_front_offset(params: &crate::params::Params) -> f64 {
+    if params.camera_front_offset > 0.0 { params.camera_front_offset } else { RenderedWorld::FRONT_OFFSET }
 }
 
 /// The simulator's vehicle and renderer behind the [`World`] interface.
@@ -359,14 +371,14 @@ pub struct RenderedWorld {
 }
 
 impl RenderedWorld {
-    /// The robot's bumper is this far ahead of the camera (m).
-    const FRONT_OFFSET: f64 = 0.1;
+    /// Default distance of the robot's bumper ahead of the camera (m).
+    pub const FRONT_OFFSET: f64 = 0.1;
 
-    pub fn new(k: Intrinsics, front_distance: f64, seed: u64) -> anyhow::Result<Self> {
+    pub fn new(k: Intrinsics, front_distance: f64, front_offset: f64, seed: u64) -> anyhow::Result<Self> {
         use crate::sim::vehicle::{Vehicle, VehicleConfig};
         use crate::sim::{ProceduralSpec, Scene, Texture};
-        let cfg = VehicleConfig { front_offset: Self::FRONT_OFFSET, ..VehicleConfig::default() };
-        let vehicle = Vehicle::new(cfg, front_distance + Self::FRONT_OFFSET, 0.0, 0.0, 0.0, seed);
+        let cfg = VehicleConfig { front_offset, ..VehicleConfig::default() };
+        let vehicle = Vehicle::new(cfg, front_distance + front_offset, 0.0, 0.0, 0.0, seed);
         let mut scene = Scene::new(190.0);
         scene.add_wall(vehicle.wall_x, 0.0, 20.0, [0.0, 2.5], Arc::new(Texture::procedural(&ProceduralSpec::mottled(seed))));
         scene.add_floor(Arc::new(Texture::procedural(&ProceduralSpec::gravel(seed ^ 0x5EED))), 0.85);
