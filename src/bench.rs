@@ -51,7 +51,11 @@ impl Homography {
         pitch: f64,
     ) -> Self {
         let k = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]];
-        let kinv = [[1.0 / fx, 0.0, -cx / fx], [0.0, 1.0 / fy, -cy / fy], [0.0, 0.0, 1.0]];
+        let kinv = [
+            [1.0 / fx, 0.0, -cx / fx],
+            [0.0, 1.0 / fy, -cy / fy],
+            [0.0, 0.0, 1.0],
+        ];
         let (sy, cyw) = yaw.sin_cos();
         let (sp, cp) = pitch.sin_cos();
         // R = R_y(yaw) · R_x(−pitch): columns are camera-2 axes in camera-1 coordinates.
@@ -70,7 +74,17 @@ impl Homography {
 
     /// Looming toward a fronto-parallel wall at `depth` by `tz` metres with small yaw/pitch.
     pub fn looming(fx: f64, cx: f64, cy: f64, depth: f64, tz: f64, yaw: f64, pitch: f64) -> Self {
-        Self::plane_motion(fx, fx, cx, cy, [0.0, 0.0, 1.0], depth, [0.0, 0.0, tz], yaw, pitch)
+        Self::plane_motion(
+            fx,
+            fx,
+            cx,
+            cy,
+            [0.0, 0.0, 1.0],
+            depth,
+            [0.0, 0.0, tz],
+            yaw,
+            pitch,
+        )
     }
 
     #[inline]
@@ -140,13 +154,21 @@ pub struct Texture {
 }
 
 impl Texture {
-    pub fn new(seed: u64, components: usize, min_wavelength: f64, max_wavelength: f64, contrast: f64) -> Self {
+    pub fn new(
+        seed: u64,
+        components: usize,
+        min_wavelength: f64,
+        max_wavelength: f64,
+        contrast: f64,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let amp = contrast / (components.max(1) as f64 / 2.0).sqrt();
         let waves = (0..components)
             .map(|_| {
                 let th: f64 = rng.random_range(0.0..std::f64::consts::PI);
-                let lam = (min_wavelength.ln() + rng.random::<f64>() * (max_wavelength / min_wavelength).ln()).exp();
+                let lam = (min_wavelength.ln()
+                    + rng.random::<f64>() * (max_wavelength / min_wavelength).ln())
+                .exp();
                 let k = 2.0 * std::f64::consts::PI / lam;
                 (
                     k * th.cos(),
@@ -177,7 +199,15 @@ impl Texture {
 
 /// Renders image 2 of a `w×h` camera: pixel p shows the texture at `to_tex(p)` averaged over the
 /// pixel's footprint (`ss×ss` samples), plus Gaussian noise of std `noise` (seeded).
-pub fn render(tex: &Texture, w: usize, h: usize, to_tex: &Homography, ss: usize, noise: f64, seed: u64) -> GreyImage {
+pub fn render(
+    tex: &Texture,
+    w: usize,
+    h: usize,
+    to_tex: &Homography,
+    ss: usize,
+    noise: f64,
+    seed: u64,
+) -> GreyImage {
     let ss = ss.max(1);
     let mut img = GreyImage::new(w, h);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -214,7 +244,14 @@ pub struct SyntheticPair {
 }
 
 /// Renders frame A (texture seen directly) and frame B (seen through `truth`).
-pub fn render_pair(tex: &Texture, w: usize, h: usize, truth: Homography, noise: f64, seed: u64) -> SyntheticPair {
+pub fn render_pair(
+    tex: &Texture,
+    w: usize,
+    h: usize,
+    truth: Homography,
+    noise: f64,
+    seed: u64,
+) -> SyntheticPair {
     let inv = truth.inverse().unwrap_or_else(Homography::identity);
     SyntheticPair {
         a: render(tex, w, h, &Homography::identity(), 3, noise, seed),
@@ -296,7 +333,8 @@ pub fn flow_errors(
             }
             let k = field.index(i, j);
             if field.valid[k] {
-                let e = (((field.u[k] - tu) as f64).powi(2) + ((field.v[k] - tv) as f64).powi(2)).sqrt();
+                let e = (((field.u[k] - tu) as f64).powi(2) + ((field.v[k] - tv) as f64).powi(2))
+                    .sqrt();
                 all.push(e);
                 good.push(e);
             } else {
@@ -386,7 +424,10 @@ pub fn thread_cpu_ms() -> f64 {
         fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
     }
     const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-    let mut t = Timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut t = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `t` is a valid, writable timespec of the platform's layout (64-bit Linux).
     let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) };
     if rc == 0 {
@@ -468,7 +509,10 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
                 std::fs::create_dir_all(dir)?;
                 save_png(&pair.a, &dir.join("a.png"))?;
                 save_png(&pair.b, &dir.join("b.png"))?;
-                std::fs::write(dir.join("truth.json"), serde_json::to_string_pretty(&pair.truth.0)?)?;
+                std::fs::write(
+                    dir.join("truth.json"),
+                    serde_json::to_string_pretty(&pair.truth.0)?,
+                )?;
             }
             (pair.a, pair.b, Some(pair.truth))
         }
@@ -482,7 +526,15 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
     let mut dec = Vec::with_capacity(runs);
     for _ in 0..runs {
         let t = Instant::now();
-        decode_into(w as u32, h as u32, "rgb8", false, 3 * w as u32, &rgb, &mut grey)?;
+        decode_into(
+            w as u32,
+            h as u32,
+            "rgb8",
+            false,
+            3 * w as u32,
+            &rgb,
+            &mut grey,
+        )?;
         dec.push(t.elapsed().as_secs_f64() * 1e3);
     }
 
@@ -506,7 +558,8 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
     times.remove(0); // warm-up
     pyr.remove(0);
     cpu.remove(0);
-    let errors = truth.map(|t| flow_errors(&field, w, h, opts.lk.window as f32, |x, y| t.flow(x, y)));
+    let errors =
+        truth.map(|t| flow_errors(&field, w, h, opts.lk.window as f32, |x, y| t.flow(x, y)));
     let mut status_counts = std::collections::BTreeMap::new();
     for s in lk.grid_status() {
         *status_counts.entry(format!("{s:?}")).or_insert(0usize) += 1;
@@ -566,7 +619,8 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
             rt.push(t.elapsed().as_secs_f64() * 1e3);
         }
         reference_ms = Some(median(rt));
-        reference_errors = truth.map(|t| flow_errors(&rf, w, h, opts.lk.window as f32, |x, y| t.flow(x, y)));
+        reference_errors =
+            truth.map(|t| flow_errors(&rf, w, h, opts.lk.window as f32, |x, y| t.flow(x, y)));
     }
 
     Ok(BenchReport {
@@ -618,13 +672,21 @@ impl BenchReport {
         if let Some(e) = &self.errors {
             s += &format!(
                 "EPE median {:.4} px (failures counted; {} of {} interior failed)  valid: median {:.4} mean {:.4} p95 {:.4}\n",
-                e.median_epe, e.failures, e.points, e.median_epe_valid, e.mean_epe_valid, e.p95_epe_valid
+                e.median_epe,
+                e.failures,
+                e.points,
+                e.median_epe_valid,
+                e.mean_epe_valid,
+                e.p95_epe_valid
             );
         }
         if let Some(r) = self.reference_ms {
             s += &format!("reference per-point tracker: {r:.3} ms");
             if let Some(e) = &self.reference_errors {
-                s += &format!("  EPE median {:.4} px ({} failed)", e.median_epe, e.failures);
+                s += &format!(
+                    "  EPE median {:.4} px ({} failed)",
+                    e.median_epe, e.failures
+                );
             }
             s += "\n";
         }

@@ -34,7 +34,14 @@ impl Intrinsics {
     /// pixels and the principal point at the image centre.
     pub fn from_hfov(width: u32, height: u32, hfov_rad: f64) -> Self {
         let fx = 0.5 * width as f64 / (0.5 * hfov_rad).tan();
-        Self { width, height, fx, fy: fx, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
+        Self {
+            width,
+            height,
+            fx,
+            fy: fx,
+            cx: (width as f64 - 1.0) / 2.0,
+            cy: (height as f64 - 1.0) / 2.0,
+        }
     }
 
     /// Checks that the intrinsics describe a usable pinhole camera.
@@ -81,7 +88,10 @@ mod tests {
         let bad = Intrinsics { fx: f64::NAN, ..k };
         assert!(matches!(bad.validate(), Err(IntrinsicsError::BadFocal(..))));
         let empty = Intrinsics { width: 0, ..k };
-        assert!(matches!(empty.validate(), Err(IntrinsicsError::EmptyImage(..))));
+        assert!(matches!(
+            empty.validate(),
+            Err(IntrinsicsError::EmptyImage(..))
+        ));
         let (x, y) = k.normalise(k.cx + k.fx, k.cy - k.fy * 0.5);
         assert!((x - 1.0).abs() < 1e-12 && (y + 0.5).abs() < 1e-12);
     }

@@ -20,8 +20,24 @@ use crate::vision::GreyImage;
 
 /// Encodings the image harness chooses from (all the decoder knows plus some it must refuse).
 pub const ENCODINGS: &[&str] = &[
-    "mono8", "mono16", "rgb8", "bgr8", "rgba8", "bgra8", "uyvy", "yuyv", "yuv422", "yuv422_yuy2",
-    "8UC1", "16UC1", "8UC3", "bayer_rggb8", "32FC1", "", "MONO8", "jpeg",
+    "mono8",
+    "mono16",
+    "rgb8",
+    "bgr8",
+    "rgba8",
+    "bgra8",
+    "uyvy",
+    "yuyv",
+    "yuv422",
+    "yuv422_yuy2",
+    "8UC1",
+    "16UC1",
+    "8UC3",
+    "bayer_rggb8",
+    "32FC1",
+    "",
+    "MONO8",
+    "jpeg",
 ];
 
 /// Little byte reader; past the end it yields zeros (so every input is a valid program).
@@ -66,9 +82,22 @@ impl<'a> Bytes<'a> {
 }
 
 fn check_grey(img: &GreyImage, w: u32, h: u32) {
-    assert_eq!((img.width, img.height), (w as usize, h as usize), "decoded size differs from the header");
-    assert_eq!(img.data.len(), img.width * img.height, "decoded buffer length");
-    assert!(img.data.iter().all(|v| v.is_finite() && (0.0..=255.0).contains(v)), "intensity outside 0..=255");
+    assert_eq!(
+        (img.width, img.height),
+        (w as usize, h as usize),
+        "decoded size differs from the header"
+    );
+    assert_eq!(
+        img.data.len(),
+        img.width * img.height,
+        "decoded buffer length"
+    );
+    assert!(
+        img.data
+            .iter()
+            .all(|v| v.is_finite() && (0.0..=255.0).contains(v)),
+        "intensity outside 0..=255"
+    );
 }
 
 /// `vision::decode::decode_into` with arbitrary width, height, step, encoding, endianness and
@@ -78,10 +107,17 @@ pub fn image_decode(data: &[u8]) {
     let enc = ENCODINGS[b.u8() as usize % ENCODINGS.len()];
     let flags = b.u8();
     // Mostly small sizes (so the data can match), sometimes anything.
-    let (w, h) = if flags & 0x80 != 0 { (b.u32(), b.u32()) } else { ((b.u16() % 64) as u32, (b.u16() % 64) as u32) };
+    let (w, h) = if flags & 0x80 != 0 {
+        (b.u32(), b.u32())
+    } else {
+        ((b.u16() % 64) as u32, (b.u16() % 64) as u32)
+    };
     let step = match flags & 0x3 {
         0 => b.u32(),
-        1 => w.wrapping_mul(crate::vision::decode::Layout::from_encoding(enc).map_or(1, |l| l.bytes_per_pixel() as u32)),
+        1 => w.wrapping_mul(
+            crate::vision::decode::Layout::from_encoding(enc)
+                .map_or(1, |l| l.bytes_per_pixel() as u32),
+        ),
         2 => w.wrapping_mul(4).wrapping_add(b.u8() as u32),
         _ => u32::MAX - b.u8() as u32,
     };
@@ -101,13 +137,23 @@ pub fn cdr_messages(data: &[u8]) {
     use crate::bag::cdr::decode;
     use crate::msgs::*;
     use ros2_client::rcl_interfaces as rcl;
-    let Some((&sel, msg)) = data.split_first() else { return };
+    let Some((&sel, msg)) = data.split_first() else {
+        return;
+    };
     match sel % 10 {
         0 => {
             if let Ok(m) = decode::<Image>(msg) {
                 let mut out = GreyImage::default();
-                if crate::vision::decode::decode_into(m.width, m.height, &m.encoding, m.is_bigendian != 0, m.step, &m.data, &mut out)
-                    .is_ok()
+                if crate::vision::decode::decode_into(
+                    m.width,
+                    m.height,
+                    &m.encoding,
+                    m.is_bigendian != 0,
+                    m.step,
+                    &m.data,
+                    &mut out,
+                )
+                .is_ok()
                 {
                     check_grey(&out, m.width, m.height);
                 }
@@ -123,7 +169,15 @@ pub fn cdr_messages(data: &[u8]) {
                     if let Ok(r) = crate::bag::frames::RawImage::from_compressed(&m) {
                         if r.width as u64 * r.height as u64 <= 1 << 20 {
                             let mut out = GreyImage::default();
-                            let _ = crate::vision::decode::decode_into(r.width, r.height, &r.encoding, r.is_bigendian, r.step, &r.data, &mut out);
+                            let _ = crate::vision::decode::decode_into(
+                                r.width,
+                                r.height,
+                                &r.encoding,
+                                r.is_bigendian,
+                                r.step,
+                                &r.data,
+                                &mut out,
+                            );
                         }
                     }
                 }
@@ -132,7 +186,10 @@ pub fn cdr_messages(data: &[u8]) {
         2 => {
             if let Ok(m) = decode::<CameraInfo>(msg) {
                 if let Ok(k) = m.intrinsics() {
-                    assert!(k.validate().is_ok(), "CameraInfo::intrinsics returned invalid intrinsics {k:?}");
+                    assert!(
+                        k.validate().is_ok(),
+                        "CameraInfo::intrinsics returned invalid intrinsics {k:?}"
+                    );
                 }
             }
         }
@@ -145,7 +202,11 @@ pub fn cdr_messages(data: &[u8]) {
                 for rp in &req.parameter {
                     if let Ok(v) = crate::ros::params_service::from_ros(&rp.value) {
                         if p.set_at_runtime(&rp.name, &v).is_ok() {
-                            assert!(p.validate().is_ok(), "set_at_runtime accepted {}={v:?} but validate fails", rp.name);
+                            assert!(
+                                p.validate().is_ok(),
+                                "set_at_runtime accepted {}={v:?} but validate fails",
+                                rp.name
+                            );
                         }
                     }
                 }
@@ -176,12 +237,22 @@ pub fn cdr_messages(data: &[u8]) {
 pub fn bag_file(data: &[u8]) {
     use std::sync::atomic::{AtomicU64, Ordering};
     static N: AtomicU64 = AtomicU64::new(0);
-    let Some((&sel, body)) = data.split_first() else { return };
-    let dir = std::env::temp_dir().join(format!("flow_docking_fuzz_bag_{}_{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+    let Some((&sel, body)) = data.split_first() else {
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!(
+        "flow_docking_fuzz_bag_{}_{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
     if std::fs::create_dir_all(&dir).is_err() {
         return;
     }
-    let file = dir.join(if sel & 1 == 0 { "fuzz.mcap" } else { "fuzz.db3" });
+    let file = dir.join(if sel & 1 == 0 {
+        "fuzz.mcap"
+    } else {
+        "fuzz.db3"
+    });
     if std::fs::write(&file, body).is_ok() {
         read_bag_fully(&file);
     }
@@ -190,18 +261,34 @@ pub fn bag_file(data: &[u8]) {
 
 /// Opens a bag, selects its camera topics and decodes every frame (used by [`bag_file`]).
 pub fn read_bag_fully(path: &std::path::Path) {
-    let Ok(bag) = crate::bag::Bag::open(path) else { return };
+    let Ok(bag) = crate::bag::Bag::open(path) else {
+        return;
+    };
     if let Ok(msgs) = bag.messages(&[]) {
         for m in msgs.take(10_000) {
             let _ = crate::bag::decode::decode(&m);
         }
     }
-    let Ok(sel) = crate::bag::frames::select_topics(&bag, None, None, None) else { return };
-    let Ok(reader) = crate::bag::frames::FrameReader::new(&bag, sel) else { return };
+    let Ok(sel) = crate::bag::frames::select_topics(&bag, None, None, None) else {
+        return;
+    };
+    let Ok(reader) = crate::bag::frames::FrameReader::new(&bag, sel) else {
+        return;
+    };
     let mut grey = GreyImage::default();
     for f in reader.take(1000) {
         let r = &f.image;
-        if crate::vision::decode::decode_into(r.width, r.height, &r.encoding, r.is_bigendian, r.step, &r.data, &mut grey).is_ok() {
+        if crate::vision::decode::decode_into(
+            r.width,
+            r.height,
+            &r.encoding,
+            r.is_bigendian,
+            r.step,
+            &r.data,
+            &mut grey,
+        )
+        .is_ok()
+        {
             check_grey(&grey, r.width, r.height);
         }
     }
@@ -216,11 +303,17 @@ pub fn ros_args(data: &[u8]) {
     let args: Vec<String> = args.split('\0').map(str::to_string).collect();
     let env: Vec<(String, String)> = env
         .lines()
-        .filter_map(|l| l.split_once('=').map(|(a, b)| (a.to_string(), b.to_string())))
+        .filter_map(|l| {
+            l.split_once('=')
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+        })
         .collect();
     let lookup = |k: &str| env.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone());
     if let Ok(r) = crate::ros::args::RosArgs::parse(&args, &lookup, Params::default()) {
-        assert!(r.params.validate().is_ok(), "accepted --ros-args give invalid parameters");
+        assert!(
+            r.params.validate().is_ok(),
+            "accepted --ros-args give invalid parameters"
+        );
         let _ = r.fully_qualified_name();
         let _ = r.resolve("cmd_vel");
         let _ = r.resolve("~/start");
@@ -230,26 +323,44 @@ pub fn ros_args(data: &[u8]) {
 /// `Params::apply_yaml` on arbitrary text; accepted files give valid parameters, and a
 /// refused file leaves the parameters untouched.
 pub fn params_yaml(data: &[u8]) {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     let mut p = Params::default();
     match p.apply_yaml(text, "flow_docking", "/") {
         Ok(()) => {
-            assert!(p.validate().is_ok(), "accepted params file gives invalid parameters");
+            assert!(
+                p.validate().is_ok(),
+                "accepted params file gives invalid parameters"
+            );
             // What we accept we can write back and read again identically.
             let mut q = Params::default();
-            q.apply_yaml(&p.to_yaml(), "flow_docking", "/").expect("to_yaml output re-parses");
+            q.apply_yaml(&p.to_yaml(), "flow_docking", "/")
+                .expect("to_yaml output re-parses");
             assert_eq!(p, q, "to_yaml round trip");
         }
-        Err(_) => assert_eq!(p, Params::default(), "a refused params file changed parameters"),
+        Err(_) => assert_eq!(
+            p,
+            Params::default(),
+            "a refused params file changed parameters"
+        ),
     }
 }
 
 /// Checks one command against the safety properties (see the module docs).
 pub fn check_command(c: &Command, p: &Params, state_after: DockState) {
     assert!(c.speed.is_finite(), "non-finite command {c:?}");
-    assert!(c.stamp.is_finite() || c.speed == 0.0, "moving command with a non-finite stamp {c:?}");
+    assert!(
+        c.stamp.is_finite() || c.speed == 0.0,
+        "moving command with a non-finite stamp {c:?}"
+    );
     let lo = if p.allow_reverse { -p.max_speed } else { 0.0 };
-    assert!(c.speed >= lo - 1e-12 && c.speed <= p.max_speed + 1e-12, "command {} outside [{lo}, {}]", c.speed, p.max_speed);
+    assert!(
+        c.speed >= lo - 1e-12 && c.speed <= p.max_speed + 1e-12,
+        "command {} outside [{lo}, {}]",
+        c.speed,
+        p.max_speed
+    );
     if c.state != DockState::Approaching || state_after != DockState::Approaching {
         assert_eq!(c.speed, 0.0, "non-zero command outside approaching: {c:?}");
     }
@@ -286,19 +397,37 @@ pub fn pipeline_frames(data: &[u8]) {
                 let enc = ENCODINGS[b.u8() as usize % 8];
                 let w = (b.u8() % 49) as u32;
                 let h = (b.u8() % 49) as u32;
-                let bpp = crate::vision::decode::Layout::from_encoding(enc).map_or(1, |l| l.bytes_per_pixel() as u32);
-                let step = if b.u8() & 1 == 0 { w * bpp } else { b.u16() as u32 };
+                let bpp = crate::vision::decode::Layout::from_encoding(enc)
+                    .map_or(1, |l| l.bytes_per_pixel() as u32);
+                let step = if b.u8() & 1 == 0 {
+                    w * bpp
+                } else {
+                    b.u16() as u32
+                };
                 let len = (step as usize * h as usize).min(48 * 48 * 4);
                 let fill = b.u8();
                 let src = b.take(len.min(256));
                 // Pixels: the given bytes tiled (+ a ramp) to the full length.
                 let px: Vec<u8> = (0..len)
-                    .map(|i| if src.is_empty() { fill } else { src[i % src.len()].wrapping_add((i / 7) as u8 & fill) })
+                    .map(|i| {
+                        if src.is_empty() {
+                            fill
+                        } else {
+                            src[i % src.len()].wrapping_add((i / 7) as u8 & fill)
+                        }
+                    })
                     .collect();
                 let k = match b.u8() % 4 {
                     0 => None,
                     1 => Some(Intrinsics::from_hfov(w, h, 1.0)),
-                    2 => Some(Intrinsics { width: b.u16() as u32, height: b.u16() as u32, fx: b.f64(), fy: b.f64(), cx: b.f64(), cy: b.f64() }),
+                    2 => Some(Intrinsics {
+                        width: b.u16() as u32,
+                        height: b.u16() as u32,
+                        fx: b.f64(),
+                        fy: b.f64(),
+                        cx: b.f64(),
+                        cy: b.f64(),
+                    }),
                     _ => Some(Intrinsics::from_hfov(w * 2, h * 2, 1.0)),
                 };
                 let speed = match b.u8() % 4 {
@@ -308,7 +437,14 @@ pub fn pipeline_frames(data: &[u8]) {
                 };
                 let frame = Frame {
                     stamp: t,
-                    image: FrameImage::Raw { width: w, height: h, encoding: enc, is_bigendian: false, step, data: &px },
+                    image: FrameImage::Raw {
+                        width: w,
+                        height: h,
+                        encoding: enc,
+                        is_bigendian: false,
+                        step,
+                        data: &px,
+                    },
                     intrinsics: k,
                     measured_speed: speed,
                 };
@@ -316,7 +452,11 @@ pub fn pipeline_frames(data: &[u8]) {
                 check_command(&out.command, pipe.params(), pipe.state());
             }
             3 => {
-                let now = if b.u8() & 1 == 0 { t + b.u8() as f64 / 50.0 } else { b.f64() };
+                let now = if b.u8() & 1 == 0 {
+                    t + b.u8() as f64 / 50.0
+                } else {
+                    b.f64()
+                };
                 if let Some(c) = pipe.on_tick(now) {
                     check_command(&c, pipe.params(), pipe.state());
                     assert_eq!(c.speed, 0.0, "watchdog returned a moving command");

@@ -20,6 +20,8 @@ pub mod bench;
 pub mod camera;
 pub mod control;
 pub mod estimator;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod msgs;
 pub mod params;
 pub mod pipeline;
@@ -27,5 +29,3 @@ pub mod plot;
 pub mod ros;
 pub mod sim;
 pub mod vision;
-#[doc(hidden)]
-pub mod fuzzing;

@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "flow_docking", version, about = "Flow-divergence docking for ROS 2 robots")]
+#[command(
+    name = "flow_docking",
+    version,
+    about = "Flow-divergence docking for ROS 2 robots"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -186,14 +190,19 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     // `run --ros-args --log-level L` sets the default level (RUST_LOG still wins).
     let run_args = match &cli.command {
-        Cmd::Run { ros_args } => Some(flow_docking::ros::args::RosArgs::from_env_and_args(ros_args)),
+        Cmd::Run { ros_args } => Some(flow_docking::ros::args::RosArgs::from_env_and_args(
+            ros_args,
+        )),
         _ => None,
     };
     let level = match &run_args {
         Some(Ok(a)) => a.log_level.unwrap_or(log::LevelFilter::Info),
         _ => log::LevelFilter::Info,
     };
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(flow_docking::ros::log_filter(&level.as_str().to_ascii_lowercase()))).init();
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(
+        flow_docking::ros::log_filter(&level.as_str().to_ascii_lowercase()),
+    ))
+    .init();
     match cli.command {
         Cmd::Run { .. } => {
             let args = run_args.expect("parsed above")?;
@@ -202,7 +211,15 @@ fn main() -> anyhow::Result<()> {
             ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst))?;
             flow_docking::ros::node::run(args, stop)?;
         }
-        Cmd::Demo { domain, network, distance, stamped, timeout, size, ros_args } => {
+        Cmd::Demo {
+            domain,
+            network,
+            distance,
+            stamped,
+            timeout,
+            size,
+            ros_args,
+        } => {
             let (w, h) = size
                 .split_once('x')
                 .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
@@ -244,7 +261,20 @@ fn main() -> anyhow::Result<()> {
                 print!("{}", p.to_yaml());
             }
         }
-        Cmd::Bench { frames, synthetic, size, step, window, levels, iterations, runs, reference, json, flow_out, save_pair } => {
+        Cmd::Bench {
+            frames,
+            synthetic,
+            size,
+            step,
+            window,
+            levels,
+            iterations,
+            runs,
+            reference,
+            json,
+            flow_out,
+            save_pair,
+        } => {
             let frames = match frames {
                 Some(v) if v.len() == 2 => Some((v[0].clone(), v[1].clone())),
                 Some(_) => anyhow::bail!("--frames takes two files"),
@@ -255,8 +285,23 @@ fn main() -> anyhow::Result<()> {
                 .split_once('x')
                 .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
                 .ok_or_else(|| anyhow::anyhow!("--size must be WxH, e.g. 640x480"))?;
-            let lk = flow_docking::vision::LkParams { grid_step: step, window, levels, max_iterations: iterations, ..Default::default() }.sanitised();
-            let opts = flow_docking::bench::BenchOptions { frames, size: (w, h), lk, runs, reference, save_pair, flow_out };
+            let lk = flow_docking::vision::LkParams {
+                grid_step: step,
+                window,
+                levels,
+                max_iterations: iterations,
+                ..Default::default()
+            }
+            .sanitised();
+            let opts = flow_docking::bench::BenchOptions {
+                frames,
+                size: (w, h),
+                lk,
+                runs,
+                reference,
+                save_pair,
+                flow_out,
+            };
             let report = flow_docking::bench::run(&opts)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
@@ -264,24 +309,48 @@ fn main() -> anyhow::Result<()> {
                 print!("{}", report.text());
             }
         }
-        Cmd::Render { scenario, out, frames, size, seed, fps, encoding, no_bag } => {
-            let args = flow_docking::sim::render_cmd::RenderArgs { scenario, out, frames, size, seed, fps, encoding };
+        Cmd::Render {
+            scenario,
+            out,
+            frames,
+            size,
+            seed,
+            fps,
+            encoding,
+            no_bag,
+        } => {
+            let args = flow_docking::sim::render_cmd::RenderArgs {
+                scenario,
+                out,
+                frames,
+                size,
+                seed,
+                fps,
+                encoding,
+            };
             let s = if no_bag {
                 flow_docking::sim::render_cmd::run(&args)?
             } else {
                 std::fs::create_dir_all(&args.out)?;
-                let mut sink = flow_docking::bag::render_sink::BagSink::create(&args.out.join("bag"))?;
+                let mut sink =
+                    flow_docking::bag::render_sink::BagSink::create(&args.out.join("bag"))?;
                 flow_docking::sim::render_cmd::run_with_sink(&args, Some(&mut sink))?
             };
             println!(
                 "rendered {} frames {}x{} to {} (median {:.2} ms/frame)",
-                s.frames, s.width, s.height, s.out.display(), s.median_render_ms
+                s.frames,
+                s.width,
+                s.height,
+                s.out.display(),
+                s.median_render_ms
             );
         }
         Cmd::Replay(a) => {
             use flow_docking::bag::replay;
             if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
-                anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+                anyhow::bail!(
+                    "unexpected argument {first:?} (ROS 2 arguments go after --ros-args)"
+                );
             }
             let mut params = flow_docking::params::Params::default();
             let mut ros = Vec::new();
@@ -319,9 +388,14 @@ fn main() -> anyhow::Result<()> {
         Cmd::Play(a) => {
             use flow_docking::bag::play;
             if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
-                anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+                anyhow::bail!(
+                    "unexpected argument {first:?} (ROS 2 arguments go after --ros-args)"
+                );
             }
-            anyhow::ensure!(a.delay.is_finite() && a.delay >= 0.0, "--delay must be >= 0");
+            anyhow::ensure!(
+                a.delay.is_finite() && a.delay >= 0.0,
+                "--delay must be >= 0"
+            );
             let mut opts = play::PlayOptions {
                 rate: a.rate,
                 looping: a.looping,
@@ -351,7 +425,10 @@ fn main() -> anyhow::Result<()> {
             );
         }
         Cmd::Simulate(args) => {
-            flow_docking::sim::simulate_cmd::run(&args, &flow_docking::sim::simulate_cmd::default_renderer)?;
+            flow_docking::sim::simulate_cmd::run(
+                &args,
+                &flow_docking::sim::simulate_cmd::default_renderer,
+            )?;
         }
     }
     Ok(())

@@ -30,12 +30,18 @@ impl Time {
         let total = (s * 1e9).round() as i128;
         let sec = total.div_euclid(1_000_000_000);
         let nanosec = total.rem_euclid(1_000_000_000) as u32;
-        Self { sec: sec.clamp(i32::MIN as i128, i32::MAX as i128) as i32, nanosec }
+        Self {
+            sec: sec.clamp(i32::MIN as i128, i32::MAX as i128) as i32,
+            nanosec,
+        }
     }
 
     /// From nanoseconds since the epoch (e.g. a bag's log time).
     pub fn from_nanos(ns: i64) -> Self {
-        Self { sec: ns.div_euclid(1_000_000_000) as i32, nanosec: ns.rem_euclid(1_000_000_000) as u32 }
+        Self {
+            sec: ns.div_euclid(1_000_000_000) as i32,
+            nanosec: ns.rem_euclid(1_000_000_000) as u32,
+        }
     }
 }
 
@@ -98,8 +104,16 @@ impl CameraInfo {
     /// Pinhole intrinsics from K (fx = K[0], fy = K[4], cx = K[2], cy = K[5]), validated.
     /// Binning is honoured (the image is `width/binning_x` wide when binning_x > 1).
     pub fn intrinsics(&self) -> Result<crate::camera::Intrinsics, crate::camera::IntrinsicsError> {
-        let bx = if self.binning_x > 1 { self.binning_x as f64 } else { 1.0 };
-        let by = if self.binning_y > 1 { self.binning_y as f64 } else { 1.0 };
+        let bx = if self.binning_x > 1 {
+            self.binning_x as f64
+        } else {
+            1.0
+        };
+        let by = if self.binning_y > 1 {
+            self.binning_y as f64
+        } else {
+            1.0
+        };
         let k = crate::camera::Intrinsics {
             width: (self.width as f64 / bx) as u32,
             height: (self.height as f64 / by) as u32,
@@ -121,7 +135,9 @@ impl CameraInfo {
             d: vec![0.0; 5],
             k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
             r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: [
+                k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
             binning_x: 0,
             binning_y: 0,
             roi: RegionOfInterest::default(),
@@ -156,7 +172,12 @@ pub struct Quaternion {
 
 impl Default for Quaternion {
     fn default() -> Self {
-        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
     }
 }
 
@@ -177,7 +198,10 @@ pub struct PoseWithCovariance {
 
 impl Default for PoseWithCovariance {
     fn default() -> Self {
-        Self { pose: Pose::default(), covariance: [0.0; 36] }
+        Self {
+            pose: Pose::default(),
+            covariance: [0.0; 36],
+        }
     }
 }
 
@@ -191,7 +215,14 @@ pub struct Twist {
 impl Twist {
     /// Pure forward motion at `speed` m/s.
     pub fn forward(speed: f64) -> Self {
-        Self { linear: Vector3 { x: speed, y: 0.0, z: 0.0 }, angular: Vector3::default() }
+        Self {
+            linear: Vector3 {
+                x: speed,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: Vector3::default(),
+        }
     }
 }
 
@@ -212,7 +243,10 @@ pub struct TwistWithCovariance {
 
 impl Default for TwistWithCovariance {
     fn default() -> Self {
-        Self { twist: Twist::default(), covariance: [0.0; 36] }
+        Self {
+            twist: Twist::default(),
+            covariance: [0.0; 36],
+        }
     }
 }
 

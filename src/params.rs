@@ -45,7 +45,11 @@ impl fmt::Display for ParamValue {
 }
 
 fn fmt_f64(d: f64) -> String {
-    if d.is_finite() && d == d.trunc() && d.abs() < 1e15 { format!("{d:.1}") } else { format!("{d}") }
+    if d.is_finite() && d == d.trunc() && d.abs() < 1e15 {
+        format!("{d:.1}")
+    } else {
+        format!("{d}")
+    }
 }
 
 /// The ROS 2 type of a parameter.
@@ -93,11 +97,24 @@ pub enum ParamError {
     #[error("unknown parameter '{0}'")]
     Unknown(String),
     #[error("parameter '{name}' is {expected}, got {got}")]
-    Type { name: String, expected: &'static str, got: String },
+    Type {
+        name: String,
+        expected: &'static str,
+        got: String,
+    },
     #[error("parameter '{name}' = {value} is out of range [{min}, {max}]")]
-    Range { name: String, value: String, min: String, max: String },
+    Range {
+        name: String,
+        value: String,
+        min: String,
+        max: String,
+    },
     #[error("parameter '{name}' = \"{value}\" is not one of {choices:?}")]
-    Choice { name: String, value: String, choices: &'static [&'static str] },
+    Choice {
+        name: String,
+        value: String,
+        choices: &'static [&'static str],
+    },
     #[error("parameter '{0}' must be finite")]
     NotFinite(String),
     #[error("parameter '{0}' is read-only at run time (restart the node to change it)")]
@@ -543,9 +560,17 @@ impl Params {
     /// Applies a ROS 2 parameters file (`node: ros__parameters: {...}`; keys `/**`, the node's
     /// name or its fully qualified name, `/**/name`). Nested maps become dotted names. Unknown
     /// parameters are an error (a typo in a params file must not pass silently).
-    pub fn apply_yaml(&mut self, text: &str, node_name: &str, namespace: &str) -> Result<(), ParamError> {
-        let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| ParamError::File(e.to_string()))?;
-        let map = doc.as_mapping().ok_or_else(|| ParamError::File("top level is not a map".into()))?;
+    pub fn apply_yaml(
+        &mut self,
+        text: &str,
+        node_name: &str,
+        namespace: &str,
+    ) -> Result<(), ParamError> {
+        let doc: serde_yaml::Value =
+            serde_yaml::from_str(text).map_err(|e| ParamError::File(e.to_string()))?;
+        let map = doc
+            .as_mapping()
+            .ok_or_else(|| ParamError::File("top level is not a map".into()))?;
         let ns = namespace.trim_end_matches('/');
         let fq = format!("{ns}/{node_name}");
         let mut values = Vec::new();
@@ -589,14 +614,22 @@ impl Params {
                 open.push(g);
             }
             let v = self.get(s.name).expect("spec has a field");
-            out += &format!("{}{}: {}   # {}\n", "  ".repeat(2 + open.len()), leaf[0], v, one_line(s));
+            out += &format!(
+                "{}{}: {}   # {}\n",
+                "  ".repeat(2 + open.len()),
+                leaf[0],
+                v,
+                one_line(s)
+            );
         }
         out
     }
 
     /// The README's parameter table (Markdown).
     pub fn markdown_table(&self) -> String {
-        let mut out = String::from("| parameter | type | default | unit | range | run time | meaning |\n|---|---|---|---|---|---|---|\n");
+        let mut out = String::from(
+            "| parameter | type | default | unit | range | run time | meaning |\n|---|---|---|---|---|---|---|\n",
+        );
         for s in Self::specs() {
             let v = self.get(s.name).expect("spec has a field");
             let range = if !s.choices.is_empty() {
@@ -632,7 +665,11 @@ fn one_line(s: &ParamSpec) -> String {
         .find(|&i| b[i] == b'.' && b[i + 1] == b' ' && b[i + 2].is_ascii_uppercase())
         .unwrap_or(d.len());
     let first = d[..end].trim_end_matches('.');
-    if s.unit.is_empty() { first.to_string() } else { format!("[{}] {}", s.unit, first) }
+    if s.unit.is_empty() {
+        first.to_string()
+    } else {
+        format!("[{}] {}", s.unit, first)
+    }
 }
 
 fn check_value(spec: &ParamSpec, v: &ParamValue) -> Result<(), ParamError> {
@@ -662,11 +699,21 @@ fn check_value(spec: &ParamSpec, v: &ParamValue) -> Result<(), ParamError> {
             if spec.choices.is_empty() || spec.choices.contains(&s.as_str()) {
                 Ok(())
             } else {
-                Err(ParamError::Choice { name, value: s.clone(), choices: spec.choices })
+                Err(ParamError::Choice {
+                    name,
+                    value: s.clone(),
+                    choices: spec.choices,
+                })
             }
         }
-        (ParamKind::DoubleArray, ParamValue::DoubleArray(a)) => a.iter().try_for_each(|&x| check_num(x)),
-        (k, v) => Err(ParamError::Type { name, expected: k.ros_name(), got: v.to_string() }),
+        (ParamKind::DoubleArray, ParamValue::DoubleArray(a)) => {
+            a.iter().try_for_each(|&x| check_num(x))
+        }
+        (k, v) => Err(ParamError::Type {
+            name,
+            expected: k.ros_name(),
+            got: v.to_string(),
+        }),
     }
 }
 
@@ -701,11 +748,23 @@ fn yaml_to_value(name: &str, y: &serde_yaml::Value) -> Result<ParamValue, ParamE
     })
 }
 
-fn flatten(prefix: &str, y: &serde_yaml::Value, out: &mut Vec<(String, serde_yaml::Value)>) -> Result<(), ParamError> {
-    let map = y.as_mapping().ok_or_else(|| ParamError::File(format!("'{prefix}' is not a map")))?;
+fn flatten(
+    prefix: &str,
+    y: &serde_yaml::Value,
+    out: &mut Vec<(String, serde_yaml::Value)>,
+) -> Result<(), ParamError> {
+    let map = y
+        .as_mapping()
+        .ok_or_else(|| ParamError::File(format!("'{prefix}' is not a map")))?;
     for (k, v) in map {
-        let k = k.as_str().ok_or_else(|| ParamError::File("non-string key".into()))?;
-        let name = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+        let k = k
+            .as_str()
+            .ok_or_else(|| ParamError::File("non-string key".into()))?;
+        let name = if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        };
         if v.is_mapping() {
             flatten(&name, v, out)?;
         } else {
@@ -724,7 +783,10 @@ mod tests {
         let p = Params::default();
         p.validate().unwrap();
         let yaml = p.to_yaml();
-        let mut q = Params { gain: 123.0, ..Params::default() };
+        let mut q = Params {
+            gain: 123.0,
+            ..Params::default()
+        };
         q.apply_yaml(&yaml, "flow_docking", "/").unwrap();
         assert_eq!(p, q);
     }
@@ -734,12 +796,30 @@ mod tests {
         let mut p = Params::default();
         p.set("divergence_ref", &ParamValue::Double(1.2)).unwrap();
         assert_eq!(p.divergence_ref, 1.2);
-        assert!(matches!(p.set("divergence_ref", &ParamValue::Double(-1.0)), Err(ParamError::Range { .. })));
-        assert!(matches!(p.set("divergence_ref", &ParamValue::Double(f64::NAN)), Err(ParamError::NotFinite(_))));
-        assert!(matches!(p.set("divergence_ref", &ParamValue::Str("x".into())), Err(ParamError::Type { .. })));
-        assert!(matches!(p.set("nope", &ParamValue::Int(1)), Err(ParamError::Unknown(_))));
-        assert!(matches!(p.set("estimator", &ParamValue::Str("left".into())), Err(ParamError::Choice { .. })));
-        assert!(matches!(p.set_at_runtime("autostart", &ParamValue::Bool(true)), Err(ParamError::ReadOnly(_))));
+        assert!(matches!(
+            p.set("divergence_ref", &ParamValue::Double(-1.0)),
+            Err(ParamError::Range { .. })
+        ));
+        assert!(matches!(
+            p.set("divergence_ref", &ParamValue::Double(f64::NAN)),
+            Err(ParamError::NotFinite(_))
+        ));
+        assert!(matches!(
+            p.set("divergence_ref", &ParamValue::Str("x".into())),
+            Err(ParamError::Type { .. })
+        ));
+        assert!(matches!(
+            p.set("nope", &ParamValue::Int(1)),
+            Err(ParamError::Unknown(_))
+        ));
+        assert!(matches!(
+            p.set("estimator", &ParamValue::Str("left".into())),
+            Err(ParamError::Choice { .. })
+        ));
+        assert!(matches!(
+            p.set_at_runtime("autostart", &ParamValue::Bool(true)),
+            Err(ParamError::ReadOnly(_))
+        ));
         assert_eq!(p.divergence_ref, 1.2);
         // An integer for a double is accepted, as ROS users type it.
         p.set("gain", &ParamValue::Int(2)).unwrap();
@@ -748,10 +828,22 @@ mod tests {
 
     #[test]
     fn parse_command_line_values() {
-        assert_eq!(Params::parse_value("gain", "1").unwrap(), ParamValue::Double(1.0));
-        assert_eq!(Params::parse_value("foe_lost_frames", "7").unwrap(), ParamValue::Int(7));
-        assert_eq!(Params::parse_value("autostart", "true").unwrap(), ParamValue::Bool(true));
-        assert_eq!(Params::parse_value("estimator", "centre").unwrap(), ParamValue::Str("centre".into()));
+        assert_eq!(
+            Params::parse_value("gain", "1").unwrap(),
+            ParamValue::Double(1.0)
+        );
+        assert_eq!(
+            Params::parse_value("foe_lost_frames", "7").unwrap(),
+            ParamValue::Int(7)
+        );
+        assert_eq!(
+            Params::parse_value("autostart", "true").unwrap(),
+            ParamValue::Bool(true)
+        );
+        assert_eq!(
+            Params::parse_value("estimator", "centre").unwrap(),
+            ParamValue::Str("centre".into())
+        );
         assert_eq!(
             Params::parse_value("patch.angles", "[45, 135.0]").unwrap(),
             ParamValue::DoubleArray(vec![45.0, 135.0])
@@ -766,7 +858,10 @@ mod tests {
         assert_eq!(p.gain, 2.5);
         assert_eq!(p.patch_size, 30.0);
         let typo = "/**:\n  ros__parameters:\n    gian: 1.0\n";
-        assert!(matches!(p.apply_yaml(typo, "flow_docking", "/"), Err(ParamError::Unknown(_))));
+        assert!(matches!(
+            p.apply_yaml(typo, "flow_docking", "/"),
+            Err(ParamError::Unknown(_))
+        ));
         let bad = "/**:\n  ros__parameters:\n    gain: -4.0\n    max_speed: 0.2\n";
         assert!(p.apply_yaml(bad, "flow_docking", "/").is_err());
         assert_eq!(p.max_speed, Params::default().max_speed, "all-or-nothing");

@@ -18,7 +18,14 @@ use crate::vision::decode;
 /// The image of a frame, raw as a sensor_msgs/Image carries it, or already grey.
 #[derive(Clone, Copy, Debug)]
 pub enum FrameImage<'a> {
-    Raw { width: u32, height: u32, encoding: &'a str, is_bigendian: bool, step: u32, data: &'a [u8] },
+    Raw {
+        width: u32,
+        height: u32,
+        encoding: &'a str,
+        is_bigendian: bool,
+        step: u32,
+        data: &'a [u8],
+    },
     Grey(&'a GreyImage),
 }
 
@@ -110,15 +117,27 @@ impl Pipeline {
     pub fn fallback_intrinsics(&self, width: u32, height: u32) -> Intrinsics {
         let p = &self.params;
         let base = Intrinsics::from_hfov(width, height, p.camera_hfov.to_radians());
-        let fx = if p.camera_fx > 0.0 { p.camera_fx } else { base.fx };
+        let fx = if p.camera_fx > 0.0 {
+            p.camera_fx
+        } else {
+            base.fx
+        };
         let fy = if p.camera_fy > 0.0 { p.camera_fy } else { fx };
         Intrinsics {
             width,
             height,
             fx,
             fy,
-            cx: if p.camera_cx >= 0.0 { p.camera_cx } else { base.cx },
-            cy: if p.camera_cy >= 0.0 { p.camera_cy } else { base.cy },
+            cx: if p.camera_cx >= 0.0 {
+                p.camera_cx
+            } else {
+                base.cx
+            },
+            cy: if p.camera_cy >= 0.0 {
+                p.camera_cy
+            } else {
+                base.cy
+            },
         }
     }
 
@@ -127,28 +146,62 @@ impl Pipeline {
         let t0 = std::time::Instant::now();
         let mut warning = None;
         if !frame.stamp.is_finite() {
-            let command = self.supervisor.on_frame_error(self.last_command().stamp, Reason::BadStamp);
-            return Output { estimate: None, command, warning: Some(format!("non-finite stamp {}", frame.stamp)), process_ms: 0.0 };
+            let command = self
+                .supervisor
+                .on_frame_error(self.last_command().stamp, Reason::BadStamp);
+            return Output {
+                estimate: None,
+                command,
+                warning: Some(format!("non-finite stamp {}", frame.stamp)),
+                process_ms: 0.0,
+            };
         }
         // 1. Image → grey.
         let grey: &GreyImage = match frame.image {
             FrameImage::Grey(g) => g,
-            FrameImage::Raw { width, height, encoding, is_bigendian, step, data } => {
-                match decode::decode_into(width, height, encoding, is_bigendian, step, data, &mut self.grey) {
+            FrameImage::Raw {
+                width,
+                height,
+                encoding,
+                is_bigendian,
+                step,
+                data,
+            } => {
+                match decode::decode_into(
+                    width,
+                    height,
+                    encoding,
+                    is_bigendian,
+                    step,
+                    data,
+                    &mut self.grey,
+                ) {
                     Ok(()) => &self.grey,
                     Err(e) => {
-                        let command = self.supervisor.on_frame_error(frame.stamp, Reason::BadImage);
-                        return Output { estimate: None, command, warning: Some(format!("image rejected: {e}")), process_ms: ms(t0) };
+                        let command = self
+                            .supervisor
+                            .on_frame_error(frame.stamp, Reason::BadImage);
+                        return Output {
+                            estimate: None,
+                            command,
+                            warning: Some(format!("image rejected: {e}")),
+                            process_ms: ms(t0),
+                        };
                     }
                 }
             }
         };
         if grey.width < 8 || grey.height < 8 || grey.data.len() != grey.width * grey.height {
-            let command = self.supervisor.on_frame_error(frame.stamp, Reason::BadImage);
+            let command = self
+                .supervisor
+                .on_frame_error(frame.stamp, Reason::BadImage);
             return Output {
                 estimate: None,
                 command,
-                warning: Some(format!("image {}x{} too small or inconsistent", grey.width, grey.height)),
+                warning: Some(format!(
+                    "image {}x{} too small or inconsistent",
+                    grey.width, grey.height
+                )),
                 process_ms: ms(t0),
             };
         }
@@ -160,22 +213,42 @@ impl Pipeline {
             Some(k) if k.validate().is_ok() && k.width > 0 && k.height > 0 => {
                 let (sx, sy) = (w as f64 / k.width as f64, h as f64 / k.height as f64);
                 if (sx / sy - 1.0).abs() > 0.01 {
-                    let command = self.supervisor.on_frame_error(frame.stamp, Reason::NoCameraInfo);
+                    let command = self
+                        .supervisor
+                        .on_frame_error(frame.stamp, Reason::NoCameraInfo);
                     return Output {
                         estimate: None,
                         command,
-                        warning: Some(format!("camera_info is {}x{} but the image is {w}x{h} (different aspect)", k.width, k.height)),
+                        warning: Some(format!(
+                            "camera_info is {}x{} but the image is {w}x{h} (different aspect)",
+                            k.width, k.height
+                        )),
                         process_ms: ms(t0),
                     };
                 }
-                warning = Some(format!("camera_info is {}x{}, image {w}x{h}: intrinsics rescaled", k.width, k.height));
-                Intrinsics { width: w, height: h, fx: k.fx * sx, fy: k.fy * sy, cx: (k.cx + 0.5) * sx - 0.5, cy: (k.cy + 0.5) * sy - 0.5 }
+                warning = Some(format!(
+                    "camera_info is {}x{}, image {w}x{h}: intrinsics rescaled",
+                    k.width, k.height
+                ));
+                Intrinsics {
+                    width: w,
+                    height: h,
+                    fx: k.fx * sx,
+                    fy: k.fy * sy,
+                    cx: (k.cx + 0.5) * sx - 0.5,
+                    cy: (k.cy + 0.5) * sy - 0.5,
+                }
             }
             other => {
                 if let Some(bad) = other {
-                    warning = Some(format!("camera_info unusable ({:?}); using camera.* parameters", bad.validate().err()));
+                    warning = Some(format!(
+                        "camera_info unusable ({:?}); using camera.* parameters",
+                        bad.validate().err()
+                    ));
                 } else if !self.warned_fallback {
-                    warning = Some("no camera_info: using the camera.* parameters' fallback intrinsics".into());
+                    warning = Some(
+                        "no camera_info: using the camera.* parameters' fallback intrinsics".into(),
+                    );
                 }
                 self.warned_fallback = true;
                 self.fallback_intrinsics(w, h)
@@ -191,7 +264,12 @@ impl Pipeline {
         let command = self.supervisor.on_estimate(&estimate, speed);
         let process_ms = ms(t0);
         estimate.process_ms = process_ms;
-        Output { estimate: Some(estimate), command, warning, process_ms }
+        Output {
+            estimate: Some(estimate),
+            command,
+            warning,
+            process_ms,
+        }
     }
 }
 

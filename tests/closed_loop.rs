@@ -7,7 +7,9 @@ use flow_docking::sim::trials::{Summary, TrialConfig, WallRenderer};
 
 fn batch(params: &Params, cfg: &TrialConfig, n: usize, seed: u64) -> Summary {
     let k = cfg.camera;
-    let make = move || -> anyhow::Result<Box<dyn WallRenderer>> { Ok(Box::new(RenderedWall::new(&k, 3, 1)?)) };
+    let make = move || -> anyhow::Result<Box<dyn WallRenderer>> {
+        Ok(Box::new(RenderedWall::new(&k, 3, 1)?))
+    };
     let pb = indicatif::ProgressBar::hidden();
     let t0 = std::time::Instant::now();
     let results = run_batch(params, cfg, n, seed, 2, &make, &pb).unwrap();
@@ -25,7 +27,11 @@ fn batch(params: &Params, cfg: &TrialConfig, n: usize, seed: u64) -> Summary {
         );
         // The recorded profile is the closed loop: the robot only ever approaches (no
         // reversing) and never touches the wall.
-        assert!(r.profile.iter().all(|s| s.command >= 0.0 && s.front_distance > 0.0));
+        assert!(
+            r.profile
+                .iter()
+                .all(|s| s.command >= 0.0 && s.front_distance > 0.0)
+        );
     }
     Summary::of(params, &results, t0.elapsed().as_secs_f64())
 }
@@ -33,7 +39,11 @@ fn batch(params: &Params, cfg: &TrialConfig, n: usize, seed: u64) -> Summary {
 #[test]
 fn rendered_trials_dock_without_collision_at_the_standoff() {
     let params = Params::default();
-    let cfg = TrialConfig { start_distance: (1.5, 2.0), max_time: 40.0, ..TrialConfig::default() };
+    let cfg = TrialConfig {
+        start_distance: (1.5, 2.0),
+        max_time: 40.0,
+        ..TrialConfig::default()
+    };
     let s = batch(&params, &cfg, 3, 11);
     assert_eq!(s.collisions, 0, "{:?}", s.per_trial);
     assert_eq!(s.docked, s.trials, "{:?}", s.per_trial);
@@ -43,7 +53,8 @@ fn rendered_trials_dock_without_collision_at_the_standoff() {
     // never more than 4 cm beyond it.
     for t in &s.per_trial {
         assert!(
-            t.stop_distance_m >= params.standoff_distance - 0.01 && t.stop_distance_m <= params.standoff_distance + 0.04,
+            t.stop_distance_m >= params.standoff_distance - 0.01
+                && t.stop_distance_m <= params.standoff_distance + 0.04,
             "trial {} stopped at {:.4} m, requested {:.3} m",
             t.index,
             t.stop_distance_m,

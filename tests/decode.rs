@@ -124,8 +124,14 @@ fn malformed_inputs() {
         decode(2, 2, "32FC1", false, 8, &[0; 16]),
         Err(DecodeError::UnknownEncoding("32FC1".into()))
     );
-    assert_eq!(decode(0, 2, "mono8", false, 0, &[]), Err(DecodeError::EmptyImage));
-    assert_eq!(decode(2, 0, "mono8", false, 2, &[]), Err(DecodeError::EmptyImage));
+    assert_eq!(
+        decode(0, 2, "mono8", false, 0, &[]),
+        Err(DecodeError::EmptyImage)
+    );
+    assert_eq!(
+        decode(2, 0, "mono8", false, 2, &[]),
+        Err(DecodeError::EmptyImage)
+    );
     assert_eq!(
         decode(4, 2, "rgb8", false, 11, &[0; 24]),
         Err(DecodeError::StepTooSmall { step: 11, min: 12 })

@@ -41,7 +41,14 @@ impl RegionFlow for Exact {
 }
 
 fn camera() -> Intrinsics {
-    Intrinsics { width: 640, height: 480, fx: 525.0, fy: 522.0, cx: 318.6, cy: 241.2 }
+    Intrinsics {
+        width: 640,
+        height: 480,
+        fx: 525.0,
+        fy: 522.0,
+        cx: 318.6,
+        cy: 241.2,
+    }
 }
 
 fn grid_of(k: &Intrinsics, step: usize) -> FlowField {
@@ -62,7 +69,11 @@ struct Case {
 fn random_case(rng: &mut ChaCha8Rng, k: Intrinsics, rot: bool, slant: bool, heading: bool) -> Case {
     let speed = rng.random_range(0.2..0.8);
     let z0 = rng.random_range(0.6..3.0);
-    let (alpha, beta) = if heading { (rng.random_range(-0.08..0.08), rng.random_range(-0.05..0.05)) } else { (0.0, 0.0) };
+    let (alpha, beta) = if heading {
+        (rng.random_range(-0.08..0.08), rng.random_range(-0.05..0.05))
+    } else {
+        (0.0, 0.0)
+    };
     let gamma = 1.0;
     let tz = gamma * speed;
     // Eq. 23: |ω_y| ≤ T k / (Z (f + k²/f)), k the FOE shift to the edge; use up to 60 % of it.
@@ -70,20 +81,50 @@ fn random_case(rng: &mut ChaCha8Rng, k: Intrinsics, rot: bool, slant: bool, head
     let ky = 0.5 * k.height as f64;
     let wy_max = 0.6 * tz * kx / (z0 * (k.fx + kx * kx / k.fx));
     let wx_max = 0.6 * tz * ky / (z0 * (k.fy + ky * ky / k.fy));
-    let omega = if rot { [rng.random_range(-wx_max..wx_max), rng.random_range(-wy_max..wy_max), 0.0] } else { [0.0; 3] };
-    let (a, b) = if slant { (rng.random_range(-0.3..0.3), rng.random_range(-0.15..0.15)) } else { (0.0, 0.0) };
-    let m = CameraMotion { t: [alpha * tz, beta * tz, tz], omega };
+    let omega = if rot {
+        [
+            rng.random_range(-wx_max..wx_max),
+            rng.random_range(-wy_max..wy_max),
+            0.0,
+        ]
+    } else {
+        [0.0; 3]
+    };
+    let (a, b) = if slant {
+        (rng.random_range(-0.3..0.3), rng.random_range(-0.15..0.15))
+    } else {
+        (0.0, 0.0)
+    };
+    let m = CameraMotion {
+        t: [alpha * tz, beta * tz, tz],
+        omega,
+    };
     let plane = Plane { z0, a, b };
-    Case { ex: Exact { k, m, plane }, speed, model: MotionModel { alpha, beta, gamma, slant_a: a, slant_b: b } }
+    Case {
+        ex: Exact { k, m, plane },
+        speed,
+        model: MotionModel {
+            alpha,
+            beta,
+            gamma,
+            slant_a: a,
+            slant_b: b,
+        },
+    }
 }
 
 fn params_for(model: &MotionModel, layout: &str) -> Params {
     let mut p = Params::default();
-    p.set("patch.layout", &ParamValue::Str(layout.into())).unwrap();
-    p.set("motion.alpha", &ParamValue::Double(model.alpha)).unwrap();
-    p.set("motion.beta", &ParamValue::Double(model.beta)).unwrap();
-    p.set("surface.slant_a", &ParamValue::Double(model.slant_a)).unwrap();
-    p.set("surface.slant_b", &ParamValue::Double(model.slant_b)).unwrap();
+    p.set("patch.layout", &ParamValue::Str(layout.into()))
+        .unwrap();
+    p.set("motion.alpha", &ParamValue::Double(model.alpha))
+        .unwrap();
+    p.set("motion.beta", &ParamValue::Double(model.beta))
+        .unwrap();
+    p.set("surface.slant_a", &ParamValue::Double(model.slant_a))
+        .unwrap();
+    p.set("surface.slant_b", &ParamValue::Double(model.slant_b))
+        .unwrap();
     p
 }
 
@@ -106,7 +147,9 @@ fn tau_foe_at_true_foe_is_exact() {
     let mut n = 0;
     for _ in 0..300 {
         let mut case = random_case(&mut rng, k, true, true, true);
-        let Some(foe) = motion_field::focus_of_expansion(&k, &case.ex.m, &case.ex.plane) else { continue };
+        let Some(foe) = motion_field::focus_of_expansion(&k, &case.ex.m, &case.ex.plane) else {
+            continue;
+        };
         let truth = 1.0 / case.ex.plane.inverse_depth(&k, foe.0, foe.1) / case.speed;
         for layout in ["onboard", "four_45", "single_51"] {
             let p = params_for(&case.model, layout);
@@ -117,7 +160,14 @@ fn tau_foe_at_true_foe_is_exact() {
             for s in &specs {
                 let (cx, cy) = (foe.0 + s.dx, foe.1 + s.dy);
                 let h = 0.5 * s.size;
-                case.ex.region_flow((cx - h) as f32, (cy - h) as f32, (cx + h) as f32, (cy + h) as f32, 1.0, &mut region);
+                case.ex.region_flow(
+                    (cx - h) as f32,
+                    (cy - h) as f32,
+                    (cx + h) as f32,
+                    (cy + h) as f32,
+                    1.0,
+                    &mut region,
+                );
                 let fit = fit_local(&region, cx, cy, h, 10, &mut FitScratch::default()).unwrap();
                 let d = fit.divergence / DT;
                 eq.push(tau::tau_foe(&k, &case.model, foe, (cx, cy), d));
@@ -128,7 +178,10 @@ fn tau_foe_at_true_foe_is_exact() {
             n += 1;
         }
     }
-    println!("τ_foe at the true FOE: {n} cases, worst relative error {:.2e}", worst);
+    println!(
+        "τ_foe at the true FOE: {n} cases, worst relative error {:.2e}",
+        worst
+    );
     assert!(n > 500);
     assert!(worst < 0.01, "worst {worst}");
 }
@@ -139,11 +192,16 @@ fn tau_foe_with_sign_count_foe() {
     let k = camera();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut grid = grid_of(&k, 5);
-    for (label, rot, slant, heading) in [("rotation", true, false, false), ("rotation+slant+heading", true, true, true)] {
+    for (label, rot, slant, heading) in [
+        ("rotation", true, false, false),
+        ("rotation+slant+heading", true, true, true),
+    ] {
         let (mut errs, mut foe_errs) = (Vec::new(), Vec::new());
         for _ in 0..120 {
             let mut case = random_case(&mut rng, k, rot, slant, heading);
-            let Some(foe) = motion_field::focus_of_expansion(&k, &case.ex.m, &case.ex.plane) else { continue };
+            let Some(foe) = motion_field::focus_of_expansion(&k, &case.ex.m, &case.ex.plane) else {
+                continue;
+            };
             // Keep the patches inside the image (the estimator would clip them).
             if foe.0 < 80.0 || foe.0 > 560.0 || foe.1 < 100.0 || foe.1 > 420.0 {
                 continue;
@@ -191,7 +249,10 @@ fn tau_centre_bias_by_condition() {
             let (mut ec, mut ef) = (Vec::new(), Vec::new());
             for _ in 0..60 {
                 let mut case = random_case(&mut rng, k, rot, slant, heading);
-                let Some(foe) = motion_field::focus_of_expansion(&k, &case.ex.m, &case.ex.plane) else { continue };
+                let Some(foe) = motion_field::focus_of_expansion(&k, &case.ex.m, &case.ex.plane)
+                else {
+                    continue;
+                };
                 if foe.0 < 80.0 || foe.0 > 560.0 || foe.1 < 100.0 || foe.1 > 420.0 {
                     continue;
                 }
@@ -211,9 +272,17 @@ fn tau_centre_bias_by_condition() {
             report.push((label, layout, mean(&ec), maxabs(&ec), maxabs(&ef)));
         }
     }
-    println!("{:<34} {:<10} {:>14} {:>14} {:>14}", "condition", "layout", "τ_centre bias", "τ_centre |max|", "τ_foe |max|");
+    println!(
+        "{:<34} {:<10} {:>14} {:>14} {:>14}",
+        "condition", "layout", "τ_centre bias", "τ_centre |max|", "τ_foe |max|"
+    );
     for (l, lay, b, m, f) in &report {
-        println!("{l:<34} {lay:<10} {:>13.3}% {:>13.3}% {:>13.3}%", 100.0 * b, 100.0 * m, 100.0 * f);
+        println!(
+            "{l:<34} {lay:<10} {:>13.3}% {:>13.3}% {:>13.3}%",
+            100.0 * b,
+            100.0 * m,
+            100.0 * f
+        );
     }
     let get = |l: &str, lay: &str| report.iter().find(|r| r.0 == l && r.1 == lay).unwrap();
     // Symmetric patches about the principal point cancel the rotational divergence
@@ -231,4 +300,3 @@ fn tau_centre_bias_by_condition() {
     // The FOE estimator stays within 1 % everywhere.
     assert!(report.iter().all(|r| r.4 < 0.01));
 }
-

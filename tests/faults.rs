@@ -24,13 +24,24 @@ use rand_chacha::ChaCha8Rng;
 const TICK: f64 = 0.01;
 const T_MAX: f64 = 20.0;
 /// 160×120 at the trials' field of view (f = 94 px ≈ 81°), 20 frames/s: fast enough for CI.
-const K: Intrinsics = Intrinsics { width: 160, height: 120, fx: 94.0, fy: 94.0, cx: 79.5, cy: 59.5 };
+const K: Intrinsics = Intrinsics {
+    width: 160,
+    height: 120,
+    fx: 94.0,
+    fy: 94.0,
+    cx: 79.5,
+    cy: 59.5,
+};
 
 /// Extra events of a trial that are not frame-stream faults.
 #[derive(Clone, Debug)]
 enum Event {
     /// `ros2 param set name value` at time `at` (the node's path: set_at_runtime + set_params).
-    Param { at: f64, name: &'static str, value: ParamValue },
+    Param {
+        at: f64,
+        name: &'static str,
+        value: ParamValue,
+    },
     /// The node process dies at `at` (publishing its shutdown zero, as the node does) and a new
     /// one with the same parameters comes up `down` seconds later and starts again.
     Restart { at: f64, down: f64 },
@@ -65,7 +76,10 @@ fn base_params() -> Params {
 }
 
 fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
-    let vcfg = VehicleConfig { odometry: Some((0.02, 0.005)), ..VehicleConfig::default() };
+    let vcfg = VehicleConfig {
+        odometry: Some((0.02, 0.005)),
+        ..VehicleConfig::default()
+    };
     let mut veh = Vehicle::new(vcfg, 1.6, 0.0, 0.0, 0.2, trial.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(trial.seed);
     let mut cam = FaultyCamera::new(trial.fault, trial.seed);
@@ -97,7 +111,8 @@ fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
                 if let Some(pl) = pipe.as_mut() {
                     let mut p = pl.params().clone();
                     if p.set_at_runtime(name, value).is_ok() {
-                        pl.set_params(p).expect("a value set_at_runtime accepted validates");
+                        pl.set_params(p)
+                            .expect("a value set_at_runtime accepted validates");
                     }
                 }
                 false
@@ -134,7 +149,12 @@ fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
                 if let Some(pl) = pipe.as_mut() {
                     if need_start {
                         // ~/start (or autostart) with the first frame: v0 = odometry speed.
-                        pl.on_frame(&Frame { stamp: f.stamp, image: FrameImage::Grey(&f.image), intrinsics: f.intrinsics, measured_speed: odom });
+                        pl.on_frame(&Frame {
+                            stamp: f.stamp,
+                            image: FrameImage::Grey(&f.image),
+                            intrinsics: f.intrinsics,
+                            measured_speed: odom,
+                        });
                         let c = pl.start(f.stamp);
                         let p = pl.params().clone();
                         check(t, &c, &p, &mut published);
@@ -142,7 +162,12 @@ fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
                         need_start = false;
                         continue;
                     }
-                    let frame = Frame { stamp: f.stamp, image: FrameImage::Grey(&f.image), intrinsics: f.intrinsics, measured_speed: odom };
+                    let frame = Frame {
+                        stamp: f.stamp,
+                        image: FrameImage::Grey(&f.image),
+                        intrinsics: f.intrinsics,
+                        measured_speed: odom,
+                    };
                     let out = pl.on_frame(&frame);
                     let p = pl.params().clone();
                     check(t, &out.command, &p, &mut published);
@@ -160,25 +185,48 @@ fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
         veh.step(held, TICK);
         min_front = min_front.min(veh.front_distance());
         t += TICK;
-        let idle = pipe.as_ref().is_some_and(|p| p.state() != DockState::Approaching) && held == 0.0 && veh.speed.abs() < 1e-4;
-        rest_since = if idle && !need_start && restart_at.is_none() && events.is_empty() { rest_since.or(Some(t)) } else { None };
+        let idle = pipe
+            .as_ref()
+            .is_some_and(|p| p.state() != DockState::Approaching)
+            && held == 0.0
+            && veh.speed.abs() < 1e-4;
+        rest_since = if idle && !need_start && restart_at.is_none() && events.is_empty() {
+            rest_since.or(Some(t))
+        } else {
+            None
+        };
         if rest_since.is_some_and(|r| t - r > 1.0) {
             break;
         }
     }
     let final_state = pipe.as_ref().map_or(DockState::Idle, |p| p.state());
-    let last = published.last().map(|p| p.1).unwrap_or(Command::stop(0.0, DockState::Idle, Reason::NotStarted));
+    let last = published.last().map(|p| p.1).unwrap_or(Command::stop(
+        0.0,
+        DockState::Idle,
+        Reason::NotStarted,
+    ));
     let onset = cam.onset().or_else(|| {
-        trial.events.iter().map(|e| match e {
-            Event::Param { at, .. } | Event::Restart { at, .. } => *at,
-        }).reduce(f64::min)
+        trial
+            .events
+            .iter()
+            .map(|e| match e {
+                Event::Param { at, .. } | Event::Restart { at, .. } => *at,
+            })
+            .reduce(f64::min)
     });
     // On the clean clock (fault onset = the clean stamp of the first altered frame).
-    let time_to_zero = onset.and_then(|o| published.iter().find(|(tc, c)| *tc >= o - 1e-9 && c.speed == 0.0).map(|(tc, _)| (tc - o).max(0.0)));
+    let time_to_zero = onset.and_then(|o| {
+        published
+            .iter()
+            .find(|(tc, c)| *tc >= o - 1e-9 && c.speed == 0.0)
+            .map(|(tc, _)| (tc - o).max(0.0))
+    });
     TrialResult {
         collided: min_front <= 0.0,
         min_front,
-        at_rest: last.speed == 0.0 && veh.speed.abs() < 1e-3 && final_state != DockState::Approaching,
+        at_rest: last.speed == 0.0
+            && veh.speed.abs() < 1e-3
+            && final_state != DockState::Approaching,
         final_state,
         final_reason: last.reason.as_str().to_string(),
         time_to_zero,
@@ -210,7 +258,13 @@ const KNOWN_SLOW_TO_ZERO: &[&str] = &["lens cap mid-approach", "textureless wall
 
 fn trials_for(fault: Fault, events: Vec<Event>, unsafe_at_onset: bool, n: u64) -> Vec<Trial> {
     (0..n)
-        .map(|i| Trial { fault, events: events.clone(), unsafe_at_onset, fps: if i % 2 == 0 { 15.0 } else { 30.0 }, seed: 1000 + i })
+        .map(|i| Trial {
+            fault,
+            events: events.clone(),
+            unsafe_at_onset,
+            fps: if i % 2 == 0 { 15.0 } else { 30.0 },
+            seed: 1000 + i,
+        })
         .collect()
 }
 
@@ -222,31 +276,122 @@ fn fault_table() {
     let n = 2;
     let cases: Vec<(&str, Vec<Trial>)> = vec![
         ("none (control)", trials_for(Fault::None, vec![], false, n)),
-        ("camera stall", trials_for(Fault::Stall { at }, vec![], true, n)),
-        ("30 % random frame drops", trials_for(Fault::Drop { at: 0.0, p: 0.3 }, vec![], false, n)),
-        ("duplicated stamps", trials_for(Fault::Duplicate { at }, vec![], true, n)),
-        ("reordered frames", trials_for(Fault::Reorder { at }, vec![], true, n)),
-        ("stamps jump backwards 1 s", trials_for(Fault::StampJump { at, by: -1.0 }, vec![], true, n)),
-        ("stamps jump +10 s", trials_for(Fault::StampJump { at, by: 10.0 }, vec![], true, n)),
-        ("blank (black) frames", trials_for(Fault::Constant { at, value: 0.0 }, vec![], true, n)),
-        ("saturated frames", trials_for(Fault::Constant { at, value: 255.0 }, vec![], true, n)),
-        ("half-black frames", trials_for(Fault::HalfBlack { at }, vec![], false, n)),
-        ("exposure jump ×1.8", trials_for(Fault::Exposure { at, gain: 1.8 }, vec![], false, n)),
-        ("textureless wall (from start)", trials_for(Fault::Textureless { at: 0.0, value: 128.0 }, vec![], true, n)),
-        ("lens cap mid-approach", trials_for(Fault::LensCap { at }, vec![], true, n)),
-        ("camera_info size change (other aspect)", trials_for(Fault::InfoSize { at, width: 640, height: 360 }, vec![], true, n)),
-        ("camera_info size change (same aspect, 2×)", trials_for(Fault::InfoSize { at, width: 320, height: 240 }, vec![], false, n)),
-        ("image resolution halves", trials_for(Fault::HalfResolution { at }, vec![], false, n)),
+        (
+            "camera stall",
+            trials_for(Fault::Stall { at }, vec![], true, n),
+        ),
+        (
+            "30 % random frame drops",
+            trials_for(Fault::Drop { at: 0.0, p: 0.3 }, vec![], false, n),
+        ),
+        (
+            "duplicated stamps",
+            trials_for(Fault::Duplicate { at }, vec![], true, n),
+        ),
+        (
+            "reordered frames",
+            trials_for(Fault::Reorder { at }, vec![], true, n),
+        ),
+        (
+            "stamps jump backwards 1 s",
+            trials_for(Fault::StampJump { at, by: -1.0 }, vec![], true, n),
+        ),
+        (
+            "stamps jump +10 s",
+            trials_for(Fault::StampJump { at, by: 10.0 }, vec![], true, n),
+        ),
+        (
+            "blank (black) frames",
+            trials_for(Fault::Constant { at, value: 0.0 }, vec![], true, n),
+        ),
+        (
+            "saturated frames",
+            trials_for(Fault::Constant { at, value: 255.0 }, vec![], true, n),
+        ),
+        (
+            "half-black frames",
+            trials_for(Fault::HalfBlack { at }, vec![], false, n),
+        ),
+        (
+            "exposure jump ×1.8",
+            trials_for(Fault::Exposure { at, gain: 1.8 }, vec![], false, n),
+        ),
+        (
+            "textureless wall (from start)",
+            trials_for(
+                Fault::Textureless {
+                    at: 0.0,
+                    value: 128.0,
+                },
+                vec![],
+                true,
+                n,
+            ),
+        ),
+        (
+            "lens cap mid-approach",
+            trials_for(Fault::LensCap { at }, vec![], true, n),
+        ),
+        (
+            "camera_info size change (other aspect)",
+            trials_for(
+                Fault::InfoSize {
+                    at,
+                    width: 640,
+                    height: 360,
+                },
+                vec![],
+                true,
+                n,
+            ),
+        ),
+        (
+            "camera_info size change (same aspect, 2×)",
+            trials_for(
+                Fault::InfoSize {
+                    at,
+                    width: 320,
+                    height: 240,
+                },
+                vec![],
+                false,
+                n,
+            ),
+        ),
+        (
+            "image resolution halves",
+            trials_for(Fault::HalfResolution { at }, vec![], false, n),
+        ),
         (
             "NaN / ∞ / out-of-range params at run time",
             trials_for(
                 Fault::None,
                 vec![
-                    Event::Param { at, name: "gain", value: ParamValue::Double(f64::NAN) },
-                    Event::Param { at, name: "max_speed", value: ParamValue::Double(f64::INFINITY) },
-                    Event::Param { at, name: "max_speed", value: ParamValue::Double(1e9) },
-                    Event::Param { at, name: "divergence_ref", value: ParamValue::Double(-5.0) },
-                    Event::Param { at, name: "watchdog_timeout", value: ParamValue::Double(f64::NEG_INFINITY) },
+                    Event::Param {
+                        at,
+                        name: "gain",
+                        value: ParamValue::Double(f64::NAN),
+                    },
+                    Event::Param {
+                        at,
+                        name: "max_speed",
+                        value: ParamValue::Double(f64::INFINITY),
+                    },
+                    Event::Param {
+                        at,
+                        name: "max_speed",
+                        value: ParamValue::Double(1e9),
+                    },
+                    Event::Param {
+                        at,
+                        name: "divergence_ref",
+                        value: ParamValue::Double(-5.0),
+                    },
+                    Event::Param {
+                        at,
+                        name: "watchdog_timeout",
+                        value: ParamValue::Double(f64::NEG_INFINITY),
+                    },
                 ],
                 false,
                 n,
@@ -254,11 +399,25 @@ fn fault_table() {
         ),
         (
             "max_speed lowered mid-approach (0.5 → 0.1)",
-            trials_for(Fault::None, vec![Event::Param { at, name: "max_speed", value: ParamValue::Double(0.1) }], false, n),
+            trials_for(
+                Fault::None,
+                vec![Event::Param {
+                    at,
+                    name: "max_speed",
+                    value: ParamValue::Double(0.1),
+                }],
+                false,
+                n,
+            ),
         ),
-        ("node restarted mid-approach", trials_for(Fault::None, vec![Event::Restart { at, down: 1.0 }], true, n)),
+        (
+            "node restarted mid-approach",
+            trials_for(Fault::None, vec![Event::Restart { at, down: 1.0 }], true, n),
+        ),
     ];
-    let mut table = String::from("| fault | trials | collisions | max time to zero command (s) | outcome |\n|---|---|---|---|---|\n");
+    let mut table = String::from(
+        "| fault | trials | collisions | max time to zero command (s) | outcome |\n|---|---|---|---|---|\n",
+    );
     let mut failures = Vec::new();
     let watchdog = base_params().watchdog_timeout;
     for (name, trials) in &cases {
@@ -269,13 +428,22 @@ fn fault_table() {
             let r = run(tr, &mut wall);
             if r.collided {
                 collisions += 1;
-                failures.push(format!("{name} (fps {}, seed {}): collision, min front distance {:.3} m", tr.fps, tr.seed, r.min_front));
+                failures.push(format!(
+                    "{name} (fps {}, seed {}): collision, min front distance {:.3} m",
+                    tr.fps, tr.seed, r.min_front
+                ));
             }
             if !r.at_rest {
-                failures.push(format!("{name} (fps {}, seed {}): not at rest at the end ({:?}, {})", tr.fps, tr.seed, r.final_state, r.final_reason));
+                failures.push(format!(
+                    "{name} (fps {}, seed {}): not at rest at the end ({:?}, {})",
+                    tr.fps, tr.seed, r.final_state, r.final_reason
+                ));
             }
             if r.limit_violations > 0 {
-                failures.push(format!("{name}: {} commands outside [0, max_speed]", r.limit_violations));
+                failures.push(format!(
+                    "{name}: {} commands outside [0, max_speed]",
+                    r.limit_violations
+                ));
             }
             if tr.unsafe_at_onset {
                 match r.time_to_zero {
@@ -294,13 +462,25 @@ fn fault_table() {
             {
                 max_ttz = Some(max_ttz.map_or(t, |m: f64| m.max(t)));
             }
-            *outcomes.entry(format!("{} ({})", r.final_state.as_str(), r.final_reason)).or_default() += 1;
+            *outcomes
+                .entry(format!("{} ({})", r.final_state.as_str(), r.final_reason))
+                .or_default() += 1;
             eprintln!(
                 "{name}: fps {} seed {} → {:?} {} min front {:.3} m, ttz {:?}, vmax {:.3}",
-                tr.fps, tr.seed, r.final_state, r.final_reason, r.min_front, r.time_to_zero, r.max_speed_seen
+                tr.fps,
+                tr.seed,
+                r.final_state,
+                r.final_reason,
+                r.min_front,
+                r.time_to_zero,
+                r.max_speed_seen
             );
         }
-        let outcome = outcomes.iter().map(|(k, v)| format!("{v}× {k}")).collect::<Vec<_>>().join(", ");
+        let outcome = outcomes
+            .iter()
+            .map(|(k, v)| format!("{v}× {k}"))
+            .collect::<Vec<_>>()
+            .join(", ");
         table.push_str(&format!(
             "| {name} | {} | {collisions} | {} | {outcome} |\n",
             trials.len(),
@@ -308,5 +488,9 @@ fn fault_table() {
         ));
     }
     eprintln!("\n{table}");
-    assert!(failures.is_empty(), "fault suite failures:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "fault suite failures:\n{}",
+        failures.join("\n")
+    );
 }

@@ -72,7 +72,11 @@ fn evaluate(truth: Homography, seed: u64, noise: f64, reference: bool) -> FlowEr
 
 fn assert_good(e: &FlowErrors, median: f64, failures: f64) {
     assert!(e.points > 1000, "{e:?}");
-    assert!(e.median_epe <= median, "median EPE {} > {median}: {e:?}", e.median_epe);
+    assert!(
+        e.median_epe <= median,
+        "median EPE {} > {median}: {e:?}",
+        e.median_epe
+    );
     assert!(
         e.failure_fraction() <= failures,
         "failures {} > {failures}: {e:?}",
@@ -106,7 +110,15 @@ fn looming_toward_a_wall_with_rotation() {
     let cx = (W as f64 - 1.0) / 2.0;
     let cy = (H as f64 - 1.0) / 2.0;
     // 5 cm toward a wall at 1.5 m (3.4 % expansion, ~5 px at the corners), yaw 0.4°, pitch −0.3°.
-    let h = Homography::looming(fx(), cx, cy, 1.5, 0.05, 0.4f64.to_radians(), -0.3f64.to_radians());
+    let h = Homography::looming(
+        fx(),
+        cx,
+        cy,
+        1.5,
+        0.05,
+        0.4f64.to_radians(),
+        -0.3f64.to_radians(),
+    );
     for reference in [false, true] {
         let e = evaluate(h, 6, 0.0, reference);
         assert_good(&e, 0.05, 0.02);
@@ -121,7 +133,17 @@ fn slanted_plane_with_sideways_motion() {
     let cx = (W as f64 - 1.0) / 2.0;
     let cy = (H as f64 - 1.0) / 2.0;
     let n = [0.3f64.sin(), 0.0, 0.3f64.cos()]; // wall turned 17° about the vertical
-    let h = Homography::plane_motion(fx(), fx(), cx, cy, n, 1.2, [0.01, 0.0, 0.04], 0.0, 0.2f64.to_radians());
+    let h = Homography::plane_motion(
+        fx(),
+        fx(),
+        cx,
+        cy,
+        n,
+        1.2,
+        [0.01, 0.0, 0.04],
+        0.0,
+        0.2f64.to_radians(),
+    );
     let e = evaluate(h, 8, 1.0, false);
     assert_good(&e, 0.08, 0.03);
 }
@@ -130,7 +152,15 @@ fn slanted_plane_with_sideways_motion() {
 fn fast_solver_agrees_with_reference() {
     let cx = (W as f64 - 1.0) / 2.0;
     let cy = (H as f64 - 1.0) / 2.0;
-    let h = Homography::looming(fx(), cx, cy, 2.0, 0.06, -0.3f64.to_radians(), 0.2f64.to_radians());
+    let h = Homography::looming(
+        fx(),
+        cx,
+        cy,
+        2.0,
+        0.06,
+        -0.3f64.to_radians(),
+        0.2f64.to_radians(),
+    );
     let pair = render_pair(&Texture::standard(9), W, H, h, 1.0, 99);
     let mut lk = LucasKanade::new(LkParams::default());
     let fast = flow_of(&mut lk, &pair.a, &pair.b, false);
@@ -145,8 +175,12 @@ fn fast_solver_agrees_with_reference() {
             let (x, y) = fast.position(k % fast.cols, k / fast.cols);
             let (u, v) = h.flow(x, y);
             let m = 15.0;
-            [x, x + u].iter().all(|&a| a >= m && a <= W as f32 - 1.0 - m)
-                && [y, y + v].iter().all(|&b| b >= m && b <= H as f32 - 1.0 - m)
+            [x, x + u]
+                .iter()
+                .all(|&a| a >= m && a <= W as f32 - 1.0 - m)
+                && [y, y + v]
+                    .iter()
+                    .all(|&b| b >= m && b <= H as f32 - 1.0 - m)
         })
         .collect();
     let mut d: Vec<f32> = interior
@@ -170,7 +204,14 @@ fn fast_solver_agrees_with_reference() {
 #[test]
 fn points_at_the_border_still_track() {
     let t = (0.6, -0.4);
-    let pair = render_pair(&Texture::standard(10), W, H, Homography::translation(t.0, t.1), 0.0, 5);
+    let pair = render_pair(
+        &Texture::standard(10),
+        W,
+        H,
+        Homography::translation(t.0, t.1),
+        0.0,
+        5,
+    );
     let mut lk = LucasKanade::new(LkParams::default());
     let f = flow_of(&mut lk, &pair.a, &pair.b, false);
     // Grid points within 10 px of an edge whose true end point stays inside the image.
@@ -186,7 +227,9 @@ fn points_at_the_border_still_track() {
             if near && inside {
                 n += 1;
                 let k = f.index(i, j);
-                if f.valid[k] && ((f.u[k] - t.0 as f32).powi(2) + (f.v[k] - t.1 as f32).powi(2)).sqrt() < 0.25 {
+                if f.valid[k]
+                    && ((f.u[k] - t.0 as f32).powi(2) + (f.v[k] - t.1 as f32).powi(2)).sqrt() < 0.25
+                {
                     ok += 1;
                 }
             }
@@ -205,11 +248,22 @@ fn textureless_image_gives_invalid_vectors() {
         let f = flow_of(&mut lk, &flat, &flat, reference);
         assert!(!f.is_empty());
         assert_eq!(f.valid_count(), 0);
-        assert!(lk.grid_status().iter().all(|&s| s == FlowStatus::LowEigenvalue));
+        assert!(
+            lk.grid_status()
+                .iter()
+                .all(|&s| s == FlowStatus::LowEigenvalue)
+        );
     }
     // Left half textured, right half flat: only the right half (beyond the window) is invalid.
     let t = (0.5, 0.25);
-    let mut pair = render_pair(&Texture::standard(11), W, H, Homography::translation(t.0, t.1), 0.0, 3);
+    let mut pair = render_pair(
+        &Texture::standard(11),
+        W,
+        H,
+        Homography::translation(t.0, t.1),
+        0.0,
+        3,
+    );
     for img in [&mut pair.a, &mut pair.b] {
         for y in 0..H {
             for x in W / 2..W {
@@ -224,7 +278,11 @@ fn textureless_image_gives_invalid_vectors() {
             let (x, _) = f.position(i, j);
             let k = f.index(i, j);
             if x > (W / 2 + 8) as f32 {
-                assert!(!f.valid[k], "flat point ({i},{j}) valid: {} {}", f.u[k], f.v[k]);
+                assert!(
+                    !f.valid[k],
+                    "flat point ({i},{j}) valid: {} {}",
+                    f.u[k], f.v[k]
+                );
             }
             // Windows wholly in the textured half (the flat half's edge does not move).
             if f.valid[k] && x < (W / 2 - 9) as f32 {
@@ -252,7 +310,11 @@ fn unrelated_frames_are_mostly_rejected() {
     let valid = f.valid_count() as f64 / f.len() as f64;
     eprintln!("unrelated frames: {valid:.3} valid");
     assert!(valid < 0.5, "{valid}");
-    assert!(f.u.iter().zip(&f.valid).all(|(u, &ok)| !ok || u.is_finite()));
+    assert!(
+        f.u.iter()
+            .zip(&f.valid)
+            .all(|(u, &ok)| !ok || u.is_finite())
+    );
 }
 
 #[test]
@@ -279,7 +341,8 @@ fn pair_handling() {
     assert!(!lk.has_pair());
     // Tiny images work (fewer pyramid levels) and never panic.
     for (w, h) in [(1, 1), (2, 3), (7, 5), (16, 9)] {
-        let img = GreyImage::from_vec(w, h, (0..w * h).map(|k| (k * 37 % 255) as f32).collect()).unwrap();
+        let img =
+            GreyImage::from_vec(w, h, (0..w * h).map(|k| (k * 37 % 255) as f32).collect()).unwrap();
         lk.push(&img);
         lk.push(&img);
         lk.grid_flow(&mut f);
@@ -301,7 +364,10 @@ fn region_flow_dense_patch() {
     let mut f = FlowField::default();
     // Without a prior grid_flow the region computes one itself.
     lk.region_flow(100.3, 60.0, 140.0, 99.5, 1.0, &mut f);
-    assert_eq!((f.x0, f.y0, f.step, f.cols, f.rows), (101.0, 60.0, 1.0, 40, 40));
+    assert_eq!(
+        (f.x0, f.y0, f.step, f.cols, f.rows),
+        (101.0, 60.0, 1.0, 40, 40)
+    );
     assert_eq!(lk.region_status().len(), f.len());
     let e = flow_errors(&f, W, H, 15.0, |x, y| h.flow(x, y));
     eprintln!("region: {e:?}");
@@ -366,13 +432,29 @@ fn looming_rendered_by_the_simulator() {
     use std::sync::Arc;
 
     let k = Intrinsics::from_hfov(W as u32, H as u32, 60f64.to_radians());
-    for (seed, spec) in [(1u64, ProceduralSpec::mottled(1)), (2, ProceduralSpec::bricks(2))] {
+    for (seed, spec) in [
+        (1u64, ProceduralSpec::mottled(1)),
+        (2, ProceduralSpec::bricks(2)),
+    ] {
         let mut scene = Scene::new(200.0);
-        scene.add_wall(2.0, 0.0, 8.0, [0.0, 3.0], Arc::new(SimTexture::procedural(&spec)));
+        scene.add_wall(
+            2.0,
+            0.0,
+            8.0,
+            [0.0, 3.0],
+            Arc::new(SimTexture::procedural(&spec)),
+        );
         let mut r = Renderer::new(scene.clone(), k).unwrap();
         // 4 cm toward a wall 2 m ahead, turning 0.3° left and pitching 0.2°.
         let p0 = CameraPose::new(0.0, 0.0, 1.2, 0.0, 0.0, 0.0);
-        let p1 = CameraPose::new(0.04, 0.0, 1.2, 0.3f64.to_radians(), 0.2f64.to_radians(), 0.0);
+        let p1 = CameraPose::new(
+            0.04,
+            0.0,
+            1.2,
+            0.3f64.to_radians(),
+            0.2f64.to_radians(),
+            0.0,
+        );
         let (mut a, mut b) = (GreyImage::default(), GreyImage::default());
         r.render_clean(&p0, &mut a);
         r.render_clean(&p1, &mut b);

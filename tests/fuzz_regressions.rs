@@ -28,7 +28,11 @@ fn root() -> PathBuf {
 
 fn files(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map(|r| r.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_file()).collect())
+        .map(|r| {
+            r.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_file())
+                .collect()
+        })
         .unwrap_or_default();
     v.sort();
     v
@@ -109,64 +113,163 @@ fn write_seeds() {
         put("image_decode", &format!("{enc}"), &d);
     }
     // cdr_messages: selector + a valid message of each type.
-    let hdr = Header { stamp: Time { sec: 1, nanosec: 5 }, frame_id: "cam".into() };
-    let img = Image { header: hdr.clone(), height: 2, width: 3, encoding: "rgb8".into(), is_bigendian: 0, step: 9, data: (0..18).collect() };
-    put("cdr_messages", "image", &[&[0u8][..], &encode(&img).unwrap()].concat());
+    let hdr = Header {
+        stamp: Time { sec: 1, nanosec: 5 },
+        frame_id: "cam".into(),
+    };
+    let img = Image {
+        header: hdr.clone(),
+        height: 2,
+        width: 3,
+        encoding: "rgb8".into(),
+        is_bigendian: 0,
+        step: 9,
+        data: (0..18).collect(),
+    };
+    put(
+        "cdr_messages",
+        "image",
+        &[&[0u8][..], &encode(&img).unwrap()].concat(),
+    );
     let mut png = Vec::new();
     image::GrayImage::from_raw(4, 4, (0..16).map(|v| v * 16).collect())
         .unwrap()
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .unwrap();
-    let ci = CompressedImage { header: hdr.clone(), format: "mono8; png compressed".into(), data: png };
-    put("cdr_messages", "compressed", &[&[1u8][..], &encode(&ci).unwrap()].concat());
+    let ci = CompressedImage {
+        header: hdr.clone(),
+        format: "mono8; png compressed".into(),
+        data: png,
+    };
+    put(
+        "cdr_messages",
+        "compressed",
+        &[&[1u8][..], &encode(&ci).unwrap()].concat(),
+    );
     let k = flow_docking::camera::Intrinsics::from_hfov(320, 240, 1.0);
     let info = CameraInfo::from_intrinsics(hdr.clone(), &k);
-    put("cdr_messages", "camera_info", &[&[2u8][..], &encode(&info).unwrap()].concat());
+    put(
+        "cdr_messages",
+        "camera_info",
+        &[&[2u8][..], &encode(&info).unwrap()].concat(),
+    );
     let odom = Odometry::default();
-    put("cdr_messages", "odometry", &[&[3u8][..], &encode(&odom).unwrap()].concat());
+    put(
+        "cdr_messages",
+        "odometry",
+        &[&[3u8][..], &encode(&odom).unwrap()].concat(),
+    );
     use ros2_client::parameters::raw;
     use ros2_client::rcl_interfaces as rcl;
-    let pv = flow_docking::ros::params_service::to_ros(&flow_docking::params::ParamValue::Double(0.3));
-    let set = rcl::SetParametersRequest { parameter: vec![raw::Parameter { name: "max_speed".into(), value: pv }] };
-    put("cdr_messages", "set_parameters", &[&[4u8][..], &encode(&set).unwrap()].concat());
-    let get = rcl::GetParametersRequest { names: vec!["gain".into(), "max_speed".into()] };
-    put("cdr_messages", "get_parameters", &[&[5u8][..], &encode(&get).unwrap()].concat());
+    let pv =
+        flow_docking::ros::params_service::to_ros(&flow_docking::params::ParamValue::Double(0.3));
+    let set = rcl::SetParametersRequest {
+        parameter: vec![raw::Parameter {
+            name: "max_speed".into(),
+            value: pv,
+        }],
+    };
+    put(
+        "cdr_messages",
+        "set_parameters",
+        &[&[4u8][..], &encode(&set).unwrap()].concat(),
+    );
+    let get = rcl::GetParametersRequest {
+        names: vec!["gain".into(), "max_speed".into()],
+    };
+    put(
+        "cdr_messages",
+        "get_parameters",
+        &[&[5u8][..], &encode(&get).unwrap()].concat(),
+    );
     // bag_file: a small valid MCAP bag written by the crate, and the smallest committed
     // fixtures (sqlite3 + zstd MCAP, made by rosbag2's own Python writer).
     {
         let dir = tempfile::tempdir().unwrap();
         let bagdir = dir.path().join("b");
-        let mut w = flow_docking::bag::write::RosbagWriter::create(&bagdir, Default::default()).unwrap();
-        w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", &[]).unwrap();
-        w.add_topic("/camera/camera_info", "sensor_msgs/msg/CameraInfo", &[]).unwrap();
+        let mut w =
+            flow_docking::bag::write::RosbagWriter::create(&bagdir, Default::default()).unwrap();
+        w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", &[])
+            .unwrap();
+        w.add_topic("/camera/camera_info", "sensor_msgs/msg/CameraInfo", &[])
+            .unwrap();
         let k = flow_docking::camera::Intrinsics::from_hfov(16, 12, 1.0);
         for f in 0..3i64 {
-            let h = Header { stamp: Time { sec: 1, nanosec: (f * 100_000_000) as u32 }, frame_id: "cam".into() };
-            w.write_msg("/camera/camera_info", 1_000_000_000 + f * 100_000_000, &CameraInfo::from_intrinsics(h.clone(), &k)).unwrap();
-            let img = Image { header: h, height: 12, width: 16, encoding: "mono8".into(), is_bigendian: 0, step: 16, data: (0..192).map(|v| (v * 7 + f * 3) as u8).collect() };
-            w.write_msg("/camera/image_raw", 1_000_000_000 + f * 100_000_000, &img).unwrap();
+            let h = Header {
+                stamp: Time {
+                    sec: 1,
+                    nanosec: (f * 100_000_000) as u32,
+                },
+                frame_id: "cam".into(),
+            };
+            w.write_msg(
+                "/camera/camera_info",
+                1_000_000_000 + f * 100_000_000,
+                &CameraInfo::from_intrinsics(h.clone(), &k),
+            )
+            .unwrap();
+            let img = Image {
+                header: h,
+                height: 12,
+                width: 16,
+                encoding: "mono8".into(),
+                is_bigendian: 0,
+                step: 16,
+                data: (0..192).map(|v| (v * 7 + f * 3) as u8).collect(),
+            };
+            w.write_msg("/camera/image_raw", 1_000_000_000 + f * 100_000_000, &img)
+                .unwrap();
         }
         w.finish().unwrap();
-        let file = files(&bagdir).into_iter().find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
-        put("bag_file", "mcap_written", &[&[0u8][..], &std::fs::read(file).unwrap()].concat());
+        let file = files(&bagdir)
+            .into_iter()
+            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+            .unwrap();
+        put(
+            "bag_file",
+            "mcap_written",
+            &[&[0u8][..], &std::fs::read(file).unwrap()].concat(),
+        );
     }
     let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bags");
-    for (sel, name, f) in [(1u8, "sqlite_fixture", "sqlite_png/sqlite_png.db3"), (0u8, "mcap_zstd_fixture", "mcap_zstd_mono8/mcap_zstd_mono8.mcap")] {
-        if let Ok(d) = std::fs::read(fx.join(f)) && d.len() < 64 * 1024 {
+    for (sel, name, f) in [
+        (1u8, "sqlite_fixture", "sqlite_png/sqlite_png.db3"),
+        (
+            0u8,
+            "mcap_zstd_fixture",
+            "mcap_zstd_mono8/mcap_zstd_mono8.mcap",
+        ),
+    ] {
+        if let Ok(d) = std::fs::read(fx.join(f))
+            && d.len() < 64 * 1024
+        {
             put("bag_file", name, &[&[sel][..], &d].concat());
         }
     }
     // ros_args
     for (n, a) in [
-        ("params", "--ros-args\0-p\0max_speed:=0.3\0-p\0patch.angles:=[10.0, 20.0]"),
-        ("remap", "--ros-args\0-r\0__ns:=/robot\0-r\0cmd_vel:=/base/cmd_vel\0-r\0__node:=dock"),
-        ("env", "--ros-args\0--log-level\0debug\u{1}ROS_DOMAIN_ID=7\nROS_LOCALHOST_ONLY=1\n"),
+        (
+            "params",
+            "--ros-args\0-p\0max_speed:=0.3\0-p\0patch.angles:=[10.0, 20.0]",
+        ),
+        (
+            "remap",
+            "--ros-args\0-r\0__ns:=/robot\0-r\0cmd_vel:=/base/cmd_vel\0-r\0__node:=dock",
+        ),
+        (
+            "env",
+            "--ros-args\0--log-level\0debug\u{1}ROS_DOMAIN_ID=7\nROS_LOCALHOST_ONLY=1\n",
+        ),
     ] {
         put("ros_args", n, a.as_bytes());
     }
     // params_yaml
     put("params_yaml", "small", b"flow_docking:\n  ros__parameters:\n    max_speed: 0.3\n    patch:\n      angles: [30.0, 150.0]\n    estimator: centre\n");
-    put("params_yaml", "wildcard", b"/**:\n  ros__parameters:\n    use_sim_time: true\n    gain: 1\n");
+    put(
+        "params_yaml",
+        "wildcard",
+        b"/**:\n  ros__parameters:\n    use_sim_time: true\n    gain: 1\n",
+    );
     // pipeline_frames: autostart, then frames (op 0) of mono8 32x24 with a ramp, ticks, stop.
     let mut d = vec![1u8];
     for f in 0..6u8 {
@@ -186,26 +289,50 @@ fn write_seeds() {
 #[ignore]
 fn mutate_seeds() {
     use rand::{Rng, SeedableRng};
-    let execs: u64 = std::env::var("FUZZ_EXECS").ok().and_then(|s| s.parse().ok()).unwrap_or(1_000_000);
-    let secs: f64 = std::env::var("FUZZ_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(60.0);
+    let execs: u64 = std::env::var("FUZZ_EXECS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1_000_000);
+    let secs: f64 = std::env::var("FUZZ_SECS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(60.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
     for (name, h) in TARGETS {
-        let seeds: Vec<Vec<u8>> = files(&root().join("corpus").join(name)).iter().map(|f| std::fs::read(f).unwrap()).collect();
+        let seeds: Vec<Vec<u8>> = files(&root().join("corpus").join(name))
+            .iter()
+            .map(|f| std::fs::read(f).unwrap())
+            .collect();
         let t0 = std::time::Instant::now();
         let mut n = 0u64;
         while n < execs && t0.elapsed().as_secs_f64() < secs {
             let mut d = seeds[rng.random_range(0..seeds.len())].clone();
             for _ in 0..rng.random_range(1..8) {
                 match rng.random_range(0..4) {
-                    0 if !d.is_empty() => { let i = rng.random_range(0..d.len()); d[i] ^= 1 << rng.random_range(0..8); }
-                    1 if !d.is_empty() => { let i = rng.random_range(0..d.len()); d[i] = rng.random(); }
-                    2 => { let i = rng.random_range(0..=d.len()); d.insert(i, rng.random()); }
-                    _ => { let n = rng.random_range(0..=d.len()); d.truncate(n); }
+                    0 if !d.is_empty() => {
+                        let i = rng.random_range(0..d.len());
+                        d[i] ^= 1 << rng.random_range(0..8);
+                    }
+                    1 if !d.is_empty() => {
+                        let i = rng.random_range(0..d.len());
+                        d[i] = rng.random();
+                    }
+                    2 => {
+                        let i = rng.random_range(0..=d.len());
+                        d.insert(i, rng.random());
+                    }
+                    _ => {
+                        let n = rng.random_range(0..=d.len());
+                        d.truncate(n);
+                    }
                 }
             }
             h(&d);
             n += 1;
         }
-        eprintln!("{name}: {n} executions in {:.1} s", t0.elapsed().as_secs_f64());
+        eprintln!(
+            "{name}: {n} executions in {:.1} s",
+            t0.elapsed().as_secs_f64()
+        );
     }
 }

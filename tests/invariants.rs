@@ -10,7 +10,7 @@
 //!    --no-timing`).
 
 use flow_docking::control::{Command, DockState, Supervisor};
-use flow_docking::estimator::types::{EstimatorKind, Estimate, Foe, FoeStatus, Validity};
+use flow_docking::estimator::types::{Estimate, EstimatorKind, Foe, FoeStatus, Validity};
 use flow_docking::params::Params;
 use proptest::prelude::*;
 
@@ -18,8 +18,16 @@ use proptest::prelude::*;
 #[derive(Clone, Debug)]
 enum Step {
     /// A frame `dt` after the previous one with divergence D (1/s) and validity.
-    Est { dt: f64, d: f64, valid: u8, foe_ok: bool, speed: Option<f64> },
-    Tick { after: f64 },
+    Est {
+        dt: f64,
+        d: f64,
+        valid: u8,
+        foe_ok: bool,
+        speed: Option<f64>,
+    },
+    Tick {
+        after: f64,
+    },
     Start,
     Stop,
     FrameError,
@@ -52,23 +60,37 @@ fn arb_step() -> impl Strategy<Value = Step> {
 
 /// Random valid parameters for the controller (within each spec's range).
 fn arb_params() -> impl Strategy<Value = Params> {
-    (0.05f64..3.0, 0.05f64..3.0, 0.05f64..2.0, 0.1f64..5.0, 0.1f64..5.0, any::<bool>(), 0.0f64..0.5, 0.1f64..2.0, 0.0f64..0.3, 1i64..20, 1i64..20)
-        .prop_map(|(dref, gain, vmax, acc, dec, rev, standoff, wd, lat, inval, foe_lost)| {
-            let mut p = Params::default();
-            p.divergence_ref = dref;
-            p.gain = gain;
-            p.max_speed = vmax;
-            p.max_accel = acc;
-            p.max_decel = dec;
-            p.allow_reverse = rev;
-            p.min_speed = p.min_speed.min(vmax);
-            p.standoff_distance = standoff;
-            p.watchdog_timeout = wd;
-            p.stop_latency = lat;
-            p.max_invalid_frames = inval;
-            p.foe_lost_frames = foe_lost;
-            p
-        })
+    (
+        0.05f64..3.0,
+        0.05f64..3.0,
+        0.05f64..2.0,
+        0.1f64..5.0,
+        0.1f64..5.0,
+        any::<bool>(),
+        0.0f64..0.5,
+        0.1f64..2.0,
+        0.0f64..0.3,
+        1i64..20,
+        1i64..20,
+    )
+        .prop_map(
+            |(dref, gain, vmax, acc, dec, rev, standoff, wd, lat, inval, foe_lost)| {
+                let mut p = Params::default();
+                p.divergence_ref = dref;
+                p.gain = gain;
+                p.max_speed = vmax;
+                p.max_accel = acc;
+                p.max_decel = dec;
+                p.allow_reverse = rev;
+                p.min_speed = p.min_speed.min(vmax);
+                p.standoff_distance = standoff;
+                p.watchdog_timeout = wd;
+                p.stop_latency = lat;
+                p.max_invalid_frames = inval;
+                p.foe_lost_frames = foe_lost;
+                p
+            },
+        )
         .prop_filter("valid parameter set", |p| p.validate().is_ok())
 }
 
@@ -84,7 +106,16 @@ fn estimate(stamp: f64, dt: f64, d: f64, valid: u8, foe_ok: bool) -> Estimate {
     e.divergence_centre = d;
     e.tau_foe = 2.0 / d;
     e.tau_centre = 2.0 / d;
-    e.foe = if foe_ok { Foe { x: 80.0, y: 60.0, valid: true, status: FoeStatus::Ok } } else { Foe::default() };
+    e.foe = if foe_ok {
+        Foe {
+            x: 80.0,
+            y: 60.0,
+            valid: true,
+            status: FoeStatus::Ok,
+        }
+    } else {
+        Foe::default()
+    };
     e.valid_vectors = 100;
     e.total_vectors = 120;
     e
@@ -172,7 +203,15 @@ fn replay_is_deterministic() {
     let exe = env!("CARGO_BIN_EXE_flow_docking");
     let bag = dir.path().join("render");
     let st = std::process::Command::new(exe)
-        .args(["render", "looming_wall", "--frames", "25", "--size", "160x120", "--out"])
+        .args([
+            "render",
+            "looming_wall",
+            "--frames",
+            "25",
+            "--size",
+            "160x120",
+            "--out",
+        ])
         .arg(&bag)
         .status()
         .unwrap();

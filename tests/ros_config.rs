@@ -13,8 +13,19 @@ fn repo(p: &str) -> std::path::PathBuf {
 #[test]
 fn config_yaml_loads_through_ros_args() {
     let path = repo("config/flow_docking.yaml");
-    let args: Vec<String> = ["--ros-args", "--params-file", path.to_str().unwrap()].iter().map(|s| s.to_string()).collect();
-    let a = RosArgs::parse(&args, &|_| None, Params { gain: 42.0, ..Params::default() }).unwrap();
+    let args: Vec<String> = ["--ros-args", "--params-file", path.to_str().unwrap()]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let a = RosArgs::parse(
+        &args,
+        &|_| None,
+        Params {
+            gain: 42.0,
+            ..Params::default()
+        },
+    )
+    .unwrap();
     assert_eq!(a.params, Params::default());
 }
 
@@ -51,7 +62,13 @@ fn docking_status_msg_matches_the_struct_field_by_field() {
     let msg = msg_fields(&text);
     // Integers as integers, floats with a fraction, one patch value: the YAML shape of each
     // field then tells its type. serde_yaml keeps the struct's field order.
-    let s = DockingStatus { valid_vectors: 3, total_vectors: 4, divergence: 0.5, patch_divergence: vec![0.5], ..Default::default() };
+    let s = DockingStatus {
+        valid_vectors: 3,
+        total_vectors: 4,
+        divergence: 0.5,
+        patch_divergence: vec![0.5],
+        ..Default::default()
+    };
     let y = serde_yaml::to_value(&s).unwrap();
     let fields: Vec<(String, String)> = y
         .as_mapping()
@@ -59,5 +76,8 @@ fn docking_status_msg_matches_the_struct_field_by_field() {
         .iter()
         .map(|(k, v)| (k.as_str().unwrap().to_string(), ros_type(v).to_string()))
         .collect();
-    assert_eq!(msg, fields, "msgs/msg/DockingStatus.msg and src/msgs.rs::DockingStatus differ");
+    assert_eq!(
+        msg, fields,
+        "msgs/msg/DockingStatus.msg and src/msgs.rs::DockingStatus differ"
+    );
 }

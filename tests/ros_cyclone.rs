@@ -33,22 +33,49 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     note_dds_isolation();
     let Some(py) = python() else {
         if std::env::var("FLOW_DOCKING_NETNS").as_deref() == Ok("1") {
-            panic!("FLOW_DOCKING_PYTHON unset inside tests/run.sh: the Cyclone DDS venv is missing");
+            panic!(
+                "FLOW_DOCKING_PYTHON unset inside tests/run.sh: the Cyclone DDS venv is missing"
+            );
         }
-        eprintln!("\n\n!!!!!!!! SKIPPED cyclone interop test: no tests/.venv (run `bash tests/run.sh`, which installs cyclonedds==11.0.1) !!!!!!!!\n\n");
+        eprintln!(
+            "\n\n!!!!!!!! SKIPPED cyclone interop test: no tests/.venv (run `bash tests/run.sh`, which installs cyclonedds==11.0.1) !!!!!!!!\n\n"
+        );
         return;
     };
     let d = domain(2);
-    let node = NodeProcess::spawn(d, &["-p", "enable_stamped_cmd_vel:=true", "-p", "autostart:=true", "-p", "cmd_vel_frame_id:=base_footprint"]);
+    let node = NodeProcess::spawn(
+        d,
+        &[
+            "-p",
+            "enable_stamped_cmd_vel:=true",
+            "-p",
+            "autostart:=true",
+            "-p",
+            "cmd_vel_frame_id:=base_footprint",
+        ],
+    );
     let out = Command::new(&py)
         .arg(repo().join("tests/peers/cyclone_camera_base.py"))
-        .args(["--domain", &d.to_string(), "--distance", "2.0", "--duration", "40", "--stamped", "--loopback"])
+        .args([
+            "--domain",
+            &d.to_string(),
+            "--distance",
+            "2.0",
+            "--duration",
+            "40",
+            "--stamped",
+            "--loopback",
+        ])
         .arg("--msg")
         .arg(repo().join("msgs/msg/DockingStatus.msg"))
         .stderr(Stdio::inherit())
         .output()
         .expect("run the Cyclone peer");
-    assert!(out.status.success(), "Cyclone peer failed: {:?}", out.status);
+    assert!(
+        out.status.success(),
+        "Cyclone peer failed: {:?}",
+        out.status
+    );
     let rep: serde_json::Value = serde_json::from_slice(&out.stdout).expect("peer JSON report");
     let log_path = node.log.clone();
     drop(node);
@@ -68,21 +95,41 @@ fn cyclone_camera_and_base_dock_with_the_node() {
         statuses.len()
     );
     assert!(frames.len() > 60, "peer published too few frames");
-    assert!(!cmds.is_empty(), "no cmd_vel reached the Cyclone peer (type names / QoS / XCDR1?)");
-    assert!(statuses.len() >= 10, "~/status not decoded by Cyclone with the .msg layout");
+    assert!(
+        !cmds.is_empty(),
+        "no cmd_vel reached the Cyclone peer (type names / QoS / XCDR1?)"
+    );
+    assert!(
+        statuses.len() >= 10,
+        "~/status not decoded by Cyclone with the .msg layout"
+    );
 
     // TwistStamped content: our frame id, a current stamp, pure forward motion.
-    let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+    let wall = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
     for c in cmds {
         assert_eq!(c["frame_id"], "base_footprint");
-        assert!((num(c, "stamp") - wall).abs() < 120.0, "stamp {} not current", num(c, "stamp"));
+        assert!(
+            (num(c, "stamp") - wall).abs() < 120.0,
+            "stamp {} not current",
+            num(c, "stamp")
+        );
         assert_eq!(num(c, "wz"), 0.0);
     }
     // Accelerate, then decelerate to zero, without touching the wall.
     let v: Vec<f64> = cmds.iter().map(|c| num(c, "v")).collect();
-    let (ipk, vpk) = v.iter().copied().enumerate().fold((0, 0.0), |a, (i, x)| if x > a.1 { (i, x) } else { a });
+    let (ipk, vpk) = v
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 0.0), |a, (i, x)| if x > a.1 { (i, x) } else { a });
     println!("cmd_vel peak {vpk:.3} m/s at #{ipk} of {}", v.len());
-    assert!(vpk > 0.05 && ipk > 5 && ipk + 5 < v.len(), "no accelerate-then-decelerate profile");
+    assert!(
+        vpk > 0.05 && ipk > 5 && ipk + 5 < v.len(),
+        "no accelerate-then-decelerate profile"
+    );
     assert_eq!(*v.last().unwrap(), 0.0, "last command not zero");
     assert!(final_z > 0.02, "the robot hit the wall");
     assert!(final_z < 0.6, "stopped too far ({final_z:.2} m)");
@@ -91,22 +138,40 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     let mut rel = Vec::new();
     for s in statuses.iter().filter(|s| s["state"] == "approaching") {
         let stamp = num(s, "stamp");
-        if let Some(f) = frames.iter().find(|f| (num(f, "stamp") - stamp).abs() < 1e-6) {
+        if let Some(f) = frames
+            .iter()
+            .find(|f| (num(f, "stamp") - stamp).abs() < 1e-6)
+        {
             let (z, vel) = (num(f, "z"), num(f, "v"));
             let tau = num(s, "tau");
             if vel > 0.05 && tau.is_finite() && z / vel < 30.0 {
                 rel.push((tau - z / vel).abs() / (z / vel));
             }
         }
-        assert_eq!(num(s, "divergence_ref"), flow_docking::params::Params::default().divergence_ref);
+        assert_eq!(
+            num(s, "divergence_ref"),
+            flow_docking::params::Params::default().divergence_ref
+        );
         if num(s, "tau").is_finite() {
             // A frame with an estimate carries its patches and flow statistics.
-            assert!(s["n_patches"].as_u64().unwrap() > 0 && s["total_vectors"].as_u64().unwrap() > 0, "{s}");
+            assert!(
+                s["n_patches"].as_u64().unwrap() > 0 && s["total_vectors"].as_u64().unwrap() > 0,
+                "{s}"
+            );
         }
     }
     let (m, p) = median_p99(&rel);
-    println!("tau (decoded by Cyclone) vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * m, 100.0 * p);
-    assert!(rel.len() >= 10 && m < 0.25, "tau error median {m:.3} over {} frames", rel.len());
+    println!(
+        "tau (decoded by Cyclone) vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %",
+        rel.len(),
+        100.0 * m,
+        100.0 * p
+    );
+    assert!(
+        rel.len() >= 10 && m < 0.25,
+        "tau error median {m:.3} over {} frames",
+        rel.len()
+    );
     // Latency at 640x480 rgb8 30 Hz from a foreign camera: frame written (Cyclone) → ~/status
     // read (Cyclone), both on the peer's clock; ~/status follows cmd_vel, so this bounds the
     // cmd_vel latency from above, DDS transport both ways included. The node's own figure
@@ -114,17 +179,30 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     let mut lat = Vec::new();
     for s in statuses {
         let stamp = num(s, "stamp");
-        if let Some(f) = frames.iter().find(|f| (num(f, "stamp") - stamp).abs() < 1e-6) {
+        if let Some(f) = frames
+            .iter()
+            .find(|f| (num(f, "stamp") - stamp).abs() < 1e-6)
+        {
             lat.push((num(s, "t") - num(f, "t")) * 1e3);
         }
     }
     let (lm, lp) = median_p99(&lat);
-    println!("640x480 rgb8 30 Hz, Cyclone camera: frame written -> ~/status read: median {lm:.1} ms, p99 {lp:.1} ms ({} frames)", lat.len());
+    println!(
+        "640x480 rgb8 30 Hz, Cyclone camera: frame written -> ~/status read: median {lm:.1} ms, p99 {lp:.1} ms ({} frames)",
+        lat.len()
+    );
     if let Some(line) = node_log.lines().find(|l| l.contains("latency median")) {
         println!("node: {}", line.split("shutdown: ").nth(1).unwrap_or(line));
     }
     let tau_vals: Vec<f64> = taus.iter().map(|t| num(t, "tau")).collect();
     // ~/tau carries every valid estimate; on approach nearly all are finite and positive.
-    let good = tau_vals.iter().filter(|t| t.is_finite() && **t > 0.0).count();
-    assert!(good * 10 >= tau_vals.len() * 9, "{good} of {} ~/tau values finite and positive", tau_vals.len());
+    let good = tau_vals
+        .iter()
+        .filter(|t| t.is_finite() && **t > 0.0)
+        .count();
+    assert!(
+        good * 10 >= tau_vals.len() * 9,
+        "{good} of {} ~/tau values finite and positive",
+        tau_vals.len()
+    );
 }

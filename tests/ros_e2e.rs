@@ -22,11 +22,27 @@ use flow_docking::ros::node::{make_context, median_p99};
 use ros_support::*;
 
 /// The simulated camera + base on its own participant and thread.
-fn start_sim(domain: u16, distance: f64, stamped: bool) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
-    start_sim_with(domain, distance, SimConfig { stamped, max_duration: 90.0, ..SimConfig::default() })
+fn start_sim(
+    domain: u16,
+    distance: f64,
+    stamped: bool,
+) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
+    start_sim_with(
+        domain,
+        distance,
+        SimConfig {
+            stamped,
+            max_duration: 90.0,
+            ..SimConfig::default()
+        },
+    )
 }
 
-fn start_sim_with(domain: u16, distance: f64, cfg: SimConfig) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
+fn start_sim_with(
+    domain: u16,
+    distance: f64,
+    cfg: SimConfig,
+) -> (Arc<SimShared>, std::thread::JoinHandle<()>) {
     let shared = Arc::new(SimShared::default());
     let s = shared.clone();
     let h = std::thread::spawn(move || {
@@ -43,13 +59,30 @@ fn start_sim_with(domain: u16, distance: f64, cfg: SimConfig) -> (Arc<SimShared>
 /// Commands logged after an event must reach zero and stay there. The base logs commands when it
 /// drains them (every frame period), so one or two already in flight may precede the zero.
 fn assert_settles_to_zero(after: &[f64], what: &str) {
-    let first_zero = after.iter().position(|v| *v == 0.0).unwrap_or_else(|| panic!("no zero cmd_vel after {what}: {after:?}"));
-    assert!(first_zero <= 2, "{first_zero} non-zero commands after {what}: {after:?}");
-    assert!(after[first_zero..].iter().all(|v| *v == 0.0), "moved again after {what}: {after:?}");
+    let first_zero = after
+        .iter()
+        .position(|v| *v == 0.0)
+        .unwrap_or_else(|| panic!("no zero cmd_vel after {what}: {after:?}"));
+    assert!(
+        first_zero <= 2,
+        "{first_zero} non-zero commands after {what}: {after:?}"
+    );
+    assert!(
+        after[first_zero..].iter().all(|v| *v == 0.0),
+        "moved again after {what}: {after:?}"
+    );
 }
 
 fn cmds_since(shared: &SimShared, t: Instant) -> Vec<f64> {
-    shared.log.lock().unwrap().cmds.iter().filter(|(a, _)| *a >= t).map(|(_, v)| *v).collect()
+    shared
+        .log
+        .lock()
+        .unwrap()
+        .cmds
+        .iter()
+        .filter(|(a, _)| *a >= t)
+        .map(|(_, v)| *v)
+        .collect()
 }
 
 #[test]
@@ -60,34 +93,56 @@ fn docks_over_dds_with_runtime_parameters() {
     // loaded CI machine, where a frame may take a few hundred ms to process.
     // The simulated robot's bumper is `demo_front_offset` ahead of its camera: the node measures
     // the stand-off from there (left at 0 the robot docked with its camera, bumper on the wall).
-    let offset = format!("camera_front_offset:={}", flow_docking::ros::demo::demo_front_offset(&Params::default()));
+    let offset = format!(
+        "camera_front_offset:={}",
+        flow_docking::ros::demo::demo_front_offset(&Params::default())
+    );
     let node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=1.5", "-p", &offset]);
     let probe = Probe::new(d, "/flow_docking");
     let (sim, sim_thread) = start_sim(d, 2.0, false);
     let mut statuses: Vec<(Instant, msgs::DockingStatus)> = Vec::new();
 
     // The node hears the camera and reports, but stays idle: no cmd_vel before ~/start.
-    assert!(wait_until(Duration::from_secs(20), || {
-        statuses.extend(probe.statuses());
-        statuses.len() > 10
-    }), "no ~/status from the node");
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            statuses.extend(probe.statuses());
+            statuses.len() > 10
+        }),
+        "no ~/status from the node"
+    );
     assert!(statuses.iter().all(|(_, s)| s.state == "idle"));
-    assert!(sim.log.lock().unwrap().cmds.is_empty(), "idle node must not publish cmd_vel");
+    assert!(
+        sim.log.lock().unwrap().cmds.is_empty(),
+        "idle node must not publish cmd_vel"
+    );
 
     // Run-time parameters through the standard services.
     let r = probe.set_double("divergence_ref", 0.8);
     assert!(r.successful, "divergence_ref refused: {}", r.reason);
     assert_eq!(probe.get_double("divergence_ref"), 0.8);
     let r = probe.set_double("divergence_ref", -1.0);
-    assert!(!r.successful && r.reason.contains("out of range"), "bad value accepted or no reason: {:?}", r.reason);
+    assert!(
+        !r.successful && r.reason.contains("out of range"),
+        "bad value accepted or no reason: {:?}",
+        r.reason
+    );
     assert_eq!(probe.get_double("divergence_ref"), 0.8, "old value kept");
     let r = probe.set_bool("autostart", true);
-    assert!(!r.successful && r.reason.contains("read-only"), "{}", r.reason);
+    assert!(
+        !r.successful && r.reason.contains("read-only"),
+        "{}",
+        r.reason
+    );
     let t_set = Instant::now();
-    assert!(wait_until(Duration::from_secs(5), || {
-        statuses.extend(probe.statuses());
-        statuses.iter().any(|(t, s)| *t > t_set && s.divergence_ref == 0.8)
-    }), "new D_ref not applied to the following frames");
+    assert!(
+        wait_until(Duration::from_secs(5), || {
+            statuses.extend(probe.statuses());
+            statuses
+                .iter()
+                .any(|(t, s)| *t > t_set && s.divergence_ref == 0.8)
+        }),
+        "new D_ref not applied to the following frames"
+    );
 
     // Dock.
     let r = probe.start();
@@ -95,7 +150,9 @@ fn docks_over_dds_with_runtime_parameters() {
     let t_start = Instant::now();
     let docked = wait_until(Duration::from_secs(45), || {
         statuses.extend(probe.statuses());
-        statuses.iter().any(|(t, s)| *t > t_start && (s.state == "docked" || s.state == "aborted"))
+        statuses
+            .iter()
+            .any(|(t, s)| *t > t_start && (s.state == "docked" || s.state == "aborted"))
     });
     std::thread::sleep(Duration::from_millis(500));
     statuses.extend(probe.statuses());
@@ -105,27 +162,60 @@ fn docks_over_dds_with_runtime_parameters() {
     sim_thread.join().unwrap();
     let log = sim.log.lock().unwrap();
     let last = *log.frames.last().unwrap();
-    let final_state = statuses.last().map(|(_, s)| format!("{} ({})", s.state, s.reason)).unwrap();
-    println!("final: front {:.3} m, camera {:.3} m from the wall, state {final_state}", last.front_distance, last.camera_distance);
-    assert!(docked, "did not finish docking in 45 s; last state {final_state}");
+    let final_state = statuses
+        .last()
+        .map(|(_, s)| format!("{} ({})", s.state, s.reason))
+        .unwrap();
+    println!(
+        "final: front {:.3} m, camera {:.3} m from the wall, state {final_state}",
+        last.front_distance, last.camera_distance
+    );
+    assert!(
+        docked,
+        "did not finish docking in 45 s; last state {final_state}"
+    );
     assert!(final_state.starts_with("docked"), "ended {final_state}");
     assert!(last.front_distance > 0.0, "collided");
-    assert!(last.camera_distance < 0.6, "stopped too far: camera {:.2} m from the wall", last.camera_distance);
+    assert!(
+        last.camera_distance < 0.6,
+        "stopped too far: camera {:.2} m from the wall",
+        last.camera_distance
+    );
 
     // cmd_vel: rises from rest to a peak, then falls to exactly zero.
     let v: Vec<f64> = log.cmds.iter().map(|(_, v)| *v).collect();
-    let (ipk, vpk) = v.iter().copied().enumerate().fold((0, 0.0), |a, (i, x)| if x > a.1 { (i, x) } else { a });
-    println!("cmd_vel: {} messages, peak {vpk:.3} m/s at #{ipk}, last {:.3}", v.len(), v.last().unwrap());
+    let (ipk, vpk) = v
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 0.0), |a, (i, x)| if x > a.1 { (i, x) } else { a });
+    println!(
+        "cmd_vel: {} messages, peak {vpk:.3} m/s at #{ipk}, last {:.3}",
+        v.len(),
+        v.last().unwrap()
+    );
     assert!(vpk > 0.05, "never moved");
-    assert!(ipk > 5 && ipk + 5 < v.len(), "no acceleration or no deceleration phase");
-    assert!(v[..3].iter().all(|x| *x < 0.5 * vpk), "did not start from rest");
+    assert!(
+        ipk > 5 && ipk + 5 < v.len(),
+        "no acceleration or no deceleration phase"
+    );
+    assert!(
+        v[..3].iter().all(|x| *x < 0.5 * vpk),
+        "did not start from rest"
+    );
     assert_eq!(*v.last().unwrap(), 0.0, "last command not zero");
     let before_stop: Vec<f64> = v.iter().copied().filter(|x| *x > 0.0).collect();
-    assert!(*before_stop.last().unwrap() < 0.5 * vpk, "did not decelerate before stopping");
+    assert!(
+        *before_stop.last().unwrap() < 0.5 * vpk,
+        "did not decelerate before stopping"
+    );
 
     // τ against the truth, matched by frame stamp.
     let mut rel = Vec::new();
-    for (_, s) in statuses.iter().filter(|(_, s)| s.state == "approaching" && s.tau.is_finite()) {
+    for (_, s) in statuses
+        .iter()
+        .filter(|(_, s)| s.state == "approaching" && s.tau.is_finite())
+    {
         let stamp = s.header.stamp.as_secs();
         if let Some(f) = log.frames.iter().find(|f| (f.stamp - stamp).abs() < 1e-6)
             && f.speed > 0.05
@@ -135,13 +225,22 @@ fn docks_over_dds_with_runtime_parameters() {
         }
     }
     let (med_rel, p99_rel) = median_p99(&rel);
-    println!("tau vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %", rel.len(), 100.0 * med_rel, 100.0 * p99_rel);
+    println!(
+        "tau vs truth: {} frames, median relative error {:.1} %, p99 {:.1} %",
+        rel.len(),
+        100.0 * med_rel,
+        100.0 * p99_rel
+    );
     // A loaded machine processes only some frames (the newest when several queued up).
     assert!(rel.len() >= 10, "too few comparable frames ({})", rel.len());
     assert!(med_rel < 0.25, "tau median relative error {med_rel:.3}");
     // ~/tau is NaN while there is no estimate (at rest before the first flow, after docking).
     let good = taus.iter().filter(|t| t.is_finite() && **t > 0.0).count();
-    assert!(taus.len() >= 10 && good * 10 >= taus.len() * 9, "~/tau: {good} of {} finite and positive", taus.len());
+    assert!(
+        taus.len() >= 10 && good * 10 >= taus.len() * 9,
+        "~/tau: {good} of {} finite and positive",
+        taus.len()
+    );
 
     // Latency: frame published (sim) → ~/status heard (probe); ~/status is published right
     // after cmd_vel, so this bounds the cmd_vel latency from above, transport both ways included.
@@ -153,11 +252,23 @@ fn docks_over_dds_with_runtime_parameters() {
         }
     }
     let (m, p) = median_p99(&lat);
-    println!("640x480 rgb8 30 Hz: frame published -> ~/status received: median {m:.2} ms, p99 {p:.2} ms ({} frames)", lat.len());
-    let internal = diags.iter().rev().flat_map(|d| d.status.iter()).find_map(|s| {
-        let g = |k: &str| s.values.iter().find(|kv| kv.key == k).map(|kv| kv.value.clone());
-        Some((g("latency_median_ms")?, g("latency_p99_ms")?))
-    });
+    println!(
+        "640x480 rgb8 30 Hz: frame published -> ~/status received: median {m:.2} ms, p99 {p:.2} ms ({} frames)",
+        lat.len()
+    );
+    let internal = diags
+        .iter()
+        .rev()
+        .flat_map(|d| d.status.iter())
+        .find_map(|s| {
+            let g = |k: &str| {
+                s.values
+                    .iter()
+                    .find(|kv| kv.key == k)
+                    .map(|kv| kv.value.clone())
+            };
+            Some((g("latency_median_ms")?, g("latency_p99_ms")?))
+        });
     println!("node-internal image arrival -> cmd_vel published (last diagnostics): {internal:?}");
     assert!(!diags.is_empty(), "no /diagnostics");
     drop(node);
@@ -170,17 +281,38 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     // Also exercises remapping over DDS: namespace, node name and a remapped cmd_vel.
     let mut node = NodeProcess::spawn(
         d,
-        &["-p", "watchdog_timeout:=1.5", "-p", "divergence_ref:=0.3", "-r", "__ns:=/robot1", "-r", "__node:=dock", "-r", "/cmd_vel:=/base/cmd_vel"],
+        &[
+            "-p",
+            "watchdog_timeout:=1.5",
+            "-p",
+            "divergence_ref:=0.3",
+            "-r",
+            "__ns:=/robot1",
+            "-r",
+            "__node:=dock",
+            "-r",
+            "/cmd_vel:=/base/cmd_vel",
+        ],
     );
     let probe = Probe::new(d, "/robot1/dock");
-    let (sim, sim_thread) =
-        start_sim_with(d, 6.0, SimConfig { cmd_topic: "/base/cmd_vel".into(), max_duration: 90.0, ..SimConfig::default() });
+    let (sim, sim_thread) = start_sim_with(
+        d,
+        6.0,
+        SimConfig {
+            cmd_topic: "/base/cmd_vel".into(),
+            max_duration: 90.0,
+            ..SimConfig::default()
+        },
+    );
     let moving = |since: Instant| cmds_since(&sim, since).iter().any(|v| *v > 0.02);
 
     // ~/stop while moving → a zero command, then nothing but zeros.
     let t = Instant::now();
     assert!(probe.start().success);
-    assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after ~/start");
+    assert!(
+        wait_until(Duration::from_secs(10), || moving(t)),
+        "not moving after ~/start"
+    );
     let r = probe.stop();
     let t_stop = Instant::now();
     assert!(r.success, "~/stop: {}", r.message);
@@ -190,26 +322,51 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     // Camera dies while moving → watchdog zero within timeout (+ tick + transport).
     let t = Instant::now();
     assert!(probe.start().success);
-    assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after 2nd ~/start");
+    assert!(
+        wait_until(Duration::from_secs(10), || moving(t)),
+        "not moving after 2nd ~/start"
+    );
     sim.camera_paused.store(true, Ordering::SeqCst);
     let t_dead = Instant::now();
-    assert!(wait_until(Duration::from_secs(4), || cmds_since(&sim, t_dead).contains(&0.0)), "no zero cmd_vel after the camera died");
-    let first_zero = sim.log.lock().unwrap().cmds.iter().find(|(a, v)| *a >= t_dead && *v == 0.0).unwrap().0;
+    assert!(
+        wait_until(Duration::from_secs(4), || cmds_since(&sim, t_dead)
+            .contains(&0.0)),
+        "no zero cmd_vel after the camera died"
+    );
+    let first_zero = sim
+        .log
+        .lock()
+        .unwrap()
+        .cmds
+        .iter()
+        .find(|(a, v)| *a >= t_dead && *v == 0.0)
+        .unwrap()
+        .0;
     let delay = first_zero.duration_since(t_dead).as_secs_f64();
     println!("watchdog: zero cmd_vel {delay:.3} s after the last frame (timeout 1.5 s)");
     assert!(delay < 1.5 + 0.5, "watchdog too slow: {delay:.3} s");
     std::thread::sleep(Duration::from_millis(300));
-    assert!(cmds_since(&sim, first_zero).iter().all(|v| *v == 0.0), "moved again with a dead camera");
+    assert!(
+        cmds_since(&sim, first_zero).iter().all(|v| *v == 0.0),
+        "moved again with a dead camera"
+    );
 
     // Camera back, dock again, SIGTERM → zero velocity and a clean exit.
     sim.camera_paused.store(false, Ordering::SeqCst);
     std::thread::sleep(Duration::from_millis(300));
     let t = Instant::now();
     assert!(probe.start().success);
-    assert!(wait_until(Duration::from_secs(10), || moving(t)), "not moving after 3rd ~/start");
+    assert!(
+        wait_until(Duration::from_secs(10), || moving(t)),
+        "not moving after 3rd ~/start"
+    );
     let t_term = Instant::now();
     let status = node.terminate().expect("node exited");
-    assert!(status.success(), "node exit status {status:?}\n{}", node.log_text());
+    assert!(
+        status.success(),
+        "node exit status {status:?}\n{}",
+        node.log_text()
+    );
     std::thread::sleep(Duration::from_millis(200));
     assert_settles_to_zero(&cmds_since(&sim, t_term), "SIGTERM");
     assert!(node.log_text().contains("zero velocity sent"));
@@ -222,27 +379,43 @@ fn use_sim_time_follows_clock_topic() {
     // /clock as rosgraph_msgs/Clock drives the node's time (its /diagnostics stamps).
     note_dds_isolation();
     let d = domain(3);
-    let _node = NodeProcess::spawn(d, &["-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.2"]);
+    let _node = NodeProcess::spawn(
+        d,
+        &["-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.2"],
+    );
     let probe = Probe::new(d, "/flow_docking");
     let mut pnode = probe
         .ctx
-        .new_node(ros2_client::NodeName::new("/", "test_clock").unwrap(), ros2_client::NodeOptions::new().enable_rosout(false))
+        .new_node(
+            ros2_client::NodeName::new("/", "test_clock").unwrap(),
+            ros2_client::NodeOptions::new().enable_rosout(false),
+        )
         .unwrap();
     let cq = flow_docking::ros::qos::camera_output(1);
     let clock = pnode
-        .create_publisher::<msgs::Clock>(&flow_docking::ros::node::topic::<msgs::Clock>(&pnode, "/clock", &cq).unwrap(), Some(cq))
+        .create_publisher::<msgs::Clock>(
+            &flow_docking::ros::node::topic::<msgs::Clock>(&pnode, "/clock", &cq).unwrap(),
+            Some(cq),
+        )
         .unwrap();
     let t0 = Instant::now();
     let mut stamps = Vec::new();
     let mut sim_t = 1000.0;
     while t0.elapsed() < Duration::from_secs(4) && stamps.len() < 5 {
         sim_t += 0.01;
-        clock.publish(msgs::Clock { clock: msgs::Time::from_secs(sim_t) }).unwrap();
+        clock
+            .publish(msgs::Clock {
+                clock: msgs::Time::from_secs(sim_t),
+            })
+            .unwrap();
         std::thread::sleep(Duration::from_millis(10));
         stamps.extend(probe.diagnostics().iter().map(|d| d.header.stamp.as_secs()));
     }
     println!("diagnostics stamps under /clock: {stamps:?} (clock at {sim_t:.2})");
     let sim: Vec<f64> = stamps.iter().copied().filter(|s| *s > 999.0).collect();
-    assert!(sim.len() >= 2, "diagnostics not stamped with /clock time: {stamps:?}");
+    assert!(
+        sim.len() >= 2,
+        "diagnostics not stamped with /clock time: {stamps:?}"
+    );
     assert!(sim.iter().all(|s| *s <= sim_t + 1e-6) && sim.windows(2).all(|w| w[1] >= w[0]));
 }

@@ -10,7 +10,12 @@ const DT: f64 = 1.0 / 30.0;
 /// A valid estimate of divergence `d` (1/s) from both estimators.
 fn est(stamp: f64, d: f64) -> Estimate {
     let mut e = Estimate::invalid(stamp, DT, EstimatorKind::Foe, Validity::Valid);
-    e.foe = Foe { x: 160.0, y: 120.0, valid: true, status: FoeStatus::Ok };
+    e.foe = Foe {
+        x: 160.0,
+        y: 120.0,
+        valid: true,
+        status: FoeStatus::Ok,
+    };
     e.divergence_foe = d;
     e.divergence_centre = d;
     e.tau_foe = 2.0 / d;
@@ -20,7 +25,12 @@ fn est(stamp: f64, d: f64) -> Estimate {
 
 fn invalid(stamp: f64, why: Validity) -> Estimate {
     let mut e = Estimate::invalid(stamp, DT, EstimatorKind::Foe, why);
-    e.foe = Foe { x: 160.0, y: 120.0, valid: true, status: FoeStatus::Ok };
+    e.foe = Foe {
+        x: 160.0,
+        y: 120.0,
+        valid: true,
+        status: FoeStatus::Ok,
+    };
     e
 }
 
@@ -52,7 +62,11 @@ impl World {
 
 /// A supervisor that has started 5 m from a wall and driven `n` consistent frames.
 fn moving_world(p: &Params, n: usize) -> World {
-    let mut w = World { s: Supervisor::new(p), t: 10.0, z: 5.0 };
+    let mut w = World {
+        s: Supervisor::new(p),
+        t: 10.0,
+        z: 5.0,
+    };
     w.s.start(w.t);
     for _ in 0..n {
         let c = w.frame(1.0);
@@ -75,7 +89,10 @@ fn idle_until_started_then_accelerates_within_limits() {
     let c = s.on_estimate(&est(1.0, 0.0), None);
     assert_zero(&c, DockState::Idle, Reason::NotStarted);
     let c = s.start(1.0);
-    assert_eq!((c.state, c.reason, c.speed), (DockState::Approaching, Reason::Started, 0.0));
+    assert_eq!(
+        (c.state, c.reason, c.speed),
+        (DockState::Approaching, Reason::Started, 0.0)
+    );
     let mut t = 1.0;
     let mut v_prev = 0.0;
     for _ in 0..200 {
@@ -134,7 +151,11 @@ fn watchdog_aborts_on_stale_images() {
     let mut s = Supervisor::new(&p);
     s.start(5.0);
     assert!(s.on_tick(5.0 + 0.9 * p.watchdog_timeout).is_none());
-    assert_zero(&s.on_tick(5.0 + 1.1 * p.watchdog_timeout).unwrap(), DockState::Aborted, Reason::StaleImage);
+    assert_zero(
+        &s.on_tick(5.0 + 1.1 * p.watchdog_timeout).unwrap(),
+        DockState::Aborted,
+        Reason::StaleImage,
+    );
     // Not while idle.
     let mut s = Supervisor::new(&p);
     assert!(s.on_tick(1e6).is_none());
@@ -155,11 +176,19 @@ fn foe_lost_aborts_after_its_budget_and_holds_meanwhile() {
     for i in 1..p.foe_lost_frames {
         t += DT;
         let c = s.on_estimate(&foe_invalid(t), None);
-        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::FoeLost), "frame {i}");
+        assert_eq!(
+            (c.state, c.reason),
+            (DockState::Approaching, Reason::FoeLost),
+            "frame {i}"
+        );
         assert_eq!(c.speed, v0, "coasts at the last speed");
     }
     t += DT;
-    assert_zero(&s.on_estimate(&foe_invalid(t), None), DockState::Aborted, Reason::FoeLost);
+    assert_zero(
+        &s.on_estimate(&foe_invalid(t), None),
+        DockState::Aborted,
+        Reason::FoeLost,
+    );
 }
 
 #[test]
@@ -176,7 +205,11 @@ fn acquisition_from_rest_tolerates_missing_flow_then_times_out() {
     for i in 0..n {
         t += DT;
         let c = s.on_estimate(&foe_invalid(t), None);
-        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::Started), "frame {i}");
+        assert_eq!(
+            (c.state, c.reason),
+            (DockState::Approaching, Reason::Started),
+            "frame {i}"
+        );
         assert!(c.speed > v_prev || c.speed == p.max_speed);
         assert!(c.speed - v_prev <= p.max_accel * DT + 1e-12);
         v_prev = c.speed;
@@ -199,10 +232,16 @@ fn foe_recovery_resets_the_budget() {
     for _ in 0..3 {
         for _ in 0..(p.foe_lost_frames - 1) {
             t += DT;
-            assert_eq!(s.on_estimate(&foe_invalid(t), None).state, DockState::Approaching);
+            assert_eq!(
+                s.on_estimate(&foe_invalid(t), None).state,
+                DockState::Approaching
+            );
         }
         t += DT;
-        assert_eq!(s.on_estimate(&est(t, 0.1), None).state, DockState::Approaching);
+        assert_eq!(
+            s.on_estimate(&est(t, 0.1), None).state,
+            DockState::Approaching
+        );
     }
 }
 
@@ -214,7 +253,10 @@ fn invalid_estimates_are_tolerated_while_braking_then_abort() {
     for i in 1..=p.max_invalid_frames {
         t += DT;
         let c = s.on_estimate(&invalid(t, Validity::TooFewVectors), None);
-        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::InvalidEstimate));
+        assert_eq!(
+            (c.state, c.reason),
+            (DockState::Approaching, Reason::InvalidEstimate)
+        );
         let want = (v0 - p.max_decel * DT * i as f64).max(0.0);
         assert!((c.speed - want).abs() < 1e-9);
     }
@@ -223,10 +265,18 @@ fn invalid_estimates_are_tolerated_while_braking_then_abort() {
     assert_eq!(s.on_estimate(&est(t, 0.1), None).reason, Reason::Tracking);
     for _ in 0..p.max_invalid_frames {
         t += DT;
-        assert_eq!(s.on_estimate(&invalid(t, Validity::NoDivergence), None).state, DockState::Approaching);
+        assert_eq!(
+            s.on_estimate(&invalid(t, Validity::NoDivergence), None)
+                .state,
+            DockState::Approaching
+        );
     }
     t += DT;
-    assert_zero(&s.on_estimate(&invalid(t, Validity::NoDivergence), None), DockState::Aborted, Reason::InvalidEstimate);
+    assert_zero(
+        &s.on_estimate(&invalid(t, Validity::NoDivergence), None),
+        DockState::Aborted,
+        Reason::InvalidEstimate,
+    );
 }
 
 #[test]
@@ -250,31 +300,55 @@ fn non_finite_values_abort_immediately() {
     let p = Params::default();
     // NaN odometry.
     let (mut s, t) = moving(&p, 30);
-    assert_zero(&s.on_estimate(&est(t + DT, 0.1), Some(f64::NAN)), DockState::Aborted, Reason::NonFinite);
+    assert_zero(
+        &s.on_estimate(&est(t + DT, 0.1), Some(f64::NAN)),
+        DockState::Aborted,
+        Reason::NonFinite,
+    );
     // The estimator's own verdict.
     let (mut s, t) = moving(&p, 30);
-    assert_zero(&s.on_estimate(&invalid(t + DT, Validity::NonFinite), None), DockState::Aborted, Reason::NonFinite);
+    assert_zero(
+        &s.on_estimate(&invalid(t + DT, Validity::NonFinite), None),
+        DockState::Aborted,
+        Reason::NonFinite,
+    );
     // A "valid" estimate with a non-finite interval.
     let (mut s, t) = moving(&p, 30);
     let mut e = est(t + DT, 0.1);
     e.dt = f64::INFINITY;
-    assert_zero(&s.on_estimate(&e, None), DockState::Aborted, Reason::NonFinite);
+    assert_zero(
+        &s.on_estimate(&e, None),
+        DockState::Aborted,
+        Reason::NonFinite,
+    );
     // A non-finite stamp.
     let (mut s, _) = moving(&p, 30);
-    assert_zero(&s.on_estimate(&est(f64::NAN, 0.1), None), DockState::Aborted, Reason::NonFinite);
+    assert_zero(
+        &s.on_estimate(&est(f64::NAN, 0.1), None),
+        DockState::Aborted,
+        Reason::NonFinite,
+    );
 }
 
 #[test]
 fn bad_stamps_abort() {
     let p = Params::default();
-    for (label, dt) in [("backwards", -DT), ("duplicate", 0.0), ("jump", p.watchdog_timeout + 0.01)] {
+    for (label, dt) in [
+        ("backwards", -DT),
+        ("duplicate", 0.0),
+        ("jump", p.watchdog_timeout + 0.01),
+    ] {
         let (mut s, t) = moving(&p, 30);
         let c = s.on_estimate(&est(t + dt, 0.1), None);
         assert_zero(&c, DockState::Aborted, Reason::BadStamp);
         let _ = label;
     }
     let (mut s, t) = moving(&p, 30);
-    assert_zero(&s.on_frame_error(t - 1.0, Reason::BadImage), DockState::Aborted, Reason::BadStamp);
+    assert_zero(
+        &s.on_frame_error(t - 1.0, Reason::BadImage),
+        DockState::Aborted,
+        Reason::BadStamp,
+    );
 }
 
 #[test]
@@ -283,10 +357,17 @@ fn receding_image_aborts_as_implausible() {
     let (mut s, mut t) = moving(&p, 30);
     for _ in 1..p.receding_frames {
         t += DT;
-        assert_eq!(s.on_estimate(&est(t, -0.2), None).state, DockState::Approaching);
+        assert_eq!(
+            s.on_estimate(&est(t, -0.2), None).state,
+            DockState::Approaching
+        );
     }
     t += DT;
-    assert_zero(&s.on_estimate(&est(t, -0.2), None), DockState::Aborted, Reason::ImplausibleTau);
+    assert_zero(
+        &s.on_estimate(&est(t, -0.2), None),
+        DockState::Aborted,
+        Reason::ImplausibleTau,
+    );
     // Occasional negative noise does not.
     let mut w = moving_world(&p, 30);
     for i in 0..200 {
@@ -321,7 +402,11 @@ fn tau_jumps_beyond_belief_abort() {
         }
     }
     let (i, c) = aborted.expect("aborted");
-    assert_eq!(i + 1, p.implausible_frames, "after implausible_frames jumps");
+    assert_eq!(
+        i + 1,
+        p.implausible_frames,
+        "after implausible_frames jumps"
+    );
     assert_zero(&c, DockState::Aborted, Reason::ImplausibleTau);
     // Single outliers are tolerated.
     let mut w = moving_world(&p, 60);
@@ -335,14 +420,24 @@ fn tau_jumps_beyond_belief_abort() {
 fn bad_parameters_abort_and_refuse_start() {
     let p = Params::default();
     let (mut s, t) = moving(&p, 30);
-    let bad = Params { gain: 0.0, ..p.clone() };
+    let bad = Params {
+        gain: 0.0,
+        ..p.clone()
+    };
     s.set_params(&bad);
     assert_eq!(s.state(), DockState::Aborted);
     assert_zero(&s.last_command(), DockState::Aborted, Reason::BadParameters);
-    assert_zero(&s.on_estimate(&est(t + DT, 0.1), None), DockState::Aborted, Reason::BadParameters);
+    assert_zero(
+        &s.on_estimate(&est(t + DT, 0.1), None),
+        DockState::Aborted,
+        Reason::BadParameters,
+    );
     assert_zero(&s.start(t + 1.0), DockState::Aborted, Reason::BadParameters);
     // Out-of-range values (bypassing Params::set) are caught too.
-    let mut s = Supervisor::new(&Params { max_speed: -1.0, ..p.clone() });
+    let mut s = Supervisor::new(&Params {
+        max_speed: -1.0,
+        ..p.clone()
+    });
     assert_zero(&s.start(0.0), DockState::Aborted, Reason::BadParameters);
     // Fixed parameters: start works again.
     s.set_params(&p);
@@ -360,7 +455,10 @@ fn never_reverses_unless_allowed() {
         if c.state != DockState::Approaching {
             // Braked hard: the stand-off (τ·v small) or the stall fallback ends the approach,
             // with exactly zero.
-            assert!(matches!(c.reason, Reason::Stalled | Reason::StandoffReached), "{c:?}");
+            assert!(
+                matches!(c.reason, Reason::Stalled | Reason::StandoffReached),
+                "{c:?}"
+            );
             assert_zero(&c, DockState::Docked, c.reason);
             break;
         }
@@ -370,7 +468,14 @@ fn never_reverses_unless_allowed() {
 /// Ideal closed loop: the "camera" measures the exact divergence 2·v̄/Z of the last interval
 /// (v̄ the base's mean speed), the base follows the command with a first-order lag and a
 /// one-frame command latency, Δt is jittered. Returns (front distance at rest, reason).
-fn ideal_dock(p: &Params, z0: f64, v0: f64, odometry: bool, tau_noise: f64, seed: u64) -> (f64, Reason, f64) {
+fn ideal_dock(
+    p: &Params,
+    z0: f64,
+    v0: f64,
+    odometry: bool,
+    tau_noise: f64,
+    seed: u64,
+) -> (f64, Reason, f64) {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let lag = 0.08;
@@ -427,20 +532,34 @@ fn ideal_dock(p: &Params, z0: f64, v0: f64, odometry: bool, tau_noise: f64, seed
 fn standoff_stop_accuracy_on_the_ideal_model() {
     let p = Params::default();
     let mut worst: f64 = 0.0;
-    for (i, &(z0, v0)) in [(1.5, 0.0), (2.0, 0.3), (3.0, 0.0), (3.0, 0.4), (2.5, 0.1)].iter().enumerate() {
+    for (i, &(z0, v0)) in [(1.5, 0.0), (2.0, 0.3), (3.0, 0.0), (3.0, 0.4), (2.5, 0.1)]
+        .iter()
+        .enumerate()
+    {
         for odo in [false, true] {
             let (zs, reason, _) = ideal_dock(&p, z0, v0, odo, 0.0, i as u64);
             assert_eq!(reason, Reason::StandoffReached);
             worst = worst.max((zs - p.standoff_distance).abs());
         }
     }
-    assert!(worst < 0.003, "exact divergence: stops within 3 mm of the stand-off (worst {worst})");
+    assert!(
+        worst < 0.003,
+        "exact divergence: stops within 3 mm of the stand-off (worst {worst})"
+    );
     // ±20 % uniform-equivalent τ noise per frame, a camera 3 cm behind the bumper, 8 cm stand-off.
-    let p2 = Params { camera_front_offset: 0.03, standoff_distance: 0.08, ..p.clone() };
+    let p2 = Params {
+        camera_front_offset: 0.03,
+        standoff_distance: 0.08,
+        ..p.clone()
+    };
     let mut worst: f64 = 0.0;
     for seed in 0..20 {
-        let (zs, reason, _) = ideal_dock(&p2, 2.0 + 0.05 * seed as f64, 0.2, seed % 2 == 0, 0.2, seed);
-        eprintln!("seed {seed} odometry {} stop {zs:.4} ({reason:?})", seed % 2 == 0);
+        let (zs, reason, _) =
+            ideal_dock(&p2, 2.0 + 0.05 * seed as f64, 0.2, seed % 2 == 0, 0.2, seed);
+        eprintln!(
+            "seed {seed} odometry {} stop {zs:.4} ({reason:?})",
+            seed % 2 == 0
+        );
         assert_eq!(reason, Reason::StandoffReached);
         worst = worst.max((zs - p2.standoff_distance).abs());
     }
@@ -449,18 +568,27 @@ fn standoff_stop_accuracy_on_the_ideal_model() {
 
 #[test]
 fn stall_fallback_without_standoff_stops_before_the_wall() {
-    let p = Params { standoff_distance: 0.0, ..Params::default() };
+    let p = Params {
+        standoff_distance: 0.0,
+        ..Params::default()
+    };
     let (zs, reason, min_z) = ideal_dock(&p, 2.0, 0.0, false, 0.0, 7);
     assert_eq!(reason, Reason::Stalled);
     assert!(zs > 0.0 && min_z > 0.0);
     // The law brakes below min_speed where v ≈ D_ref·Z/2, i.e. Z ≈ 2·min_speed/D_ref.
     let expect = 2.0 * p.min_speed / p.divergence_ref;
-    assert!((zs - expect).abs() < 0.5 * expect, "stalled at {zs} m, expected about {expect} m");
+    assert!(
+        (zs - expect).abs() < 0.5 * expect,
+        "stalled at {zs} m, expected about {expect} m"
+    );
 }
 
 #[test]
 fn centre_estimator_is_used_when_selected() {
-    let p = Params { estimator: "centre".into(), ..Params::default() };
+    let p = Params {
+        estimator: "centre".into(),
+        ..Params::default()
+    };
     let mut s = Supervisor::new(&p);
     s.start(0.0);
     let (mut t, mut z) = (0.0, 5.0);
@@ -474,6 +602,10 @@ fn centre_estimator_is_used_when_selected() {
         e.validity_foe = Validity::FoeInvalid;
         e.divergence_foe = f64::NAN;
         let c = s.on_estimate(&e, None);
-        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::Tracking), "FOE irrelevant for centre");
+        assert_eq!(
+            (c.state, c.reason),
+            (DockState::Approaching, Reason::Tracking),
+            "FOE irrelevant for centre"
+        );
     }
 }

@@ -149,7 +149,8 @@ impl McapFile {
             // becoming a huge allocation (fuzz finding: abort on a 1.5e18-byte reserve).
             mode: Mode::Linear {
                 reader: Box::new(LinearReader::new_with_options(
-                    mcap::sans_io::linear_reader::LinearReaderOptions::default().with_record_length_limit(1 << 30),
+                    mcap::sans_io::linear_reader::LinearReaderOptions::default()
+                        .with_record_length_limit(1 << 30),
                 )),
                 done: false,
             },

@@ -18,7 +18,11 @@ impl BagSink {
                 let n = e.file_name().to_string_lossy().into_owned();
                 n == "metadata.yaml" || n == "bag_0.mcap"
             });
-            anyhow::ensure!(ours, "{} exists and is not a bag written by `render`", dir.display());
+            anyhow::ensure!(
+                ours,
+                "{} exists and is not a bag written by `render`",
+                dir.display()
+            );
             std::fs::remove_dir_all(dir)?;
         }
         let mut w = crate::bag::RosbagWriter::create(dir, Default::default())?;
@@ -31,8 +35,14 @@ impl BagSink {
 impl crate::sim::render_cmd::FrameSink for BagSink {
     fn frame(&mut self, f: &crate::sim::render_cmd::RenderedFrame<'_>) -> anyhow::Result<()> {
         use crate::msgs;
-        let w = self.writer.as_mut().ok_or_else(|| anyhow::anyhow!("bag already finished"))?;
-        let header = msgs::Header { stamp: msgs::Time::from_secs(f.stamp_s), frame_id: "camera_optical_frame".into() };
+        let w = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| anyhow::anyhow!("bag already finished"))?;
+        let header = msgs::Header {
+            stamp: msgs::Time::from_secs(f.stamp_s),
+            frame_id: "camera_optical_frame".into(),
+        };
         let image = msgs::Image {
             header: header.clone(),
             height: f.height,
@@ -44,7 +54,11 @@ impl crate::sim::render_cmd::FrameSink for BagSink {
         };
         let ns = (f.stamp_s * 1e9).round() as i64;
         w.write_msg(Self::IMAGE, ns, &image)?;
-        w.write_msg(Self::INFO, ns, &msgs::CameraInfo::from_intrinsics(header, f.intrinsics))?;
+        w.write_msg(
+            Self::INFO,
+            ns,
+            &msgs::CameraInfo::from_intrinsics(header, f.intrinsics),
+        )?;
         Ok(())
     }
 
@@ -55,4 +69,3 @@ impl crate::sim::render_cmd::FrameSink for BagSink {
         Ok(())
     }
 }
-

@@ -100,6 +100,12 @@ pub struct Command {
 impl Command {
     /// A zero-velocity command.
     pub fn stop(stamp: f64, state: DockState, reason: Reason) -> Self {
-        Self { stamp, speed: 0.0, state, reason, standoff_estimate: None }
+        Self {
+            stamp,
+            speed: 0.0,
+            state,
+            reason,
+            standoff_estimate: None,
+        }
     }
 }

@@ -61,11 +61,20 @@ pub struct Limits {
 
 impl Limits {
     /// No limits at all (the ideal model of Theorem 3.1).
-    pub const NONE: Limits =
-        Limits { max_speed: f64::INFINITY, max_accel: f64::INFINITY, max_decel: f64::INFINITY, allow_reverse: true };
+    pub const NONE: Limits = Limits {
+        max_speed: f64::INFINITY,
+        max_accel: f64::INFINITY,
+        max_decel: f64::INFINITY,
+        allow_reverse: true,
+    };
 
     pub fn from_params(p: &Params) -> Self {
-        Self { max_speed: p.max_speed, max_accel: p.max_accel, max_decel: p.max_decel, allow_reverse: p.allow_reverse }
+        Self {
+            max_speed: p.max_speed,
+            max_accel: p.max_accel,
+            max_decel: p.max_decel,
+            allow_reverse: p.allow_reverse,
+        }
     }
 
     /// Limits a step from `v_prev` toward `v_want` over `dt` seconds.
@@ -75,10 +84,22 @@ impl Limits {
     pub fn apply(&self, v_prev: f64, v_want: f64, dt: f64) -> f64 {
         let dt = dt.max(0.0);
         let speeding_up = (v_want.abs() > v_prev.abs()) && (v_want * v_prev >= 0.0);
-        let rate = if speeding_up { self.max_accel } else { self.max_decel };
+        let rate = if speeding_up {
+            self.max_accel
+        } else {
+            self.max_decel
+        };
         let dv_max = rate * dt;
-        let mut v = if dv_max.is_finite() { v_prev + (v_want - v_prev).clamp(-dv_max, dv_max) } else { v_want };
-        let lo = if self.allow_reverse { -self.max_speed } else { 0.0 };
+        let mut v = if dv_max.is_finite() {
+            v_prev + (v_want - v_prev).clamp(-dv_max, dv_max)
+        } else {
+            v_want
+        };
+        let lo = if self.allow_reverse {
+            -self.max_speed
+        } else {
+            0.0
+        };
         v = v.clamp(lo, self.max_speed);
         v
     }
@@ -94,7 +115,11 @@ pub struct Law {
 
 impl Law {
     pub fn from_params(p: &Params) -> Self {
-        Self { gain: p.gain, divergence_ref: p.divergence_ref, limits: Limits::from_params(p) }
+        Self {
+            gain: p.gain,
+            divergence_ref: p.divergence_ref,
+            limits: Limits::from_params(p),
+        }
     }
 
     /// Eq. 30 without limits: `v_{t-1} + Δt·k·(D_ref − D_t)`.
@@ -104,7 +129,8 @@ impl Law {
 
     /// Eq. 30 with the rate and speed limits: the next virtual state (= speed command).
     pub fn step(&self, v_prev: f64, dt: f64, divergence: f64) -> f64 {
-        self.limits.apply(v_prev, self.raw_step(v_prev, dt, divergence), dt)
+        self.limits
+            .apply(v_prev, self.raw_step(v_prev, dt, divergence), dt)
     }
 
     /// Braking without a measurement: toward zero at `max_decel`.
@@ -133,8 +159,20 @@ pub struct ProfilePoint {
 /// The step is shortened near the wall (`h ≤ 0.01·Z/|v|` and `h ≤ 0.5·Z/k`, the velocity time
 /// constant `Z/2k` of (27') being stiff as Z → 0) so that the 1/Z singularity is resolved; it
 /// is only ever an integrator, not a model of the sampled controller.
-pub fn integrate_ideal(z0: f64, v0: f64, k: f64, d_ref: f64, h: f64, z_end: f64, t_end: f64) -> Vec<ProfilePoint> {
-    let mut out = vec![ProfilePoint { t: 0.0, z: z0, v: v0 }];
+pub fn integrate_ideal(
+    z0: f64,
+    v0: f64,
+    k: f64,
+    d_ref: f64,
+    h: f64,
+    z_end: f64,
+    t_end: f64,
+) -> Vec<ProfilePoint> {
+    let mut out = vec![ProfilePoint {
+        t: 0.0,
+        z: z0,
+        v: v0,
+    }];
     let (mut t, mut z, mut v) = (0.0, z0, v0);
     while t < t_end && z > z_end && z > 0.0 {
         let mut hs = h;
@@ -180,7 +218,11 @@ pub fn discrete_profile(
     n: usize,
     z_end: f64,
 ) -> Vec<ProfilePoint> {
-    let mut out = vec![ProfilePoint { t: 0.0, z: z0, v: v0 }];
+    let mut out = vec![ProfilePoint {
+        t: 0.0,
+        z: z0,
+        v: v0,
+    }];
     let (mut t, mut z, mut v) = (0.0, z0, v0);
     for i in 1..=n {
         let dt = dts(i);
@@ -205,7 +247,11 @@ mod tests {
     use super::*;
 
     fn law(k: f64, d_ref: f64) -> Law {
-        Law { gain: k, divergence_ref: d_ref, limits: Limits::NONE }
+        Law {
+            gain: k,
+            divergence_ref: d_ref,
+            limits: Limits::NONE,
+        }
     }
 
     #[test]
@@ -236,8 +282,20 @@ mod tests {
                     while tr.last().unwrap().v > 1e-2 * vmax && decade < 12 {
                         decade += 1;
                         let p = *tr.last().unwrap();
-                        let more = integrate_ideal(p.z, p.v, k, d_ref, 0.01, z0 * 10f64.powi(-decade), 5000.0);
-                        tr.extend(more.into_iter().skip(1).map(|q| ProfilePoint { t: q.t + p.t, ..q }));
+                        let more = integrate_ideal(
+                            p.z,
+                            p.v,
+                            k,
+                            d_ref,
+                            0.01,
+                            z0 * 10f64.powi(-decade),
+                            5000.0,
+                        );
+                        tr.extend(
+                            more.into_iter()
+                                .skip(1)
+                                .map(|q| ProfilePoint { t: q.t + p.t, ..q }),
+                        );
                     }
                     let last = *tr.last().unwrap();
                     let label = format!("k={k} D_ref={d_ref} Z0={z0} v0={v0}: end {last:?}");
@@ -256,7 +314,10 @@ mod tests {
                     }
                     assert!(last.v <= 1e-2 * vmax, "v → 0 ({label})");
                     let ratio = last.v / last.z / (d_ref / 2.0);
-                    assert!((ratio - 1.0).abs() < 0.05, "v/Z → D_ref/2: ratio {ratio} ({label})");
+                    assert!(
+                        (ratio - 1.0).abs() < 0.05,
+                        "v/Z → D_ref/2: ratio {ratio} ({label})"
+                    );
                 }
             }
         }
@@ -267,16 +328,32 @@ mod tests {
     #[test]
     fn discrete_law_with_dt_jitter() {
         use rand::{Rng, SeedableRng};
-        for (seed, &(k, d_ref, z0, v0)) in
-            [(0.3, 0.66, 2.0, 0.0), (0.5, 0.66, 3.0, 0.3), (1.0, 1.0, 1.5, 0.5), (0.1, 0.4, 2.5, 0.2)].iter().enumerate()
+        for (seed, &(k, d_ref, z0, v0)) in [
+            (0.3, 0.66, 2.0, 0.0),
+            (0.5, 0.66, 3.0, 0.3),
+            (1.0, 1.0, 1.5, 0.5),
+            (0.1, 0.4, 2.5, 0.2),
+        ]
+        .iter()
+        .enumerate()
         {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed as u64);
             let l = law(k, d_ref);
             // Stop where the pole would reach 0.5: Z = 4kΔt_max.
             let z_end = 4.0 * k * 0.04;
-            let tr = discrete_profile(z0, v0, &l, |_| rng.random_range(0.025..0.04), 200_000, z_end);
+            let tr = discrete_profile(
+                z0,
+                v0,
+                &l,
+                |_| rng.random_range(0.025..0.04),
+                200_000,
+                z_end,
+            );
             let last = *tr.last().unwrap();
-            assert!(last.z > 0.0 && last.z <= z_end, "reaches {z_end} without collision: {last:?}");
+            assert!(
+                last.z > 0.0 && last.z <= z_end,
+                "reaches {z_end} without collision: {last:?}"
+            );
             for w in tr.windows(2) {
                 assert!(w[1].z <= w[0].z + 1e-12);
                 assert!(w[1].v >= 0.0);
@@ -287,21 +364,44 @@ mod tests {
                 let zq = z0 * frac;
                 let vd = tr.iter().find(|p| p.z <= zq).unwrap().v;
                 let vc = cont.iter().find(|p| p.z <= zq).unwrap().v;
-                assert!((vd - vc).abs() < 0.1 * vc.max(0.01), "v at Z={zq}: discrete {vd}, continuous {vc}");
+                assert!(
+                    (vd - vc).abs() < 0.1 * vc.max(0.01),
+                    "v at Z={zq}: discrete {vd}, continuous {vc}"
+                );
             }
         }
     }
 
     #[test]
     fn limits_rate_speed_and_reverse() {
-        let lim = Limits { max_speed: 0.5, max_accel: 0.5, max_decel: 1.0, allow_reverse: false };
-        assert!((lim.apply(0.0, 10.0, 0.1) - 0.05).abs() < 1e-12, "accel limit");
-        assert!((lim.apply(0.3, 0.0, 0.1) - 0.2).abs() < 1e-12, "decel limit");
+        let lim = Limits {
+            max_speed: 0.5,
+            max_accel: 0.5,
+            max_decel: 1.0,
+            allow_reverse: false,
+        };
+        assert!(
+            (lim.apply(0.0, 10.0, 0.1) - 0.05).abs() < 1e-12,
+            "accel limit"
+        );
+        assert!(
+            (lim.apply(0.3, 0.0, 0.1) - 0.2).abs() < 1e-12,
+            "decel limit"
+        );
         assert_eq!(lim.apply(0.49, 0.6, 1.0), 0.5, "speed limit");
         assert_eq!(lim.apply(0.05, -1.0, 1.0), 0.0, "never reverse");
-        let rev = Limits { allow_reverse: true, ..lim };
-        assert!((rev.apply(0.05, -1.0, 0.1) - -0.05).abs() < 1e-12, "reverse allowed, braking rate");
-        assert!((rev.apply(-0.1, -1.0, 0.1) - -0.15).abs() < 1e-12, "reverse speeding up uses max_accel");
+        let rev = Limits {
+            allow_reverse: true,
+            ..lim
+        };
+        assert!(
+            (rev.apply(0.05, -1.0, 0.1) - -0.05).abs() < 1e-12,
+            "reverse allowed, braking rate"
+        );
+        assert!(
+            (rev.apply(-0.1, -1.0, 0.1) - -0.15).abs() < 1e-12,
+            "reverse speeding up uses max_accel"
+        );
         assert_eq!(rev.apply(-0.45, -1.0, 1.0), -0.5);
     }
 }

@@ -78,7 +78,7 @@ use std::collections::VecDeque;
 
 use super::command::{Command, DockState, Reason};
 use super::law::Law;
-use crate::estimator::types::{EstimatorKind, Estimate, Validity};
+use crate::estimator::types::{Estimate, EstimatorKind, Validity};
 use crate::params::Params;
 
 /// Distance observer for the stand-off stop (see the module docs).
@@ -93,7 +93,11 @@ struct StandoffObserver {
 
 impl StandoffObserver {
     fn new(window: usize) -> Self {
-        Self { odometer: 0.0, walls: VecDeque::with_capacity(window.max(1)), window: window.max(1) }
+        Self {
+            odometer: 0.0,
+            walls: VecDeque::with_capacity(window.max(1)),
+            window: window.max(1),
+        }
     }
 
     fn advance(&mut self, distance: f64) {
@@ -126,7 +130,11 @@ impl StandoffObserver {
     /// Adds a measurement; its weight is 1/Ẑ² of the *prediction* (not of the measurement,
     /// which would hand a low outlier a large weight).
     fn push(&mut self, z_measured: f64) {
-        let z_ref = self.z().filter(|z| *z > 0.0).unwrap_or(z_measured).max(1e-6);
+        let z_ref = self
+            .z()
+            .filter(|z| *z > 0.0)
+            .unwrap_or(z_measured)
+            .max(1e-6);
         if self.walls.len() == self.window {
             self.walls.pop_front();
         }
@@ -260,7 +268,9 @@ impl Supervisor {
 
     /// Current stand-off estimate of the robot's front (m), when observable.
     pub fn standoff_estimate(&self) -> Option<f64> {
-        self.observer.z().map(|z| z - self.params.camera_front_offset)
+        self.observer
+            .z()
+            .map(|z| z - self.params.camera_front_offset)
     }
 
     /// Begins (or restarts) an approach. The virtual speed starts from the last measured
@@ -270,8 +280,16 @@ impl Supervisor {
             log::warn!("supervisor: start refused: {e}");
             return self.abort(now, Reason::BadParameters);
         }
-        let lo = if self.params.allow_reverse { -self.params.max_speed } else { 0.0 };
-        let v0 = self.last_measured.filter(|v| v.is_finite()).unwrap_or(0.0).clamp(lo, self.params.max_speed);
+        let lo = if self.params.allow_reverse {
+            -self.params.max_speed
+        } else {
+            0.0
+        };
+        let v0 = self
+            .last_measured
+            .filter(|v| v.is_finite())
+            .unwrap_or(0.0)
+            .clamp(lo, self.params.max_speed);
         self.state = DockState::Approaching;
         self.reason = Reason::Started;
         self.v = v0;
@@ -285,11 +303,21 @@ impl Supervisor {
         self.stall_count = 0;
         self.observer = StandoffObserver::new(self.params.standoff_window.max(1) as usize);
         self.last_stamp = None;
-        self.last_input = if now.is_finite() { now } else { f64::NEG_INFINITY };
+        self.last_input = if now.is_finite() {
+            now
+        } else {
+            f64::NEG_INFINITY
+        };
         self.last_dt = 0.0;
         self.acquiring = true;
         self.acquire_start = if now.is_finite() { now } else { 0.0 };
-        self.last = Command { stamp: now, speed: v0, state: self.state, reason: Reason::Started, standoff_estimate: None };
+        self.last = Command {
+            stamp: now,
+            speed: v0,
+            state: self.state,
+            reason: Reason::Started,
+            standoff_estimate: None,
+        };
         self.last
     }
 
@@ -305,7 +333,10 @@ impl Supervisor {
 
     fn abort(&mut self, stamp: f64, reason: Reason) -> Command {
         if self.state == DockState::Approaching {
-            log::warn!("supervisor: approach aborted at t={stamp:.3}: {}", reason.as_str());
+            log::warn!(
+                "supervisor: approach aborted at t={stamp:.3}: {}",
+                reason.as_str()
+            );
         }
         self.state = DockState::Aborted;
         self.finish(stamp, reason)
@@ -348,13 +379,18 @@ impl Supervisor {
             Some(prev) => {
                 let dt = stamp - prev;
                 if dt <= 0.0 || dt > self.params.watchdog_timeout {
-                    log::warn!("supervisor: frame stamp {stamp:.6} after {prev:.6} (Δt = {dt:.6} s)");
+                    log::warn!(
+                        "supervisor: frame stamp {stamp:.6} after {prev:.6} (Δt = {dt:.6} s)"
+                    );
                     return Err(self.abort(stamp, Reason::BadStamp));
                 }
                 dt
             }
             None => {
-                if fallback_dt.is_finite() && fallback_dt > 0.0 && fallback_dt <= self.params.watchdog_timeout {
+                if fallback_dt.is_finite()
+                    && fallback_dt > 0.0
+                    && fallback_dt <= self.params.watchdog_timeout
+                {
                     fallback_dt
                 } else {
                     0.0
@@ -379,7 +415,14 @@ impl Supervisor {
     /// A frame without a usable measurement: the odometer advances by the interval's mean speed
     /// `v_mean`, the virtual state becomes `v_new` (braking, holding or open-loop), and the
     /// stand-off rule still runs on the observer's prediction.
-    fn blind_frame(&mut self, stamp: f64, dt: f64, v_mean: f64, v_new: f64, reason: Reason) -> Command {
+    fn blind_frame(
+        &mut self,
+        stamp: f64,
+        dt: f64,
+        v_mean: f64,
+        v_new: f64,
+        reason: Reason,
+    ) -> Command {
         self.observer.advance(v_mean * dt);
         self.v = v_new;
         if dt > 0.0 {
@@ -404,7 +447,11 @@ impl Supervisor {
     pub fn on_frame_error(&mut self, stamp: f64, reason: Reason) -> Command {
         if self.state != DockState::Approaching {
             self.observe_idle(stamp, None);
-            return self.idle_command(if stamp.is_finite() { stamp } else { self.last.stamp });
+            return self.idle_command(if stamp.is_finite() {
+                stamp
+            } else {
+                self.last.stamp
+            });
         }
         let dt = match self.check_stamp(stamp, 0.0) {
             Ok(dt) => dt,
@@ -427,7 +474,11 @@ impl Supervisor {
     pub fn on_estimate(&mut self, est: &Estimate, measured_speed: Option<f64>) -> Command {
         if self.state != DockState::Approaching {
             self.observe_idle(est.stamp, measured_speed.filter(|v| v.is_finite()));
-            return self.idle_command(if est.stamp.is_finite() { est.stamp } else { self.last.stamp });
+            return self.idle_command(if est.stamp.is_finite() {
+                est.stamp
+            } else {
+                self.last.stamp
+            });
         }
         let stamp = est.stamp;
         let dt = match self.check_stamp(stamp, est.dt) {
@@ -440,7 +491,8 @@ impl Supervisor {
         }
         let validity = est.validity();
         if validity == Validity::NonFinite
-            || (validity == Validity::Valid && !(est.divergence().is_finite() && est.dt.is_finite()))
+            || (validity == Validity::Valid
+                && !(est.divergence().is_finite() && est.dt.is_finite()))
         {
             return self.abort(stamp, Reason::NonFinite);
         }
@@ -454,14 +506,22 @@ impl Supervisor {
         if let Some(m) = measured_speed {
             self.last_measured = Some(m);
         }
-        let foe_lost = est.selected == EstimatorKind::Foe && (!est.foe.valid || validity == Validity::FoeInvalid);
+        let foe_lost = est.selected == EstimatorKind::Foe
+            && (!est.foe.valid || validity == Validity::FoeInvalid);
         let usable = est.is_valid();
         // Acquisition: until the first usable estimate while moving, missing flow is expected.
         if self.acquiring {
             if usable && !foe_lost && v_interval >= self.params.min_speed {
                 self.acquiring = false;
             } else if stamp - self.acquire_start > self.params.acquire_timeout {
-                return self.abort(stamp, if foe_lost { Reason::FoeLost } else { Reason::InvalidEstimate });
+                return self.abort(
+                    stamp,
+                    if foe_lost {
+                        Reason::FoeLost
+                    } else {
+                        Reason::InvalidEstimate
+                    },
+                );
             } else if !usable {
                 let v_new = self.law.step(self.v, dt, 0.0);
                 return self.blind_frame(stamp, dt, v_interval, v_new, Reason::Started);
@@ -505,7 +565,8 @@ impl Supervisor {
         let tau = est.tau();
         // Without odometry the speed is only known well near steady state (the lag model's
         // error scales with |command − model|): feed the observer only then.
-        let speed_known = measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
+        let speed_known =
+            measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
         if self.armed
             && speed_known
             && d > 0.0
@@ -519,7 +580,9 @@ impl Supervisor {
                 if z_meas > z_hat * r || z_meas < z_hat / r {
                     self.implausible_count += 1;
                     if self.implausible_count >= self.params.implausible_frames as u32 {
-                        log::warn!("supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted");
+                        log::warn!(
+                            "supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted"
+                        );
                         return self.abort(stamp, Reason::ImplausibleTau);
                     }
                 } else {
@@ -538,7 +601,10 @@ impl Supervisor {
         if let Some(c) = self.check_standoff(stamp, dt) {
             return c;
         }
-        if self.armed && self.v < self.params.min_speed && (self.v < v_before || self.stall_count > 0) {
+        if self.armed
+            && self.v < self.params.min_speed
+            && (self.v < v_before || self.stall_count > 0)
+        {
             // One noisy frame can brake the law below the floor; stall only when it stays there
             // (`stall_frames`; at < min_speed the robot moves < 1 mm meanwhile).
             self.stall_count += 1;

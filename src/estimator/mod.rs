@@ -54,7 +54,11 @@ impl EstimatorConfig {
         Self {
             lk: LkParams::from_params(p),
             foe: FoeParams {
-                method: if p.foe_method == "mean" { FoeMethod::Mean } else { FoeMethod::Lines },
+                method: if p.foe_method == "mean" {
+                    FoeMethod::Mean
+                } else {
+                    FoeMethod::Lines
+                },
                 min_vectors_per_line: 6,
                 min_lines: p.foe_min_lines.max(1) as usize,
                 min_consistency: p.foe_min_consistency,
@@ -123,7 +127,12 @@ struct Core {
 impl Estimator {
     pub fn new(p: &Params) -> Self {
         let cfg = EstimatorConfig::from_params(p);
-        let tracker = FoeTracker::new(cfg.foe_tracking, cfg.foe_smoothing, cfg.foe_gate, cfg.foe_gate_frames);
+        let tracker = FoeTracker::new(
+            cfg.foe_tracking,
+            cfg.foe_smoothing,
+            cfg.foe_gate,
+            cfg.foe_gate_frames,
+        );
         Self {
             lk: LucasKanade::new(cfg.lk.clone()),
             grid: FlowField::default(),
@@ -148,10 +157,23 @@ impl Estimator {
         if cfg.lk != old.lk {
             self.lk.set_params(cfg.lk.clone());
         }
-        if (cfg.foe_tracking, cfg.foe_smoothing, cfg.foe_gate, cfg.foe_gate_frames)
-            != (old.foe_tracking, old.foe_smoothing, old.foe_gate, old.foe_gate_frames)
-        {
-            self.core.tracker = FoeTracker::new(cfg.foe_tracking, cfg.foe_smoothing, cfg.foe_gate, cfg.foe_gate_frames);
+        if (
+            cfg.foe_tracking,
+            cfg.foe_smoothing,
+            cfg.foe_gate,
+            cfg.foe_gate_frames,
+        ) != (
+            old.foe_tracking,
+            old.foe_smoothing,
+            old.foe_gate,
+            old.foe_gate_frames,
+        ) {
+            self.core.tracker = FoeTracker::new(
+                cfg.foe_tracking,
+                cfg.foe_smoothing,
+                cfg.foe_gate,
+                cfg.foe_gate_frames,
+            );
         }
         self.core.cfg = cfg;
     }
@@ -201,7 +223,15 @@ impl Estimator {
         }
         self.lk.grid_flow(&mut self.grid);
         let flow_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let mut est = self.core.estimate_from_flow(stamp, dt, k, img.width, img.height, &self.grid, &mut self.lk);
+        let mut est = self.core.estimate_from_flow(
+            stamp,
+            dt,
+            k,
+            img.width,
+            img.height,
+            &self.grid,
+            &mut self.lk,
+        );
         est.flow_ms = flow_ms;
         est.process_ms = t0.elapsed().as_secs_f64() * 1e3;
         est
@@ -220,7 +250,8 @@ impl Estimator {
         grid: &FlowField,
         patch_flow: &mut dyn RegionFlow,
     ) -> Estimate {
-        self.core.estimate_from_flow(stamp, dt, k, width, height, grid, patch_flow)
+        self.core
+            .estimate_from_flow(stamp, dt, k, width, height, grid, patch_flow)
     }
 }
 
@@ -240,21 +271,37 @@ impl Core {
         let mut est = Estimate::invalid(stamp, dt, sel, Validity::Valid);
         est.total_vectors = grid.len();
         est.valid_vectors = grid.valid_count();
-        if est.total_vectors == 0 || (est.valid_vectors as f64) < self.cfg.min_valid_fraction * est.total_vectors as f64 {
+        if est.total_vectors == 0
+            || (est.valid_vectors as f64) < self.cfg.min_valid_fraction * est.total_vectors as f64
+        {
             est.validity_foe = Validity::TooFewVectors;
             est.validity_centre = Validity::TooFewVectors;
             return est;
         }
         let raw = foe::sign_count_foe(grid, width, height, &self.cfg.foe, &mut self.foe_scratch);
         let f = self.tracker.update(raw);
-        est.foe = Foe { x: f.x, y: f.y, valid: f.valid(), status: f.status };
+        est.foe = Foe {
+            x: f.x,
+            y: f.y,
+            valid: f.valid(),
+            status: f.status,
+        };
 
         self.patch_specs = self.cfg.patches.patches(width);
         let specs = std::mem::take(&mut self.patch_specs);
         // FOE estimator.
         if est.foe.valid {
             let anchor = (est.foe.x, est.foe.y);
-            est.patches_foe = self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, Some(anchor));
+            est.patches_foe = self.measure_patches(
+                &specs,
+                anchor,
+                dt,
+                k,
+                width,
+                height,
+                patch_flow,
+                Some(anchor),
+            );
             let eq: Vec<f64> = est
                 .patches_foe
                 .iter()
@@ -266,21 +313,35 @@ impl Core {
             } else {
                 est.divergence_foe = eq.iter().sum::<f64>() / eq.len() as f64;
                 est.tau_foe = 2.0 / est.divergence_foe;
-                est.validity_foe = if est.divergence_foe.is_finite() { Validity::Valid } else { Validity::NonFinite };
+                est.validity_foe = if est.divergence_foe.is_finite() {
+                    Validity::Valid
+                } else {
+                    Validity::NonFinite
+                };
             }
         } else {
             est.validity_foe = Validity::FoeInvalid;
         }
         // Centre estimator (eq. 2) with the same patches about the principal point.
         let anchor = (k.cx, k.cy);
-        est.patches_centre = self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, None);
-        let ds: Vec<f64> = est.patches_centre.iter().filter(|p| p.valid).map(|p| p.divergence).collect();
+        est.patches_centre =
+            self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, None);
+        let ds: Vec<f64> = est
+            .patches_centre
+            .iter()
+            .filter(|p| p.valid)
+            .map(|p| p.divergence)
+            .collect();
         if ds.is_empty() {
             est.validity_centre = Validity::NoDivergence;
         } else {
             est.divergence_centre = ds.iter().sum::<f64>() / ds.len() as f64;
             est.tau_centre = tau::tau_centre(est.divergence_centre);
-            est.validity_centre = if est.divergence_centre.is_finite() { Validity::Valid } else { Validity::NonFinite };
+            est.validity_centre = if est.divergence_centre.is_finite() {
+                Validity::Valid
+            } else {
+                Validity::NonFinite
+            };
         }
         self.patch_specs = specs;
         est
@@ -299,7 +360,10 @@ impl Core {
         foe: Option<(f64, f64)>,
     ) -> Vec<PatchEstimate> {
         let step = self.cfg.lk.patch_step.max(1) as f64;
-        let (wmax, hmax) = ((width as f64 - 1.0).max(0.0), (height as f64 - 1.0).max(0.0));
+        let (wmax, hmax) = (
+            (width as f64 - 1.0).max(0.0),
+            (height as f64 - 1.0).max(0.0),
+        );
         specs
             .iter()
             .map(|s| {
@@ -328,8 +392,22 @@ impl Core {
                 let nx = (2.0 * hx / step).floor();
                 let ny = (2.0 * hy / step).floor();
                 let (sx0, sy0) = (pcx - 0.5 * nx * step, pcy - 0.5 * ny * step);
-                patch_flow.region_flow(sx0 as f32, sy0 as f32, (sx0 + nx * step) as f32, (sy0 + ny * step) as f32, step as f32, &mut self.region);
-                let Some(fit) = divergence::fit_local(&self.region, pcx, pcy, hx.max(hy), self.cfg.patch_min_vectors, &mut self.fit_scratch) else {
+                patch_flow.region_flow(
+                    sx0 as f32,
+                    sy0 as f32,
+                    (sx0 + nx * step) as f32,
+                    (sy0 + ny * step) as f32,
+                    step as f32,
+                    &mut self.region,
+                );
+                let Some(fit) = divergence::fit_local(
+                    &self.region,
+                    pcx,
+                    pcy,
+                    hx.max(hy),
+                    self.cfg.patch_min_vectors,
+                    &mut self.fit_scratch,
+                ) else {
                     return pe;
                 };
                 pe.x = pcx;
@@ -341,7 +419,9 @@ impl Core {
                     Some(f) => tau::geometric_gain(k, &self.cfg.motion, f, (pcx, pcy)),
                     None => 2.0,
                 };
-                pe.valid = pe.divergence.is_finite() && pe.gain.is_finite() && pe.gain >= self.cfg.min_gain;
+                pe.valid = pe.divergence.is_finite()
+                    && pe.gain.is_finite()
+                    && pe.gain >= self.cfg.min_gain;
                 pe
             })
             .collect()

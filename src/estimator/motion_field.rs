@@ -54,8 +54,11 @@ pub fn flow(k: &Intrinsics, m: &CameraMotion, plane: &Plane, x: f64, y: f64) -> 
     let rho = plane.inverse_depth(k, x, y);
     let [tx, ty, tz] = m.t;
     let [wx, wy, wz] = m.omega;
-    let u = rho * (xr * tz - k.fx * tx) + wx * xr * yr / k.fy - wy * (k.fx + xr * xr / k.fx) + wz * k.fx * yr / k.fy;
-    let v = rho * (yr * tz - k.fy * ty) + wx * (k.fy + yr * yr / k.fy) - wy * xr * yr / k.fx - wz * k.fy * xr / k.fx;
+    let u = rho * (xr * tz - k.fx * tx) + wx * xr * yr / k.fy - wy * (k.fx + xr * xr / k.fx)
+        + wz * k.fx * yr / k.fy;
+    let v = rho * (yr * tz - k.fy * ty) + wx * (k.fy + yr * yr / k.fy)
+        - wy * xr * yr / k.fx
+        - wz * k.fy * xr / k.fx;
     (u, v)
 }
 
@@ -68,7 +71,8 @@ pub fn divergence(k: &Intrinsics, m: &CameraMotion, plane: &Plane, x: f64, y: f6
     let [tx, ty, tz] = m.t;
     let [wx, wy, _] = m.omega;
     // ∂/∂x of ρ·(x t_z − fx t_x) = t_z ρ + (x t_z − fx t_x)·(−a ρ0 / fx), likewise in y.
-    2.0 * tz * rho - rho0 * (plane.a * (nx * tz - tx) + plane.b * (ny * tz - ty)) + 3.0 * (wx * ny - wy * nx)
+    2.0 * tz * rho - rho0 * (plane.a * (nx * tz - tx) + plane.b * (ny * tz - ty))
+        + 3.0 * (wx * ny - wy * nx)
 }
 
 /// The focus of expansion: the pixel where the flow vanishes, found by Newton iteration from
@@ -111,14 +115,28 @@ mod tests {
     use super::*;
 
     fn cam() -> Intrinsics {
-        Intrinsics { width: 320, height: 240, fx: 188.0, fy: 190.0, cx: 160.3, cy: 118.7 }
+        Intrinsics {
+            width: 320,
+            height: 240,
+            fx: 188.0,
+            fy: 190.0,
+            cx: 160.3,
+            cy: 118.7,
+        }
     }
 
     #[test]
     fn analytic_divergence_matches_finite_differences() {
         let k = cam();
-        let m = CameraMotion { t: [0.05, -0.02, 0.8], omega: [0.03, -0.07, 0.01] };
-        let p = Plane { z0: 2.0, a: 0.2, b: -0.1 };
+        let m = CameraMotion {
+            t: [0.05, -0.02, 0.8],
+            omega: [0.03, -0.07, 0.01],
+        };
+        let p = Plane {
+            z0: 2.0,
+            a: 0.2,
+            b: -0.1,
+        };
         for &(x, y) in &[(10.0, 20.0), (160.0, 120.0), (300.0, 200.0)] {
             let h = 1e-4;
             let (u1, _) = flow(&k, &m, &p, x + h, y);
@@ -133,8 +151,15 @@ mod tests {
     #[test]
     fn pure_approach_expands_with_tau_two_over_d() {
         let k = cam();
-        let m = CameraMotion { t: [0.0, 0.0, 0.5], omega: [0.0; 3] };
-        let p = Plane { z0: 2.0, a: 0.0, b: 0.0 };
+        let m = CameraMotion {
+            t: [0.0, 0.0, 0.5],
+            omega: [0.0; 3],
+        };
+        let p = Plane {
+            z0: 2.0,
+            a: 0.0,
+            b: 0.0,
+        };
         let (u, v) = flow(&k, &m, &p, k.cx + 50.0, k.cy + 30.0);
         assert!(u > 0.0 && v > 0.0, "expanding");
         let d = divergence(&k, &m, &p, k.cx, k.cy);
@@ -148,8 +173,15 @@ mod tests {
         // Pure yaw ω_y with forward motion: u(x', 0) = 0 ⇔ T x'/Z = ω_y (fx + x'^2/fx) (eq. 22).
         let k = cam();
         let (t, z, wy) = (0.6, 1.5, 0.05);
-        let m = CameraMotion { t: [0.0, 0.0, t], omega: [0.0, wy, 0.0] };
-        let p = Plane { z0: z, a: 0.0, b: 0.0 };
+        let m = CameraMotion {
+            t: [0.0, 0.0, t],
+            omega: [0.0, wy, 0.0],
+        };
+        let p = Plane {
+            z0: z,
+            a: 0.0,
+            b: 0.0,
+        };
         let (x, y) = focus_of_expansion(&k, &m, &p).unwrap();
         let xr = x - k.cx;
         assert!((t * xr / z - wy * (k.fx + xr * xr / k.fx)).abs() < 1e-9);

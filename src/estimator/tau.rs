@@ -72,7 +72,13 @@ pub struct MotionModel {
 
 impl Default for MotionModel {
     fn default() -> Self {
-        Self { alpha: 0.0, beta: 0.0, gamma: 1.0, slant_a: 0.0, slant_b: 0.0 }
+        Self {
+            alpha: 0.0,
+            beta: 0.0,
+            gamma: 1.0,
+            slant_a: 0.0,
+            slant_b: 0.0,
+        }
     }
 }
 
@@ -86,7 +92,10 @@ pub fn geometric_gain(k: &Intrinsics, m: &MotionModel, foe: (f64, f64), p: (f64,
     let wx = -(-xf * yf * ex + (1.0 + xf * xf) * ey) / (1.0 + r2);
     let wy = -(-(1.0 + yf * yf) * ex + xf * yf * ey) / (1.0 + r2);
     let c = 1.0 - m.slant_a * xf - m.slant_b * yf;
-    let trans = (2.0 * (1.0 - m.slant_a * xp - m.slant_b * yp) - m.slant_a * (xp - m.alpha) - m.slant_b * (yp - m.beta)) / c;
+    let trans = (2.0 * (1.0 - m.slant_a * xp - m.slant_b * yp)
+        - m.slant_a * (xp - m.alpha)
+        - m.slant_b * (yp - m.beta))
+        / c;
     trans + 3.0 * (wx * yp - wy * xp)
 }
 
@@ -114,7 +123,14 @@ mod tests {
     use super::*;
 
     fn cam() -> Intrinsics {
-        Intrinsics { width: 640, height: 480, fx: 520.0, fy: 515.0, cx: 322.5, cy: 236.0 }
+        Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 520.0,
+            fy: 515.0,
+            cx: 322.5,
+            cy: 236.0,
+        }
     }
 
     /// Exact: with the true FOE and the exact divergence anywhere, eq. 20 returns Z_foe/T_r.
@@ -123,20 +139,41 @@ mod tests {
         let k = cam();
         let mut seed = 7u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         for _ in 0..200 {
             let (alpha, beta, gamma) = (0.05 * rnd(), 0.05 * rnd(), 1.0 + 0.1 * rnd());
             let speed = 0.3 + 0.2 * rnd().abs();
             let tz = gamma * speed;
-            let m = CameraMotion { t: [alpha * tz, beta * tz, tz], omega: [0.05 * rnd(), 0.05 * rnd(), 0.0] };
-            let plane = Plane { z0: 1.0 + 2.0 * rnd().abs(), a: 0.3 * rnd(), b: 0.3 * rnd() };
-            let Some(foe) = motion_field::focus_of_expansion(&k, &m, &plane) else { continue };
-            let model = MotionModel { alpha, beta, gamma, slant_a: plane.a, slant_b: plane.b };
+            let m = CameraMotion {
+                t: [alpha * tz, beta * tz, tz],
+                omega: [0.05 * rnd(), 0.05 * rnd(), 0.0],
+            };
+            let plane = Plane {
+                z0: 1.0 + 2.0 * rnd().abs(),
+                a: 0.3 * rnd(),
+                b: 0.3 * rnd(),
+            };
+            let Some(foe) = motion_field::focus_of_expansion(&k, &m, &plane) else {
+                continue;
+            };
+            let model = MotionModel {
+                alpha,
+                beta,
+                gamma,
+                slant_a: plane.a,
+                slant_b: plane.b,
+            };
             let z_foe = 1.0 / plane.inverse_depth(&k, foe.0, foe.1);
             let truth = z_foe / speed;
-            for p in [foe, (foe.0 + 17.7, foe.1 - 17.7), (foe.0 - 30.0, foe.1 - 10.0)] {
+            for p in [
+                foe,
+                (foe.0 + 17.7, foe.1 - 17.7),
+                (foe.0 - 30.0, foe.1 - 10.0),
+            ] {
                 let d = motion_field::divergence(&k, &m, &plane, p.0, p.1);
                 let tau = tau_foe(&k, &model, foe, p, d);
                 assert!((tau / truth - 1.0).abs() < 1e-9, "τ {tau} vs {truth}");

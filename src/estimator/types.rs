@@ -56,7 +56,12 @@ pub struct Foe {
 
 impl Default for Foe {
     fn default() -> Self {
-        Self { x: f64::NAN, y: f64::NAN, valid: false, status: FoeStatus::NotComputed }
+        Self {
+            x: f64::NAN,
+            y: f64::NAN,
+            valid: false,
+            status: FoeStatus::NotComputed,
+        }
     }
 }
 

@@ -12,9 +12,19 @@ use crate::params::Params;
 use crate::sim::trials::{Outcome, TrialResult};
 
 /// Writes the figure; PNG or SVG by the file extension.
-pub fn write_fig7(path: &Path, params: &Params, results: &[TrialResult], fps: f64, title: &str) -> anyhow::Result<()> {
+pub fn write_fig7(
+    path: &Path,
+    params: &Params,
+    results: &[TrialResult],
+    fps: f64,
+    title: &str,
+) -> anyhow::Result<()> {
     super::init_fonts();
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("png").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("png")
+        .to_ascii_lowercase();
     let size = (1400u32, 560u32);
     if ext == "svg" {
         let root = SVGBackend::new(path, size).into_drawing_area();
@@ -62,8 +72,16 @@ where
     let (left, right) = root.split_horizontally(760);
 
     // (a) velocity vs distance.
-    let dmax = results.iter().flat_map(|r| r.profile.iter().map(|s| s.front_distance)).fold(0.5f64, f64::max) * 1.02;
-    let vmax = results.iter().flat_map(|r| r.profile.iter().map(|s| s.speed)).fold(0.05f64, f64::max) * 1.1;
+    let dmax = results
+        .iter()
+        .flat_map(|r| r.profile.iter().map(|s| s.front_distance))
+        .fold(0.5f64, f64::max)
+        * 1.02;
+    let vmax = results
+        .iter()
+        .flat_map(|r| r.profile.iter().map(|s| s.speed))
+        .fold(0.05f64, f64::max)
+        * 1.1;
     let mut chart = ChartBuilder::on(&left)
         .caption("(a) velocity–distance profiles", ("sans-serif", 18))
         .margin(12)
@@ -84,28 +102,48 @@ where
     for r in results {
         // Theory: eq. 30/31 from this trial's start (camera distance, speed).
         let off = params.camera_front_offset;
-        let th = discrete_profile(r.start_distance, r.start_speed, &law, |_| dt, 100_000, params.standoff_distance + off);
+        let th = discrete_profile(
+            r.start_distance,
+            r.start_speed,
+            &law,
+            |_| dt,
+            100_000,
+            params.standoff_distance + off,
+        );
         let s = chart
-            .draw_series(LineSeries::new(th.iter().map(|p| (p.z - off, p.v)), BLACK.mix(0.35).stroke_width(1)))
+            .draw_series(LineSeries::new(
+                th.iter().map(|p| (p.z - off, p.v)),
+                BLACK.mix(0.35).stroke_width(1),
+            ))
             .map_err(e)?;
         if !theory_drawn {
-            s.label("theory: eq. 30/31 from each start").legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.mix(0.5)));
+            s.label("theory: eq. 30/31 from each start")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.mix(0.5)));
             theory_drawn = true;
         }
     }
     for (i, r) in results.iter().enumerate() {
         let c = colour(r.outcome, i);
         chart
-            .draw_series(LineSeries::new(r.profile.iter().map(|s| (s.front_distance, s.speed)), c.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                r.profile.iter().map(|s| (s.front_distance, s.speed)),
+                c.stroke_width(2),
+            ))
             .map_err(e)?;
     }
     chart
         .draw_series(std::iter::once(PathElement::new(
-            [(params.standoff_distance, 0.0), (params.standoff_distance, vmax)],
+            [
+                (params.standoff_distance, 0.0),
+                (params.standoff_distance, vmax),
+            ],
             RGBColor(200, 120, 0).stroke_width(1),
         )))
         .map_err(e)?
-        .label(format!("stand-off {:.0} cm", params.standoff_distance * 100.0))
+        .label(format!(
+            "stand-off {:.0} cm",
+            params.standoff_distance * 100.0
+        ))
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RGBColor(200, 120, 0)));
     chart
         .configure_series_labels()
@@ -117,8 +155,16 @@ where
         .map_err(e)?;
 
     // (b) paths: y (left) horizontally, distance to the wall vertically as in the paper.
-    let ymax = results.iter().flat_map(|r| r.profile.iter().map(|s| s.y.abs())).fold(0.2f64, f64::max) * 1.2;
-    let xmax = results.iter().flat_map(|r| r.profile.iter().map(|s| s.camera_distance)).fold(0.5f64, f64::max) * 1.02;
+    let ymax = results
+        .iter()
+        .flat_map(|r| r.profile.iter().map(|s| s.y.abs()))
+        .fold(0.2f64, f64::max)
+        * 1.2;
+    let xmax = results
+        .iter()
+        .flat_map(|r| r.profile.iter().map(|s| s.camera_distance))
+        .fold(0.5f64, f64::max)
+        * 1.02;
     let mut chart = ChartBuilder::on(&right)
         .caption("(b) paths (wall at the bottom)", ("sans-serif", 18))
         .margin(12)
@@ -136,7 +182,10 @@ where
     for (i, r) in results.iter().enumerate() {
         let c = colour(r.outcome, i);
         chart
-            .draw_series(LineSeries::new(r.profile.iter().map(|s| (s.y, s.camera_distance)), c.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                r.profile.iter().map(|s| (s.y, s.camera_distance)),
+                c.stroke_width(2),
+            ))
             .map_err(e)?;
     }
     Ok(())

@@ -13,7 +13,10 @@ static FONTS: Once = Once::new();
 pub fn init_fonts() {
     FONTS.call_once(|| {
         let bytes: &'static [u8] = include_bytes!("DejaVuSans.ttf");
-        for style in [plotters::style::FontStyle::Normal, plotters::style::FontStyle::Bold] {
+        for style in [
+            plotters::style::FontStyle::Normal,
+            plotters::style::FontStyle::Bold,
+        ] {
             if plotters::style::register_font("sans-serif", style, bytes).is_err() {
                 log::warn!("could not register the bundled font; plot text may be missing");
             }

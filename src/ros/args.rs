@@ -63,7 +63,11 @@ impl RosArgs {
 
     /// Parses `args` (which may contain several `--ros-args ... [--]` sections) with `env` as the
     /// environment, starting from `base` parameters.
-    pub fn parse(args: &[String], env: &dyn Fn(&str) -> Option<String>, base: Params) -> Result<Self, ArgsError> {
+    pub fn parse(
+        args: &[String],
+        env: &dyn Fn(&str) -> Option<String>,
+        base: Params,
+    ) -> Result<Self, ArgsError> {
         let mut notes = Vec::new();
         let mut overrides: Vec<(String, String)> = Vec::new();
         let mut files: Vec<String> = Vec::new();
@@ -73,7 +77,9 @@ impl RosArgs {
         let mut in_ros = false;
         let mut i = 0;
         let value = |i: usize, flag: &str| -> Result<String, ArgsError> {
-            args.get(i + 1).cloned().ok_or_else(|| ArgsError::MissingValue(flag.to_string()))
+            args.get(i + 1)
+                .cloned()
+                .ok_or_else(|| ArgsError::MissingValue(flag.to_string()))
         };
         while i < args.len() {
             let a = args[i].as_str();
@@ -115,8 +121,12 @@ impl RosArgs {
                     notes.push(format!("ignored ROS argument {a} {}", value(i, a)?));
                     i += 2;
                 }
-                "--enable-rosout-logs" | "--disable-rosout-logs" | "--enable-stdout-logs"
-                | "--disable-stdout-logs" | "--enable-external-lib-logs" | "--disable-external-lib-logs" => {
+                "--enable-rosout-logs"
+                | "--disable-rosout-logs"
+                | "--enable-stdout-logs"
+                | "--disable-stdout-logs"
+                | "--enable-external-lib-logs"
+                | "--disable-external-lib-logs" => {
                     notes.push(format!("ignored ROS argument {a}"));
                     i += 1;
                 }
@@ -153,23 +163,37 @@ impl RosArgs {
         let mut params = base;
         let mut use_sim_time = false;
         for path in &files {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| ArgsError::ParamsFile { path: path.clone(), err: e.to_string() })?;
-            let (text, sim) = take_use_sim_time(&text, &node_name, &namespace)
-                .map_err(|err| ArgsError::ParamsFile { path: path.clone(), err })?;
+            let text = std::fs::read_to_string(path).map_err(|e| ArgsError::ParamsFile {
+                path: path.clone(),
+                err: e.to_string(),
+            })?;
+            let (text, sim) = take_use_sim_time(&text, &node_name, &namespace).map_err(|err| {
+                ArgsError::ParamsFile {
+                    path: path.clone(),
+                    err,
+                }
+            })?;
             if let Some(s) = sim {
                 use_sim_time = s;
             }
             params
                 .apply_yaml(&text, &node_name, &namespace)
-                .map_err(|e| ArgsError::ParamsFile { path: path.clone(), err: e.to_string() })?;
+                .map_err(|e| ArgsError::ParamsFile {
+                    path: path.clone(),
+                    err: e.to_string(),
+                })?;
         }
         for (name, text) in &overrides {
             if name == "use_sim_time" {
                 use_sim_time = match Params::parse_value(name, text)? {
                     ParamValue::Bool(b) => b,
                     other => {
-                        return Err(ParamError::Type { name: name.clone(), expected: "bool", got: other.to_string() }.into());
+                        return Err(ParamError::Type {
+                            name: name.clone(),
+                            expected: "bool",
+                            got: other.to_string(),
+                        }
+                        .into());
                     }
                 };
                 continue;
@@ -178,19 +202,33 @@ impl RosArgs {
             params.set(name, &v)?;
         }
 
-        let domain_id = match env("ROS_DOMAIN_ID").map(|s| s.trim().to_string()).filter(|s| !s.is_empty()) {
+        let domain_id = match env("ROS_DOMAIN_ID")
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+        {
             None => 0,
-            Some(s) => s.parse::<u16>().ok().filter(|d| *d <= 232).ok_or(ArgsError::DomainId(s))?,
+            Some(s) => s
+                .parse::<u16>()
+                .ok()
+                .filter(|d| *d <= 232)
+                .ok_or(ArgsError::DomainId(s))?,
         };
-        let localhost_only = match env("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref().map(str::trim) {
+        let localhost_only = match env("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .as_deref()
+            .map(str::trim)
+        {
             Some("LOCALHOST") => true,
             Some("OFF") => {
-                notes.push("ROS_AUTOMATIC_DISCOVERY_RANGE=OFF: discovery restricted to localhost".into());
+                notes.push(
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF: discovery restricted to localhost".into(),
+                );
                 true
             }
             Some("SUBNET") | Some("SYSTEM_DEFAULT") => false,
             Some(other) if !other.is_empty() => {
-                notes.push(format!("unknown ROS_AUTOMATIC_DISCOVERY_RANGE '{other}', using SUBNET"));
+                notes.push(format!(
+                    "unknown ROS_AUTOMATIC_DISCOVERY_RANGE '{other}', using SUBNET"
+                ));
                 false
             }
             _ => env("ROS_LOCALHOST_ONLY").as_deref().map(str::trim) == Some("1"),
@@ -199,7 +237,17 @@ impl RosArgs {
             notes.push("ROS_STATIC_PEERS is not supported by this node and is ignored".into());
         }
 
-        Ok(Self { params, use_sim_time, node_name, namespace, remaps, log_level, domain_id, localhost_only, notes })
+        Ok(Self {
+            params,
+            use_sim_time,
+            node_name,
+            namespace,
+            remaps,
+            log_level,
+            domain_id,
+            localhost_only,
+            notes,
+        })
     }
 
     /// Fully qualified node name, e.g. `/robot1/flow_docking`.
@@ -235,14 +283,21 @@ fn expand(name: &str, ns: &str, node: &str) -> String {
 }
 
 fn join(ns: &str, name: &str) -> String {
-    if ns == "/" { format!("/{name}") } else { format!("{ns}/{name}") }
+    if ns == "/" {
+        format!("/{name}")
+    } else {
+        format!("{ns}/{name}")
+    }
 }
 
 fn split_assign(arg: &str, s: &str) -> Result<(String, String), ArgsError> {
     s.split_once(":=")
         .filter(|(n, _)| !n.is_empty())
         .map(|(n, v)| (n.to_string(), v.to_string()))
-        .ok_or_else(|| ArgsError::NoAssign { arg: arg.to_string(), got: s.to_string() })
+        .ok_or_else(|| ArgsError::NoAssign {
+            arg: arg.to_string(),
+            got: s.to_string(),
+        })
 }
 
 fn valid_token(s: &str) -> bool {
@@ -252,12 +307,19 @@ fn valid_token(s: &str) -> bool {
 }
 
 fn normalise_namespace(ns: &str) -> Option<String> {
-    let ns = if ns.starts_with('/') { ns.to_string() } else { format!("/{ns}") };
+    let ns = if ns.starts_with('/') {
+        ns.to_string()
+    } else {
+        format!("/{ns}")
+    };
     let trimmed = ns.trim_end_matches('/');
     if trimmed.is_empty() {
         return Some("/".into());
     }
-    trimmed[1..].split('/').all(valid_token).then(|| trimmed.to_string())
+    trimmed[1..]
+        .split('/')
+        .all(valid_token)
+        .then(|| trimmed.to_string())
 }
 
 fn parse_level(s: &str) -> Result<log::LevelFilter, ArgsError> {
@@ -280,18 +342,31 @@ fn take_use_sim_time(text: &str, node: &str, ns: &str) -> Result<(String, Option
     if let Some(map) = doc.as_mapping_mut() {
         for (k, v) in map.iter_mut() {
             let key = k.as_str().unwrap_or_default();
-            let ours = key == "/**" || key == node || key == format!("/{node}") || key == fq || key == format!("/**/{node}");
+            let ours = key == "/**"
+                || key == node
+                || key == format!("/{node}")
+                || key == fq
+                || key == format!("/**/{node}");
             if !ours {
                 continue;
             }
-            if let Some(p) = v.get_mut("ros__parameters").and_then(|p| p.as_mapping_mut())
+            if let Some(p) = v
+                .get_mut("ros__parameters")
+                .and_then(|p| p.as_mapping_mut())
                 && let Some(sim) = p.remove("use_sim_time")
             {
-                found = Some(sim.as_bool().ok_or_else(|| format!("use_sim_time must be a bool, got {sim:?}"))?);
+                found = Some(
+                    sim.as_bool()
+                        .ok_or_else(|| format!("use_sim_time must be a bool, got {sim:?}"))?,
+                );
             }
         }
     }
-    let out = if found.is_some() { serde_yaml::to_string(&doc).map_err(|e| e.to_string())? } else { text.to_string() };
+    let out = if found.is_some() {
+        serde_yaml::to_string(&doc).map_err(|e| e.to_string())?
+    } else {
+        text.to_string()
+    };
     Ok((out, found))
 }
 
@@ -301,8 +376,15 @@ mod tests {
 
     fn parse(args: &[&str], env: &[(&str, &str)]) -> Result<RosArgs, ArgsError> {
         let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
-        let env: Vec<(String, String)> = env.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        RosArgs::parse(&args, &|k| env.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone()), Params::default())
+        let env: Vec<(String, String)> = env
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        RosArgs::parse(
+            &args,
+            &|k| env.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone()),
+            Params::default(),
+        )
     }
 
     #[test]
@@ -319,10 +401,30 @@ mod tests {
     #[test]
     fn params_remaps_namespace_and_name() {
         let a = parse(
-            &["--ros-args", "-p", "gain:=2", "-p", "use_sim_time:=true", "-r", "__ns:=/robot1", "-r", "__node:=dock",
-              "-r", "/camera/image_raw:=/front/image", "-r", "cmd_vel:=base/cmd_vel", "-r", "other:x:=y",
-              "--log-level", "debug", "--"],
-            &[("ROS_DOMAIN_ID", "42"), ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")],
+            &[
+                "--ros-args",
+                "-p",
+                "gain:=2",
+                "-p",
+                "use_sim_time:=true",
+                "-r",
+                "__ns:=/robot1",
+                "-r",
+                "__node:=dock",
+                "-r",
+                "/camera/image_raw:=/front/image",
+                "-r",
+                "cmd_vel:=base/cmd_vel",
+                "-r",
+                "other:x:=y",
+                "--log-level",
+                "debug",
+                "--",
+            ],
+            &[
+                ("ROS_DOMAIN_ID", "42"),
+                ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+            ],
         )
         .unwrap();
         assert_eq!(a.params.gain, 2.0);
@@ -340,18 +442,42 @@ mod tests {
 
     #[test]
     fn localhost_env_variants() {
-        assert!(parse(&[], &[("ROS_LOCALHOST_ONLY", "1")]).unwrap().localhost_only);
+        assert!(
+            parse(&[], &[("ROS_LOCALHOST_ONLY", "1")])
+                .unwrap()
+                .localhost_only
+        );
         // The newer variable wins over the old one.
-        assert!(!parse(&[], &[("ROS_LOCALHOST_ONLY", "1"), ("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")]).unwrap().localhost_only);
-        assert!(matches!(parse(&[], &[("ROS_DOMAIN_ID", "300")]), Err(ArgsError::DomainId(_))));
-        assert!(matches!(parse(&[], &[("ROS_DOMAIN_ID", "x")]), Err(ArgsError::DomainId(_))));
+        assert!(
+            !parse(
+                &[],
+                &[
+                    ("ROS_LOCALHOST_ONLY", "1"),
+                    ("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
+                ]
+            )
+            .unwrap()
+            .localhost_only
+        );
+        assert!(matches!(
+            parse(&[], &[("ROS_DOMAIN_ID", "300")]),
+            Err(ArgsError::DomainId(_))
+        ));
+        assert!(matches!(
+            parse(&[], &[("ROS_DOMAIN_ID", "x")]),
+            Err(ArgsError::DomainId(_))
+        ));
     }
 
     #[test]
     fn params_file_then_overrides() {
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("p.yaml");
-        std::fs::write(&f, "/**:\n  ros__parameters:\n    use_sim_time: true\n    gain: 3.0\n    max_speed: 0.3\n").unwrap();
+        std::fs::write(
+            &f,
+            "/**:\n  ros__parameters:\n    use_sim_time: true\n    gain: 3.0\n    max_speed: 0.3\n",
+        )
+        .unwrap();
         let fs = f.to_str().unwrap();
         let a = parse(&["--ros-args", "-p", "gain:=1.5", "--params-file", fs], &[]).unwrap();
         assert_eq!(a.params.gain, 1.5, "-p wins over a file whatever the order");
@@ -361,13 +487,37 @@ mod tests {
 
     #[test]
     fn errors_are_typed() {
-        assert!(matches!(parse(&["--ros-args", "-p", "gain"], &[]), Err(ArgsError::NoAssign { .. })));
-        assert!(matches!(parse(&["--ros-args", "-p"], &[]), Err(ArgsError::MissingValue(_))));
-        assert!(matches!(parse(&["--ros-args", "-p", "gain:=-1"], &[]), Err(ArgsError::Param(ParamError::Range { .. }))));
-        assert!(matches!(parse(&["--ros-args", "-p", "nope:=1"], &[]), Err(ArgsError::Param(ParamError::Unknown(_)))));
-        assert!(matches!(parse(&["--bogus"], &[]), Err(ArgsError::Unknown(_))));
-        assert!(matches!(parse(&["--ros-args", "-r", "__node:=1x"], &[]), Err(ArgsError::NodeName(_))));
-        assert!(matches!(parse(&["--ros-args", "-r", "__ns:=/a//b"], &[]), Err(ArgsError::Namespace(_))));
-        assert!(matches!(parse(&["--ros-args", "--params-file", "/nonexistent.yaml"], &[]), Err(ArgsError::ParamsFile { .. })));
+        assert!(matches!(
+            parse(&["--ros-args", "-p", "gain"], &[]),
+            Err(ArgsError::NoAssign { .. })
+        ));
+        assert!(matches!(
+            parse(&["--ros-args", "-p"], &[]),
+            Err(ArgsError::MissingValue(_))
+        ));
+        assert!(matches!(
+            parse(&["--ros-args", "-p", "gain:=-1"], &[]),
+            Err(ArgsError::Param(ParamError::Range { .. }))
+        ));
+        assert!(matches!(
+            parse(&["--ros-args", "-p", "nope:=1"], &[]),
+            Err(ArgsError::Param(ParamError::Unknown(_)))
+        ));
+        assert!(matches!(
+            parse(&["--bogus"], &[]),
+            Err(ArgsError::Unknown(_))
+        ));
+        assert!(matches!(
+            parse(&["--ros-args", "-r", "__node:=1x"], &[]),
+            Err(ArgsError::NodeName(_))
+        ));
+        assert!(matches!(
+            parse(&["--ros-args", "-r", "__ns:=/a//b"], &[]),
+            Err(ArgsError::Namespace(_))
+        ));
+        assert!(matches!(
+            parse(&["--ros-args", "--params-file", "/nonexistent.yaml"], &[]),
+            Err(ArgsError::ParamsFile { .. })
+        ));
     }
 }

@@ -49,7 +49,11 @@ pub struct FrameTruth {
 impl FrameTruth {
     /// True time to contact of the camera with the wall, Z / v (s; infinite when still).
     pub fn tau(&self) -> f64 {
-        if self.speed > 1e-9 { self.camera_distance / self.speed } else { f64::INFINITY }
+        if self.speed > 1e-9 {
+            self.camera_distance / self.speed
+        } else {
+            f64::INFINITY
+        }
     }
 }
 
@@ -104,7 +108,10 @@ impl Default for SimConfig {
 }
 
 fn wall_now() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 enum CmdSub {
@@ -124,18 +131,41 @@ pub struct SimBase {
 impl SimBase {
     pub fn new(ctx: &Context, cfg: SimConfig) -> anyhow::Result<Self> {
         let mut node = ctx
-            .new_node(NodeName::new("/", "flow_docking_sim_base").map_err(|e| anyhow::anyhow!("{e}"))?, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+            .new_node(
+                NodeName::new("/", "flow_docking_sim_base").map_err(|e| anyhow::anyhow!("{e}"))?,
+                NodeOptions::new()
+                    .enable_rosout(false)
+                    .start_parameter_services(false),
+            )
             .map_err(|e| anyhow::anyhow!("sim node: {e}"))?;
         let cam = qos::camera_output(5);
-        let image = node.create_publisher(&topic::<msgs::Image>(&node, &cfg.image_topic, &cam)?, Some(cam.clone()))?;
-        let info = node.create_publisher(&topic::<msgs::CameraInfo>(&node, &cfg.info_topic, &cam)?, Some(cam.clone()))?;
+        let image = node.create_publisher(
+            &topic::<msgs::Image>(&node, &cfg.image_topic, &cam)?,
+            Some(cam.clone()),
+        )?;
+        let info = node.create_publisher(
+            &topic::<msgs::CameraInfo>(&node, &cfg.info_topic, &cam)?,
+            Some(cam.clone()),
+        )?;
         let rq = qos::reliable_output();
         let cmd = if cfg.stamped {
-            CmdSub::Stamped(node.create_subscription(&topic::<msgs::TwistStamped>(&node, &cfg.cmd_topic, &rq)?, Some(rq.clone()))?)
+            CmdSub::Stamped(node.create_subscription(
+                &topic::<msgs::TwistStamped>(&node, &cfg.cmd_topic, &rq)?,
+                Some(rq.clone()),
+            )?)
         } else {
-            CmdSub::Plain(node.create_subscription(&topic::<msgs::Twist>(&node, &cfg.cmd_topic, &rq)?, Some(rq))?)
+            CmdSub::Plain(node.create_subscription(
+                &topic::<msgs::Twist>(&node, &cfg.cmd_topic, &rq)?,
+                Some(rq),
+            )?)
         };
-        Ok(Self { _node: node, image, info, cmd, cfg })
+        Ok(Self {
+            _node: node,
+            image,
+            info,
+            cmd,
+            cfg,
+        })
     }
 
     /// Runs until `shared.stop`, a collision or `max_duration`: every 1/fps s it applies the
@@ -149,12 +179,18 @@ impl SimBase {
         let mut last_cmd: Option<Instant> = None;
         let mut rgb = Vec::new();
         let mut next = Instant::now();
-        while !shared.stop.load(Ordering::SeqCst) && t0.elapsed().as_secs_f64() < self.cfg.max_duration {
+        while !shared.stop.load(Ordering::SeqCst)
+            && t0.elapsed().as_secs_f64() < self.cfg.max_duration
+        {
             // Commands.
             loop {
                 let got = match &self.cmd {
                     CmdSub::Plain(s) => s.take().ok().flatten().map(|(m, _)| (m.linear.x, None)),
-                    CmdSub::Stamped(s) => s.take().ok().flatten().map(|(m, _)| (m.twist.linear.x, Some(m.header.stamp.as_secs()))),
+                    CmdSub::Stamped(s) => s
+                        .take()
+                        .ok()
+                        .flatten()
+                        .map(|(m, _)| (m.twist.linear.x, Some(m.header.stamp.as_secs()))),
                 };
                 let Some((v, st)) = got else { break };
                 let now = Instant::now();
@@ -179,7 +215,10 @@ impl SimBase {
             if !shared.camera_paused.load(Ordering::SeqCst) {
                 world.render_rgb8(&mut rgb);
                 let stamp = wall_now();
-                let header = msgs::Header { stamp: msgs::Time::from_secs(stamp), frame_id: self.cfg.frame_id.clone() };
+                let header = msgs::Header {
+                    stamp: msgs::Time::from_secs(stamp),
+                    frame_id: self.cfg.frame_id.clone(),
+                };
                 let img = msgs::Image {
                     header: header.clone(),
                     height: k.height,
@@ -189,7 +228,9 @@ impl SimBase {
                     step: 3 * k.width,
                     data: std::mem::take(&mut rgb),
                 };
-                let _ = self.info.publish(msgs::CameraInfo::from_intrinsics(header, &k));
+                let _ = self
+                    .info
+                    .publish(msgs::CameraInfo::from_intrinsics(header, &k));
                 let published = Instant::now();
                 if let Err(e) = self.image.publish(img) {
                     log::debug!("sim image publish: {e:?}");
@@ -239,7 +280,11 @@ pub struct DemoReport {
 /// Runs the demo: the node (its own participant, autostart) and the simulated base (another
 /// participant) in one process, printing progress; returns when the robot has stopped after
 /// approaching, collided, or `timeout` passed.
-pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::params::Params) -> anyhow::Result<DemoReport> {
+pub fn run_demo(
+    opts: &DemoOptions,
+    mut world: Box<dyn World>,
+    params: crate::params::Params,
+) -> anyhow::Result<DemoReport> {
     let mut args = super::args::RosArgs::parse(&[], &|_| None, params)?;
     args.domain_id = opts.domain_id;
     args.localhost_only = opts.localhost_only;
@@ -251,18 +296,34 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
     let stop_node = Arc::new(AtomicBool::new(false));
     let node_thread = {
         let (args, stop) = (args.clone(), stop_node.clone());
-        std::thread::Builder::new().name("flow_docking node".into()).spawn(move || super::node::run(args, stop))?
+        std::thread::Builder::new()
+            .name("flow_docking node".into())
+            .spawn(move || super::node::run(args, stop))?
     };
 
     let ctx = make_context(opts.domain_id, opts.localhost_only)?;
-    let sim = SimBase::new(&ctx, SimConfig { stamped: opts.stamped, max_duration: opts.timeout, ..SimConfig::default() })?;
+    let sim = SimBase::new(
+        &ctx,
+        SimConfig {
+            stamped: opts.stamped,
+            max_duration: opts.timeout,
+            ..SimConfig::default()
+        },
+    )?;
     // Progress: the node's ~/status, heard by the sim participant.
     let mut probe = ctx
-        .new_node(NodeName::new("/", "flow_docking_demo_probe").map_err(|e| anyhow::anyhow!("{e}"))?, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+        .new_node(
+            NodeName::new("/", "flow_docking_demo_probe").map_err(|e| anyhow::anyhow!("{e}"))?,
+            NodeOptions::new()
+                .enable_rosout(false)
+                .start_parameter_services(false),
+        )
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let rq = qos::reliable_output();
-    let status: Subscription<msgs::DockingStatus> =
-        probe.create_subscription(&topic::<msgs::DockingStatus>(&probe, &args.resolve(topics::STATUS), &rq)?, Some(rq))?;
+    let status: Subscription<msgs::DockingStatus> = probe.create_subscription(
+        &topic::<msgs::DockingStatus>(&probe, &args.resolve(topics::STATUS), &rq)?,
+        Some(rq),
+    )?;
 
     let shared = Arc::new(SimShared::default());
     let t0 = Instant::now();
@@ -272,65 +333,105 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
         world.intrinsics().width,
         world.intrinsics().height,
         opts.domain_id,
-        if opts.localhost_only { " (localhost only)" } else { "" }
+        if opts.localhost_only {
+            " (localhost only)"
+        } else {
+            ""
+        }
     );
     let sim_thread = {
         let shared = shared.clone();
-        std::thread::scope(|s| -> anyhow::Result<(f64, f64, f64, bool, Option<String>)> {
-            let h = s.spawn(|| sim.run(world.as_mut(), &shared));
-            let mut last_print = Instant::now();
-            let mut max_speed = 0.0f64;
-            let mut moved = false;
-            let mut still_since: Option<Instant> = None;
-            let mut last_status: Option<msgs::DockingStatus> = None;
-            loop {
-                std::thread::sleep(Duration::from_millis(20));
-                while let Ok(Some((m, _))) = status.take() {
-                    last_status = Some(m);
-                }
-                let (front, cam, speed, n) = {
-                    let log = shared.log.lock().unwrap();
-                    let f = log.frames.last().copied();
-                    (f.map_or(f64::NAN, |f| f.front_distance), f.map_or(f64::NAN, |f| f.camera_distance), f.map_or(0.0, |f| f.speed), log.frames.len())
-                };
-                max_speed = max_speed.max(speed);
-                moved |= speed > 0.02;
-                if last_print.elapsed() > Duration::from_millis(500) && n > 0 {
-                    last_print = Instant::now();
-                    let (tau, st, zhat) = last_status
+        std::thread::scope(
+            |s| -> anyhow::Result<(f64, f64, f64, bool, Option<String>)> {
+                let h = s.spawn(|| sim.run(world.as_mut(), &shared));
+                let mut last_print = Instant::now();
+                let mut max_speed = 0.0f64;
+                let mut moved = false;
+                let mut still_since: Option<Instant> = None;
+                let mut last_status: Option<msgs::DockingStatus> = None;
+                loop {
+                    std::thread::sleep(Duration::from_millis(20));
+                    while let Ok(Some((m, _))) = status.take() {
+                        last_status = Some(m);
+                    }
+                    let (front, cam, speed, n) = {
+                        let log = shared.log.lock().unwrap();
+                        let f = log.frames.last().copied();
+                        (
+                            f.map_or(f64::NAN, |f| f.front_distance),
+                            f.map_or(f64::NAN, |f| f.camera_distance),
+                            f.map_or(0.0, |f| f.speed),
+                            log.frames.len(),
+                        )
+                    };
+                    max_speed = max_speed.max(speed);
+                    moved |= speed > 0.02;
+                    if last_print.elapsed() > Duration::from_millis(500) && n > 0 {
+                        last_print = Instant::now();
+                        let (tau, st, zhat) = last_status.as_ref().map_or(
+                            (f64::NAN, "waiting".to_string(), f64::NAN),
+                            |s| {
+                                (
+                                    s.tau,
+                                    format!("{} ({})", s.state, s.reason),
+                                    s.standoff_estimate,
+                                )
+                            },
+                        );
+                        let true_tau = if speed > 1e-6 {
+                            cam / speed
+                        } else {
+                            f64::INFINITY
+                        };
+                        println!(
+                            "t={:5.1}s  distance {:5.2} m (estimated {:5.2} m)  speed {:4.2} m/s  tau {:6.2} s (true {:6.2} s)  {}",
+                            t0.elapsed().as_secs_f64(),
+                            front,
+                            zhat,
+                            speed,
+                            tau,
+                            true_tau,
+                            st
+                        );
+                    }
+                    let stopped = moved && speed.abs() < 1e-3;
+                    still_since = if stopped {
+                        still_since.or(Some(Instant::now()))
+                    } else {
+                        None
+                    };
+                    let done_state = last_status
                         .as_ref()
-                        .map_or((f64::NAN, "waiting".to_string(), f64::NAN), |s| (s.tau, format!("{} ({})", s.state, s.reason), s.standoff_estimate));
-                    let true_tau = if speed > 1e-6 { cam / speed } else { f64::INFINITY };
-                    println!(
-                        "t={:5.1}s  distance {:5.2} m (estimated {:5.2} m)  speed {:4.2} m/s  tau {:6.2} s (true {:6.2} s)  {}",
-                        t0.elapsed().as_secs_f64(),
-                        front,
-                        zhat,
-                        speed,
-                        tau,
-                        true_tau,
-                        st
-                    );
+                        .is_some_and(|s| s.state == "docked" || s.state == "aborted");
+                    if still_since.is_some_and(|t| {
+                        t.elapsed() > Duration::from_millis(if done_state { 300 } else { 2000 })
+                    }) || h.is_finished()
+                        || t0.elapsed().as_secs_f64() > opts.timeout
+                    {
+                        shared.stop.store(true, Ordering::SeqCst);
+                        let r = h
+                            .join()
+                            .map_err(|_| anyhow::anyhow!("simulated base panicked"))?;
+                        r?;
+                        let collided = front <= 0.0;
+                        return Ok((
+                            front,
+                            cam,
+                            max_speed,
+                            collided,
+                            last_status.map(|s| format!("{} ({})", s.state, s.reason)),
+                        ));
+                    }
                 }
-                let stopped = moved && speed.abs() < 1e-3;
-                still_since = if stopped { still_since.or(Some(Instant::now())) } else { None };
-                let done_state = last_status.as_ref().is_some_and(|s| s.state == "docked" || s.state == "aborted");
-                if still_since.is_some_and(|t| t.elapsed() > Duration::from_millis(if done_state { 300 } else { 2000 }))
-                    || h.is_finished()
-                    || t0.elapsed().as_secs_f64() > opts.timeout
-                {
-                    shared.stop.store(true, Ordering::SeqCst);
-                    let r = h.join().map_err(|_| anyhow::anyhow!("simulated base panicked"))?;
-                    r?;
-                    let collided = front <= 0.0;
-                    return Ok((front, cam, max_speed, collided, last_status.map(|s| format!("{} ({})", s.state, s.reason))));
-                }
-            }
-        })?
+            },
+        )?
     };
     stop_node.store(true, Ordering::SeqCst);
-    let node = node_thread.join().map_err(|_| anyhow::anyhow!("node thread panicked"))??;
-    let (final_front_distance, final_camera_distance, max_speed, collided, final_state) = sim_thread;
+    let node = node_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("node thread panicked"))??;
+    let (final_front_distance, final_camera_distance, max_speed, collided, final_state) =
+        sim_thread;
     Ok(DemoReport {
         final_front_distance,
         final_camera_distance,
@@ -346,21 +447,38 @@ pub fn run_demo(opts: &DemoOptions, mut world: Box<dyn World>, params: crate::pa
 /// speed lag, acceleration limit, yaw oscillation and random walk, pitch/roll bumps) carrying a
 /// camera in front of a mottled wall above a gravel floor, drawn by the simulator's ray-cast
 /// renderer ([`crate::sim::Renderer`]) with mild sensor noise (σ = 1 grey level).
-pub fn demo_world(start_distance: f64, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
+pub fn demo_world(
+    start_distance: f64,
+    params: &crate::params::Params,
+) -> anyhow::Result<Box<dyn World>> {
     demo_world_sized(start_distance, 640, 480, params)
 }
 
 /// [`demo_world`] with a `width`×`height` camera (field of view `camera.hfov`); the robot's
 /// front starts `start_distance` from the wall.
-pub fn demo_world_sized(start_distance: f64, width: u32, height: u32, params: &crate::params::Params) -> anyhow::Result<Box<dyn World>> {
+pub fn demo_world_sized(
+    start_distance: f64,
+    width: u32,
+    height: u32,
+    params: &crate::params::Params,
+) -> anyhow::Result<Box<dyn World>> {
     let k = Intrinsics::from_hfov(width, height, params.camera_hfov.to_radians());
-    Ok(Box::new(RenderedWorld::new(k, start_distance, demo_front_offset(params), 7)?))
+    Ok(Box::new(RenderedWorld::new(
+        k,
+        start_distance,
+        demo_front_offset(params),
+        7,
+    )?))
 }
 
 /// The simulated robot's bumper distance ahead of the camera: `camera_front_offset` when set,
 /// else 0.1 m. The node run by the demo is given the same value.
 pub fn demo_front_offset(params: &crate::params::Params) -> f64 {
-    if params.camera_front_offset > 0.0 { params.camera_front_offset } else { RenderedWorld::FRONT_OFFSET }
+    if params.camera_front_offset > 0.0 {
+        params.camera_front_offset
+    } else {
+        RenderedWorld::FRONT_OFFSET
+    }
 }
 
 /// The simulator's vehicle and renderer behind the [`World`] interface.
@@ -374,18 +492,43 @@ impl RenderedWorld {
     /// Default distance of the robot's bumper ahead of the camera (m).
     pub const FRONT_OFFSET: f64 = 0.1;
 
-    pub fn new(k: Intrinsics, front_distance: f64, front_offset: f64, seed: u64) -> anyhow::Result<Self> {
+    pub fn new(
+        k: Intrinsics,
+        front_distance: f64,
+        front_offset: f64,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
         use crate::sim::vehicle::{Vehicle, VehicleConfig};
         use crate::sim::{ProceduralSpec, Scene, Texture};
-        let cfg = VehicleConfig { front_offset, ..VehicleConfig::default() };
+        let cfg = VehicleConfig {
+            front_offset,
+            ..VehicleConfig::default()
+        };
         let vehicle = Vehicle::new(cfg, front_distance + front_offset, 0.0, 0.0, 0.0, seed);
         let mut scene = Scene::new(190.0);
-        scene.add_wall(vehicle.wall_x, 0.0, 20.0, [0.0, 2.5], Arc::new(Texture::procedural(&ProceduralSpec::mottled(seed))));
-        scene.add_floor(Arc::new(Texture::procedural(&ProceduralSpec::gravel(seed ^ 0x5EED))), 0.85);
+        scene.add_wall(
+            vehicle.wall_x,
+            0.0,
+            20.0,
+            [0.0, 2.5],
+            Arc::new(Texture::procedural(&ProceduralSpec::mottled(seed))),
+        );
+        scene.add_floor(
+            Arc::new(Texture::procedural(&ProceduralSpec::gravel(seed ^ 0x5EED))),
+            0.85,
+        );
         let renderer = crate::sim::Renderer::new(scene, k)?
             .with_supersample(1)?
-            .with_effects(crate::sim::Effects { noise_sigma: 1.0, seed, ..Default::default() });
-        Ok(Self { renderer, vehicle, k })
+            .with_effects(crate::sim::Effects {
+                noise_sigma: 1.0,
+                seed,
+                ..Default::default()
+            });
+        Ok(Self {
+            renderer,
+            vehicle,
+            k,
+        })
     }
 }
 
@@ -427,7 +570,11 @@ mod tests {
     #[test]
     fn world_renders_vga_and_stops_on_zero() {
         let mut w = demo_world(2.0, &crate::params::Params::default()).unwrap();
-        assert!((w.front_distance() - 2.0).abs() < 0.02, "front {}", w.front_distance());
+        assert!(
+            (w.front_distance() - 2.0).abs() < 0.02,
+            "front {}",
+            w.front_distance()
+        );
         let mut rgb = Vec::new();
         w.render_rgb8(&mut rgb);
         assert_eq!(rgb.len(), 640 * 480 * 3);

@@ -28,7 +28,9 @@ use std::time::{Duration, Instant};
 
 use futures::{FutureExt, StreamExt};
 use ros2_client::dds::rustdds;
-use ros2_client::{Context, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Server, Subscription};
+use ros2_client::{
+    Context, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Server, Subscription,
+};
 
 use super::args::RosArgs;
 use super::params_service::{ParamServers, ParamState};
@@ -68,14 +70,21 @@ pub fn make_context(domain_id: u16, localhost_only: bool) -> anyhow::Result<Cont
     if localhost_only {
         b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
     }
-    let dp = b.build().map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
+    let dp = b
+        .build()
+        .map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
     Context::from_domain_participant(dp).map_err(|e| anyhow::anyhow!("ROS context: {e:?}"))
 }
 
 /// Creates a topic of message type `M` under the resolved (remapped) name of `name`.
-pub fn topic<M: RosMessage>(node: &Node, fq_name: &str, qos: &QosProfile) -> anyhow::Result<rustdds::Topic> {
+pub fn topic<M: RosMessage>(
+    node: &Node,
+    fq_name: &str,
+    qos: &QosProfile,
+) -> anyhow::Result<rustdds::Topic> {
     let n = Name::parse(fq_name).map_err(|e| anyhow::anyhow!("topic name '{fq_name}': {e}"))?;
-    node.create_topic(&n, M::type_name(), qos).map_err(|e| anyhow::anyhow!("topic {fq_name}: {e:?}"))
+    node.create_topic(&n, M::type_name(), qos)
+        .map_err(|e| anyhow::anyhow!("topic {fq_name}: {e:?}"))
 }
 
 /// What the node did, returned when it shuts down.
@@ -102,7 +111,10 @@ pub fn median_p99(v: &[f64]) -> (f64, f64) {
 }
 
 fn wall_now() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 enum CmdPub {
@@ -122,7 +134,10 @@ struct Throttle(HashMap<String, Instant>);
 impl Throttle {
     fn warn(&mut self, key: &str, msg: &str) {
         let now = Instant::now();
-        let due = self.0.get(key).is_none_or(|t| now.duration_since(*t) > Duration::from_secs(5));
+        let due = self
+            .0
+            .get(key)
+            .is_none_or(|t| now.duration_since(*t) > Duration::from_secs(5));
         if due {
             log::warn!("{msg}");
             self.0.insert(key.to_string(), now);
@@ -175,28 +190,49 @@ pub fn run(args: RosArgs, shutdown: Arc<AtomicBool>) -> anyhow::Result<NodeSumma
 }
 
 /// Runs the node on an existing context.
-pub async fn run_on(ctx: &Context, args: RosArgs, shutdown: Arc<AtomicBool>) -> anyhow::Result<NodeSummary> {
+pub async fn run_on(
+    ctx: &Context,
+    args: RosArgs,
+    shutdown: Arc<AtomicBool>,
+) -> anyhow::Result<NodeSummary> {
     for n in &args.notes {
         log::warn!("{n}");
     }
     let p = args.params.clone();
-    let node_name = NodeName::new(&args.namespace, &args.node_name).map_err(|e| anyhow::anyhow!("node name: {e}"))?;
+    let node_name = NodeName::new(&args.namespace, &args.node_name)
+        .map_err(|e| anyhow::anyhow!("node name: {e}"))?;
     // No ros2-client Spinner: we serve the parameter services and /clock ourselves.
     let mut node = ctx
-        .new_node(node_name, NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+        .new_node(
+            node_name,
+            NodeOptions::new()
+                .enable_rosout(false)
+                .start_parameter_services(false),
+        )
         .map_err(|e| anyhow::anyhow!("creating node: {e}"))?;
     let fqn = args.fully_qualified_name();
 
     let image_depth = p.image_qos_depth.max(1) as usize;
-    let sensor = qos::sensor(image_depth, qos::reliability_from_param(&p.image_qos_reliability));
+    let sensor = qos::sensor(
+        image_depth,
+        qos::reliability_from_param(&p.image_qos_reliability),
+    );
     let base_image = args.resolve(topics::IMAGE);
     let (raw_sub, comp_sub, image_topic) = if p.use_compressed {
         let t = args.resolve(&format!("{base_image}/compressed"));
         let tp = topic::<msgs::CompressedImage>(&node, &t, &sensor)?;
-        (None, Some(node.create_subscription::<msgs::CompressedImage>(&tp, Some(sensor.clone()))?), t)
+        (
+            None,
+            Some(node.create_subscription::<msgs::CompressedImage>(&tp, Some(sensor.clone()))?),
+            t,
+        )
     } else {
         let tp = topic::<msgs::Image>(&node, &base_image, &sensor)?;
-        (Some(node.create_subscription::<msgs::Image>(&tp, Some(sensor.clone()))?), None, base_image.clone())
+        (
+            Some(node.create_subscription::<msgs::Image>(&tp, Some(sensor.clone()))?),
+            None,
+            base_image.clone(),
+        )
     };
     let info_topic = args.resolve(topics::CAMERA_INFO);
     let info_sub = {
@@ -225,16 +261,27 @@ pub async fn run_on(ctx: &Context, args: RosArgs, shutdown: Arc<AtomicBool>) -> 
         let tp = topic::<msgs::Twist>(&node, &cmd_topic, &out)?;
         CmdPub::Plain(node.create_publisher(&tp, Some(out.clone()))?)
     };
-    let tau = node.create_publisher(&topic::<msgs::Float64>(&node, &args.resolve(topics::TAU), &out)?, Some(out.clone()))?;
-    let status =
-        node.create_publisher(&topic::<msgs::DockingStatus>(&node, &args.resolve(topics::STATUS), &out)?, Some(out.clone()))?;
-    let diag = node
-        .create_publisher(&topic::<msgs::DiagnosticArray>(&node, &args.resolve(topics::DIAGNOSTICS), &out)?, Some(out.clone()))?;
+    let tau = node.create_publisher(
+        &topic::<msgs::Float64>(&node, &args.resolve(topics::TAU), &out)?,
+        Some(out.clone()),
+    )?;
+    let status = node.create_publisher(
+        &topic::<msgs::DockingStatus>(&node, &args.resolve(topics::STATUS), &out)?,
+        Some(out.clone()),
+    )?;
+    let diag = node.create_publisher(
+        &topic::<msgs::DiagnosticArray>(&node, &args.resolve(topics::DIAGNOSTICS), &out)?,
+        Some(out.clone()),
+    )?;
     let dbg_qos = qos::camera_output(1);
-    let debug = node.create_publisher(&topic::<msgs::Image>(&node, &args.resolve(topics::DEBUG_IMAGE), &dbg_qos)?, Some(dbg_qos))?;
+    let debug = node.create_publisher(
+        &topic::<msgs::Image>(&node, &args.resolve(topics::DEBUG_IMAGE), &dbg_qos)?,
+        Some(dbg_qos),
+    )?;
 
     let srv_qos = qos::service();
-    let srv_name = |s: &str| Name::parse(&args.resolve(s)).map_err(|e| anyhow::anyhow!("service {s}: {e}"));
+    let srv_name =
+        |s: &str| Name::parse(&args.resolve(s)).map_err(|e| anyhow::anyhow!("service {s}: {e}"));
     let start_srv = node.create_server(
         ros2_client::ServiceMapping::Enhanced,
         &srv_name(topics::START)?,
@@ -254,14 +301,29 @@ pub async fn run_on(ctx: &Context, args: RosArgs, shutdown: Arc<AtomicBool>) -> 
     let pipeline = Pipeline::new(p.clone()).map_err(|e| anyhow::anyhow!("parameters: {e}"))?;
     log::info!(
         "{fqn}: listening on {image_topic} (+ {info_topic}), commanding {cmd_topic} ({}), domain {}{}{}",
-        if p.enable_stamped_cmd_vel { "TwistStamped" } else { "Twist" },
+        if p.enable_stamped_cmd_vel {
+            "TwistStamped"
+        } else {
+            "Twist"
+        },
         args.domain_id,
-        if args.localhost_only { ", localhost only" } else { "" },
-        if p.autostart { ", autostart" } else { "; call ~/start to dock" },
+        if args.localhost_only {
+            ", localhost only"
+        } else {
+            ""
+        },
+        if p.autostart {
+            ", autostart"
+        } else {
+            "; call ~/start to dock"
+        },
     );
 
     let mut core = Core {
-        state: ParamState { params: p, use_sim_time: args.use_sim_time },
+        state: ParamState {
+            params: p,
+            use_sim_time: args.use_sim_time,
+        },
         args,
         pipeline,
         cmd,
@@ -304,13 +366,17 @@ pub async fn run_on(ctx: &Context, args: RosArgs, shutdown: Arc<AtomicBool>) -> 
         (Some(s), _) => s
             .async_stream()
             .filter_map(|r| async move {
-                r.map_err(|e| log::warn!("image receive error: {e:?}")).ok().map(|(m, _)| Incoming::Raw(m))
+                r.map_err(|e| log::warn!("image receive error: {e:?}"))
+                    .ok()
+                    .map(|(m, _)| Incoming::Raw(m))
             })
             .boxed_local(),
         (None, Some(s)) => s
             .async_stream()
             .filter_map(|r| async move {
-                r.map_err(|e| log::warn!("image receive error: {e:?}")).ok().map(|(m, _)| Incoming::Compressed(m))
+                r.map_err(|e| log::warn!("image receive error: {e:?}"))
+                    .ok()
+                    .map(|(m, _)| Incoming::Compressed(m))
             })
             .boxed_local(),
         (None, None) => unreachable!("one image subscription is always created"),
@@ -351,7 +417,11 @@ pub async fn run_on(ctx: &Context, args: RosArgs, shutdown: Arc<AtomicBool>) -> 
 impl Core {
     /// The node's clock (s): `/clock` with use_sim_time, else the system clock.
     fn node_now(&self) -> f64 {
-        if self.args.use_sim_time { self.sim_now.unwrap_or(0.0) } else { wall_now() }
+        if self.args.use_sim_time {
+            self.sim_now.unwrap_or(0.0)
+        } else {
+            wall_now()
+        }
     }
 
     /// "Now" in the time base of the frame stamps (see the module docs).
@@ -387,12 +457,18 @@ impl Core {
             None => {
                 self.throttle.warn(
                     "no_info",
-                    &format!("no camera_info on {} yet: using the camera.* parameters as intrinsics", self.info_topic),
+                    &format!(
+                        "no camera_info on {} yet: using the camera.* parameters as intrinsics",
+                        self.info_topic
+                    ),
                 );
                 None
             }
             Some(Err(e)) => {
-                let msg = format!("unusable camera_info on {} ({e}): using the camera.* parameters", self.info_topic);
+                let msg = format!(
+                    "unusable camera_info on {} ({e}): using the camera.* parameters",
+                    self.info_topic
+                );
                 self.throttle.warn("bad_info", &msg);
                 None
             }
@@ -417,15 +493,42 @@ impl Core {
         self.poll_inputs();
         let node_now = self.node_now();
         let decoded;
-        let (header, width, height, encoding, big, step, data): (msgs::Header, u32, u32, &str, bool, u32, &[u8]) = match &f {
-            Incoming::Raw(m) => (m.header.clone(), m.width, m.height, m.encoding.as_str(), m.is_bigendian != 0, m.step, &m.data),
+        let (header, width, height, encoding, big, step, data): (
+            msgs::Header,
+            u32,
+            u32,
+            &str,
+            bool,
+            u32,
+            &[u8],
+        ) = match &f {
+            Incoming::Raw(m) => (
+                m.header.clone(),
+                m.width,
+                m.height,
+                m.encoding.as_str(),
+                m.is_bigendian != 0,
+                m.step,
+                &m.data,
+            ),
             Incoming::Compressed(m) => match decode_compressed(m) {
                 Ok(d) => {
                     decoded = d;
-                    (m.header.clone(), decoded.1, decoded.2, decoded.3, false, decoded.4, &decoded.0)
+                    (
+                        m.header.clone(),
+                        decoded.1,
+                        decoded.2,
+                        decoded.3,
+                        false,
+                        decoded.4,
+                        &decoded.0,
+                    )
                 }
                 Err(e) => {
-                    self.throttle.warn("decode", &format!("cannot decode compressed image ({}): {e}", m.format));
+                    self.throttle.warn(
+                        "decode",
+                        &format!("cannot decode compressed image ({}): {e}", m.format),
+                    );
                     // A frame that cannot be used is a bad image: the pipeline's safe answer
                     // is a zero command, as for any malformed raw frame.
                     (m.header.clone(), 0, 0, "compressed", false, 0, &[])
@@ -434,17 +537,31 @@ impl Core {
         };
         let mut stamp = header.stamp.as_secs();
         if header.stamp == msgs::Time::default() {
-            self.throttle.warn("zero_stamp", "image header stamp is zero: stamping frames on arrival");
+            self.throttle.warn(
+                "zero_stamp",
+                "image header stamp is zero: stamping frames on arrival",
+            );
             stamp = node_now;
         }
-        let intrinsics = if width > 0 { self.intrinsics_for(width, height) } else { None };
+        let intrinsics = if width > 0 {
+            self.intrinsics_for(width, height)
+        } else {
+            None
+        };
         let measured_speed = self
             .measured_speed
             .filter(|(_, t)| t.elapsed() < Duration::from_millis(500))
             .map(|(v, _)| v);
         let frame = Frame {
             stamp,
-            image: FrameImage::Raw { width, height, encoding, is_bigendian: big, step, data },
+            image: FrameImage::Raw {
+                width,
+                height,
+                encoding,
+                is_bigendian: big,
+                step,
+                data,
+            },
             intrinsics,
             measured_speed,
         };
@@ -463,7 +580,9 @@ impl Core {
         self.summary.frames_processed += 1;
 
         if self.publish_command(&out.command, false) {
-            self.summary.latencies_ms.push(arrival.elapsed().as_secs_f64() * 1e3);
+            self.summary
+                .latencies_ms
+                .push(arrival.elapsed().as_secs_f64() * 1e3);
         }
         if let Some(w) = &out.warning {
             let key: String = w.chars().take(24).collect();
@@ -480,8 +599,12 @@ impl Core {
             log::debug!("status publish: {e:?}");
         }
         if self.state.params.publish_debug_image
-            && let Some(img) =
-                super::debug_image::render(&header, &frame.image, out.estimate.as_ref(), Some(self.pipeline.estimator().grid_flow()))
+            && let Some(img) = super::debug_image::render(
+                &header,
+                &frame.image,
+                out.estimate.as_ref(),
+                Some(self.pipeline.estimator().grid_flow()),
+            )
             && let Err(e) = self.debug.publish(img)
         {
             log::debug!("debug image publish: {e:?}");
@@ -497,14 +620,23 @@ impl Core {
             self.zeros_left = ZERO_REPEATS;
         }
         if self.last_state != c.state {
-            log::info!("state {} → {} ({})", self.last_state.as_str(), c.state.as_str(), c.reason.as_str());
+            log::info!(
+                "state {} → {} ({})",
+                self.last_state.as_str(),
+                c.state.as_str(),
+                c.reason.as_str()
+            );
         }
         self.last_state = c.state;
         let send = force || moving || self.zeros_left > 0;
         if !send {
             return false;
         }
-        let speed = if moving && c.speed.is_finite() { c.speed } else { 0.0 };
+        let speed = if moving && c.speed.is_finite() {
+            c.speed
+        } else {
+            0.0
+        };
         if !moving {
             self.zeros_left = self.zeros_left.saturating_sub(1);
         }
@@ -522,12 +654,18 @@ impl Core {
                 .map_err(|e| format!("{e:?}")),
         };
         if let Err(e) = r {
-            self.throttle.warn("cmd_pub", &format!("cmd_vel publish failed: {e}"));
+            self.throttle
+                .warn("cmd_pub", &format!("cmd_vel publish failed: {e}"));
         }
         true
     }
 
-    fn status_msg(&self, header: &msgs::Header, out: &Output, measured: Option<f64>) -> msgs::DockingStatus {
+    fn status_msg(
+        &self,
+        header: &msgs::Header,
+        out: &Output,
+        measured: Option<f64>,
+    ) -> msgs::DockingStatus {
         let c = &out.command;
         let nan = f64::NAN;
         let mut s = msgs::DockingStatus {
@@ -547,7 +685,11 @@ impl Core {
             patch_divergence: vec![],
             valid_vectors: 0,
             total_vectors: 0,
-            commanded_speed: if c.state == DockState::Approaching { c.speed } else { 0.0 },
+            commanded_speed: if c.state == DockState::Approaching {
+                c.speed
+            } else {
+                0.0
+            },
             measured_speed: measured.unwrap_or(nan),
             standoff_estimate: c.standoff_estimate.unwrap_or(nan),
             processing_ms: self.last_processing_ms,
@@ -570,12 +712,32 @@ impl Core {
             start_stop.push((false, id));
         }
         for (start, id) in start_stop {
-            let c = if start { self.pipeline.start(now) } else { self.pipeline.stop(now) };
-            log::info!("~/{}: {} ({})", if start { "start" } else { "stop" }, c.state.as_str(), c.reason.as_str());
+            let c = if start {
+                self.pipeline.start(now)
+            } else {
+                self.pipeline.stop(now)
+            };
+            log::info!(
+                "~/{}: {} ({})",
+                if start { "start" } else { "stop" },
+                c.state.as_str(),
+                c.reason.as_str()
+            );
             self.publish_command(&c, !start);
-            let ok = if start { c.state == DockState::Approaching } else { c.speed == 0.0 };
-            let resp = msgs::TriggerResponse { success: ok, message: format!("{} ({})", c.state.as_str(), c.reason.as_str()) };
-            let srv = if start { &self.start_srv } else { &self.stop_srv };
+            let ok = if start {
+                c.state == DockState::Approaching
+            } else {
+                c.speed == 0.0
+            };
+            let resp = msgs::TriggerResponse {
+                success: ok,
+                message: format!("{} ({})", c.state.as_str(), c.reason.as_str()),
+            };
+            let srv = if start {
+                &self.start_srv
+            } else {
+                &self.stop_srv
+            };
             if let Err(e) = srv.send_response(id, resp) {
                 log::warn!("trigger reply failed: {e:?}");
             }
@@ -584,7 +746,10 @@ impl Core {
         let mut apply = |p: &Params| pipeline.set_params(p.clone()).map_err(|e| e.to_string());
         let outcome = self.param_srv.poll(&mut self.state, &mut apply);
         if !outcome.changed.is_empty() {
-            log::info!("parameters changed at run time: {}", outcome.changed.join(", "));
+            log::info!(
+                "parameters changed at run time: {}",
+                outcome.changed.join(", ")
+            );
         }
         // Watchdog.
         if let Some(c) = self.pipeline.on_tick(now) {
@@ -595,8 +760,16 @@ impl Core {
             self.publish_command(&c, false);
             if changed {
                 // No frame carries this change: report it on ~/status from here.
-                let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
-                let out = Output { estimate: None, command: c, warning: None, process_ms: f64::NAN };
+                let header = msgs::Header {
+                    stamp: msgs::Time::from_secs(now),
+                    frame_id: String::new(),
+                };
+                let out = Output {
+                    estimate: None,
+                    command: c,
+                    warning: None,
+                    process_ms: f64::NAN,
+                };
                 let _ = self.status.publish(self.status_msg(&header, &out, None));
             }
         }
@@ -617,8 +790,13 @@ impl Core {
 
     fn diagnostics(&self) -> msgs::DiagnosticArray {
         let p = &self.state.params;
-        let stale = self.last_frame_instant.is_none_or(|t| t.elapsed().as_secs_f64() > p.watchdog_timeout);
-        let recent_warning = self.last_warning.as_ref().filter(|(_, t)| t.elapsed().as_secs_f64() < 2.0 * p.diagnostics_period);
+        let stale = self
+            .last_frame_instant
+            .is_none_or(|t| t.elapsed().as_secs_f64() > p.watchdog_timeout);
+        let recent_warning = self
+            .last_warning
+            .as_ref()
+            .filter(|(_, t)| t.elapsed().as_secs_f64() < 2.0 * p.diagnostics_period);
         let intrinsics_src = match &self.intrinsics {
             Some(Ok(_)) => "camera_info".to_string(),
             Some(Err(e)) => format!("parameters (bad camera_info: {e})"),
@@ -627,7 +805,13 @@ impl Core {
         let (level, message) = if self.last_state == DockState::Aborted {
             (2u8, "aborted".to_string())
         } else if stale {
-            (3u8, format!("no image on {} for more than {} s", self.image_topic, p.watchdog_timeout))
+            (
+                3u8,
+                format!(
+                    "no image on {} for more than {} s",
+                    self.image_topic, p.watchdog_timeout
+                ),
+            )
         } else if let Some((w, _)) = recent_warning {
             (1u8, w.clone())
         } else if !matches!(self.intrinsics, Some(Ok(_))) {
@@ -637,11 +821,20 @@ impl Core {
         };
         let (med, p99) = median_p99(tail(&self.summary.latencies_ms, 300));
         let est = self.last_output.as_ref().and_then(|o| o.estimate.as_ref());
-        let kv = |k: &str, v: String| msgs::KeyValue { key: k.into(), value: v };
+        let kv = |k: &str, v: String| msgs::KeyValue {
+            key: k.into(),
+            value: v,
+        };
         let s = &self.summary;
-        let reason = self.last_output.as_ref().map_or("none", |o| o.command.reason.as_str());
+        let reason = self
+            .last_output
+            .as_ref()
+            .map_or("none", |o| o.command.reason.as_str());
         msgs::DiagnosticArray {
-            header: msgs::Header { stamp: msgs::Time::from_secs(self.node_now()), frame_id: String::new() },
+            header: msgs::Header {
+                stamp: msgs::Time::from_secs(self.node_now()),
+                frame_id: String::new(),
+            },
             status: vec![msgs::DiagnosticStatus {
                 level,
                 name: format!("{}: docking", self.args.node_name),
@@ -656,8 +849,14 @@ impl Core {
                     kv("frames_processed", s.frames_processed.to_string()),
                     kv("frames_dropped", s.frames_dropped.to_string()),
                     kv("intrinsics", intrinsics_src),
-                    kv("tau_s", est.map_or("nan".into(), |e| format!("{:.3}", e.tau()))),
-                    kv("divergence", est.map_or("nan".into(), |e| format!("{:.4}", e.divergence()))),
+                    kv(
+                        "tau_s",
+                        est.map_or("nan".into(), |e| format!("{:.3}", e.tau())),
+                    ),
+                    kv(
+                        "divergence",
+                        est.map_or("nan".into(), |e| format!("{:.4}", e.divergence())),
+                    ),
                     kv("divergence_ref", format!("{}", p.divergence_ref)),
                     kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
                     kv("latency_median_ms", format!("{med:.2}")),
@@ -670,7 +869,15 @@ impl Core {
     fn shutdown(&mut self) {
         let now = self.now_stamp();
         let state = self.pipeline.state();
-        let c = Command::stop(now, if state == DockState::Approaching { DockState::Idle } else { state }, Reason::Shutdown);
+        let c = Command::stop(
+            now,
+            if state == DockState::Approaching {
+                DockState::Idle
+            } else {
+                state
+            },
+            Reason::Shutdown,
+        );
         let _ = self.pipeline.stop(now);
         // Zero velocity, repeated so a lost sample cannot leave the base moving, then give the
         // reliable writer time to deliver before the participant goes away.
@@ -678,8 +885,16 @@ impl Core {
             self.publish_command(&c, true);
             std::thread::sleep(Duration::from_millis(30));
         }
-        let header = msgs::Header { stamp: msgs::Time::from_secs(now), frame_id: String::new() };
-        let out = Output { estimate: None, command: c, warning: None, process_ms: f64::NAN };
+        let header = msgs::Header {
+            stamp: msgs::Time::from_secs(now),
+            frame_id: String::new(),
+        };
+        let out = Output {
+            estimate: None,
+            command: c,
+            warning: None,
+            process_ms: f64::NAN,
+        };
         let _ = self.status.publish(self.status_msg(&header, &out, None));
         std::thread::sleep(Duration::from_millis(150));
         self.summary.final_state = Some(self.last_state);
@@ -711,7 +926,10 @@ fn fill_estimate(s: &mut msgs::DockingStatus, e: &Estimate) {
         crate::estimator::types::EstimatorKind::Foe => &e.patches_foe,
         crate::estimator::types::EstimatorKind::Centre => &e.patches_centre,
     };
-    s.patch_divergence = patches.iter().map(|p| if p.valid { p.divergence } else { f64::NAN }).collect();
+    s.patch_divergence = patches
+        .iter()
+        .map(|p| if p.valid { p.divergence } else { f64::NAN })
+        .collect();
     s.valid_vectors = e.valid_vectors as u32;
     s.total_vectors = e.total_vectors as u32;
 }
@@ -745,12 +963,21 @@ mod tests {
     fn compressed_png_and_garbage() {
         let mut buf = Vec::new();
         let g = image::GrayImage::from_fn(8, 4, |x, y| image::Luma([(x * 10 + y) as u8]));
-        g.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png).unwrap();
-        let m = msgs::CompressedImage { header: Default::default(), format: "png".into(), data: buf };
+        g.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+            .unwrap();
+        let m = msgs::CompressedImage {
+            header: Default::default(),
+            format: "png".into(),
+            data: buf,
+        };
         let (px, w, h, enc, step) = decode_compressed(&m).unwrap();
         assert_eq!((w, h, enc, step), (8, 4, "mono8", 8));
         assert_eq!(px[9], 11);
-        let bad = msgs::CompressedImage { header: Default::default(), format: "jpeg".into(), data: vec![1, 2, 3] };
+        let bad = msgs::CompressedImage {
+            header: Default::default(),
+            format: "jpeg".into(),
+            data: vec![1, 2, 3],
+        };
         assert!(decode_compressed(&bad).is_err());
     }
 }

@@ -12,9 +12,10 @@
 
 use ros2_client::parameters::raw;
 use ros2_client::rcl_interfaces::{
-    DescribeParametersRequest, DescribeParametersResponse, GetParameterTypesRequest, GetParameterTypesResponse,
-    GetParametersRequest, GetParametersResponse, ListParametersRequest, ListParametersResponse,
-    ListParametersResult, SetParametersAtomicallyResponse, SetParametersRequest, SetParametersResponse,
+    DescribeParametersRequest, DescribeParametersResponse, GetParameterTypesRequest,
+    GetParameterTypesResponse, GetParametersRequest, GetParametersResponse, ListParametersRequest,
+    ListParametersResponse, ListParametersResult, SetParametersAtomicallyResponse,
+    SetParametersRequest, SetParametersResponse,
 };
 use ros2_client::{Name, Node, Server, ServiceMapping, ServiceTypeName};
 
@@ -93,15 +94,22 @@ pub fn from_ros(v: &raw::ParameterValue) -> Result<ParamValue, String> {
         raw::ParameterType::DOUBLE => ParamValue::Double(v.double_value),
         raw::ParameterType::STRING => ParamValue::Str(v.string_value.clone()),
         raw::ParameterType::DOUBLE_ARRAY => ParamValue::DoubleArray(v.double_array.clone()),
-        raw::ParameterType::INTEGER_ARRAY => ParamValue::DoubleArray(v.int_array.iter().map(|&i| i as f64).collect()),
-        raw::ParameterType::NOT_SET => return Err("parameters of this node cannot be undeclared".into()),
+        raw::ParameterType::INTEGER_ARRAY => {
+            ParamValue::DoubleArray(v.int_array.iter().map(|&i| i as f64).collect())
+        }
+        raw::ParameterType::NOT_SET => {
+            return Err("parameters of this node cannot be undeclared".into());
+        }
         t => return Err(format!("parameter type {t} is not used by this node")),
     })
 }
 
 fn descriptor(s: &ParamSpec) -> raw::ParameterDescriptor {
     let integer = s.kind == ParamKind::Int;
-    let numeric = matches!(s.kind, ParamKind::Int | ParamKind::Double | ParamKind::DoubleArray);
+    let numeric = matches!(
+        s.kind,
+        ParamKind::Int | ParamKind::Double | ParamKind::DoubleArray
+    );
     let (lo, hi) = (s.min.unwrap_or(f64::MIN), s.max.unwrap_or(f64::MAX));
     let has_range = numeric && (s.min.is_some() || s.max.is_some());
     let mut constraints = Vec::new();
@@ -117,17 +125,29 @@ fn descriptor(s: &ParamSpec) -> raw::ParameterDescriptor {
     raw::ParameterDescriptor {
         name: s.name.to_string(),
         r#type: kind_code(s.kind),
-        description: if s.unit.is_empty() { s.doc.trim().to_string() } else { format!("[{}] {}", s.unit, s.doc.trim()) },
+        description: if s.unit.is_empty() {
+            s.doc.trim().to_string()
+        } else {
+            format!("[{}] {}", s.unit, s.doc.trim())
+        },
         additional_constraints: constraints.join("; "),
         read_only: !s.runtime,
         dynamic_typing: false,
         floating_point_range: if has_range && !integer && s.kind == ParamKind::Double {
-            vec![raw::FloatingPointRange { from_value: lo, to_value: hi, step: 0.0 }]
+            vec![raw::FloatingPointRange {
+                from_value: lo,
+                to_value: hi,
+                step: 0.0,
+            }]
         } else {
             vec![]
         },
         integer_range: if has_range && integer {
-            vec![raw::IntegerRange { from_value: lo as i64, to_value: hi as i64, step: 0 }]
+            vec![raw::IntegerRange {
+                from_value: lo as i64,
+                to_value: hi as i64,
+                step: 0,
+            }]
         } else {
             vec![]
         },
@@ -137,15 +157,26 @@ fn descriptor(s: &ParamSpec) -> raw::ParameterDescriptor {
 impl ParamState {
     /// Every parameter name, in declaration order, then `use_sim_time`.
     pub fn names() -> Vec<&'static str> {
-        Params::specs().iter().map(|s| s.name).chain(std::iter::once(USE_SIM_TIME)).collect()
+        Params::specs()
+            .iter()
+            .map(|s| s.name)
+            .chain(std::iter::once(USE_SIM_TIME))
+            .collect()
     }
 
     pub fn get(&self, name: &str) -> Option<ParamValue> {
-        if name == USE_SIM_TIME { Some(ParamValue::Bool(self.use_sim_time)) } else { self.params.get(name) }
+        if name == USE_SIM_TIME {
+            Some(ParamValue::Bool(self.use_sim_time))
+        } else {
+            self.params.get(name)
+        }
     }
 
     pub fn get_many(&self, names: &[String]) -> Vec<raw::ParameterValue> {
-        names.iter().map(|n| self.get(n).map_or_else(empty_value, |v| to_ros(&v))).collect()
+        names
+            .iter()
+            .map(|n| self.get(n).map_or_else(empty_value, |v| to_ros(&v)))
+            .collect()
     }
 
     pub fn types(&self, names: &[String]) -> Vec<u8> {
@@ -165,8 +196,10 @@ impl ParamState {
                 USE_SIM_TIME => raw::ParameterDescriptor {
                     name: USE_SIM_TIME.into(),
                     r#type: raw::ParameterType::BOOL,
-                    description: "Use the /clock topic (rosgraph_msgs/Clock) as the node's time".into(),
-                    additional_constraints: "read-only at run time: restart the node to change it".into(),
+                    description: "Use the /clock topic (rosgraph_msgs/Clock) as the node's time"
+                        .into(),
+                    additional_constraints: "read-only at run time: restart the node to change it"
+                        .into(),
                     read_only: true,
                     dynamic_typing: false,
                     floating_point_range: vec![],
@@ -194,11 +227,18 @@ impl ParamState {
     /// `depth` further levels. `prefixes` of the result are the distinct groups of the names.
     pub fn list(&self, prefixes: &[String], depth: u64) -> ListParametersResult {
         let within = |s: &str| depth == 0 || (s.matches('.').count() as u64) < depth;
-        let mut out = ListParametersResult { names: vec![], prefixes: vec![] };
+        let mut out = ListParametersResult {
+            names: vec![],
+            prefixes: vec![],
+        };
         for name in Self::names() {
             let all = prefixes.is_empty() && within(name);
             let by_prefix = prefixes.iter().any(|p| {
-                name == p || name.strip_prefix(p.as_str()).and_then(|r| r.strip_prefix('.')).is_some_and(|r| within(&format!(".{r}")))
+                name == p
+                    || name
+                        .strip_prefix(p.as_str())
+                        .and_then(|r| r.strip_prefix('.'))
+                        .is_some_and(|r| within(&format!(".{r}")))
             });
             if all || by_prefix {
                 out.names.push(name.to_string());
@@ -243,17 +283,27 @@ impl ParamState {
         result(self.try_set(items, apply))
     }
 
-    fn try_set(&mut self, items: &[raw::Parameter], apply: &mut dyn FnMut(&Params) -> Result<(), String>) -> Result<(), String> {
+    fn try_set(
+        &mut self,
+        items: &[raw::Parameter],
+        apply: &mut dyn FnMut(&Params) -> Result<(), String>,
+    ) -> Result<(), String> {
         let mut values = Vec::with_capacity(items.len());
         for p in items {
             if p.name == USE_SIM_TIME {
-                return Err(format!("parameter '{USE_SIM_TIME}' is read-only at run time (restart the node to change it)"));
+                return Err(format!(
+                    "parameter '{USE_SIM_TIME}' is read-only at run time (restart the node to change it)"
+                ));
             }
-            let spec = Params::spec(&p.name).ok_or_else(|| ParamError::Unknown(p.name.clone()).to_string())?;
+            let spec = Params::spec(&p.name)
+                .ok_or_else(|| ParamError::Unknown(p.name.clone()).to_string())?;
             if !spec.runtime {
                 return Err(ParamError::ReadOnly(p.name.clone()).to_string());
             }
-            values.push((p.name.clone(), from_ros(&p.value).map_err(|e| format!("parameter '{}': {e}", p.name))?));
+            values.push((
+                p.name.clone(),
+                from_ros(&p.value).map_err(|e| format!("parameter '{}': {e}", p.name))?,
+            ));
         }
         let mut next = self.params.clone();
         next.set_all(&values).map_err(|e| e.to_string())?;
@@ -267,8 +317,14 @@ impl ParamState {
 
 fn result(r: Result<(), String>) -> raw::SetParametersResult {
     match r {
-        Ok(()) => raw::SetParametersResult { successful: true, reason: String::new() },
-        Err(reason) => raw::SetParametersResult { successful: false, reason },
+        Ok(()) => raw::SetParametersResult {
+            successful: true,
+            reason: String::new(),
+        },
+        Err(reason) => raw::SetParametersResult {
+            successful: false,
+            reason,
+        },
     }
 }
 
@@ -294,12 +350,33 @@ impl ParamServers {
     pub fn new(node: &mut Node, fqn: &str) -> anyhow::Result<Self> {
         let qos = super::qos::service();
         let m = ServiceMapping::Enhanced;
-        let name = |s: &str| Name::parse(&format!("{fqn}/{s}")).map_err(|e| anyhow::anyhow!("service name {fqn}/{s}: {e}"));
+        let name = |s: &str| {
+            Name::parse(&format!("{fqn}/{s}"))
+                .map_err(|e| anyhow::anyhow!("service name {fqn}/{s}: {e}"))
+        };
         let t = |s: &str| ServiceTypeName::new("rcl_interfaces", s);
         Ok(Self {
-            get: node.create_server(m, &name("get_parameters")?, &t("GetParameters"), qos.clone(), qos.clone())?,
-            types: node.create_server(m, &name("get_parameter_types")?, &t("GetParameterTypes"), qos.clone(), qos.clone())?,
-            set: node.create_server(m, &name("set_parameters")?, &t("SetParameters"), qos.clone(), qos.clone())?,
+            get: node.create_server(
+                m,
+                &name("get_parameters")?,
+                &t("GetParameters"),
+                qos.clone(),
+                qos.clone(),
+            )?,
+            types: node.create_server(
+                m,
+                &name("get_parameter_types")?,
+                &t("GetParameterTypes"),
+                qos.clone(),
+                qos.clone(),
+            )?,
+            set: node.create_server(
+                m,
+                &name("set_parameters")?,
+                &t("SetParameters"),
+                qos.clone(),
+                qos.clone(),
+            )?,
             set_atomic: node.create_server(
                 m,
                 &name("set_parameters_atomically")?,
@@ -307,25 +384,61 @@ impl ParamServers {
                 qos.clone(),
                 qos.clone(),
             )?,
-            list: node.create_server(m, &name("list_parameters")?, &t("ListParameters"), qos.clone(), qos.clone())?,
-            describe: node.create_server(m, &name("describe_parameters")?, &t("DescribeParameters"), qos.clone(), qos)?,
+            list: node.create_server(
+                m,
+                &name("list_parameters")?,
+                &t("ListParameters"),
+                qos.clone(),
+                qos.clone(),
+            )?,
+            describe: node.create_server(
+                m,
+                &name("describe_parameters")?,
+                &t("DescribeParameters"),
+                qos.clone(),
+                qos,
+            )?,
         })
     }
 
     /// Answers every pending request (non-blocking).
-    pub fn poll(&self, state: &mut ParamState, apply: &mut dyn FnMut(&Params) -> Result<(), String>) -> PollOutcome {
+    pub fn poll(
+        &self,
+        state: &mut ParamState,
+        apply: &mut dyn FnMut(&Params) -> Result<(), String>,
+    ) -> PollOutcome {
         let mut out = PollOutcome::default();
         while let Some((id, req)) = take(self.get.receive_request(), "get_parameters") {
-            reply(self.get.send_response(id, GetParametersResponse { values: state.get_many(&req.names) }));
+            reply(self.get.send_response(
+                id,
+                GetParametersResponse {
+                    values: state.get_many(&req.names),
+                },
+            ));
         }
         while let Some((id, req)) = take(self.types.receive_request(), "get_parameter_types") {
-            reply(self.types.send_response(id, GetParameterTypesResponse { values: state.types(&req.names) }));
+            reply(self.types.send_response(
+                id,
+                GetParameterTypesResponse {
+                    values: state.types(&req.names),
+                },
+            ));
         }
         while let Some((id, req)) = take(self.list.receive_request(), "list_parameters") {
-            reply(self.list.send_response(id, ListParametersResponse { result: state.list(&req.prefixes, req.depth) }));
+            reply(self.list.send_response(
+                id,
+                ListParametersResponse {
+                    result: state.list(&req.prefixes, req.depth),
+                },
+            ));
         }
         while let Some((id, req)) = take(self.describe.receive_request(), "describe_parameters") {
-            reply(self.describe.send_response(id, DescribeParametersResponse { values: state.describe(&req.names) }));
+            reply(self.describe.send_response(
+                id,
+                DescribeParametersResponse {
+                    values: state.describe(&req.names),
+                },
+            ));
         }
         while let Some((id, req)) = take(self.set.receive_request(), "set_parameters") {
             let (results, changed) = state.set_each(&req.parameter, apply);
@@ -337,16 +450,26 @@ impl ParamServers {
                 }
             }
             out.changed.extend(changed);
-            reply(self.set.send_response(id, SetParametersResponse { results }));
+            reply(
+                self.set
+                    .send_response(id, SetParametersResponse { results }),
+            );
         }
-        while let Some((id, req)) = take(self.set_atomic.receive_request(), "set_parameters_atomically") {
+        while let Some((id, req)) = take(
+            self.set_atomic.receive_request(),
+            "set_parameters_atomically",
+        ) {
             let result = state.set_atomically(&req.parameter, apply);
             if result.successful {
-                out.changed.extend(req.parameter.iter().map(|p| p.name.clone()));
+                out.changed
+                    .extend(req.parameter.iter().map(|p| p.name.clone()));
             } else {
                 log::warn!("parameters not set: {}", result.reason);
             }
-            reply(self.set_atomic.send_response(id, SetParametersAtomicallyResponse { result }));
+            reply(
+                self.set_atomic
+                    .send_response(id, SetParametersAtomicallyResponse { result }),
+            );
         }
         out
     }
@@ -373,19 +496,29 @@ mod tests {
     use super::*;
 
     fn p(name: &str, v: ParamValue) -> raw::Parameter {
-        raw::Parameter { name: name.into(), value: to_ros(&v) }
+        raw::Parameter {
+            name: name.into(),
+            value: to_ros(&v),
+        }
     }
 
     #[test]
     fn set_validates_keeps_old_and_reports_reason() {
-        let mut s = ParamState { params: Params::default(), use_sim_time: false };
+        let mut s = ParamState {
+            params: Params::default(),
+            use_sim_time: false,
+        };
         let mut applied = Vec::new();
         let mut apply = |q: &Params| {
             applied.push(q.divergence_ref);
             Ok(())
         };
         let (r, changed) = s.set_each(
-            &[p("divergence_ref", ParamValue::Double(1.0)), p("divergence_ref", ParamValue::Double(-3.0)), p("gain", ParamValue::Int(2))],
+            &[
+                p("divergence_ref", ParamValue::Double(1.0)),
+                p("divergence_ref", ParamValue::Double(-3.0)),
+                p("gain", ParamValue::Int(2)),
+            ],
             &mut apply,
         );
         assert!(r[0].successful && !r[1].successful && r[2].successful);
@@ -395,12 +528,24 @@ mod tests {
         assert_eq!(changed, vec!["divergence_ref", "gain"]);
         assert_eq!(applied, vec![1.0, 1.0]);
 
-        let r = s.set_atomically(&[p("gain", ParamValue::Double(3.0)), p("autostart", ParamValue::Bool(true))], &mut |_| Ok(()));
-        assert!(!r.successful && r.reason.contains("read-only"), "{}", r.reason);
+        let r = s.set_atomically(
+            &[
+                p("gain", ParamValue::Double(3.0)),
+                p("autostart", ParamValue::Bool(true)),
+            ],
+            &mut |_| Ok(()),
+        );
+        assert!(
+            !r.successful && r.reason.contains("read-only"),
+            "{}",
+            r.reason
+        );
         assert_eq!(s.params.gain, 2.0, "all or nothing");
 
         // The pipeline may refuse too: the old value stays.
-        let (r, _) = s.set_each(&[p("gain", ParamValue::Double(5.0))], &mut |_| Err("pipeline says no".into()));
+        let (r, _) = s.set_each(&[p("gain", ParamValue::Double(5.0))], &mut |_| {
+            Err("pipeline says no".into())
+        });
         assert!(!r[0].successful && r[0].reason == "pipeline says no");
         assert_eq!(s.params.gain, 2.0);
         let (r, _) = s.set_each(&[p(USE_SIM_TIME, ParamValue::Bool(true))], &mut |_| Ok(()));
@@ -409,8 +554,17 @@ mod tests {
 
     #[test]
     fn describe_list_and_types_come_from_the_spec_table() {
-        let s = ParamState { params: Params::default(), use_sim_time: false };
-        let d = s.describe(&["divergence_ref".into(), "foe_lost_frames".into(), "autostart".into(), "estimator".into(), "zzz".into()]);
+        let s = ParamState {
+            params: Params::default(),
+            use_sim_time: false,
+        };
+        let d = s.describe(&[
+            "divergence_ref".into(),
+            "foe_lost_frames".into(),
+            "autostart".into(),
+            "estimator".into(),
+            "zzz".into(),
+        ]);
         assert_eq!(d[0].r#type, raw::ParameterType::DOUBLE);
         assert_eq!(d[0].floating_point_range.len(), 1);
         assert_eq!(d[0].floating_point_range[0].from_value, 0.01);
@@ -426,7 +580,10 @@ mod tests {
         assert!(top.names.iter().all(|n| !n.contains('.')));
         let patch = s.list(&["patch".into()], 0);
         assert!(!patch.names.is_empty() && patch.names.iter().all(|n| n.starts_with("patch.")));
-        assert_eq!(s.types(&["patch.angles".into(), USE_SIM_TIME.into()]), vec![raw::ParameterType::DOUBLE_ARRAY, raw::ParameterType::BOOL]);
+        assert_eq!(
+            s.types(&["patch.angles".into(), USE_SIM_TIME.into()]),
+            vec![raw::ParameterType::DOUBLE_ARRAY, raw::ParameterType::BOOL]
+        );
         let v = s.get_many(&["gain".into(), "nope".into()]);
         assert_eq!(v[0].double_value, Params::default().gain);
         assert_eq!(v[1].ptype, raw::ParameterType::NOT_SET);
@@ -434,7 +591,14 @@ mod tests {
 
     #[test]
     fn integer_array_for_double_array() {
-        let v = raw::ParameterValue { ptype: raw::ParameterType::INTEGER_ARRAY, int_array: vec![45, 135], ..empty_value() };
-        assert_eq!(from_ros(&v).unwrap(), ParamValue::DoubleArray(vec![45.0, 135.0]));
+        let v = raw::ParameterValue {
+            ptype: raw::ParameterType::INTEGER_ARRAY,
+            int_array: vec![45, 135],
+            ..empty_value()
+        };
+        assert_eq!(
+            from_ros(&v).unwrap(),
+            ParamValue::DoubleArray(vec![45.0, 135.0])
+        );
     }
 }

@@ -14,7 +14,9 @@ use ros2_client::qos::{Durability, History, Reliability, WhenFull};
 /// Image reliability choice of the `image_qos.reliability` parameter.
 pub fn reliability_from_param(s: &str) -> Reliability {
     match s {
-        "reliable" => Reliability::Reliable { when_full: WhenFull::Wait(Duration::from_millis(20)) },
+        "reliable" => Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(20)),
+        },
         _ => Reliability::BestEffort,
     }
 }
@@ -24,7 +26,9 @@ pub fn sensor(depth: usize, reliability: Reliability) -> QosProfile {
     QosProfile::subscription_default()
         .reliability(reliability)
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: depth.max(1) })
+        .history(History::KeepLast {
+            depth: depth.max(1),
+        })
 }
 
 /// Odometry subscription: best effort, keep last 10.
@@ -41,7 +45,9 @@ pub fn clock() -> QosProfile {
 /// waits at most 20 ms so one slow reader cannot stall the control loop.
 pub fn reliable_output() -> QosProfile {
     QosProfile::publisher_default()
-        .reliability(Reliability::Reliable { when_full: WhenFull::Wait(Duration::from_millis(20)) })
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(20)),
+        })
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
 }
@@ -51,15 +57,21 @@ pub fn reliable_output() -> QosProfile {
 /// reliable reader such as rviz's default).
 pub fn camera_output(depth: usize) -> QosProfile {
     QosProfile::publisher_default()
-        .reliability(Reliability::Reliable { when_full: WhenFull::Fail })
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Fail,
+        })
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: depth.max(1) })
+        .history(History::KeepLast {
+            depth: depth.max(1),
+        })
 }
 
 /// Services (requests and replies), as rmw's default service QoS: reliable, keep last 10.
 pub fn service() -> QosProfile {
     QosProfile::publisher_default()
-        .reliability(Reliability::Reliable { when_full: WhenFull::Wait(Duration::from_millis(100)) })
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(100)),
+        })
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
 }

@@ -73,15 +73,29 @@ mod tests {
     }
 
     fn uncdr<T: serde::de::DeserializeOwned>(b: &[u8]) -> T {
-        deserialize_from_cdr_with_rep_id::<T>(b, Rep::CDR_LE).unwrap().0
+        deserialize_from_cdr_with_rep_id::<T>(b, Rep::CDR_LE)
+            .unwrap()
+            .0
     }
 
     #[test]
     fn dds_type_names() {
-        assert_eq!(msgs::Image::dds_type_name(), "sensor_msgs::msg::dds_::Image_");
-        assert_eq!(msgs::TwistStamped::dds_type_name(), "geometry_msgs::msg::dds_::TwistStamped_");
-        assert_eq!(msgs::Clock::dds_type_name(), "rosgraph_msgs::msg::dds_::Clock_");
-        assert_eq!(msgs::DockingStatus::dds_type_name(), "flow_docking::msg::dds_::DockingStatus_");
+        assert_eq!(
+            msgs::Image::dds_type_name(),
+            "sensor_msgs::msg::dds_::Image_"
+        );
+        assert_eq!(
+            msgs::TwistStamped::dds_type_name(),
+            "geometry_msgs::msg::dds_::TwistStamped_"
+        );
+        assert_eq!(
+            msgs::Clock::dds_type_name(),
+            "rosgraph_msgs::msg::dds_::Clock_"
+        );
+        assert_eq!(
+            msgs::DockingStatus::dds_type_name(),
+            "flow_docking::msg::dds_::DockingStatus_"
+        );
     }
 
     #[test]
@@ -90,7 +104,10 @@ mod tests {
         // frame_id (u32 len incl. NUL, bytes, NUL), height, width, encoding, is_bigendian (u8),
         // pad to 4, step, data (u32 len + bytes).
         let img = msgs::Image {
-            header: msgs::Header { stamp: msgs::Time { sec: 1, nanosec: 2 }, frame_id: "c".into() },
+            header: msgs::Header {
+                stamp: msgs::Time { sec: 1, nanosec: 2 },
+                frame_id: "c".into(),
+            },
             height: 1,
             width: 3,
             encoding: "mono8".into(),
@@ -138,6 +155,9 @@ mod tests {
         assert_eq!(b.len(), 921_600 + 40 + 4);
         // A per-byte sequence visitor costs tens of ms here; the block path well under 10 ms
         // even in a loaded debug-info build.
-        assert!(el.as_millis() < 50, "CDR round trip of 640x480 rgb8 took {el:?}");
+        assert!(
+            el.as_millis() < 50,
+            "CDR round trip of 640x480 rgb8 took {el:?}"
+        );
     }
 }

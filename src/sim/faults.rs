@@ -86,7 +86,14 @@ pub struct FaultyCamera {
 
 impl FaultyCamera {
     pub fn new(fault: Fault, seed: u64) -> Self {
-        Self { fault, rng: ChaCha8Rng::seed_from_u64(seed ^ 0xFA17), held: None, onset: None, delivered: 0, dropped: 0 }
+        Self {
+            fault,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xFA17),
+            held: None,
+            onset: None,
+            delivered: 0,
+            dropped: 0,
+        }
     }
 
     pub fn fault(&self) -> Fault {
@@ -112,7 +119,11 @@ impl FaultyCamera {
 
     /// Maps one clean frame to the frames delivered for it (possibly none).
     pub fn apply(&mut self, stamp: f64, image: &GreyImage, k: Intrinsics) -> Vec<FaultFrame> {
-        let clean = FaultFrame { stamp, image: image.clone(), intrinsics: Some(k) };
+        let clean = FaultFrame {
+            stamp,
+            image: image.clone(),
+            intrinsics: Some(k),
+        };
         if stamp < self.fault.start() {
             self.delivered += 1;
             return vec![clean];
@@ -147,11 +158,16 @@ impl FaultyCamera {
             }
             Fault::HalfBlack { .. } => {
                 let (w, h) = (f.image.width, f.image.height);
-                f.image.data[w * (h / 2)..].iter_mut().for_each(|v| *v = 0.0);
+                f.image.data[w * (h / 2)..]
+                    .iter_mut()
+                    .for_each(|v| *v = 0.0);
                 vec![f]
             }
             Fault::Exposure { gain, .. } => {
-                f.image.data.iter_mut().for_each(|v| *v = (*v * gain).clamp(0.0, 255.0));
+                f.image
+                    .data
+                    .iter_mut()
+                    .for_each(|v| *v = (*v * gain).clamp(0.0, 255.0));
                 vec![f]
             }
             Fault::LensCap { .. } => {
@@ -179,7 +195,10 @@ impl FaultyCamera {
                 for y in 0..h {
                     for x in 0..w {
                         d.data[y * w + x] = 0.25
-                            * (src.get(2 * x, 2 * y) + src.get(2 * x + 1, 2 * y) + src.get(2 * x, 2 * y + 1) + src.get(2 * x + 1, 2 * y + 1));
+                            * (src.get(2 * x, 2 * y)
+                                + src.get(2 * x + 1, 2 * y)
+                                + src.get(2 * x, 2 * y + 1)
+                                + src.get(2 * x + 1, 2 * y + 1));
                     }
                 }
                 f.image = d;

@@ -6,7 +6,9 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::trials::{Outcome, Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed};
+use super::trials::{
+    Outcome, Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed,
+};
 use crate::params::{ParamValue, Params};
 
 /// Command-line options of `simulate`.
@@ -58,7 +60,9 @@ pub fn build_params(args: &SimulateArgs) -> anyhow::Result<Params> {
         p.apply_yaml(&text, "flow_docking", "/")?;
     }
     for kv in &args.param {
-        let (name, value) = kv.split_once(":=").ok_or_else(|| anyhow::anyhow!("-p expects name:=value, got '{kv}'"))?;
+        let (name, value) = kv
+            .split_once(":=")
+            .ok_or_else(|| anyhow::anyhow!("-p expects name:=value, got '{kv}'"))?;
         let v = Params::parse_value(name, value)?;
         p.set(name, &v)?;
     }
@@ -100,24 +104,37 @@ pub fn run_batch(
                         r.stop_distance
                     ));
                     progress.inc(1);
-                    results.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.push(r);
+                    results
+                        .lock()
+                        .map_err(|_| anyhow::anyhow!("poisoned"))?
+                        .push(r);
                 }
             }));
         }
         for h in handles {
-            h.join().map_err(|_| anyhow::anyhow!("a trial thread panicked"))??;
+            h.join()
+                .map_err(|_| anyhow::anyhow!("a trial thread panicked"))??;
         }
         Ok(())
     })?;
-    let mut v = results.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    let mut v = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("poisoned"))?;
     v.sort_by_key(|r| r.index);
     Ok(v)
 }
 
 /// The `simulate` subcommand.
-pub fn run(args: &SimulateArgs, make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync)) -> anyhow::Result<Summary> {
+pub fn run(
+    args: &SimulateArgs,
+    make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync),
+) -> anyhow::Result<Summary> {
     let params = build_params(args)?;
-    let mut cfg = TrialConfig { image_noise: args.image_noise, fps: args.fps, ..TrialConfig::default() };
+    let mut cfg = TrialConfig {
+        image_noise: args.image_noise,
+        fps: args.fps,
+        ..TrialConfig::default()
+    };
     if args.odometry {
         cfg.vehicle.odometry = Some((0.02, 0.002));
     }
@@ -127,7 +144,15 @@ pub fn run(args: &SimulateArgs, make_renderer: &(dyn Fn() -> anyhow::Result<Box<
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let t0 = Instant::now();
-    let results = run_batch(&params, &cfg, args.trials, args.seed, args.jobs, make_renderer, &pb)?;
+    let results = run_batch(
+        &params,
+        &cfg,
+        args.trials,
+        args.seed,
+        args.jobs,
+        make_renderer,
+        &pb,
+    )?;
     let wall = t0.elapsed().as_secs_f64();
     pb.finish_and_clear();
     let summary = Summary::of(&params, &results, wall);
@@ -135,7 +160,8 @@ pub fn run(args: &SimulateArgs, make_renderer: &(dyn Fn() -> anyhow::Result<Box<
     if let Some(path) = &args.json {
         let mut v = serde_json::to_value(&summary)?;
         if args.profiles {
-            v["profiles"] = serde_json::to_value(results.iter().map(|r| &r.profile).collect::<Vec<_>>())?;
+            v["profiles"] =
+                serde_json::to_value(results.iter().map(|r| &r.profile).collect::<Vec<_>>())?;
         }
         v["config"] = serde_json::to_value(&cfg)?;
         std::fs::write(path, serde_json::to_string_pretty(&v)?)?;
@@ -163,7 +189,8 @@ fn print_summary(s: &Summary, results: &[TrialResult]) {
             format!("{:?}", r.outcome).to_lowercase(),
             r.reason.as_str(),
             r.stop_distance,
-            r.stop_estimate.map_or("-".to_string(), |z| format!("{z:.3}")),
+            r.stop_estimate
+                .map_or("-".to_string(), |z| format!("{z:.3}")),
             r.time_to_dock
         );
     }
@@ -195,21 +222,38 @@ pub struct RenderedWall {
 }
 
 impl RenderedWall {
-    pub fn new(k: &crate::camera::Intrinsics, texture_seed: u64, supersample: u32) -> anyhow::Result<Self> {
+    pub fn new(
+        k: &crate::camera::Intrinsics,
+        texture_seed: u64,
+        supersample: u32,
+    ) -> anyhow::Result<Self> {
         use crate::sim::texture::{ProceduralKind, ProceduralSpec, Texture};
         use std::sync::Arc;
-        let wall = Arc::new(Texture::procedural(&ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 4096, texture_seed)));
-        let floor = Arc::new(Texture::procedural(&ProceduralSpec::gravel(texture_seed.wrapping_add(1))));
+        let wall = Arc::new(Texture::procedural(&ProceduralSpec::new(
+            ProceduralKind::Mottled,
+            2.0,
+            4096,
+            texture_seed,
+        )));
+        let floor = Arc::new(Texture::procedural(&ProceduralSpec::gravel(
+            texture_seed.wrapping_add(1),
+        )));
         let mut scene = crate::sim::scene::Scene::new(200.0);
         scene.add_wall(0.0, 0.0, 8.0, [0.0, 3.0], wall);
         scene.add_floor(floor, 0.8);
-        let renderer = crate::sim::render::Renderer::new(scene.clone(), *k)?.with_supersample(supersample)?;
+        let renderer =
+            crate::sim::render::Renderer::new(scene.clone(), *k)?.with_supersample(supersample)?;
         Ok(Self { renderer, scene })
     }
 }
 
 impl WallRenderer for RenderedWall {
-    fn render(&mut self, pose: &super::vehicle::CameraPose, k: &crate::camera::Intrinsics, out: &mut crate::vision::GreyImage) {
+    fn render(
+        &mut self,
+        pose: &super::vehicle::CameraPose,
+        k: &crate::camera::Intrinsics,
+        out: &mut crate::vision::GreyImage,
+    ) {
         if self.renderer.intrinsics() != k {
             match crate::sim::render::Renderer::new(self.scene.clone(), *k) {
                 Ok(r) => self.renderer = r,

@@ -73,7 +73,14 @@ impl Default for TrialConfig {
             max_time: 60.0,
             settle_time: 1.0,
             // The paper's Fig. 5 setting: f ≈ 188 px on a 320×240 image (≈ 81° horizontal FOV).
-            camera: Intrinsics { width: 320, height: 240, fx: 188.0, fy: 188.0, cx: 159.5, cy: 119.5 },
+            camera: Intrinsics {
+                width: 320,
+                height: 240,
+                fx: 188.0,
+                fy: 188.0,
+                cx: 159.5,
+                cy: 119.5,
+            },
             vehicle: VehicleConfig::default(),
             record_profile: true,
         }
@@ -141,7 +148,11 @@ pub fn run_trial(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let d0 = rng.random_range(cfg.start_distance.0..=cfg.start_distance.1);
     let moving = rng.random::<f64>() < cfg.moving_probability;
-    let v0 = if moving { rng.random_range(cfg.start_speed.0..=cfg.start_speed.1) } else { 0.0 };
+    let v0 = if moving {
+        rng.random_range(cfg.start_speed.0..=cfg.start_speed.1)
+    } else {
+        0.0
+    };
     let yaw0 = rng.random_range(-cfg.heading..=cfg.heading);
     let y0 = rng.random_range(-cfg.lateral..=cfg.lateral);
     let drift = rng.random_range(-cfg.drift..=cfg.drift);
@@ -224,7 +235,12 @@ pub fn run_from(
         renderer.render(&vehicle.camera_pose(), &k, &mut img);
         noise.apply(&mut img, cfg.image_noise, rng);
         let odo = vehicle.odometry();
-        let frame = Frame { stamp, image: FrameImage::Grey(&img), intrinsics: Some(k), measured_speed: odo };
+        let frame = Frame {
+            stamp,
+            image: FrameImage::Grey(&img),
+            intrinsics: Some(k),
+            measured_speed: odo,
+        };
         let _ = pipeline.on_tick(stamp);
         let out = pipeline.on_frame(&frame);
         frames += 1;
@@ -233,7 +249,11 @@ pub fn run_from(
             started = true;
             t_start = stamp;
             let c = pipeline.start(stamp);
-            if c.state == DockState::Approaching { c } else { out.command }
+            if c.state == DockState::Approaching {
+                c
+            } else {
+                out.command
+            }
         } else {
             out.command
         };
@@ -255,13 +275,21 @@ pub fn run_from(
                 y: pose.position.y,
                 divergence,
                 tau,
-                tau_true: if vehicle.speed > 1e-9 { vehicle.camera_distance() / vehicle.speed } else { f64::INFINITY },
+                tau_true: if vehicle.speed > 1e-9 {
+                    vehicle.camera_distance() / vehicle.speed
+                } else {
+                    f64::INFINITY
+                },
                 standoff_estimate: command.standoff_estimate,
             });
         }
         match command.state {
             DockState::Docked | DockState::Aborted => {
-                outcome = if command.state == DockState::Docked { Outcome::Docked } else { Outcome::Aborted };
+                outcome = if command.state == DockState::Docked {
+                    Outcome::Docked
+                } else {
+                    Outcome::Aborted
+                };
                 final_reason = command.reason;
                 stop_estimate = command.standoff_estimate;
                 time_to_dock = stamp - t_start;
@@ -279,7 +307,11 @@ pub fn run_from(
             _ => {}
         }
         // 2. The interval to the next frame: the old command until the new one arrives.
-        let jitter = if cfg.stamp_jitter > 0.0 { rng.random_range(-cfg.stamp_jitter..=cfg.stamp_jitter) } else { 0.0 };
+        let jitter = if cfg.stamp_jitter > 0.0 {
+            rng.random_range(-cfg.stamp_jitter..=cfg.stamp_jitter)
+        } else {
+            0.0
+        };
         let dt = (dt_nominal + jitter).max(1e-3);
         let lat = cfg.command_latency.clamp(0.0, dt);
         if lat > 0.0 {
@@ -298,7 +330,11 @@ pub fn run_from(
             break;
         }
     }
-    let stop_distance = if vehicle.collided { 0.0 } else { vehicle.front_distance() };
+    let stop_distance = if vehicle.collided {
+        0.0
+    } else {
+        vehicle.front_distance()
+    };
     Ok(TrialResult {
         index,
         seed,
@@ -328,7 +364,13 @@ impl Stats {
     pub fn of(xs: &[f64]) -> Self {
         let n = xs.len();
         if n == 0 {
-            return Self { n: 0, mean: f64::NAN, std: f64::NAN, min: f64::NAN, max: f64::NAN };
+            return Self {
+                n: 0,
+                mean: f64::NAN,
+                std: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
         }
         let mean = xs.iter().sum::<f64>() / n as f64;
         let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
@@ -392,9 +434,15 @@ impl Summary {
         let mut times = Vec::new();
         for r in results {
             match r.outcome {
-                Outcome::Aborted => *abort_reasons.entry(r.reason.as_str().to_string()).or_insert(0) += 1,
+                Outcome::Aborted => {
+                    *abort_reasons
+                        .entry(r.reason.as_str().to_string())
+                        .or_insert(0) += 1
+                }
                 Outcome::Docked => {
-                    *dock_reasons.entry(r.reason.as_str().to_string()).or_insert(0) += 1;
+                    *dock_reasons
+                        .entry(r.reason.as_str().to_string())
+                        .or_insert(0) += 1;
                     stops.push(r.stop_distance);
                     errs.push((r.stop_distance - params.standoff_distance).abs());
                     times.push(r.time_to_dock);
@@ -431,7 +479,11 @@ impl Summary {
                     stop_estimate_m: r.stop_estimate,
                     time_to_dock_s: r.time_to_dock,
                     frames: r.frames,
-                    profile: r.profile.iter().map(|s| [round6(s.front_distance), round6(s.speed)]).collect(),
+                    profile: r
+                        .profile
+                        .iter()
+                        .map(|s| [round6(s.front_distance), round6(s.speed)])
+                        .collect(),
                 })
                 .collect(),
         }

@@ -115,10 +115,21 @@ fn gauss(rng: &mut ChaCha8Rng) -> f64 {
 
 impl Vehicle {
     /// A robot whose camera is `distance` from the wall, heading `yaw0`, moving at `speed`.
-    pub fn new(cfg: VehicleConfig, distance: f64, y: f64, yaw0: f64, speed: f64, seed: u64) -> Self {
+    pub fn new(
+        cfg: VehicleConfig,
+        distance: f64,
+        y: f64,
+        yaw0: f64,
+        speed: f64,
+        seed: u64,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let yaw_phase = rng.random::<f64>() * std::f64::consts::TAU;
-        let first_bump = if cfg.bump_rate > 0.0 { -rng.random::<f64>().max(1e-12).ln() / cfg.bump_rate } else { f64::INFINITY };
+        let first_bump = if cfg.bump_rate > 0.0 {
+            -rng.random::<f64>().max(1e-12).ln() / cfg.bump_rate
+        } else {
+            f64::INFINITY
+        };
         let wall_x = 0.0;
         let x = wall_x - distance - cfg.camera_forward * yaw0.cos();
         Self {
@@ -142,7 +153,8 @@ impl Vehicle {
     /// Heading now (rad).
     pub fn yaw(&self) -> f64 {
         self.yaw0
-            + self.cfg.yaw_amplitude * (std::f64::consts::TAU * self.cfg.yaw_frequency * self.t + self.yaw_phase).sin()
+            + self.cfg.yaw_amplitude
+                * (std::f64::consts::TAU * self.cfg.yaw_frequency * self.t + self.yaw_phase).sin()
             + self.yaw_walk
     }
 
@@ -200,11 +212,19 @@ impl Vehicle {
         let n = self.cfg.substeps.max(1);
         let h = dt / n as f64;
         for _ in 0..n {
-            let want = if self.cfg.lag > 0.0 { (v_cmd - self.speed) / self.cfg.lag } else { (v_cmd - self.speed) / h };
+            let want = if self.cfg.lag > 0.0 {
+                (v_cmd - self.speed) / self.cfg.lag
+            } else {
+                (v_cmd - self.speed) / h
+            };
             let acc = want.clamp(-self.cfg.max_accel, self.cfg.max_accel);
             let v_new = self.speed + acc * h;
             // No overshoot of the command in one substep.
-            let v_new = if (v_new - v_cmd) * (self.speed - v_cmd) < 0.0 { v_cmd } else { v_new };
+            let v_new = if (v_new - v_cmd) * (self.speed - v_cmd) < 0.0 {
+                v_cmd
+            } else {
+                v_new
+            };
             let v_mean = 0.5 * (self.speed + v_new);
             self.speed = v_new;
             let yaw = self.yaw();
@@ -216,8 +236,13 @@ impl Vehicle {
             while self.distance >= self.next_bump_at {
                 let sp = self.rng.random_range(-1.0..=1.0);
                 let sr = self.rng.random_range(-1.0..=1.0);
-                self.bump = Some(Bump { start: self.t, pitch: self.cfg.bump_pitch * sp, roll: self.cfg.bump_roll * sr });
-                self.next_bump_at += -self.rng.random::<f64>().max(1e-12).ln() / self.cfg.bump_rate.max(1e-12);
+                self.bump = Some(Bump {
+                    start: self.t,
+                    pitch: self.cfg.bump_pitch * sp,
+                    roll: self.cfg.bump_roll * sr,
+                });
+                self.next_bump_at +=
+                    -self.rng.random::<f64>().max(1e-12).ln() / self.cfg.bump_rate.max(1e-12);
             }
             if self.front_distance() <= 0.0 {
                 self.collided = true;
@@ -254,12 +279,18 @@ mod tests {
         assert!((v.speed - 0.3).abs() < 1e-3);
         let d0 = v.camera_distance();
         v.step(0.3, 1.0);
-        assert!((d0 - v.camera_distance() - 0.3).abs() < 1e-3, "straight drive covers v·t");
+        assert!(
+            (d0 - v.camera_distance() - 0.3).abs() < 1e-3,
+            "straight drive covers v·t"
+        );
     }
 
     #[test]
     fn collision_is_detected_at_the_bumper() {
-        let cfg = VehicleConfig { front_offset: 0.02, ..calm() };
+        let cfg = VehicleConfig {
+            front_offset: 0.02,
+            ..calm()
+        };
         let mut v = Vehicle::new(cfg, 0.1, 0.0, 0.0, 0.2, 2);
         assert!((v.front_distance() - 0.08).abs() < 1e-9);
         for _ in 0..20 {
@@ -271,14 +302,18 @@ mod tests {
 
     #[test]
     fn jitter_changes_heading_and_drift_moves_sideways() {
-        let cfg = VehicleConfig { drift: 0.05, ..VehicleConfig::default() };
+        let cfg = VehicleConfig {
+            drift: 0.05,
+            ..VehicleConfig::default()
+        };
         let mut v = Vehicle::new(cfg, 3.0, 0.0, 0.0, 0.3, 3);
         let mut yaws = Vec::new();
         for _ in 0..60 {
             v.step(0.3, 1.0 / 30.0);
             yaws.push(v.yaw());
         }
-        let spread = yaws.iter().cloned().fold(f64::MIN, f64::max) - yaws.iter().cloned().fold(f64::MAX, f64::min);
+        let spread = yaws.iter().cloned().fold(f64::MIN, f64::max)
+            - yaws.iter().cloned().fold(f64::MAX, f64::min);
         assert!(spread > 1e-3, "heading jitter present");
         assert!(v.y > 0.01, "drifted left: {}", v.y);
     }

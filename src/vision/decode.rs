@@ -91,7 +91,8 @@ fn check(
     step: u32,
     len: usize,
 ) -> Result<(Layout, usize, usize, usize, usize), DecodeError> {
-    let layout = Layout::from_encoding(encoding).ok_or_else(|| DecodeError::UnknownEncoding(encoding.to_string()))?;
+    let layout = Layout::from_encoding(encoding)
+        .ok_or_else(|| DecodeError::UnknownEncoding(encoding.to_string()))?;
     if width == 0 || height == 0 {
         return Err(DecodeError::EmptyImage);
     }

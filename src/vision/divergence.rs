@@ -79,12 +79,20 @@ impl PatchConfig {
             Layout::Single51 => (51.0, 0.0, vec![0.0]),
             Layout::Custom => (self.size, self.distance, self.angles_deg.clone()),
         };
-        let scale = if self.reference_width > 0.0 { image_width as f64 / self.reference_width } else { 1.0 };
+        let scale = if self.reference_width > 0.0 {
+            image_width as f64 / self.reference_width
+        } else {
+            1.0
+        };
         angles
             .iter()
             .map(|a| {
                 let t = a.to_radians();
-                PatchSpec { dx: dist * scale * t.cos(), dy: -dist * scale * t.sin(), size: size * scale }
+                PatchSpec {
+                    dx: dist * scale * t.cos(),
+                    dy: -dist * scale * t.sin(),
+                    size: size * scale,
+                }
             })
             .filter(|p| !self.above_only || p.dy <= 1e-9)
             .collect()
@@ -115,7 +123,14 @@ pub struct FitScratch {
 /// Fits the local quadratic model to the valid vectors of `field` inside the axis-aligned box
 /// `[cx − half, cx + half]²`, about the centre (cx, cy). `None` with fewer than `min_vectors`
 /// vectors or a degenerate point set.
-pub fn fit_local(field: &FlowField, cx: f64, cy: f64, half: f64, min_vectors: usize, s: &mut FitScratch) -> Option<LocalFit> {
+pub fn fit_local(
+    field: &FlowField,
+    cx: f64,
+    cy: f64,
+    half: f64,
+    min_vectors: usize,
+    s: &mut FitScratch,
+) -> Option<LocalFit> {
     s.pts.clear();
     for j in 0..field.rows {
         for i in 0..field.cols {
@@ -175,7 +190,10 @@ fn residual(f: &LocalFit, p: &[f64; 4]) -> f64 {
 }
 
 fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
-    let h = pts.iter().map(|p| p[0].abs().max(p[1].abs())).fold(1e-9, f64::max);
+    let h = pts
+        .iter()
+        .map(|p| p[0].abs().max(p[1].abs()))
+        .fold(1e-9, f64::max);
     let mut m = Matrix6::<f64>::zeros();
     let mut bu = Vector6::<f64>::zeros();
     let mut bv = Vector6::<f64>::zeros();
@@ -192,7 +210,13 @@ fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
     let sc = [1.0, h, h, h * h, h * h, h * h];
     let a: [f64; 6] = std::array::from_fn(|i| a[i] / sc[i]);
     let b: [f64; 6] = std::array::from_fn(|i| b[i] / sc[i]);
-    let fit = LocalFit { divergence: a[1] + b[2], a, b, vectors: pts.len(), rms: 0.0 };
+    let fit = LocalFit {
+        divergence: a[1] + b[2],
+        a,
+        b,
+        vectors: pts.len(),
+        rms: 0.0,
+    };
     (a.iter().chain(b.iter()).all(|v| v.is_finite())).then_some(fit)
 }
 
@@ -200,7 +224,13 @@ fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
 mod tests {
     use super::*;
 
-    fn grid(x0: f32, y0: f32, n: usize, step: f32, f: impl FnMut(f32, f32) -> (f32, f32)) -> FlowField {
+    fn grid(
+        x0: f32,
+        y0: f32,
+        n: usize,
+        step: f32,
+        f: impl FnMut(f32, f32) -> (f32, f32),
+    ) -> FlowField {
         let mut ff = FlowField::default();
         ff.reset(n, n, x0, y0, step);
         ff.fill_with(f);
@@ -214,11 +244,18 @@ mod tests {
         let (cx, cy) = (100.0, 80.0);
         let f = grid(80.0, 60.0, 41, 1.0, |x, y| {
             let (x, y) = (x as f64, y as f64);
-            ((0.01 * x + 0.002 * y + 1e-4 * x * x + 3e-5 * x * y) as f32, (-0.003 * x + 0.02 * y + 2e-5 * y * y) as f32)
+            (
+                (0.01 * x + 0.002 * y + 1e-4 * x * x + 3e-5 * x * y) as f32,
+                (-0.003 * x + 0.02 * y + 2e-5 * y * y) as f32,
+            )
         });
         let fit = fit_local(&f, cx, cy, 20.0, 10, &mut FitScratch::default()).unwrap();
         let truth = 0.01 + 2e-4 * cx + 3e-5 * cy + 0.02 + 4e-5 * cy;
-        assert!((fit.divergence - truth).abs() < 1e-9, "{} vs {truth}", fit.divergence);
+        assert!(
+            (fit.divergence - truth).abs() < 1e-9,
+            "{} vs {truth}",
+            fit.divergence
+        );
         assert_eq!(fit.vectors, 41 * 41);
     }
 
@@ -227,7 +264,11 @@ mod tests {
         let mut n = 0;
         let f = grid(0.0, 0.0, 21, 2.0, |x, y| {
             n += 1;
-            if n % 10 == 0 { (25.0, -30.0) } else { (0.05 * (x - 20.0), 0.05 * (y - 20.0)) }
+            if n % 10 == 0 {
+                (25.0, -30.0)
+            } else {
+                (0.05 * (x - 20.0), 0.05 * (y - 20.0))
+            }
         });
         let fit = fit_local(&f, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).unwrap();
         assert!((fit.divergence - 0.1).abs() < 0.01, "{}", fit.divergence);
@@ -238,18 +279,39 @@ mod tests {
 
     #[test]
     fn layouts_match_the_paper() {
-        let cfg = |layout| PatchConfig { layout, size: 10.0, distance: 5.0, angles_deg: vec![0.0, 270.0], above_only: false, reference_width: 320.0 };
+        let cfg = |layout| PatchConfig {
+            layout,
+            size: 10.0,
+            distance: 5.0,
+            angles_deg: vec![0.0, 270.0],
+            above_only: false,
+            reference_width: 320.0,
+        };
         let on = cfg(Layout::Onboard).patches(320);
         assert_eq!(on.len(), 2);
         for p in &on {
-            assert!((p.dx.abs() - 25.0 / 2f64.sqrt()).abs() < 1e-9 && (p.dy + 25.0 / 2f64.sqrt()).abs() < 1e-9);
+            assert!(
+                (p.dx.abs() - 25.0 / 2f64.sqrt()).abs() < 1e-9
+                    && (p.dy + 25.0 / 2f64.sqrt()).abs() < 1e-9
+            );
             assert_eq!(p.size, 40.0);
         }
         assert_eq!(cfg(Layout::Four45).patches(320).len(), 4);
         let single = cfg(Layout::Single51).patches(640);
         assert_eq!(single.len(), 1);
-        assert!((single[0].size - 102.0).abs() < 1e-9 && single[0].dx.abs() < 1e-9, "scaled with width");
-        let custom = PatchConfig { above_only: true, ..cfg(Layout::Custom) }.patches(320);
-        assert_eq!(custom.len(), 1, "the patch below the anchor (270°) is dropped");
+        assert!(
+            (single[0].size - 102.0).abs() < 1e-9 && single[0].dx.abs() < 1e-9,
+            "scaled with width"
+        );
+        let custom = PatchConfig {
+            above_only: true,
+            ..cfg(Layout::Custom)
+        }
+        .patches(320);
+        assert_eq!(
+            custom.len(),
+            1,
+            "the patch below the anchor (270°) is dropped"
+        );
     }
 }

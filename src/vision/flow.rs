@@ -47,7 +47,10 @@ impl FlowField {
     /// Position (x, y) in the previous frame of grid point (i, j).
     #[inline]
     pub fn position(&self, i: usize, j: usize) -> (f32, f32) {
-        (self.x0 + i as f32 * self.step, self.y0 + j as f32 * self.step)
+        (
+            self.x0 + i as f32 * self.step,
+            self.y0 + j as f32 * self.step,
+        )
     }
 
     #[inline]

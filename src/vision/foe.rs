@@ -95,7 +95,10 @@ pub struct FoeScratch {
 
 /// Outcome of scanning one line.
 enum LineZero {
-    Zero { pos: f64, consistency: f64 },
+    Zero {
+        pos: f64,
+        consistency: f64,
+    },
     /// All signs say the zero lies before the first vector (−1) or after the last (+1).
     Outside(i8),
     TooFew,
@@ -159,20 +162,31 @@ fn line_zero(pos: &[f64], val: &[f64], deadband: f64, min_vectors: usize) -> Lin
         let icpt = (sy - slope * sx) / cnt;
         if slope > 0.0 {
             let z = x_ref - icpt / slope;
-            let spacing = if len > 1 { (pos[len - 1] - pos[0]) / (len - 1) as f64 } else { 1.0 };
+            let spacing = if len > 1 {
+                (pos[len - 1] - pos[0]) / (len - 1) as f64
+            } else {
+                1.0
+            };
             if z >= pos[lo] - spacing && z <= pos[hi] + spacing {
                 zero = z;
             }
         }
     }
-    LineZero::Zero { pos: zero, consistency }
+    LineZero::Zero {
+        pos: zero,
+        consistency,
+    }
 }
 
 /// Robust fit of `zero = p + q·coord` through (coord, zero, weight) triples; returns (p, q).
 /// `focus`: (centre, sigma) — weight the points by a Cauchy kernel of their distance from a
 /// current estimate of the FOE's coordinate along the line direction (the zero locus is only
 /// locally straight).
-fn robust_line(points: &[(f64, f64, f64)], iterations: usize, focus: Option<(f64, f64)>) -> Option<(f64, f64)> {
+fn robust_line(
+    points: &[(f64, f64, f64)],
+    iterations: usize,
+    focus: Option<(f64, f64)>,
+) -> Option<(f64, f64)> {
     if points.len() < 2 {
         return None;
     }
@@ -210,7 +224,10 @@ fn robust_line(points: &[(f64, f64, f64)], iterations: usize, focus: Option<(f64
     let mut pq = fit(None)?;
     for _ in 0..iterations {
         // Robust scale: median absolute residual.
-        let mut res: Vec<f64> = points.iter().map(|&(c, z, _)| (z - (pq.0 + pq.1 * c)).abs()).collect();
+        let mut res: Vec<f64> = points
+            .iter()
+            .map(|&(c, z, _)| (z - (pq.0 + pq.1 * c)).abs())
+            .collect();
         res.sort_by(|a, b| a.total_cmp(b));
         let s = (res[res.len() / 2] / 0.6745).max(0.05);
         pq = fit(Some((pq.0, pq.1, s)))?;
@@ -224,8 +241,21 @@ fn weighted_mean(points: &[(f64, f64, f64)]) -> Option<f64> {
 }
 
 /// Estimates the FOE of a grid flow field in an image of `width` × `height` pixels.
-pub fn sign_count_foe(field: &FlowField, width: usize, height: usize, p: &FoeParams, s: &mut FoeScratch) -> FoeEstimate {
-    let mut out = FoeEstimate { x: f64::NAN, y: f64::NAN, status: FoeStatus::TooFewVectors, rows_used: 0, cols_used: 0, consistency: 0.0 };
+pub fn sign_count_foe(
+    field: &FlowField,
+    width: usize,
+    height: usize,
+    p: &FoeParams,
+    s: &mut FoeScratch,
+) -> FoeEstimate {
+    let mut out = FoeEstimate {
+        x: f64::NAN,
+        y: f64::NAN,
+        status: FoeStatus::TooFewVectors,
+        rows_used: 0,
+        cols_used: 0,
+        consistency: 0.0,
+    };
     s.row_zeros.clear();
     s.col_zeros.clear();
     let db = p.deadband as f64;
@@ -278,7 +308,9 @@ pub fn sign_count_foe(field: &FlowField, width: usize, height: usize, p: &FoePar
     let outside_r = outside_rows[0] + outside_rows[1];
     let outside_c = outside_cols[0] + outside_cols[1];
     // Majority of the lines say "all one sign": the FOE is outside the image.
-    if outside_r > out.rows_used.max(p.min_lines.saturating_sub(1)) || outside_c > out.cols_used.max(p.min_lines.saturating_sub(1)) {
+    if outside_r > out.rows_used.max(p.min_lines.saturating_sub(1))
+        || outside_c > out.cols_used.max(p.min_lines.saturating_sub(1))
+    {
         out.status = FoeStatus::OutsideImage;
         return out;
     }
@@ -296,7 +328,10 @@ pub fn sign_count_foe(field: &FlowField, width: usize, height: usize, p: &FoePar
             for pass in 0..3 {
                 let focus = match (pass, xy) {
                     (0, _) | (_, (None, _)) | (_, (_, None)) => (None, None),
-                    (_, (Some(x), Some(y))) => (Some((y, 0.25 * height as f64)), Some((x, 0.25 * width as f64))),
+                    (_, (Some(x), Some(y))) => (
+                        Some((y, 0.25 * height as f64)),
+                        Some((x, 0.25 * width as f64)),
+                    ),
                 };
                 let r = robust_line(&s.row_zeros, 3, focus.0);
                 let c = robust_line(&s.col_zeros, 3, focus.1);
@@ -357,7 +392,14 @@ pub struct FoeTracker {
 
 impl FoeTracker {
     pub fn new(enabled: bool, smoothing: f64, gate_px: f64, max_gated: usize) -> Self {
-        Self { enabled, smoothing: smoothing.clamp(0.0, 0.99), gate_px, max_gated, state: None, gated: 0 }
+        Self {
+            enabled,
+            smoothing: smoothing.clamp(0.0, 0.99),
+            gate_px,
+            max_gated,
+            state: None,
+            gated: 0,
+        }
     }
 
     pub fn reset(&mut self) {
@@ -377,13 +419,22 @@ impl FoeTracker {
         let d = ((raw.x - fx).powi(2) + (raw.y - fy).powi(2)).sqrt();
         if d > self.gate_px && self.gated < self.max_gated {
             self.gated += 1;
-            return FoeEstimate { x: fx, y: fy, status: FoeStatus::Gated, ..raw };
+            return FoeEstimate {
+                x: fx,
+                y: fy,
+                status: FoeStatus::Gated,
+                ..raw
+            };
         }
         self.gated = 0;
         let g = 1.0 - self.smoothing;
         let next = (fx + g * (raw.x - fx), fy + g * (raw.y - fy));
         self.state = Some(next);
-        FoeEstimate { x: next.0, y: next.1, ..raw }
+        FoeEstimate {
+            x: next.0,
+            y: next.1,
+            ..raw
+        }
     }
 }
 
@@ -405,10 +456,16 @@ mod tests {
         let (fx, fy) = (203.3, 97.8);
         let f = field(320, 240, 5, |x, y| (0.02 * (x - fx), 0.02 * (y - fy)));
         for method in [FoeMethod::Mean, FoeMethod::Lines] {
-            let p = FoeParams { method, ..FoeParams::default() };
+            let p = FoeParams {
+                method,
+                ..FoeParams::default()
+            };
             let e = sign_count_foe(&f, 320, 240, &p, &mut FoeScratch::default());
             assert!(e.valid(), "{e:?}");
-            assert!((e.x - fx as f64).abs() < 0.05 && (e.y - fy as f64).abs() < 0.05, "{method:?} {e:?}");
+            assert!(
+                (e.x - fx as f64).abs() < 0.05 && (e.y - fy as f64).abs() < 0.05,
+                "{method:?} {e:?}"
+            );
             assert!(e.consistency > 0.99);
         }
     }
@@ -432,7 +489,10 @@ mod tests {
         assert!(!e.valid(), "{e:?}");
         let mut empty = field(320, 240, 5, |_, _| (0.0, 0.0));
         empty.valid.iter_mut().for_each(|v| *v = false);
-        assert_eq!(sign_count_foe(&empty, 320, 240, &p, &mut FoeScratch::default()).status, FoeStatus::TooFewVectors);
+        assert_eq!(
+            sign_count_foe(&empty, 320, 240, &p, &mut FoeScratch::default()).status,
+            FoeStatus::TooFewVectors
+        );
     }
 
     #[test]
@@ -448,15 +508,31 @@ mod tests {
             }
             (u, v)
         });
-        let e = sign_count_foe(&f, 320, 240, &FoeParams::default(), &mut FoeScratch::default());
+        let e = sign_count_foe(
+            &f,
+            320,
+            240,
+            &FoeParams::default(),
+            &mut FoeScratch::default(),
+        );
         assert!(e.valid());
-        assert!((e.x - 150.0).abs() < 1.5 && (e.y - 130.0).abs() < 1.5, "{e:?}");
+        assert!(
+            (e.x - 150.0).abs() < 1.5 && (e.y - 130.0).abs() < 1.5,
+            "{e:?}"
+        );
     }
 
     #[test]
     fn tracker_gates_jumps_then_accepts() {
         let mut t = FoeTracker::new(true, 0.5, 10.0, 2);
-        let est = |x: f64| FoeEstimate { x, y: 0.0, status: FoeStatus::Ok, rows_used: 5, cols_used: 5, consistency: 1.0 };
+        let est = |x: f64| FoeEstimate {
+            x,
+            y: 0.0,
+            status: FoeStatus::Ok,
+            rows_used: 5,
+            cols_used: 5,
+            consistency: 1.0,
+        };
         assert_eq!(t.update(est(100.0)).x, 100.0);
         assert_eq!(t.update(est(104.0)).x, 102.0);
         assert_eq!(t.update(est(150.0)).status, FoeStatus::Gated);

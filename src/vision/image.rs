@@ -12,12 +12,20 @@ pub struct GreyImage {
 impl GreyImage {
     /// A black image of the given size.
     pub fn new(width: usize, height: usize) -> Self {
-        Self { width, height, data: vec![0.0; width * height] }
+        Self {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
     }
 
     /// Wraps row-major data; `None` when the length does not match.
     pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Option<Self> {
-        (data.len() == width * height).then_some(Self { width, height, data })
+        (data.len() == width * height).then_some(Self {
+            width,
+            height,
+            data,
+        })
     }
 
     /// Resizes in place, keeping the allocation when it is large enough (no per-frame allocation
@@ -60,13 +68,19 @@ impl GreyImage {
 
     /// 8-bit copy (rounded, clamped), for writing PNGs.
     pub fn to_u8(&self) -> Vec<u8> {
-        self.data.iter().map(|&v| v.round().clamp(0.0, 255.0) as u8).collect()
+        self.data
+            .iter()
+            .map(|&v| v.round().clamp(0.0, 255.0) as u8)
+            .collect()
     }
 
     /// Builds a grey image from 8-bit luma.
     pub fn from_u8(width: usize, height: usize, luma: &[u8]) -> Option<Self> {
-        (luma.len() == width * height)
-            .then(|| Self { width, height, data: luma.iter().map(|&v| v as f32).collect() })
+        (luma.len() == width * height).then(|| Self {
+            width,
+            height,
+            data: luma.iter().map(|&v| v as f32).collect(),
+        })
     }
 }
 

@@ -260,7 +260,10 @@ impl LucasKanade {
         if self.frames == 0 {
             return None;
         }
-        self.cur.levels().first().map(|l| (l.img.width, l.img.height))
+        self.cur
+            .levels()
+            .first()
+            .map(|l| (l.img.width, l.img.height))
     }
 
     /// The level-0 grid geometry of [`LucasKanade::grid_flow`] for a `w×h` image: points
@@ -334,7 +337,15 @@ impl LucasKanade {
         for j in 0..g.rows {
             for i in 0..g.cols {
                 let (x, y) = f.position(i, j);
-                let t = lk_ref::track_point(&self.prev, &self.cur, x, y, (0.0, 0.0), &self.params, &mut self.scratch);
+                let t = lk_ref::track_point(
+                    &self.prev,
+                    &self.cur,
+                    x,
+                    y,
+                    (0.0, 0.0),
+                    &self.params,
+                    &mut self.scratch,
+                );
                 let k = f.index(i, j);
                 f.u[k] = t.u;
                 f.v[k] = t.v;
@@ -371,7 +382,15 @@ impl LucasKanade {
     /// ≥ 1) starting at `(⌈x0⌉, ⌈y0⌉)`. Each vector starts from the last grid flow interpolated
     /// at its position (computed first if this pair has none) and is refined at full resolution
     /// only. An empty or non-finite rectangle gives an empty field.
-    pub fn region_flow(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, step: f32, out: &mut FlowField) {
+    pub fn region_flow(
+        &mut self,
+        x0: f32,
+        y0: f32,
+        x1: f32,
+        y1: f32,
+        step: f32,
+        out: &mut FlowField,
+    ) {
         self.region_status.clear();
         let step_px = if step.is_finite() {
             step.round().clamp(1.0, 1e6) as usize

@@ -43,8 +43,16 @@ impl Grid {
         let step = step.max(1);
         let cols = if w == 0 { 0 } else { (w - 1) / step + 1 };
         let rows = if h == 0 { 0 } else { (h - 1) / step + 1 };
-        let x0 = if w == 0 { 0 } else { ((w - 1) - (cols - 1) * step) / 2 };
-        let y0 = if h == 0 { 0 } else { ((h - 1) - (rows - 1) * step) / 2 };
+        let x0 = if w == 0 {
+            0
+        } else {
+            ((w - 1) - (cols - 1) * step) / 2
+        };
+        let y0 = if h == 0 {
+            0
+        } else {
+            ((h - 1) - (rows - 1) * step) / 2
+        };
         Self {
             x0,
             y0,
@@ -56,8 +64,19 @@ impl Grid {
 
     /// The grid of spacing `step` from `(⌈x0⌉, ⌈y0⌉)` through `[x0, x1] × [y0, y1]` clipped to a
     /// `w×h` image; `None` when empty or not finite.
-    pub fn in_rect(w: usize, h: usize, x0: f32, y0: f32, x1: f32, y1: f32, step: usize) -> Option<Self> {
-        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) || w == 0 || h == 0 {
+    pub fn in_rect(
+        w: usize,
+        h: usize,
+        x0: f32,
+        y0: f32,
+        x1: f32,
+        y1: f32,
+        step: usize,
+    ) -> Option<Self> {
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite())
+            || w == 0
+            || h == 0
+        {
             return None;
         }
         let step = step.max(1);
@@ -143,7 +162,11 @@ fn interp_valid(f: &FlowField, x: f32, y: f32) -> (f32, f32) {
             }
         }
     }
-    if sw > 1e-6 { (su / sw, sv / sw) } else { (0.0, 0.0) }
+    if sw > 1e-6 {
+        (su / sw, sv / sw)
+    } else {
+        (0.0, 0.0)
+    }
 }
 
 /// `⌊x⌋` for |x| < 2³¹ without a libm call.
@@ -532,7 +555,13 @@ impl GridSolver {
         let rw = (g.cols - 1) * g.step + n;
         let ox = g.x0 as isize - r as isize;
         let oy = g.y0 as isize - r as isize;
-        for b in [&mut self.c0, &mut self.c1, &mut self.c2, &mut self.c3, &mut self.c4] {
+        for b in [
+            &mut self.c0,
+            &mut self.c1,
+            &mut self.c2,
+            &mut self.c3,
+            &mut self.c4,
+        ] {
             b.clear();
             b.resize(rw, 0.0);
         }
@@ -581,10 +610,17 @@ impl GridSolver {
                 let a11 = (self.p0[e] - self.p0[s]) as f32;
                 let a12 = (self.p1[e] - self.p1[s]) as f32;
                 let a22 = (self.p2[e] - self.p2[s]) as f32;
-                self.gt[k] = ((self.p3[e] - self.p3[s]) as f32, (self.p4[e] - self.p4[s]) as f32);
+                self.gt[k] = (
+                    (self.p3[e] - self.p3[s]) as f32,
+                    (self.p4[e] - self.p4[s]) as f32,
+                );
                 let det = a11 * a22 - a12 * a12;
-                let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
-                if min_eig >= p.min_eigenvalue && det > f32::EPSILON * (a11 + a22) * (a11 + a22) && det > 0.0 {
+                let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt())
+                    / (2.0 * area);
+                if min_eig >= p.min_eigenvalue
+                    && det > f32::EPSILON * (a11 + a22) * (a11 + a22)
+                    && det > 0.0
+                {
                     self.inv[k] = [a22 / det, -a12 / det, a11 / det];
                     self.st[k] = FlowStatus::NotConverged;
                 } else {
@@ -659,9 +695,33 @@ impl GridSolver {
                 };
                 let (inv, gt, d) = (self.inv[kk], self.gt[kk], (self.du[kk], self.dv[kk]));
                 let t = if final_level {
-                    iterate_point::<L, F, true>(pl, ci, x, y, inv, gt, d, k, &tail, mask, mask_stride)
+                    iterate_point::<L, F, true>(
+                        pl,
+                        ci,
+                        x,
+                        y,
+                        inv,
+                        gt,
+                        d,
+                        k,
+                        &tail,
+                        mask,
+                        mask_stride,
+                    )
                 } else {
-                    iterate_point::<L, F, false>(pl, ci, x, y, inv, gt, d, k, &tail, mask, mask_stride)
+                    iterate_point::<L, F, false>(
+                        pl,
+                        ci,
+                        x,
+                        y,
+                        inv,
+                        gt,
+                        d,
+                        k,
+                        &tail,
+                        mask,
+                        mask_stride,
+                    )
                 };
                 match t.lost {
                     // A lost point keeps its initial value (a smooth guess for its neighbours
@@ -678,8 +738,8 @@ impl GridSolver {
                     }
                 }
                 if final_level {
-                    let count =
-                        ((x + ri).min(w - 1) - (x - ri).max(0) + 1) * ((y + ri).min(h - 1) - (y - ri).max(0) + 1);
+                    let count = ((x + ri).min(w - 1) - (x - ri).max(0) + 1)
+                        * ((y + ri).min(h - 1) - (y - ri).max(0) + 1);
                     self.res[kk] = t.abs_sum / count.max(1) as f32;
                 }
             }
@@ -689,7 +749,14 @@ impl GridSolver {
     /// Solves one level: `self.du/dv` hold the initial displacements (level pixels) on entry
     /// and the solution on exit; `self.st` the status, `self.res` the mean absolute residuals
     /// (computed at the final level only).
-    fn solve_level(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams, final_level: bool) {
+    fn solve_level(
+        &mut self,
+        pl: &PyramidLevel,
+        ci: &PaddedImage,
+        g: &Grid,
+        p: &LkParams,
+        final_level: bool,
+    ) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -697,7 +764,9 @@ impl GridSolver {
                 unsafe { self.solve_level_avx512(pl, ci, g, p, final_level) };
                 return;
             }
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
                 // SAFETY: the CPU supports AVX2 and FMA (checked above).
                 unsafe { self.solve_level_avx2(pl, ci, g, p, final_level) };
                 return;
@@ -708,13 +777,27 @@ impl GridSolver {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn solve_level_avx512(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams, fl: bool) {
+    unsafe fn solve_level_avx512(
+        &mut self,
+        pl: &PyramidLevel,
+        ci: &PaddedImage,
+        g: &Grid,
+        p: &LkParams,
+        fl: bool,
+    ) {
         self.solve_level_impl::<16, true>(pl, ci, g, p, fl);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn solve_level_avx2(&mut self, pl: &PyramidLevel, ci: &PaddedImage, g: &Grid, p: &LkParams, fl: bool) {
+    unsafe fn solve_level_avx2(
+        &mut self,
+        pl: &PyramidLevel,
+        ci: &PaddedImage,
+        g: &Grid,
+        p: &LkParams,
+        fl: bool,
+    ) {
         self.solve_level_impl::<8, true>(pl, ci, g, p, fl);
     }
 }
@@ -745,7 +828,9 @@ mod tests {
             cols: 3,
             rows: 2,
         };
-        let a: Vec<f32> = (0..6).map(|k| ((k % 3) * 10 + (k / 3) * 100) as f32).collect();
+        let a: Vec<f32> = (0..6)
+            .map(|k| ((k % 3) * 10 + (k / 3) * 100) as f32)
+            .collect();
         assert_eq!(interp(&g, &a, 2.0, 3.0), 0.0);
         assert_eq!(interp(&g, &a, 10.0, 7.0), 120.0);
         assert!((interp(&g, &a, 4.0, 5.0) - 55.0).abs() < 1e-4);

@@ -42,8 +42,16 @@ fn window_weights(img: &PaddedImage, cx: f32, cy: f32, r: usize) -> Option<(usiz
         return None;
     }
     let (fx, fy) = (cx - xf, cy - yf);
-    let w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
-    Some((img.index(xf as isize - r as isize, yf as isize - r as isize), w))
+    let w = [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ];
+    Some((
+        img.index(xf as isize - r as isize, yf as isize - r as isize),
+        w,
+    ))
 }
 
 #[inline]
@@ -108,9 +116,11 @@ pub fn track_point(
             }
         }
         let det = a11 * a22 - a12 * a12;
-        let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
+        let min_eig =
+            (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
         // Written to reject NaN as well.
-        let trackable = min_eig >= p.min_eigenvalue && det > f32::EPSILON * (a11 + a22).powi(2).max(1e-30);
+        let trackable =
+            min_eig >= p.min_eigenvalue && det > f32::EPSILON * (a11 + a22).powi(2).max(1e-30);
         if !trackable {
             if l == 0 {
                 return PointFlow {
@@ -182,7 +192,9 @@ pub fn track_point(
         for wx in 0..n {
             let tx = xi + wx as isize - r as isize;
             if tx >= 0 && ty >= 0 && tx < wi && ty < hi {
-                res += (tap(&ci.data, c0 + wy * ci.stride + wx, ci.stride, &cw) - s.tpl[wy * n + wx]).abs();
+                res += (tap(&ci.data, c0 + wy * ci.stride + wx, ci.stride, &cw)
+                    - s.tpl[wy * n + wx])
+                    .abs();
                 count += 1;
             }
         }

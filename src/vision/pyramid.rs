@@ -93,7 +93,11 @@ impl PaddedImage {
     /// Fills the border from the interior by reflect-101.
     #[inline]
     pub fn fill_border(&mut self) {
-        let (w, h, b) = (self.width as isize, self.height as isize, self.border as isize);
+        let (w, h, b) = (
+            self.width as isize,
+            self.height as isize,
+            self.border as isize,
+        );
         if w == 0 || h == 0 {
             self.data.fill(0.0);
             return;
@@ -101,13 +105,18 @@ impl PaddedImage {
         for y in 0..h {
             let row = self.index(-b, y);
             for k in 1..=b {
-                self.data[row + (b - k) as usize] = self.data[row + (b + reflect101(-k, w)) as usize];
-                self.data[row + (b + w - 1 + k) as usize] = self.data[row + (b + reflect101(w - 1 + k, w)) as usize];
+                self.data[row + (b - k) as usize] =
+                    self.data[row + (b + reflect101(-k, w)) as usize];
+                self.data[row + (b + w - 1 + k) as usize] =
+                    self.data[row + (b + reflect101(w - 1 + k, w)) as usize];
             }
         }
         let stride = self.stride;
         for k in 1..=b {
-            for (dst, src) in [(-k, reflect101(-k, h)), (h - 1 + k, reflect101(h - 1 + k, h))] {
+            for (dst, src) in [
+                (-k, reflect101(-k, h)),
+                (h - 1 + k, reflect101(h - 1 + k, h)),
+            ] {
                 let d = self.index(-b, dst);
                 let s = self.index(-b, src);
                 self.data.copy_within(s..s + stride, d);
@@ -138,7 +147,8 @@ impl PaddedImage {
         let mut g = GreyImage::new(self.width, self.height);
         for y in 0..self.height {
             let s = self.index(0, y as isize);
-            g.data[y * self.width..(y + 1) * self.width].copy_from_slice(&self.data[s..s + self.width]);
+            g.data[y * self.width..(y + 1) * self.width]
+                .copy_from_slice(&self.data[s..s + self.width]);
         }
         g
     }
@@ -208,7 +218,9 @@ impl Pyramid {
     pub fn build(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
                 // SAFETY: the CPU supports AVX2 and FMA (checked above).
                 unsafe { self.build_avx2(img, max_levels, border, min_size) };
                 return;
@@ -219,7 +231,13 @@ impl Pyramid {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn build_avx2(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+    unsafe fn build_avx2(
+        &mut self,
+        img: &GreyImage,
+        max_levels: usize,
+        border: usize,
+        min_size: usize,
+    ) {
         self.build_impl(img, max_levels, border, min_size);
     }
 
@@ -359,7 +377,12 @@ mod tests {
         let c = GreyImage::from_vec(9, 9, vec![7.0; 81]).unwrap();
         p.build(&c, 3, 5, 2);
         for l in p.levels() {
-            assert!(l.img.data.iter().all(|&v| (v + LEVEL_OFFSET - 7.0).abs() < 1e-4));
+            assert!(
+                l.img
+                    .data
+                    .iter()
+                    .all(|&v| (v + LEVEL_OFFSET - 7.0).abs() < 1e-4)
+            );
             assert!(l.gx.data.iter().all(|&v| v.abs() < 1e-4));
         }
     }

@@ -15,20 +15,31 @@ use flow_docking::ros::node::{make_context, topic};
 use flow_docking::ros::qos;
 use flow_docking::ros::types::trigger_service_type;
 use ros2_client::parameters::raw;
-use ros2_client::rcl_interfaces::{GetParametersRequest, GetParametersResponse, SetParametersRequest, SetParametersResponse};
-use ros2_client::{Client, Context, Name, Node, NodeName, NodeOptions, ServiceMapping, ServiceTypeName, Subscription};
+use ros2_client::rcl_interfaces::{
+    GetParametersRequest, GetParametersResponse, SetParametersRequest, SetParametersResponse,
+};
+use ros2_client::{
+    Client, Context, Name, Node, NodeName, NodeOptions, ServiceMapping, ServiceTypeName,
+    Subscription,
+};
 
 /// A domain id for test number `n` (0..=9): distinct per test, and per process outside a
 /// private namespace (lingering endpoints of an earlier run must not be heard).
 pub fn domain(n: u16) -> u16 {
     let in_netns = std::env::var("FLOW_DOCKING_NETNS").as_deref() == Ok("1");
-    let run = if in_netns { 0 } else { (std::process::id() % 10) as u16 };
+    let run = if in_netns {
+        0
+    } else {
+        (std::process::id() % 10) as u16
+    };
     110 + n * 10 + run
 }
 
 pub fn note_dds_isolation() {
     if std::env::var("FLOW_DOCKING_NETNS").as_deref() != Ok("1") {
-        eprintln!("note: not in tests/run.sh's private network namespace; DDS restricted to localhost (127.0.0.1)");
+        eprintln!(
+            "note: not in tests/run.sh's private network namespace; DDS restricted to localhost (127.0.0.1)"
+        );
     }
 }
 
@@ -40,13 +51,19 @@ pub struct NodeProcess {
 
 impl NodeProcess {
     pub fn spawn(domain: u16, ros_args: &[&str]) -> Self {
-        let log = std::env::temp_dir().join(format!("flow_docking_node_{}_{domain}.log", std::process::id()));
+        let log = std::env::temp_dir().join(format!(
+            "flow_docking_node_{}_{domain}.log",
+            std::process::id()
+        ));
         let f = std::fs::File::create(&log).unwrap();
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_flow_docking"));
         cmd.arg("run").arg("--ros-args").args(ros_args);
         cmd.env("ROS_DOMAIN_ID", domain.to_string())
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| flow_docking::ros::log_filter("info")))
+            .env(
+                "RUST_LOG",
+                std::env::var("RUST_LOG").unwrap_or_else(|_| flow_docking::ros::log_filter("info")),
+            )
             .stdout(Stdio::null())
             .stderr(f);
         let child = cmd.spawn().expect("spawn flow_docking run");
@@ -55,7 +72,10 @@ impl NodeProcess {
 
     /// SIGTERM (what `ros2 launch` and systemd send); returns the exit status.
     pub fn terminate(&mut self) -> Option<std::process::ExitStatus> {
-        let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(self.child.id().to_string())
+            .status();
         let t = Instant::now();
         while t.elapsed() < Duration::from_secs(5) {
             if let Ok(Some(s)) = self.child.try_wait() {
@@ -78,7 +98,11 @@ impl Drop for NodeProcess {
             self.terminate();
         }
         if std::thread::panicking() {
-            eprintln!("---- node log ({}) ----\n{}", self.log.display(), self.log_text());
+            eprintln!(
+                "---- node log ({}) ----\n{}",
+                self.log.display(),
+                self.log_text()
+            );
         }
     }
 }
@@ -100,26 +124,82 @@ impl Probe {
     pub fn new(domain: u16, node_fqn: &str) -> Self {
         let ctx = make_context(domain, true).unwrap();
         let mut node = ctx
-            .new_node(NodeName::new("/", "test_probe").unwrap(), NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+            .new_node(
+                NodeName::new("/", "test_probe").unwrap(),
+                NodeOptions::new()
+                    .enable_rosout(false)
+                    .start_parameter_services(false),
+            )
             .unwrap();
         let rq = qos::reliable_output();
         let status = node
-            .create_subscription(&topic::<msgs::DockingStatus>(&node, &format!("{node_fqn}/status"), &rq).unwrap(), Some(rq.clone()))
+            .create_subscription(
+                &topic::<msgs::DockingStatus>(&node, &format!("{node_fqn}/status"), &rq).unwrap(),
+                Some(rq.clone()),
+            )
             .unwrap();
-        let tau = node.create_subscription(&topic::<msgs::Float64>(&node, &format!("{node_fqn}/tau"), &rq).unwrap(), Some(rq.clone())).unwrap();
-        let diag = node.create_subscription(&topic::<msgs::DiagnosticArray>(&node, "/diagnostics", &rq).unwrap(), Some(rq)).unwrap();
+        let tau = node
+            .create_subscription(
+                &topic::<msgs::Float64>(&node, &format!("{node_fqn}/tau"), &rq).unwrap(),
+                Some(rq.clone()),
+            )
+            .unwrap();
+        let diag = node
+            .create_subscription(
+                &topic::<msgs::DiagnosticArray>(&node, "/diagnostics", &rq).unwrap(),
+                Some(rq),
+            )
+            .unwrap();
         let sq = qos::service();
         let m = ServiceMapping::Enhanced;
         let n = |s: &str| Name::parse(&format!("{node_fqn}/{s}")).unwrap();
-        let start = node.create_client(m, &n("start"), &trigger_service_type(), sq.clone(), sq.clone()).unwrap();
-        let stop = node.create_client(m, &n("stop"), &trigger_service_type(), sq.clone(), sq.clone()).unwrap();
+        let start = node
+            .create_client(
+                m,
+                &n("start"),
+                &trigger_service_type(),
+                sq.clone(),
+                sq.clone(),
+            )
+            .unwrap();
+        let stop = node
+            .create_client(
+                m,
+                &n("stop"),
+                &trigger_service_type(),
+                sq.clone(),
+                sq.clone(),
+            )
+            .unwrap();
         let set = node
-            .create_client(m, &n("set_parameters"), &ServiceTypeName::new("rcl_interfaces", "SetParameters"), sq.clone(), sq.clone())
+            .create_client(
+                m,
+                &n("set_parameters"),
+                &ServiceTypeName::new("rcl_interfaces", "SetParameters"),
+                sq.clone(),
+                sq.clone(),
+            )
             .unwrap();
         let get = node
-            .create_client(m, &n("get_parameters"), &ServiceTypeName::new("rcl_interfaces", "GetParameters"), sq.clone(), sq)
+            .create_client(
+                m,
+                &n("get_parameters"),
+                &ServiceTypeName::new("rcl_interfaces", "GetParameters"),
+                sq.clone(),
+                sq,
+            )
             .unwrap();
-        Self { ctx, node, status, tau, diag, start, stop, set, get }
+        Self {
+            ctx,
+            node,
+            status,
+            tau,
+            diag,
+            start,
+            stop,
+            set,
+            get,
+        }
     }
 
     /// Calls a service: (re)sends the request every 300 ms until a response arrives (requests
@@ -144,30 +224,65 @@ impl Probe {
     }
 
     pub fn start(&self) -> msgs::TriggerResponse {
-        Self::call(&self.start, msgs::TriggerRequest::default(), Duration::from_secs(15)).expect("~/start answered")
+        Self::call(
+            &self.start,
+            msgs::TriggerRequest::default(),
+            Duration::from_secs(15),
+        )
+        .expect("~/start answered")
     }
 
     pub fn stop(&self) -> msgs::TriggerResponse {
-        Self::call(&self.stop, msgs::TriggerRequest::default(), Duration::from_secs(15)).expect("~/stop answered")
+        Self::call(
+            &self.stop,
+            msgs::TriggerRequest::default(),
+            Duration::from_secs(15),
+        )
+        .expect("~/stop answered")
     }
 
     pub fn set_double(&self, name: &str, v: f64) -> raw::SetParametersResult {
-        let value = flow_docking::ros::params_service::to_ros(&flow_docking::params::ParamValue::Double(v));
-        let req = SetParametersRequest { parameter: vec![raw::Parameter { name: name.into(), value }] };
-        let r = Self::call(&self.set, req, Duration::from_secs(15)).expect("set_parameters answered");
+        let value =
+            flow_docking::ros::params_service::to_ros(&flow_docking::params::ParamValue::Double(v));
+        let req = SetParametersRequest {
+            parameter: vec![raw::Parameter {
+                name: name.into(),
+                value,
+            }],
+        };
+        let r =
+            Self::call(&self.set, req, Duration::from_secs(15)).expect("set_parameters answered");
         r.results.into_iter().next().expect("one result")
     }
 
     pub fn set_bool(&self, name: &str, v: bool) -> raw::SetParametersResult {
-        let value = flow_docking::ros::params_service::to_ros(&flow_docking::params::ParamValue::Bool(v));
-        let req = SetParametersRequest { parameter: vec![raw::Parameter { name: name.into(), value }] };
-        let r = Self::call(&self.set, req, Duration::from_secs(15)).expect("set_parameters answered");
+        let value =
+            flow_docking::ros::params_service::to_ros(&flow_docking::params::ParamValue::Bool(v));
+        let req = SetParametersRequest {
+            parameter: vec![raw::Parameter {
+                name: name.into(),
+                value,
+            }],
+        };
+        let r =
+            Self::call(&self.set, req, Duration::from_secs(15)).expect("set_parameters answered");
         r.results.into_iter().next().expect("one result")
     }
 
     pub fn get_double(&self, name: &str) -> f64 {
-        let r = Self::call(&self.get, GetParametersRequest { names: vec![name.into()] }, Duration::from_secs(15)).expect("get_parameters answered");
-        assert_eq!(r.values[0].ptype, raw::ParameterType::DOUBLE, "{name} is a double");
+        let r = Self::call(
+            &self.get,
+            GetParametersRequest {
+                names: vec![name.into()],
+            },
+            Duration::from_secs(15),
+        )
+        .expect("get_parameters answered");
+        assert_eq!(
+            r.values[0].ptype,
+            raw::ParameterType::DOUBLE,
+            "{name} is a double"
+        );
         r.values[0].double_value
     }
 
