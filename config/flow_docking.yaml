@@ -14,10 +14,15 @@
     foe_lost_frames: 30   # [frames] Consecutive frames without a valid FOE (after acquisition; the speed is held meanwhile) before the approach is aborted
     max_invalid_frames: 5   # [frames] Consecutive invalid estimates (tolerated while braking) before the approach is aborted
     camera_front_offset: 0.0   # [m] Distance from the camera's optical centre forward to the robot's front (bumper); the stand-off is measured from the front, Z_front = τ·v − camera_front_offset
-    standoff_window: 45   # [frames] Stand-off observer: weighted median over this many recent wall positions τ·v + odometer
+    standoff_window: 45   # [frames] Stand-off observer: robust inverse-variance mean over this many recent accepted wall positions τ·v + odometer
+    max_divergence_error: 0.3   # A frame counts as informative when the standard error of its divergence is at most this fraction of divergence_ref; an uninformative one (noise-only flow: lens cap, textureless view) is treated as an invalid estimate: brake, abort after max_invalid_frames
+    dead_reckoning_distance: 0.3   # [m] Within this distance beyond standoff_distance an uninformative image (texture too magnified close to the surface) is bridged by the observer's prediction D = 2·v/Ẑ
+    blind_contrast_ratio: 0.25   # The camera counts as blind (no dead reckoning: brake, abort) when the image's grey-level contrast falls below this fraction of its running value over informative frames
+    standoff_max_rel_error: 0.25   # Stand-off observer: a τ measurement whose relative standard error (se(D)/D from the patch fits and their scatter) exceeds this is not used for the distance (nor counted as a τ jump); the observer then predicts from the odometer
     stop_latency: 0.1   # [s] Time from a frame's stamp until a zero command has stopped the base (latency + braking)
     base_lag: 0.1   # [s] Time constant of the base's speed response to a command (first-order lag model used for v in Z = τ·v when there is no odometry; 0: the base follows instantly)
     acquire_timeout: 3.0   # [s] Longest time after start without a usable estimate while moving (acquisition) before abort
+    stall_resume_margin: 0.02   # [m] The stall fallback (law at rest, or FOE lost at rest) docks only when the observer's stand-off estimate is within this of standoff_distance (or unknown); farther out the approach restarts from rest (reason "reacquiring")
     stall_frames: 5   # [frames] Consecutive frames with the law below min_speed before the stall fallback stops
     receding_frames: 15   # [frames] Consecutive frames with D < 0 while driving forward before the approach is aborted
     tau_jump_ratio: 3.0   # τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump

@@ -304,9 +304,28 @@ params! {
     /// stand-off is measured from the front, Z_front = τ·v − camera_front_offset.
     camera_front_offset: f64 = 0.0, name = "camera_front_offset", unit = "m",
         range = (Some(-1.0), Some(5.0)), choices = [], runtime = true;
-    /// Stand-off observer: weighted median over this many recent wall positions τ·v + odometer.
+    /// Stand-off observer: robust inverse-variance mean over this many recent accepted wall
+    /// positions τ·v + odometer.
     standoff_window: i64 = 45, name = "standoff_window", unit = "frames",
         range = (Some(1.0), Some(1000.0)), choices = [], runtime = true;
+    /// A frame counts as informative when the standard error of its divergence is at most this
+    /// fraction of divergence_ref; an uninformative one (noise-only flow: lens cap, textureless
+    /// view) is treated as an invalid estimate: brake, abort after max_invalid_frames.
+    max_divergence_error: f64 = 0.3, name = "max_divergence_error", unit = "",
+        range = (Some(0.001), Some(1000.0)), choices = [], runtime = true;
+    /// Within this distance beyond standoff_distance an uninformative image (texture too
+    /// magnified close to the surface) is bridged by the observer's prediction D = 2·v/Ẑ.
+    dead_reckoning_distance: f64 = 0.3, name = "dead_reckoning_distance", unit = "m",
+        range = (Some(0.0), Some(10.0)), choices = [], runtime = true;
+    /// The camera counts as blind (no dead reckoning: brake, abort) when the image's grey-level
+    /// contrast falls below this fraction of its running value over informative frames.
+    blind_contrast_ratio: f64 = 0.25, name = "blind_contrast_ratio", unit = "",
+        range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
+    /// Stand-off observer: a τ measurement whose relative standard error (se(D)/D from the
+    /// patch fits and their scatter) exceeds this is not used for the distance (nor counted as a
+    /// τ jump); the observer then predicts from the odometer.
+    standoff_max_rel_error: f64 = 0.25, name = "standoff_max_rel_error", unit = "",
+        range = (Some(0.001), Some(100.0)), choices = [], runtime = true;
     /// Time from a frame's stamp until a zero command has stopped the base (latency + braking).
     stop_latency: f64 = 0.1, name = "stop_latency", unit = "s",
         range = (Some(0.0), Some(5.0)), choices = [], runtime = true;
@@ -317,6 +336,11 @@ params! {
     /// Longest time after start without a usable estimate while moving (acquisition) before abort.
     acquire_timeout: f64 = 3.0, name = "acquire_timeout", unit = "s",
         range = (Some(0.05), Some(600.0)), choices = [], runtime = true;
+    /// The stall fallback (law at rest, or FOE lost at rest) docks only when the observer's
+    /// stand-off estimate is within this of standoff_distance (or unknown); farther out the
+    /// approach restarts from rest (reason "reacquiring").
+    stall_resume_margin: f64 = 0.02, name = "stall_resume_margin", unit = "m",
+        range = (Some(0.0), Some(10.0)), choices = [], runtime = true;
     /// Consecutive frames with the law below min_speed before the stall fallback stops.
     stall_frames: i64 = 5, name = "stall_frames", unit = "frames",
         range = (Some(1.0), Some(1000.0)), choices = [], runtime = true;

@@ -247,15 +247,6 @@ fn rand_distr_normal() -> impl rand::distr::Distribution<f64> {
     N
 }
 
-/// Faults whose time-to-zero currently exceeds one watchdog period (found by this suite, to be
-/// fixed in `control::supervisor`; reported, not failed, until then — remove an entry once
-/// fixed and the suite asserts it again):
-/// - lens cap mid-approach: the FOE-loss coasting keeps the last speed for up to
-///   `foe_lost_frames` frames (≈ 1.0–1.3 s measured) on a black image;
-/// - textureless wall: the acquisition phase drives for ≈ 1.7 s without a single valid
-///   estimate and then reports `docked` (stalled / standoff_reached) 1.2–1.5 m from the wall.
-const KNOWN_SLOW_TO_ZERO: &[&str] = &["lens cap mid-approach", "textureless wall (from start)"];
-
 fn trials_for(fault: Fault, events: Vec<Event>, unsafe_at_onset: bool, n: u64) -> Vec<Trial> {
     (0..n)
         .map(|i| Trial {
@@ -448,14 +439,18 @@ fn fault_table() {
             if tr.unsafe_at_onset {
                 match r.time_to_zero {
                     Some(t) if t <= watchdog + TICK + 1e-6 => {}
-                    other if KNOWN_SLOW_TO_ZERO.contains(name) => {
-                        eprintln!("KNOWN ISSUE {name} (fps {}, seed {}): zero command {other:?} s after onset", tr.fps, tr.seed)
-                    }
                     other => failures.push(format!(
                         "{name} (fps {}, seed {}): zero command {other:?} s after onset (limit {} s)",
                         tr.fps, tr.seed, watchdog + TICK
                     )),
                 }
+            }
+            if tr.unsafe_at_onset && r.final_state == DockState::Docked {
+                // Unusable data must end as an abort with its reason, never a claimed dock.
+                failures.push(format!(
+                    "{name} (fps {}, seed {}): reported docked ({}) on unusable data",
+                    tr.fps, tr.seed, r.final_reason
+                ));
             }
             if let Some(t) = r.time_to_zero
                 && tr.unsafe_at_onset

@@ -168,27 +168,85 @@ fn foe_invalid(t: f64) -> Estimate {
     e
 }
 
+/// FOE lost, but the image-centre estimate measured divergence `d` precisely.
+fn foe_lost_centre(t: f64, d: f64) -> Estimate {
+    let mut e = foe_invalid(t);
+    e.validity_centre = Validity::Valid;
+    e.divergence_centre = d;
+    e.tau_centre = 2.0 / d;
+    e.divergence_se_centre = 0.01;
+    e
+}
+
 #[test]
-fn foe_lost_aborts_after_its_budget_and_holds_meanwhile() {
+fn foe_lost_falls_back_to_the_centre_estimate_then_aborts_after_its_budget() {
     let p = Params::default();
     let (mut s, mut t) = moving(&p, 30);
-    let v0 = s.last_command().speed;
+    let mut v = s.last_command().speed;
     for i in 1..p.foe_lost_frames {
         t += DT;
-        let c = s.on_estimate(&foe_invalid(t), None);
+        // A divergence above D_ref: the law (eq. 30) must act on it and brake.
+        let c = s.on_estimate(&foe_lost_centre(t, 2.0 * p.divergence_ref), None);
         assert_eq!(
             (c.state, c.reason),
-            (DockState::Approaching, Reason::FoeLost),
+            (DockState::Approaching, Reason::CentreFallback),
             "frame {i}"
         );
-        assert_eq!(c.speed, v0, "coasts at the last speed");
+        assert!(c.speed < v, "the law acts on the centre divergence");
+        v = c.speed;
+        if v < p.min_speed {
+            break;
+        }
+    }
+    let (mut s, mut t) = moving(&p, 30);
+    for _ in 1..p.foe_lost_frames {
+        t += DT;
+        let c = s.on_estimate(&foe_lost_centre(t, p.divergence_ref), None);
+        assert_eq!(c.state, DockState::Approaching);
     }
     t += DT;
     assert_zero(
-        &s.on_estimate(&foe_invalid(t), None),
+        &s.on_estimate(&foe_lost_centre(t, p.divergence_ref), None),
         DockState::Aborted,
         Reason::FoeLost,
     );
+}
+
+#[test]
+fn nothing_measurable_brakes_at_once_and_aborts_after_max_invalid_frames() {
+    // FOE lost and no centre estimate either (or one drowned in noise: lens cap).
+    let p = Params::default();
+    for noisy in [false, true] {
+        let (mut s, mut t) = moving(&p, 30);
+        let mut v = s.last_command().speed;
+        for i in 0..p.max_invalid_frames {
+            t += DT;
+            let mut e = foe_lost_centre(t, p.divergence_ref);
+            if noisy {
+                e.divergence_se_centre = 2.0 * p.max_divergence_error * p.divergence_ref;
+            } else {
+                e.validity_centre = Validity::TooFewVectors;
+            }
+            let c = s.on_estimate(&e, None);
+            assert_eq!(
+                (c.state, c.reason),
+                (DockState::Approaching, Reason::FoeLost),
+                "frame {i}"
+            );
+            assert!(
+                c.speed < v || c.speed == 0.0,
+                "brakes: {} after {v}",
+                c.speed
+            );
+            v = c.speed;
+        }
+        t += DT;
+        assert_zero(
+            &s.on_estimate(&foe_invalid(t), None),
+            DockState::Aborted,
+            Reason::FoeLost,
+        );
+    }
 }
 
 #[test]
@@ -204,7 +262,7 @@ fn acquisition_from_rest_tolerates_missing_flow_then_times_out() {
     assert!(n as i64 > 2 * p.foe_lost_frames);
     for i in 0..n {
         t += DT;
-        let c = s.on_estimate(&foe_invalid(t), None);
+        let c = s.on_estimate(&foe_lost_centre(t, 0.0), None);
         assert_eq!(
             (c.state, c.reason),
             (DockState::Approaching, Reason::Started),
@@ -216,7 +274,7 @@ fn acquisition_from_rest_tolerates_missing_flow_then_times_out() {
     }
     for _ in 0..3 {
         t += DT;
-        let c = s.on_estimate(&foe_invalid(t), None);
+        let c = s.on_estimate(&foe_lost_centre(t, 0.0), None);
         if c.state != DockState::Approaching {
             assert_zero(&c, DockState::Aborted, Reason::FoeLost);
             return;
@@ -233,7 +291,7 @@ fn foe_recovery_resets_the_budget() {
         for _ in 0..(p.foe_lost_frames - 1) {
             t += DT;
             assert_eq!(
-                s.on_estimate(&foe_invalid(t), None).state,
+                s.on_estimate(&foe_lost_centre(t, 0.1), None).state,
                 DockState::Approaching
             );
         }

@@ -39,6 +39,14 @@ pub enum Reason {
     StandoffReached,
     /// Speed fell below the floor close to the wall (fallback when v is too small to resolve Z).
     Stalled,
+    /// The law braked to rest (or the FOE vanished at rest) while the stand-off observer still
+    /// puts the wall beyond the stand-off: restarting from rest as in acquisition.
+    Reacquiring,
+    /// The FOE was lost but the image-centre estimate is precise: the law acted on it.
+    CentreFallback,
+    /// Within `dead_reckoning_distance` of the stand-off the image carried no usable
+    /// divergence: the law acted on the observer's prediction 2·v/Ẑ.
+    DeadReckoning,
     /// No image for longer than the watchdog timeout.
     StaleImage,
     /// No valid FOE for too many frames.
@@ -70,6 +78,9 @@ impl Reason {
             Reason::StopRequested => "stop_requested",
             Reason::StandoffReached => "standoff_reached",
             Reason::Stalled => "stalled",
+            Reason::Reacquiring => "reacquiring",
+            Reason::CentreFallback => "centre_fallback",
+            Reason::DeadReckoning => "dead_reckoning",
             Reason::StaleImage => "stale_image",
             Reason::FoeLost => "foe_lost",
             Reason::InvalidEstimate => "invalid_estimate",

@@ -13,23 +13,34 @@
 //!    `dt` is used only for the first frame after `start`).
 //! 2. **Non-finite values** abort immediately (`NonFinite`): a non-finite measured speed, an
 //!    estimate whose verdict is `NonFinite`, or a "valid" estimate with a non-finite D or Δt.
-//! 3. **Acquisition**: from `start` until the first usable estimate (valid, with a valid FOE
-//!    for the FOE estimator) while the robot moves at ≥ `min_speed`. A robot at rest (or
-//!    slowing after a hand-over without odometry) produces no flow, so no FOE and no
-//!    divergence: that is expected, not a fault. Frames without a usable estimate then run
-//!    eq. 30 open loop with D = 0 (a gentle acceleration k·D_ref within `max_accel`; reason
-//!    `Started`); usable estimates are used as usual. No usable estimate while moving within
-//!    `acquire_timeout` → abort (`FoeLost` or `InvalidEstimate`).
-//! 4. **FOE lost** (after acquisition; FOE estimator selected and the frame's FOE not valid):
-//!    counted; at `foe_lost_frames` consecutive frames → abort (`FoeLost`). Such frames are
-//!    not counted as invalid estimates (the FOE has its own budget) and *hold* the speed
-//!    (braking would remove the very flow the FOE needs — measured: braking after a few
-//!    FOE-less frames made every rendered trial abort; the stand-off rule keeps running on
-//!    the observer's prediction). Known weakness: a lens cap with sensor noise also reads as
-//!    "FOE lost", so the robot coasts blind for up to `foe_lost_frames` frames.
-//! 5. **Invalid estimate** (any other verdict than `Valid`, and frame errors passed to
-//!    [`Supervisor::on_frame_error`]): tolerated for `max_invalid_frames` consecutive frames
-//!    while braking at `max_decel` (command reason = the cause), the next one aborts.
+//! 3. **What the frame measured** ([`Supervisor::measurement`]). An estimate is
+//!    *informative* when its divergence's standard error (from the patch fits and their
+//!    scatter, `Estimate::divergence_se*`) is at most `max_divergence_error`·D_ref: flow that
+//!    is pure sensor noise (lens cap, a textureless view) has a standard error 10–100× that of
+//!    a textured view, and its "divergence" is noise however valid the FOE looks. The frame
+//!    then gives (a) the selected estimator's D; or (b) when the FOE estimator lost its FOE,
+//!    the image-centre estimate, if informative (reason `centre_fallback`: the law acts on it;
+//!    a robot far away and slow, or at rest, has too little flow for the sign count but a
+//!    perfectly good centre divergence); or (c) nothing: no frame pair yet, or uninformative.
+//! 4. **Acquisition**: from `start` until the first usable estimate of the selected estimator
+//!    while the robot moves at ≥ `min_speed`. A robot at rest produces no flow, so no FOE:
+//!    expected, not a fault; the law runs on the centre estimate (≈ 0 at rest: a gentle
+//!    acceleration k·D_ref within `max_accel`), or open loop before the first pair (reason
+//!    `started`). No usable estimate while moving within `acquire_timeout` → abort (`FoeLost`
+//!    or `InvalidEstimate`).
+//! 5. **FOE lost** (after acquisition; FOE estimator selected and the frame's FOE not valid):
+//!    counted; at `foe_lost_frames` consecutive frames → abort (`FoeLost`), whatever the centre
+//!    fallback measured meanwhile. At rest (armed, command below `min_speed`) a lost FOE is the
+//!    stall fallback (9).
+//!    **Nothing measured** (c): within `dead_reckoning_distance` beyond the stand-off (observer
+//!    armed) and with the view not gone dark (grey-level contrast ≥ `blind_contrast_ratio` ×
+//!    its running value), the law acts on the observer's prediction D = 2·v/Ẑ (reason
+//!    `dead_reckoning`; close to a surface its texture is magnified and flow drowns in noise:
+//!    measured on the simulator's wall, the τ scatter grows from 3 % at 0.5 m to > 50 % at
+//!    0.15 m). Otherwise the frame is invalid: the robot brakes at `max_decel` at once, and
+//!    after `max_invalid_frames` such frames in a row the approach aborts (`FoeLost` if the FOE
+//!    was lost, else `InvalidEstimate`); frame errors passed to
+//!    [`Supervisor::on_frame_error`] count the same way and command exactly zero.
 //! 6. **Receding**: D < 0 while the speed acting over the interval is ≥ `min_speed`, for
 //!    `receding_frames` consecutive frames → abort (`ImplausibleTau`): the image contracts
 //!    although the robot drives toward the surface.
@@ -38,11 +49,13 @@
 //!    `[Ẑ/tau_jump_ratio, Ẑ·tau_jump_ratio]` of the observer's prediction is a jump; at
 //!    `implausible_frames` consecutive jumps → abort (`ImplausibleTau`).
 //! 9. **Stall fallback**: once the commanded speed has reached `min_speed` ("armed"), the law
-//!    holding below `min_speed` for `stall_frames` frames ends the approach as docked
-//!    (`Stalled`): so close to the wall
-//!    that the law has braked below the speed floor, τ·v can no longer be resolved (flow per
-//!    frame → 0) — this is also the paper's own termination (motors stall) and the one used
-//!    with `standoff_distance = 0`.
+//!    holding below `min_speed` for `stall_frames` frames (or the FOE lost at rest) ends the
+//!    approach as docked (`Stalled`) when the observer's stand-off estimate is unknown or within
+//!    `stall_resume_margin` of the stand-off: so close to the wall that the law has braked
+//!    below the speed floor, τ·v can no longer be resolved (flow per frame → 0) — this is also
+//!    the paper's own termination (motors stall) and the one used with `standoff_distance = 0`.
+//!    Farther out (a few noisy divergences can brake the law to zero well short of the
+//!    stand-off) the approach restarts from rest as in acquisition (reason `reacquiring`).
 //!
 //! The image watchdog ([`Supervisor::on_tick`]) aborts (`StaleImage`) when no frame (estimate
 //! or frame error) has arrived for `watchdog_timeout` since the last one (or since `start`).
@@ -61,8 +74,10 @@
 //! stand-off uses a small robust observer: with the odometer `s_t = Σ v·Δt` since `start`,
 //! every measurement is a position of the wall `W_t = τ_t·v_t + s_t`, a constant for a static
 //! wall; `Ŵ` = robust weighted mean (outliers beyond 2.5 robust σ of the weighted median are
-//! dropped) of the last `standoff_window` values, weights `1/Ẑ_t²` of the
-//! prediction at the time (τ's error is relative, so a near measurement is worth more), and `Ẑ_t = Ŵ − s_t`: no lag
+//! dropped) of the last `standoff_window` accepted values, with inverse-variance weights
+//! `1/(Ẑ_t·r_t)²`, Ẑ_t the prediction at the time and r_t the measurement's relative τ error
+//! (se(D)/D, floored at 1 %; measurements with r_t > `standoff_max_rel_error` are not
+//! accepted), and `Ẑ_t = Ŵ − s_t`: no lag
 //! bias, robust to outliers, and with a long window (1.5 s by default) little of the
 //! first-passage bias a noisy estimate has when it is compared with a threshold every frame
 //! (it would fire on the first low fluctuation, i.e. early). The distance of the robot's front
@@ -80,6 +95,27 @@ use super::command::{Command, DockState, Reason};
 use super::law::Law;
 use crate::estimator::types::{Estimate, EstimatorKind, Validity};
 use crate::params::Params;
+
+/// Floor of a measurement's relative τ error in the observer's weights (no single frame is
+/// trusted beyond 1 %).
+const MIN_REL_ERROR: f64 = 0.01;
+/// Relative τ error assumed for an estimate that reports none (NaN standard error).
+const DEFAULT_REL_ERROR: f64 = 0.05;
+
+/// What one frame's estimate offers the law (see [`Supervisor::measurement`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Measurement {
+    /// The selected estimator's divergence, precise enough (`rel`: relative error of τ).
+    Selected { d: f64, tau: f64, rel: f64 },
+    /// The FOE was lost but the centre estimate is precise: the law acts on it for this frame.
+    Centre { d: f64, tau: f64, rel: f64 },
+    /// No frame pair yet (first frame, a gap): nothing could be measured.
+    NotYet,
+    /// The image carried no usable divergence: too few vectors, none in the patches, or a
+    /// standard error above `max_divergence_error`·D_ref (noise-only flow: lens cap,
+    /// textureless view).
+    Uninformative,
+}
 
 /// Distance observer for the stand-off stop (see the module docs).
 #[derive(Clone, Debug, Default)]
@@ -127,9 +163,10 @@ impl StandoffObserver {
         Some(wall - self.odometer)
     }
 
-    /// Adds a measurement; its weight is 1/Ẑ² of the *prediction* (not of the measurement,
-    /// which would hand a low outlier a large weight).
-    fn push(&mut self, z_measured: f64) {
+    /// Adds a measurement with the relative standard error `rel` of its τ; its weight is the
+    /// inverse variance 1/(Ẑ·rel)², with Ẑ the *prediction* (not the measurement, which would
+    /// hand a low outlier a large weight) and `rel` floored at [`MIN_REL_ERROR`].
+    fn push(&mut self, z_measured: f64, rel: f64) {
         let z_ref = self
             .z()
             .filter(|z| *z > 0.0)
@@ -138,7 +175,8 @@ impl StandoffObserver {
         if self.walls.len() == self.window {
             self.walls.pop_front();
         }
-        let weight = 1.0 / (z_ref * z_ref);
+        let sigma = z_ref * rel.max(MIN_REL_ERROR);
+        let weight = 1.0 / (sigma * sigma);
         self.walls.push_back((z_measured + self.odometer, weight));
     }
 }
@@ -187,6 +225,10 @@ pub struct Supervisor {
     /// Acquisition phase (module docs) and its start time.
     acquiring: bool,
     acquire_start: f64,
+    /// Reason reported on open-loop acquisition frames (`Started`, or `Reacquiring`).
+    acquire_reason: Reason,
+    /// Running grey-level contrast of informative frames (NaN until the first).
+    contrast_ref: f64,
 }
 
 impl Supervisor {
@@ -214,6 +256,8 @@ impl Supervisor {
             v_base: 0.0,
             acquiring: false,
             acquire_start: 0.0,
+            acquire_reason: Reason::Started,
+            contrast_ref: f64::NAN,
         };
         s.params_error = Self::check_params(p).err();
         s
@@ -311,6 +355,8 @@ impl Supervisor {
         self.last_dt = 0.0;
         self.acquiring = true;
         self.acquire_start = if now.is_finite() { now } else { 0.0 };
+        self.acquire_reason = Reason::Started;
+        self.contrast_ref = f64::NAN;
         self.last = Command {
             stamp: now,
             speed: v0,
@@ -508,10 +554,13 @@ impl Supervisor {
         }
         let foe_lost = est.selected == EstimatorKind::Foe
             && (!est.foe.valid || validity == Validity::FoeInvalid);
-        let usable = est.is_valid();
-        // Acquisition: until the first usable estimate while moving, missing flow is expected.
+        let measurement = self.measurement(est, foe_lost);
+        // Acquisition: until the first usable estimate of the selected estimator while moving,
+        // missing flow is expected (a robot at rest has none).
         if self.acquiring {
-            if usable && !foe_lost && v_interval >= self.params.min_speed {
+            if matches!(measurement, Measurement::Selected { .. })
+                && v_interval >= self.params.min_speed
+            {
                 self.acquiring = false;
             } else if stamp - self.acquire_start > self.params.acquire_timeout {
                 return self.abort(
@@ -522,37 +571,84 @@ impl Supervisor {
                         Reason::InvalidEstimate
                     },
                 );
-            } else if !usable {
+            } else if measurement == Measurement::NotYet {
+                // No frame pair yet: open loop (a gentle acceleration k·D_ref).
                 let v_new = self.law.step(self.v, dt, 0.0);
-                return self.blind_frame(stamp, dt, v_interval, v_new, Reason::Started);
+                let reason = self.acquire_reason;
+                return self.blind_frame(stamp, dt, v_interval, v_new, reason);
             }
         }
-        // FOE budget (after acquisition).
-        if foe_lost && !self.acquiring {
+        // At rest without a FOE: no flow, hence no FOE — the stall fallback or a restart.
+        if foe_lost
+            && !self.acquiring
+            && self.armed
+            && self.v < self.params.min_speed
+            && !matches!(measurement, Measurement::Selected { .. })
+        {
+            return self.at_rest(stamp, dt, v_interval);
+        }
+        // Close to the stand-off an uninformative image is bridged by the observer.
+        // Contrast of the view: a running reference over informative frames; a collapse below
+        // `blind_contrast_ratio` of it means the camera went blind (lens cap, lights out).
+        let blind = est.contrast < self.params.blind_contrast_ratio * self.contrast_ref;
+        if matches!(
+            measurement,
+            Measurement::Selected { .. } | Measurement::Centre { .. }
+        ) && est.contrast.is_finite()
+        {
+            self.contrast_ref = if self.contrast_ref.is_finite() {
+                0.9 * self.contrast_ref + 0.1 * est.contrast
+            } else {
+                est.contrast
+            };
+        }
+        let dead_reckoning =
+            measurement == Measurement::Uninformative && !blind && self.in_dead_reckoning_zone();
+        // FOE budget (after acquisition; not while dead reckoning, which does not use the image).
+        if foe_lost && !self.acquiring && !dead_reckoning {
             self.foe_lost_count += 1;
             if self.foe_lost_count >= self.params.foe_lost_frames as u32 {
                 return self.abort(stamp, Reason::FoeLost);
             }
-        } else {
+        } else if !foe_lost {
             self.foe_lost_count = 0;
         }
-        if !usable {
-            if validity == Validity::FoeInvalid {
-                // Coast: hold the speed (braking would remove the very flow the FOE needs).
-                let v_hold = self.v;
-                return self.blind_frame(stamp, dt, v_interval, v_hold, Reason::FoeLost);
+        let (d, tau, rel, mut reason) = match measurement {
+            Measurement::Selected { d, tau, rel } => (d, tau, rel, Reason::Tracking),
+            Measurement::Centre { d, tau, rel } => (d, tau, rel, Reason::CentreFallback),
+            Measurement::Uninformative if dead_reckoning => {
+                // D the fronto-parallel wall at the predicted distance gives: 2·v/Ẑ.
+                let z = self.observer.z().unwrap_or(f64::INFINITY).max(1e-3);
+                (
+                    2.0 * v_interval / z,
+                    f64::NAN,
+                    f64::INFINITY,
+                    Reason::DeadReckoning,
+                )
             }
-            self.invalid_count += 1;
-            if self.invalid_count > self.params.max_invalid_frames as u32 {
-                return self.abort(stamp, Reason::InvalidEstimate);
+            Measurement::NotYet | Measurement::Uninformative => {
+                // Blind (lens cap, textureless view, garbage flow) or no pair: brake, then abort.
+                self.invalid_count += 1;
+                let why = if foe_lost {
+                    Reason::FoeLost
+                } else {
+                    Reason::InvalidEstimate
+                };
+                if self.invalid_count > self.params.max_invalid_frames as u32 {
+                    return self.abort(stamp, why);
+                }
+                let v_new = self.law.brake(self.v, dt);
+                return self.blind_frame(stamp, dt, v_interval, v_new, why);
             }
-            let v_new = self.law.brake(self.v, dt);
-            return self.blind_frame(stamp, dt, v_interval, v_new, Reason::InvalidEstimate);
-        }
+        };
         self.invalid_count = 0;
-        let d = est.divergence();
+        let measured = reason != Reason::DeadReckoning;
+        if self.acquiring && reason != Reason::Tracking {
+            // Fallbacks while (re)starting from rest report the acquisition.
+            reason = self.acquire_reason;
+        }
         // Receding while driving forward.
-        if d < 0.0 && v_interval >= self.params.min_speed && v_interval > 0.0 {
+        if measured && d < 0.0 && v_interval >= self.params.min_speed && v_interval > 0.0 {
             self.receding_count += 1;
             if self.receding_count >= self.params.receding_frames as u32 {
                 return self.abort(stamp, Reason::ImplausibleTau);
@@ -562,16 +658,19 @@ impl Supervisor {
         }
         // Stand-off observer.
         self.observer.advance(v_interval * dt);
-        let tau = est.tau();
         // Without odometry the speed is only known well near steady state (the lag model's
-        // error scales with |command − model|): feed the observer only then.
+        // error scales with |command − model|): feed the observer only then. An imprecise τ
+        // (relative standard error above `standoff_max_rel_error`) neither enters the observer
+        // nor counts as a jump.
         let speed_known =
             measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
-        if self.armed
+        if measured
+            && self.armed
             && speed_known
             && d > 0.0
             && tau.is_finite()
             && tau > 0.0
+            && rel <= self.params.standoff_max_rel_error
             && v_interval >= self.params.min_speed.max(1e-6)
         {
             let z_meas = tau * v_interval;
@@ -589,7 +688,7 @@ impl Supervisor {
                     self.implausible_count = 0;
                 }
             }
-            self.observer.push(z_meas);
+            self.observer.push(z_meas, rel);
         }
         // The law (eq. 30).
         let v_before = self.v;
@@ -609,8 +708,7 @@ impl Supervisor {
             // (`stall_frames`; at < min_speed the robot moves < 1 mm meanwhile).
             self.stall_count += 1;
             if self.stall_count >= self.params.stall_frames.max(1) as u32 {
-                let z = self.standoff_estimate();
-                return self.dock(stamp, Reason::Stalled, z);
+                return self.at_rest(stamp, dt, 0.0);
             }
         } else {
             self.stall_count = 0;
@@ -620,10 +718,93 @@ impl Supervisor {
             stamp,
             speed: self.v,
             state: DockState::Approaching,
-            reason: Reason::Tracking,
+            reason,
             standoff_estimate: self.standoff_estimate(),
         };
         self.last
+    }
+
+    /// What this frame measured (module docs, "Informative estimates").
+    fn measurement(&self, est: &Estimate, foe_lost: bool) -> Measurement {
+        let max_se = self.params.max_divergence_error * self.params.divergence_ref;
+        // An estimate reporting no standard error (NaN) counts as informative.
+        let informative = |d: f64, se: f64| d.is_finite() && !(se > max_se);
+        let rel_of = |d: f64, se: f64| {
+            if se.is_nan() {
+                DEFAULT_REL_ERROR
+            } else {
+                se / d.abs()
+            }
+        };
+        if est.is_valid() {
+            let (d, se) = (est.divergence(), est.divergence_se());
+            if informative(d, se) {
+                return Measurement::Selected {
+                    d,
+                    tau: est.tau(),
+                    rel: rel_of(d, se),
+                };
+            }
+            return Measurement::Uninformative;
+        }
+        match est.validity() {
+            Validity::NoPreviousFrame | Validity::BadInterval => return Measurement::NotYet,
+            _ => {}
+        }
+        if foe_lost && est.validity_centre == Validity::Valid {
+            let (d, se) = (est.divergence_centre, est.divergence_se_centre);
+            if informative(d, se) {
+                return Measurement::Centre {
+                    d,
+                    tau: est.tau_centre,
+                    rel: rel_of(d, se),
+                };
+            }
+        }
+        Measurement::Uninformative
+    }
+
+    /// Armed, with a stand-off estimate within `dead_reckoning_distance` beyond the stand-off.
+    fn in_dead_reckoning_zone(&self) -> bool {
+        self.armed
+            && self.standoff_estimate().is_some_and(|z| {
+                z - self.params.standoff_distance <= self.params.dead_reckoning_distance
+            })
+    }
+
+    /// The law has brought the robot (nearly) to rest: the stall fallback docks unless the
+    /// stand-off observer puts the front more than `stall_resume_margin` beyond the stand-off,
+    /// in which case the approach restarts from rest exactly like the acquisition phase (open
+    /// loop with D = 0 until a usable estimate; `acquire_timeout` applies). Near the wall a few
+    /// noisy divergences can brake the law to zero long before the stand-off; without this the
+    /// robot would wait there blind until the FOE budget aborted it.
+    fn at_rest(&mut self, stamp: f64, dt: f64, v_interval: f64) -> Command {
+        let z = self.standoff_estimate();
+        if self.acquiring && z.is_none_or(|zf| zf > self.params.standoff_distance) {
+            // Already restarting: keep accelerating open loop (the timeout keeps running).
+            self.stall_count = 0;
+            let v_new = self.law.step(self.v.max(0.0), dt, 0.0);
+            let reason = self.acquire_reason;
+            return self.blind_frame(stamp, dt, v_interval, v_new, reason);
+        }
+        match z {
+            Some(zf) if zf > self.params.standoff_distance + self.params.stall_resume_margin => {
+                log::info!(
+                    "supervisor: at rest {zf:.3} m from the surface (stand-off {:.3} m): restarting",
+                    self.params.standoff_distance
+                );
+                self.acquiring = true;
+                self.acquire_start = stamp;
+                self.armed = false;
+                self.stall_count = 0;
+                self.foe_lost_count = 0;
+                self.invalid_count = 0;
+                self.acquire_reason = Reason::Reacquiring;
+                let v_new = self.law.step(self.v.max(0.0), dt, 0.0);
+                self.blind_frame(stamp, dt, v_interval, v_new, Reason::Reacquiring)
+            }
+            _ => self.dock(stamp, Reason::Stalled, z),
+        }
     }
 
     /// Advances the model of the base's actual speed over an interval of `dt` under the

@@ -233,6 +233,7 @@ impl Estimator {
             &mut self.lk,
         );
         est.flow_ms = flow_ms;
+        est.contrast = image_contrast(img);
         est.process_ms = t0.elapsed().as_secs_f64() * 1e3;
         est
     }
@@ -253,6 +254,43 @@ impl Estimator {
         self.core
             .estimate_from_flow(stamp, dt, k, width, height, grid, patch_flow)
     }
+}
+
+/// Standard deviation of the grey levels (0..255 scale) over every 4th pixel of every 4th row:
+/// a cheap measure of how much the image shows, used by the supervisor to tell a camera gone
+/// blind (lens cap, lights out: the contrast collapses) from a view that merely lost its fine
+/// texture close to a surface.
+pub fn image_contrast(img: &GreyImage) -> f64 {
+    let (mut n, mut s, mut s2) = (0.0f64, 0.0f64, 0.0f64);
+    for row in img.data.chunks(img.width.max(1)).step_by(4) {
+        for &v in row.iter().step_by(4) {
+            let v = v as f64;
+            n += 1.0;
+            s += v;
+            s2 += v * v;
+        }
+    }
+    if n < 2.0 {
+        return f64::NAN;
+    }
+    let mean = s / n;
+    ((s2 / n - mean * mean).max(0.0)).sqrt()
+}
+
+/// Mean of the patches' divergences and its standard error: the larger of the propagated fit
+/// errors (√Σse²/N) and, with two or more patches, the standard error of the mean from their
+/// scatter (a patch whose flow is wrong in a way its own fit cannot see, e.g. the aperture
+/// problem on a straight edge, shows up as disagreement between patches).
+fn combine(ds: &[(f64, f64)]) -> (f64, f64) {
+    let n = ds.len() as f64;
+    let mean = ds.iter().map(|d| d.0).sum::<f64>() / n;
+    let propagated = ds.iter().map(|d| d.1 * d.1).sum::<f64>().sqrt() / n;
+    let scatter = if ds.len() >= 2 {
+        (ds.iter().map(|d| (d.0 - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+    } else {
+        0.0
+    };
+    (mean, propagated.max(scatter))
 }
 
 impl Core {
@@ -302,16 +340,20 @@ impl Core {
                 patch_flow,
                 Some(anchor),
             );
-            let eq: Vec<f64> = est
+            let gamma = self.cfg.motion.gamma;
+            let eq: Vec<(f64, f64)> = est
                 .patches_foe
                 .iter()
                 .filter(|p| p.valid)
-                .map(|p| 2.0 * p.divergence / (self.cfg.motion.gamma * p.gain))
+                .map(|p| {
+                    let c = 2.0 / (gamma * p.gain);
+                    (c * p.divergence, c * p.divergence_se)
+                })
                 .collect();
             if eq.is_empty() {
                 est.validity_foe = Validity::NoDivergence;
             } else {
-                est.divergence_foe = eq.iter().sum::<f64>() / eq.len() as f64;
+                (est.divergence_foe, est.divergence_se_foe) = combine(&eq);
                 est.tau_foe = 2.0 / est.divergence_foe;
                 est.validity_foe = if est.divergence_foe.is_finite() {
                     Validity::Valid
@@ -326,16 +368,16 @@ impl Core {
         let anchor = (k.cx, k.cy);
         est.patches_centre =
             self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, None);
-        let ds: Vec<f64> = est
+        let ds: Vec<(f64, f64)> = est
             .patches_centre
             .iter()
             .filter(|p| p.valid)
-            .map(|p| p.divergence)
+            .map(|p| (p.divergence, p.divergence_se))
             .collect();
         if ds.is_empty() {
             est.validity_centre = Validity::NoDivergence;
         } else {
-            est.divergence_centre = ds.iter().sum::<f64>() / ds.len() as f64;
+            (est.divergence_centre, est.divergence_se_centre) = combine(&ds);
             est.tau_centre = tau::tau_centre(est.divergence_centre);
             est.validity_centre = if est.divergence_centre.is_finite() {
                 Validity::Valid
@@ -380,6 +422,7 @@ impl Core {
                     gain: f64::NAN,
                     vectors: 0,
                     residual: f64::NAN,
+                    divergence_se: f64::NAN,
                     valid: false,
                 };
                 let area = ((x1 - x0).max(0.0) * (y1 - y0).max(0.0)) / (s.size * s.size).max(1e-9);
@@ -415,6 +458,12 @@ impl Core {
                 pe.divergence = fit.divergence / dt;
                 pe.vectors = fit.vectors;
                 pe.residual = fit.rms;
+                // Dense vectors `step` apart share most of their `window`-wide tracking window,
+                // so they are not independent: about (window/2step)² of them carry one
+                // independent measurement (calibrated on rendered approaches: the τ scatter
+                // then matches se/D within about ×1.5 from 0.3 m to 2 m).
+                let correlation = (self.cfg.lk.window as f64 / (2.0 * step)).max(1.0);
+                pe.divergence_se = fit.divergence_se * correlation / dt;
                 pe.gain = match foe {
                     Some(f) => tau::geometric_gain(k, &self.cfg.motion, f, (pcx, pcy)),
                     None => 2.0,

@@ -81,7 +81,16 @@ pub struct PatchEstimate {
     pub vectors: usize,
     /// RMS residual of the affine fit (px per frame).
     pub residual: f64,
+    /// Standard error of `divergence` (1/s): the fit's least-squares standard error, scaled for
+    /// the correlation of dense LK vectors within one tracking window (see
+    /// `vision::divergence::LocalFit::divergence_se`).
+    #[serde(default = "nan")]
+    pub divergence_se: f64,
     pub valid: bool,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// Overall verdict on a frame's estimate.
@@ -119,11 +128,22 @@ pub struct Estimate {
     pub divergence_centre: f64,
     pub tau_foe: f64,
     pub tau_centre: f64,
+    /// Standard errors of `divergence_foe` / `divergence_centre` (1/s): the larger of the
+    /// patches' propagated fit errors and the scatter between patches (see
+    /// `Core::combine`); `se / D` is the relative standard error of τ. NaN when invalid.
+    #[serde(default = "nan")]
+    pub divergence_se_foe: f64,
+    #[serde(default = "nan")]
+    pub divergence_se_centre: f64,
     pub selected: EstimatorKind,
     pub validity_foe: Validity,
     pub validity_centre: Validity,
     pub valid_vectors: usize,
     pub total_vectors: usize,
+    /// Grey-level standard deviation of the current image (0..255 scale, subsampled; see
+    /// `estimator::image_contrast`); NaN when not computed.
+    #[serde(default = "nan")]
+    pub contrast: f64,
     pub flow_ms: f64,
     pub process_ms: f64,
 }
@@ -141,11 +161,14 @@ impl Estimate {
             divergence_centre: f64::NAN,
             tau_foe: f64::NAN,
             tau_centre: f64::NAN,
+            divergence_se_foe: f64::NAN,
+            divergence_se_centre: f64::NAN,
             selected,
             validity_foe: why,
             validity_centre: why,
             valid_vectors: 0,
             total_vectors: 0,
+            contrast: f64::NAN,
             flow_ms: 0.0,
             process_ms: 0.0,
         }
@@ -157,6 +180,20 @@ impl Estimate {
             EstimatorKind::Foe => self.divergence_foe,
             EstimatorKind::Centre => self.divergence_centre,
         }
+    }
+
+    /// Standard error of [`Estimate::divergence`] (1/s).
+    pub fn divergence_se(&self) -> f64 {
+        match self.selected {
+            EstimatorKind::Foe => self.divergence_se_foe,
+            EstimatorKind::Centre => self.divergence_se_centre,
+        }
+    }
+
+    /// Relative standard error of [`Estimate::tau`] (= se(D)/D), NaN when unknown.
+    pub fn tau_rel_se(&self) -> f64 {
+        let d = self.divergence();
+        self.divergence_se() / d.abs()
     }
 
     /// τ the controller acts on (s).

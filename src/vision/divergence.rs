@@ -110,6 +110,13 @@ pub struct LocalFit {
     pub vectors: usize,
     /// Weighted RMS residual (px per frame).
     pub rms: f64,
+    /// Standard error of `divergence` (per frame) from the least-squares covariance, treating
+    /// the vectors as independent: Var(a1 + b2) = (rms²/2)·([M⁻¹]₁₁ + [M⁻¹]₂₂) with M the
+    /// (weighted) normal matrix of the basis and rms² split evenly between u and v. Vectors of
+    /// a dense LK field are correlated over the tracking window; the caller scales this by the
+    /// square root of the number of vectors per independent window (see
+    /// `estimator::Core::measure_patches`).
+    pub divergence_se: f64,
 }
 
 /// Reusable buffers for [`fit_local`].
@@ -170,6 +177,10 @@ pub fn fit_local(
         sr += w * r * r;
     }
     fit.rms = (sr / sw.max(1e-12)).sqrt();
+    // Residual variance with the 12 fitted coefficients removed from the degrees of freedom.
+    let dof = (sw - 12.0 * sw / s.pts.len() as f64).max(1.0);
+    let var = sr / dof;
+    fit.divergence_se = (0.5 * var * fit.divergence_se).sqrt();
     fit.vectors = s.pts.len();
     fit.divergence.is_finite().then_some(fit)
 }
@@ -206,6 +217,10 @@ fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
     let chol = m.cholesky()?;
     let a = chol.solve(&bu);
     let b = chol.solve(&bv);
+    // [M⁻¹]₁₁ + [M⁻¹]₂₂ in unscaled units (coefficients 1 and 2 carry 1/h): the variance factor
+    // of a1 + b2 per unit residual variance (`fit_local` applies the variance).
+    let inv = chol.inverse();
+    let var_factor = (inv[(1, 1)] + inv[(2, 2)]) / (h * h);
     // Undo the scaling: coefficient of x^i y^j is divided by h^(i+j).
     let sc = [1.0, h, h, h * h, h * h, h * h];
     let a: [f64; 6] = std::array::from_fn(|i| a[i] / sc[i]);
@@ -216,6 +231,7 @@ fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
         b,
         vectors: pts.len(),
         rms: 0.0,
+        divergence_se: var_factor,
     };
     (a.iter().chain(b.iter()).all(|v| v.is_finite())).then_some(fit)
 }
@@ -275,6 +291,41 @@ mod tests {
         let mut g = f.clone();
         g.valid.iter_mut().for_each(|v| *v = false);
         assert!(fit_local(&g, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).is_none());
+    }
+
+    #[test]
+    fn standard_error_matches_the_scatter_of_noisy_fits() {
+        // Independent Gaussian noise σ = 0.05 px per component on a linear expansion field:
+        // the reported standard error must match the empirical spread of the fitted D.
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let sigma = 0.05;
+        let (mut ds, mut ses) = (Vec::new(), Vec::new());
+        for _ in 0..400 {
+            let f = grid(0.0, 0.0, 21, 2.0, |x, y| {
+                (
+                    (0.01 * (x as f64 - 20.0) + sigma * rand_distr_free_normal(&mut rng)) as f32,
+                    (0.01 * (y as f64 - 20.0) + sigma * rand_distr_free_normal(&mut rng)) as f32,
+                )
+            });
+            let fit = fit_local(&f, 20.0, 20.0, 20.0, 10, &mut FitScratch::default()).unwrap();
+            ds.push(fit.divergence);
+            ses.push(fit.divergence_se);
+        }
+        let mean = ds.iter().sum::<f64>() / ds.len() as f64;
+        let sd =
+            (ds.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (ds.len() - 1) as f64).sqrt();
+        let se = ses.iter().sum::<f64>() / ses.len() as f64;
+        assert!((mean - 0.02).abs() < 3.0 * sd / 20.0, "unbiased: {mean}");
+        // Huber weights cost a little efficiency; within 15 %.
+        assert!((se / sd - 1.0).abs() < 0.15, "se {se} vs scatter {sd}");
+    }
+
+    /// Standard normal draw (Box–Muller), to avoid a dependency for one test.
+    fn rand_distr_free_normal(rng: &mut impl rand::Rng) -> f64 {
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
     }
 
     #[test]
