@@ -105,6 +105,16 @@ impl Pipeline {
         self.supervisor.on_tick(now)
     }
 
+    /// The producer's odometry went stale (no message for `watchdog_timeout` with
+    /// `use_odometry`): the last measured speed is forgotten (a later `start` begins from rest,
+    /// not from a speed the robot may no longer have) and an approach aborts with zero velocity
+    /// (`StaleOdometry`). Returns the abort command, `None` when not approaching.
+    pub fn odometry_lost(&mut self, now: f64) -> Option<Command> {
+        self.supervisor.forget_measured_speed();
+        (self.supervisor.state() == DockState::Approaching)
+            .then(|| self.supervisor.fault(now, Reason::StaleOdometry))
+    }
+
     pub fn estimator(&self) -> &Estimator {
         &self.estimator
     }

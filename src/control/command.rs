@@ -59,6 +59,8 @@ pub enum Reason {
     BadImage,
     /// No usable camera intrinsics.
     NoCameraInfo,
+    /// `use_odometry` set and no odometry for longer than the watchdog timeout.
+    StaleOdometry,
 }
 
 impl Reason {
@@ -80,6 +82,7 @@ impl Reason {
             Reason::Shutdown => "shutdown",
             Reason::BadImage => "bad_image",
             Reason::NoCameraInfo => "no_camera_info",
+            Reason::StaleOdometry => "stale_odometry",
         }
     }
 }

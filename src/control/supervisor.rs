@@ -331,6 +331,22 @@ impl Supervisor {
         self.last
     }
 
+    /// A fault detected outside the supervisor (e.g. the node's odometry watchdog): aborts an
+    /// approach with `reason` (zero velocity); in any other state only the zero command.
+    pub fn fault(&mut self, now: f64, reason: Reason) -> Command {
+        if self.state == DockState::Approaching {
+            self.abort(now, reason)
+        } else {
+            self.idle_command(now)
+        }
+    }
+
+    /// Forgets the last measured speed (odometry went stale), so that a later `start` begins
+    /// from rest instead of from a speed the robot may no longer have.
+    pub fn forget_measured_speed(&mut self) {
+        self.last_measured = None;
+    }
+
     fn abort(&mut self, stamp: f64, reason: Reason) -> Command {
         if self.state == DockState::Approaching {
             log::warn!(

@@ -4,8 +4,16 @@
 //! The simulated base ([`SimBase`]) is what a real robot looks like to the node: it subscribes
 //! `cmd_vel` (Twist or TwistStamped), integrates the vehicle model, renders the camera view at
 //! the camera rate and publishes `sensor_msgs/Image` (rgb8) + `CameraInfo` with the render
-//! time as stamp. Like a real base it stops when commands stop coming (`cmd_timeout`).
-//! Tests use the same [`SimBase`] as the "camera process" of the end-to-end tests.
+//! time as stamp. Like a real base it stops when commands stop coming (`cmd_timeout`, as
+//! diff_drive_controller's `cmd_vel_timeout`). Tests use the same [`SimBase`] as the "camera
+//! process" of the end-to-end tests.
+//!
+//! For the DDS fault tests (tests/dds_faults.rs) the pieces can be separated: the camera is its
+//! own node ([`SimCamera`], optionally on its own participant) that can leave and rejoin
+//! ([`SimBase::replace_camera`]); the cmd_vel subscription can be left out
+//! (`SimConfig::subscribe_cmd_vel = false`) so that a base-driver *process* forwards commands
+//! ([`SimShared::inject_cmd`]); odometry (nav_msgs/Odometry, the true speed) can be published and
+//! paused; and the base's cmd_vel timeout can be switched off to show what a base without one does.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -61,6 +69,8 @@ impl FrameTruth {
 #[derive(Debug, Default)]
 pub struct SimLog {
     pub frames: Vec<FrameTruth>,
+    /// The truth at every simulation step (published frame or not; `published` = step time).
+    pub states: Vec<FrameTruth>,
     /// cmd_vel received: (arrival, linear.x).
     pub cmds: Vec<(Instant, f64)>,
     /// TwistStamped header stamps (when stamped).
@@ -73,7 +83,25 @@ pub struct SimShared {
     pub log: Mutex<SimLog>,
     /// Camera publishing (clear it to simulate a dead camera).
     pub camera_paused: AtomicBool,
+    /// Odometry publishing paused (a stale odometry source).
+    pub odom_paused: AtomicBool,
+    /// A base *without* a cmd_vel timeout: it keeps executing the last command for ever
+    /// (what a driver that lacks diff_drive_controller's `cmd_vel_timeout` does).
+    pub cmd_timeout_disabled: AtomicBool,
+    /// Commands handed over by an external base driver (arrival, linear.x, header stamp).
+    pub injected: Mutex<Vec<(Instant, f64, Option<f64>)>>,
     pub stop: AtomicBool,
+}
+
+impl SimShared {
+    /// A cmd_vel received by an external base-driver peer (see `SimConfig::subscribe_cmd_vel`),
+    /// applied and logged by the running [`SimBase`] like one it received itself.
+    pub fn inject_cmd(&self, arrival: Instant, linear_x: f64, stamp: Option<f64>) {
+        self.injected
+            .lock()
+            .unwrap()
+            .push((arrival, linear_x, stamp));
+    }
 }
 
 /// Configuration of the simulated base.
@@ -90,6 +118,13 @@ pub struct SimConfig {
     pub frame_id: String,
     /// Give up after this long (s).
     pub max_duration: f64,
+    /// Subscribe cmd_vel here; `false`: commands come only from [`SimShared::inject_cmd`].
+    pub subscribe_cmd_vel: bool,
+    /// Publish nav_msgs/Odometry (the true forward speed) on `odom_topic` with every frame.
+    pub publish_odometry: bool,
+    pub odom_topic: String,
+    /// The camera on a participant of its own (else on the base's).
+    pub camera_own_participant: Option<(u16, bool)>,
 }
 
 impl Default for SimConfig {
@@ -103,6 +138,10 @@ impl Default for SimConfig {
             cmd_topic: topics::CMD_VEL.into(),
             frame_id: "camera_optical_frame".into(),
             max_duration: 120.0,
+            subscribe_cmd_vel: true,
+            publish_odometry: false,
+            odom_topic: topics::ODOM.into(),
+            camera_own_participant: None,
         }
     }
 }
@@ -119,12 +158,63 @@ enum CmdSub {
     Stamped(Subscription<msgs::TwistStamped>),
 }
 
+/// The simulated camera: image + camera_info publishers on a node of their own, optionally on a
+/// participant of their own (then dropping it is the camera process leaving the DDS graph).
+pub struct SimCamera {
+    image: Publisher<msgs::Image>,
+    info: Publisher<msgs::CameraInfo>,
+    _node: ros2_client::Node,
+    _ctx: Option<Context>,
+}
+
+impl SimCamera {
+    /// The camera as a node on `ctx`.
+    pub fn new(ctx: &Context, cfg: &SimConfig) -> anyhow::Result<Self> {
+        let mut node = ctx
+            .new_node(
+                NodeName::new("/", "flow_docking_sim_camera")
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+                NodeOptions::new()
+                    .enable_rosout(false)
+                    .start_parameter_services(false),
+            )
+            .map_err(|e| anyhow::anyhow!("sim camera node: {e}"))?;
+        let cam = qos::camera_output(5);
+        let image = node.create_publisher(
+            &topic::<msgs::Image>(&node, &cfg.image_topic, &cam)?,
+            Some(cam.clone()),
+        )?;
+        let info = node.create_publisher(
+            &topic::<msgs::CameraInfo>(&node, &cfg.info_topic, &cam)?,
+            Some(cam),
+        )?;
+        Ok(Self {
+            image,
+            info,
+            _node: node,
+            _ctx: None,
+        })
+    }
+
+    /// The camera on a new participant of its own on `domain_id`.
+    pub fn own_participant(
+        domain_id: u16,
+        localhost_only: bool,
+        cfg: &SimConfig,
+    ) -> anyhow::Result<Self> {
+        let ctx = make_context(domain_id, localhost_only)?;
+        let mut c = Self::new(&ctx, cfg)?;
+        c._ctx = Some(ctx);
+        Ok(c)
+    }
+}
+
 /// The simulated camera + base participant.
 pub struct SimBase {
     _node: ros2_client::Node,
-    image: Publisher<msgs::Image>,
-    info: Publisher<msgs::CameraInfo>,
-    cmd: CmdSub,
+    camera: Mutex<Option<SimCamera>>,
+    odom: Option<Publisher<msgs::Odometry>>,
+    cmd: Option<CmdSub>,
     cfg: SimConfig,
 }
 
@@ -138,34 +228,47 @@ impl SimBase {
                     .start_parameter_services(false),
             )
             .map_err(|e| anyhow::anyhow!("sim node: {e}"))?;
-        let cam = qos::camera_output(5);
-        let image = node.create_publisher(
-            &topic::<msgs::Image>(&node, &cfg.image_topic, &cam)?,
-            Some(cam.clone()),
-        )?;
-        let info = node.create_publisher(
-            &topic::<msgs::CameraInfo>(&node, &cfg.info_topic, &cam)?,
-            Some(cam.clone()),
-        )?;
+        let camera = match cfg.camera_own_participant {
+            Some((domain, localhost)) => SimCamera::own_participant(domain, localhost, &cfg)?,
+            None => SimCamera::new(ctx, &cfg)?,
+        };
         let rq = qos::reliable_output();
-        let cmd = if cfg.stamped {
-            CmdSub::Stamped(node.create_subscription(
+        let cmd = if !cfg.subscribe_cmd_vel {
+            None
+        } else if cfg.stamped {
+            Some(CmdSub::Stamped(node.create_subscription(
                 &topic::<msgs::TwistStamped>(&node, &cfg.cmd_topic, &rq)?,
                 Some(rq.clone()),
+            )?))
+        } else {
+            Some(CmdSub::Plain(node.create_subscription(
+                &topic::<msgs::Twist>(&node, &cfg.cmd_topic, &rq)?,
+                Some(rq.clone()),
+            )?))
+        };
+        let odom = if cfg.publish_odometry {
+            let oq = qos::camera_output(10);
+            Some(node.create_publisher(
+                &topic::<msgs::Odometry>(&node, &cfg.odom_topic, &oq)?,
+                Some(oq),
             )?)
         } else {
-            CmdSub::Plain(node.create_subscription(
-                &topic::<msgs::Twist>(&node, &cfg.cmd_topic, &rq)?,
-                Some(rq),
-            )?)
+            None
         };
         Ok(Self {
             _node: node,
-            image,
-            info,
+            camera: Mutex::new(Some(camera)),
+            odom,
             cmd,
             cfg,
         })
+    }
+
+    /// Swaps the camera: `None` makes it leave (no frames; with its own participant the
+    /// participant goes away when the returned camera is dropped), `Some` brings one (back).
+    /// Returns the previous camera, for the caller to drop outside the simulation loop.
+    pub fn replace_camera(&self, camera: Option<SimCamera>) -> Option<SimCamera> {
+        std::mem::replace(&mut *self.camera.lock().unwrap(), camera)
     }
 
     /// Runs until `shared.stop`, a collision or `max_duration`: every 1/fps s it applies the
@@ -182,27 +285,36 @@ impl SimBase {
         while !shared.stop.load(Ordering::SeqCst)
             && t0.elapsed().as_secs_f64() < self.cfg.max_duration
         {
-            // Commands.
+            // Commands: our own subscription, then those an external driver handed over.
+            let mut got: Vec<(Instant, f64, Option<f64>)> = Vec::new();
             loop {
-                let got = match &self.cmd {
-                    CmdSub::Plain(s) => s.take().ok().flatten().map(|(m, _)| (m.linear.x, None)),
-                    CmdSub::Stamped(s) => s
+                let one = match &self.cmd {
+                    Some(CmdSub::Plain(s)) => {
+                        s.take().ok().flatten().map(|(m, _)| (m.linear.x, None))
+                    }
+                    Some(CmdSub::Stamped(s)) => s
                         .take()
                         .ok()
                         .flatten()
                         .map(|(m, _)| (m.twist.linear.x, Some(m.header.stamp.as_secs()))),
+                    None => None,
                 };
-                let Some((v, st)) = got else { break };
-                let now = Instant::now();
+                let Some((v, st)) = one else { break };
+                got.push((Instant::now(), v, st));
+            }
+            got.append(&mut shared.injected.lock().unwrap());
+            for (arrival, v, st) in got {
                 v_cmd = if v.is_finite() { v } else { 0.0 };
-                last_cmd = Some(now);
+                last_cmd = Some(arrival);
                 let mut log = shared.log.lock().unwrap();
-                log.cmds.push((now, v));
+                log.cmds.push((arrival, v));
                 if let Some(s) = st {
                     log.cmd_stamps.push(s);
                 }
             }
-            if last_cmd.is_none_or(|t| t.elapsed().as_secs_f64() > self.cfg.cmd_timeout) {
+            if !shared.cmd_timeout_disabled.load(Ordering::SeqCst)
+                && last_cmd.is_none_or(|t| t.elapsed().as_secs_f64() > self.cfg.cmd_timeout)
+            {
                 v_cmd = 0.0;
             }
             let dt = last.elapsed().as_secs_f64();
@@ -212,13 +324,39 @@ impl SimBase {
                 log::warn!("simulated robot hit the wall");
                 break;
             }
-            if !shared.camera_paused.load(Ordering::SeqCst) {
-                world.render_rgb8(&mut rgb);
-                let stamp = wall_now();
-                let header = msgs::Header {
-                    stamp: msgs::Time::from_secs(stamp),
-                    frame_id: self.cfg.frame_id.clone(),
+            let stamp = wall_now();
+            shared.log.lock().unwrap().states.push(FrameTruth {
+                stamp,
+                published: Instant::now(),
+                camera_distance: world.camera_distance(),
+                front_distance: world.front_distance(),
+                speed: world.speed(),
+            });
+            let header = msgs::Header {
+                stamp: msgs::Time::from_secs(stamp),
+                frame_id: self.cfg.frame_id.clone(),
+            };
+            if let Some(o) = &self.odom
+                && !shared.odom_paused.load(Ordering::SeqCst)
+            {
+                let mut m = msgs::Odometry {
+                    header: msgs::Header {
+                        stamp: header.stamp,
+                        frame_id: "odom".into(),
+                    },
+                    child_frame_id: "base_link".into(),
+                    ..Default::default()
                 };
+                m.twist.twist = msgs::Twist::forward(world.speed());
+                if let Err(e) = o.publish(m) {
+                    log::debug!("sim odometry publish: {e:?}");
+                }
+            }
+            let camera = self.camera.lock().unwrap();
+            if let Some(cam) = camera.as_ref()
+                && !shared.camera_paused.load(Ordering::SeqCst)
+            {
+                world.render_rgb8(&mut rgb);
                 let img = msgs::Image {
                     header: header.clone(),
                     height: k.height,
@@ -228,11 +366,11 @@ impl SimBase {
                     step: 3 * k.width,
                     data: std::mem::take(&mut rgb),
                 };
-                let _ = self
+                let _ = cam
                     .info
                     .publish(msgs::CameraInfo::from_intrinsics(header, &k));
                 let published = Instant::now();
-                if let Err(e) = self.image.publish(img) {
+                if let Err(e) = cam.image.publish(img) {
                     log::debug!("sim image publish: {e:?}");
                 }
                 shared.log.lock().unwrap().frames.push(FrameTruth {
@@ -243,6 +381,7 @@ impl SimBase {
                     speed: world.speed(),
                 });
             }
+            drop(camera);
             next += period;
             let now = Instant::now();
             if next > now {

@@ -19,6 +19,15 @@
 //! state leaves `approaching` (stop, abort, docked, stale camera, shutdown) — repeated for
 //! three outputs so a lost sample cannot leave the base moving. While idle nothing is
 //! published (the node does not fight teleop).
+//!
+//! # Odometry (`use_odometry`)
+//! The measured speed of a frame is the latest odometry twist if it arrived within
+//! `watchdog_timeout`; older odometry is stale and never used. Stale odometry while approaching
+//! aborts the approach with zero velocity (`stale_odometry`, logged as a warning and reported
+//! on /diagnostics) — the same budget as the image watchdog; it usually means the base driver
+//! that publishes it died or hung. A stale source also makes the supervisor forget the last
+//! measured speed, so a later `~/start` begins from rest, not from a speed the robot may no
+//! longer have; `~/start` (and autostart) with stale or missing odometry is refused the same way.
 
 use std::collections::HashMap;
 use std::net::Ipv4Addr;
@@ -170,6 +179,8 @@ struct Core {
     last_frame_instant: Option<Instant>,
     intrinsics: Option<Result<Intrinsics, String>>,
     measured_speed: Option<(f64, Instant)>,
+    /// Odometry currently reported stale (logged once per episode).
+    odom_stale: bool,
     last_state: DockState,
     zeros_left: u32,
     last_output: Option<Output>,
@@ -345,6 +356,7 @@ pub async fn run_on(
         last_frame_instant: None,
         intrinsics: None,
         measured_speed: None,
+        odom_stale: false,
         last_state: DockState::Idle,
         zeros_left: 0,
         last_output: None,
@@ -445,8 +457,63 @@ impl Core {
         if let Some(o) = &self.odom_sub {
             while let Ok(Some((m, _))) = o.take() {
                 self.measured_speed = Some((m.twist.twist.linear.x, Instant::now()));
+                if self.odom_stale {
+                    self.odom_stale = false;
+                    log::info!("odometry on {} back", self.args.resolve(topics::ODOM));
+                }
             }
         }
+    }
+
+    /// With `use_odometry`: odometry arrived within `watchdog_timeout`. Always true without.
+    fn odometry_fresh(&self) -> bool {
+        self.odom_sub.is_none()
+            || self.measured_speed.is_some_and(|(_, t)| {
+                t.elapsed().as_secs_f64() <= self.state.params.watchdog_timeout
+            })
+    }
+
+    /// The odometry watchdog (module docs): stale odometry → the supervisor forgets the
+    /// measured speed, and an approach aborts with zero velocity (`stale_odometry`).
+    fn check_odometry(&mut self, now: f64) {
+        if self.odometry_fresh() {
+            return;
+        }
+        if !self.odom_stale && self.measured_speed.is_some() {
+            log::warn!(
+                "odometry on {} stale (none for more than {} s): not used",
+                self.args.resolve(topics::ODOM),
+                self.state.params.watchdog_timeout
+            );
+        }
+        self.odom_stale = true;
+        if let Some(c) = self.pipeline.odometry_lost(now) {
+            let msg = format!(
+                "no odometry on {} for more than {} s while approaching: zero velocity, approach aborted ({})",
+                self.args.resolve(topics::ODOM),
+                self.state.params.watchdog_timeout,
+                c.reason.as_str()
+            );
+            log::warn!("{msg}");
+            self.last_warning = Some((msg, Instant::now()));
+            self.publish_command(&c, false);
+            self.publish_status_change(c, now);
+        }
+    }
+
+    /// Reports a state change that no frame carries (watchdogs) on ~/status.
+    fn publish_status_change(&self, c: Command, now: f64) {
+        let header = msgs::Header {
+            stamp: msgs::Time::from_secs(now),
+            frame_id: String::new(),
+        };
+        let out = Output {
+            estimate: None,
+            command: c,
+            warning: None,
+            process_ms: f64::NAN,
+        };
+        let _ = self.status.publish(self.status_msg(&header, &out, None));
     }
 
     /// Intrinsics for an image of `w`×`h`: camera_info K (scaled when the image is a uniformly
@@ -548,10 +615,12 @@ impl Core {
         } else {
             None
         };
+        let wd = self.state.params.watchdog_timeout;
         let measured_speed = self
             .measured_speed
-            .filter(|(_, t)| t.elapsed() < Duration::from_millis(500))
+            .filter(|(_, t)| t.elapsed().as_secs_f64() <= wd)
             .map(|(v, _)| v);
+        self.check_odometry(stamp);
         let frame = Frame {
             stamp,
             image: FrameImage::Raw {
@@ -565,7 +634,8 @@ impl Core {
             intrinsics,
             measured_speed,
         };
-        if self.autostart_pending {
+        // With use_odometry, autostart waits for odometry (a start without it is refused).
+        if self.autostart_pending && self.odometry_fresh() {
             self.autostart_pending = false;
             let c = self.pipeline.start(stamp);
             log::info!("autostart: {} ({})", c.state.as_str(), c.reason.as_str());
@@ -712,11 +782,23 @@ impl Core {
             start_stop.push((false, id));
         }
         for (start, id) in start_stop {
-            let c = if start {
+            let mut c = if start {
                 self.pipeline.start(now)
             } else {
                 self.pipeline.stop(now)
             };
+            if start && !self.odometry_fresh() {
+                // use_odometry without fresh odometry: refused (aborted, stale_odometry).
+                self.odom_stale = true;
+                if let Some(a) = self.pipeline.odometry_lost(now) {
+                    log::warn!(
+                        "~/start refused: no odometry on {} within {} s",
+                        self.args.resolve(topics::ODOM),
+                        self.state.params.watchdog_timeout
+                    );
+                    c = a;
+                }
+            }
             log::info!(
                 "~/{}: {} ({})",
                 if start { "start" } else { "stop" },
@@ -760,19 +842,10 @@ impl Core {
             self.publish_command(&c, false);
             if changed {
                 // No frame carries this change: report it on ~/status from here.
-                let header = msgs::Header {
-                    stamp: msgs::Time::from_secs(now),
-                    frame_id: String::new(),
-                };
-                let out = Output {
-                    estimate: None,
-                    command: c,
-                    warning: None,
-                    process_ms: f64::NAN,
-                };
-                let _ = self.status.publish(self.status_msg(&header, &out, None));
+                self.publish_status_change(c, now);
             }
         }
+        self.check_odometry(now);
         // Diagnostics and image rate.
         let el = self.rate_window.1.elapsed().as_secs_f64();
         if el >= 1.0 {
@@ -849,6 +922,17 @@ impl Core {
                     kv("frames_processed", s.frames_processed.to_string()),
                     kv("frames_dropped", s.frames_dropped.to_string()),
                     kv("intrinsics", intrinsics_src),
+                    kv(
+                        "odometry",
+                        if self.odom_sub.is_none() {
+                            "unused"
+                        } else if self.odometry_fresh() {
+                            "fresh"
+                        } else {
+                            "stale"
+                        }
+                        .into(),
+                    ),
                     kv(
                         "tau_s",
                         est.map_or("nan".into(), |e| format!("{:.3}", e.tau())),
