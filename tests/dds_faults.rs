@@ -226,6 +226,19 @@ fn row(fault: &str, trials: u32, collisions: u32, time_to_zero: &str, outcome: &
     println!("FAULT-ROW | {fault} | {trials} | {collisions} | {time_to_zero} | {outcome} |");
 }
 
+/// Waits until the node reports on ~/status (it hears the camera): a ~/start before the first
+/// frame would, rightly, abort on the image watchdog.
+fn wait_hearing_camera(probe: &Probe) {
+    let mut n = 0;
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            n += probe.statuses().len();
+            n >= 10
+        }),
+        "the node does not hear the camera"
+    );
+}
+
 fn wait_state(probe: &Probe, since: Instant, timeout: f64, states: &[&str]) -> Option<String> {
     let mut found = None;
     wait_until(Duration::from_secs_f64(timeout), || {
@@ -250,6 +263,7 @@ fn node_sigterm_mid_approach_then_restart() {
     let probe = Probe::new(d, "/flow_docking");
     let sim = Sim::start(d, 3.0, SimConfig::default());
 
+    wait_hearing_camera(&probe);
     let t = Instant::now();
     assert!(probe.start().success, "~/start");
     sim.wait_moving(t, "after ~/start");
@@ -566,6 +580,7 @@ fn base_driver_killed_and_replaced() {
     );
     let driver1 = DriverPeer::spawn(d, sim.shared.clone());
     driver1.wait_ready();
+    wait_hearing_camera(&probe);
     let t = Instant::now();
     assert!(probe.start().success, "~/start");
     sim.wait_moving(t, "after ~/start");
@@ -612,29 +627,40 @@ fn base_driver_killed_and_replaced() {
         "a command {age_max:.3} s old reached the new driver"
     );
     let first_delay = cmds2[0].0 - ready_wall;
-    // The node's control loop kept running while its reliable cmd_vel writer had a dead reader.
-    let during: Vec<Instant> = statuses
+    let last_before = sim
+        .cmds_since(t_kill - Duration::from_secs(1))
         .iter()
-        .filter(|(t, _)| *t >= t_kill && *t <= ready_at + Duration::from_secs(2))
-        .map(|(t, _)| *t)
+        .filter(|(a, _)| *a <= t_kill)
+        .last()
+        .map_or(f64::NAN, |(_, v)| *v);
+    // The node's control loop kept running while its reliable cmd_vel writer had a dead reader:
+    // it publishes ~/status for every frame it processes (the newest when several queued), so a
+    // stall shows as a gap between the frame stamps of consecutive statuses.
+    let (w0, w1) = (
+        wall_now() - t_kill.elapsed().as_secs_f64(),
+        ready_wall + 2.0,
+    );
+    let mut during: Vec<f64> = statuses
+        .iter()
+        .map(|(_, s)| s.header.stamp.as_secs())
+        .filter(|st| *st >= w0 && *st <= w1)
         .collect();
-    let gap = during
-        .windows(2)
-        .map(|w| w[1].duration_since(w[0]).as_secs_f64())
-        .fold(0.0, f64::max);
+    during.sort_by(f64::total_cmp);
+    let gap = during.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     let states_during: std::collections::BTreeSet<String> = statuses
         .iter()
-        .filter(|(t, _)| *t >= t_kill && *t <= ready_at)
+        .filter(|(_, s)| (w0..=ready_wall).contains(&s.header.stamp.as_secs()))
         .map(|(_, s)| format!("{} ({})", s.state, s.reason))
         .collect();
     println!(
-        "base driver SIGKILLed at {v_kill:.3} m/s; robot at rest after {:?} s (base timeout); new driver after {outage:.2} s, its first command {first_delay:.3} s after joining, {} commands, oldest {age_max:.3} s, none replayed; ~/status during the outage {states_during:?}, {} messages, largest gap {gap:.3} s; end {end:?}, front {front:.3} m (closest {min:.3} m)",
+        "base driver SIGKILLed at {v_kill:.3} m/s; robot at rest after {:?} s (base timeout); new driver after {outage:.2} s, its first command {first_delay:.3} s after joining ({:.3} m/s; last before the kill {last_before:.3} m/s), {} commands, oldest {age_max:.3} s, none replayed; ~/status during the outage {states_during:?}, {} messages, largest gap {gap:.3} s; end {end:?}, front {front:.3} m (closest {min:.3} m)",
         t_rest.map(|t| t.duration_since(t_kill).as_secs_f64()),
+        cmds2[0].1,
         cmds2.len(),
         during.len()
     );
     assert!(
-        during.len() > 20 && gap < WATCHDOG,
+        during.len() > 30 && gap < 0.5 * WATCHDOG,
         "node loop stalled: {} statuses, gap {gap:.3} s",
         during.len()
     );
@@ -728,7 +754,11 @@ fn camera_peer_leaves_and_returns() {
     let t_start = Instant::now();
     assert!(probe.start().success, "~/start after the camera returned");
     starts_from_rest(&sim, t_start, "~/start after the camera returned");
-    sim.wait_moving(t_start, "~/start after the camera returned");
+    assert!(
+        wait_until(Duration::from_secs(5), || sim
+            .moving_cmd_since(t_start, 0.03)),
+        "not moving after ~/start with the camera back"
+    );
     let t_stop = Instant::now();
     assert!(probe.stop().success);
     let stop_delay = zero_within(&sim, t_stop, 0.5, "~/stop");
@@ -814,7 +844,11 @@ fn odometry_goes_stale_mid_approach() {
     let t_start = Instant::now();
     assert!(probe.start().success, "~/start with odometry back");
     starts_from_rest(&sim, t_start, "~/start with odometry back");
-    sim.wait_moving(t_start, "~/start with odometry back");
+    assert!(
+        wait_until(Duration::from_secs(5), || sim
+            .moving_cmd_since(t_start, 0.03)),
+        "not moving after ~/start with odometry back"
+    );
     let t_stop = Instant::now();
     assert!(probe.stop().success);
     sim.wait_at_rest(t_stop, 3.0, "~/stop");
