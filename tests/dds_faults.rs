@@ -595,6 +595,12 @@ fn base_driver_killed_and_replaced() {
     let driver2 = DriverPeer::spawn(d, sim.shared.clone());
     let (ready_at, ready_wall) = driver2.wait_ready();
     let outage = ready_at.duration_since(t_kill).as_secs_f64();
+    let last_before = sim
+        .cmds_since(t_kill - Duration::from_secs(1))
+        .iter()
+        .filter(|(a, _)| *a <= t_kill)
+        .last()
+        .map_or(f64::NAN, |(_, v)| *v);
 
     let end = {
         let mut found = None;
@@ -627,12 +633,6 @@ fn base_driver_killed_and_replaced() {
         "a command {age_max:.3} s old reached the new driver"
     );
     let first_delay = cmds2[0].0 - ready_wall;
-    let last_before = sim
-        .cmds_since(t_kill - Duration::from_secs(1))
-        .iter()
-        .filter(|(a, _)| *a <= t_kill)
-        .last()
-        .map_or(f64::NAN, |(_, v)| *v);
     // The node's control loop kept running while its reliable cmd_vel writer had a dead reader:
     // it publishes ~/status for every frame it processes (the newest when several queued), so a
     // stall shows as a gap between the frame stamps of consecutive statuses.
