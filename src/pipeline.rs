@@ -286,3 +286,45 @@ impl Pipeline {
 fn ms(t0: std::time::Instant) -> f64 {
     t0.elapsed().as_secs_f64() * 1e3
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(stamp: f64, g: &GreyImage, speed: Option<f64>) -> Frame<'_> {
+        Frame {
+            stamp,
+            image: FrameImage::Grey(g),
+            intrinsics: Some(Intrinsics::from_hfov(64, 48, 60f64.to_radians())),
+            measured_speed: speed,
+        }
+    }
+
+    #[test]
+    fn stale_odometry_aborts_and_forgets_the_measured_speed() {
+        let data = (0..64 * 48)
+            .map(|i| ((i * 37 % 251) as f32).min(255.0))
+            .collect();
+        let g = GreyImage::from_vec(64, 48, data).unwrap();
+        let mut p = Pipeline::new(Params::default()).unwrap();
+        // Idle: odometry says the robot rolls at 0.3 m/s; a start hands over from that speed.
+        p.on_frame(&frame(1.0, &g, Some(0.3)));
+        assert_eq!(p.odometry_lost(1.01), None, "idle: nothing to abort");
+        // The speed was forgotten: a start now begins from rest.
+        let c = p.start(1.02);
+        assert_eq!((c.state, c.speed), (DockState::Approaching, 0.0));
+        // Fresh odometry again, then a start hands over from it.
+        p.stop(1.03);
+        p.on_frame(&frame(1.04, &g, Some(0.3)));
+        let c = p.start(1.05);
+        assert_eq!((c.state, c.speed), (DockState::Approaching, 0.3));
+        // Odometry stale while approaching: abort, exactly zero, with the reason.
+        let c = p.odometry_lost(1.2).expect("abort while approaching");
+        assert_eq!(
+            (c.state, c.speed, c.reason),
+            (DockState::Aborted, 0.0, Reason::StaleOdometry)
+        );
+        assert_eq!(p.state(), DockState::Aborted);
+        assert_eq!(Reason::StaleOdometry.as_str(), "stale_odometry");
+    }
+}
