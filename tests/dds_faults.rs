@@ -140,10 +140,17 @@ impl Sim {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// Waits until the robot moves at 0.25 m/s or more (well into the approach: the law
+    /// accelerates gently from rest).
     fn wait_moving(&self, since: Instant, what: &str) {
+        let fast = || {
+            let log = self.shared.log.lock().unwrap();
+            log.states
+                .iter()
+                .any(|s| s.published >= since && s.speed >= 0.25)
+        };
         assert!(
-            wait_until(Duration::from_secs(20), || self
-                .moving_cmd_since(since, 0.15)),
+            wait_until(Duration::from_secs(25), fast),
             "not moving ({what}); last truth {:?}",
             self.truth()
         );
