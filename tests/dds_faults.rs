@@ -815,6 +815,7 @@ fn odometry_goes_stale_mid_approach() {
             ..SimConfig::default()
         },
     );
+    wait_hearing_camera(&probe);
     // The node needs odometry before ~/start succeeds (it arrives with the first frames).
     let t = Instant::now();
     let mut ok = false;
