@@ -14,8 +14,17 @@
 //! | [`node_sigterm_mid_approach_then_restart`] | SIGTERM to the node | zero reaches the base before the process exits; restarted node idles until ~/start, then docks from rest |
 //! | [`node_sigkill_mid_approach_then_restart`] | SIGKILL to the node | nothing can be sent: the base's cmd_vel timeout stops the robot; without it the robot keeps going; a restarted node (autostart) begins a fresh acquisition from rest |
 //! | [`base_driver_killed_and_replaced`] | SIGKILL to the base-driver process, new one 1 s later | the new driver gets only the node's current commands (volatile durability: no replay), the node's loop is not stalled by the dead reader, the robot docks |
-//! | [`camera_peer_leaves_and_returns`] | the camera participant leaves, returns 1.5 s later | zero within the watchdog, the node stays aborted (even with autostart) until ~/start |
+//! | [`camera_peer_leaves_and_returns`] | the camera participant leaves; a new one joins once the robot is at rest | zero within the watchdog, the node stays aborted (even with autostart) until ~/start |
 //! | [`odometry_goes_stale_mid_approach`] | odometry stops (`use_odometry`) | zero within the watchdog (`stale_odometry`); ~/start refused while stale; after it returns a start begins from rest |
+//!
+//! Time to zero is measured from the fault instant (signal sent, participant dropped, odometry
+//! paused) to the zero's arrival at the simulated base. A silent camera or odometry source can
+//! only be told from a slow one after `watchdog_timeout`, so those zeros come at the timeout plus
+//! the node's 20 ms tick, the base's 33 ms drain and transport; the assertion allows `SLACK`
+//! (0.3 s) on top of one watchdog period for a loaded machine. cmd_vel is reliable, *volatile*,
+//! keep-last 10: a base driver that (re)joins gets no sample published before it matched
+//! (RustDDS announces earlier sequence numbers as GAP), only the node's current commands — the
+//! base-driver scenario asserts exactly that from the TwistStamped stamps.
 //!
 //! DDS safety: `tests/run.sh` runs this inside a private network namespace; every participant
 //! is localhost-only in any case, on the private domains of `ros_support::domain`.
@@ -441,7 +450,7 @@ fn node_sigkill_mid_approach_then_restart() {
     );
 }
 
-/// Waits (polling) for the base-driver child to say READY; returns (instant, wall time).
+/// The base-driver peer process and what it reported (READY time, commands).
 struct DriverPeer {
     child: Child,
     ready: Arc<Mutex<Option<(Instant, f64)>>>,
