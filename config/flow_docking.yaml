@@ -10,7 +10,7 @@
     allow_reverse: false   # Allow negative (reversing) commands; off: the command is clamped at zero
     min_speed: 0.005   # [m/s] Speed floor: once moving, the law braking below it ends the approach (docked, "stalled": the fallback stop when v is too small to resolve Z = τ·v, about Z ≈ 2·min_speed/D_ref)
     standoff_distance: 0.05   # [m] Stand-off distance Z = τ·v at which the robot stops (beyond the paper)
-    watchdog_timeout: 0.5   # [s] Image watchdog: no frame for this long while moving → zero velocity, abort
+    watchdog_timeout: 0.5   # [s] Watchdog: no image (or, with use_odometry, no odometry) for this long while moving → zero velocity, abort
     foe_lost_frames: 30   # [frames] Consecutive frames without a valid FOE (after acquisition; the speed is held meanwhile) before the approach is aborted
     max_invalid_frames: 5   # [frames] Consecutive invalid estimates (tolerated while braking) before the approach is aborted
     camera_front_offset: 0.0   # [m] Distance from the camera's optical centre forward to the robot's front (bumper); the stand-off is measured from the front, Z_front = τ·v − camera_front_offset

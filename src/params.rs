@@ -289,7 +289,7 @@ params! {
     /// Stand-off distance Z = τ·v at which the robot stops (beyond the paper).
     standoff_distance: f64 = 0.05, name = "standoff_distance", unit = "m",
         range = (Some(0.0), Some(10.0)), choices = [], runtime = true;
-    /// Image watchdog: no frame for this long while moving → zero velocity, abort.
+    /// Watchdog: no image (or, with use_odometry, no odometry) for this long while moving → zero velocity, abort.
     watchdog_timeout: f64 = 0.5, name = "watchdog_timeout", unit = "s",
         range = (Some(0.01), Some(60.0)), choices = [], runtime = true;
     /// Consecutive frames without a valid FOE (after acquisition; the speed is held meanwhile)

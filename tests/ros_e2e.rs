@@ -306,6 +306,12 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
     );
     let moving = |since: Instant| cmds_since(&sim, since).iter().any(|v| *v > 0.02);
 
+    // The node must hear the camera before ~/start (a start with no frame yet is, rightly,
+    // aborted by the image watchdog; building the simulated world can take seconds under load).
+    assert!(
+        wait_until(Duration::from_secs(20), || !probe.statuses().is_empty()),
+        "no ~/status from the node"
+    );
     // ~/stop while moving → a zero command, then nothing but zeros.
     let t = Instant::now();
     assert!(probe.start().success);
