@@ -50,6 +50,11 @@ pub struct SimulateArgs {
     /// Include every trial's full per-frame record (estimates, commands, poses) in the JSON.
     #[arg(long)]
     pub profiles: bool,
+    /// Slant of the wall (degrees, yaw of its normal; 0 = fronto-parallel). The stand-off is
+    /// then measured along the heading from the bumper's centre (`stop_range_m`); the bumper's
+    /// nearer corner is closer by half its width × tan(slant).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub wall_slant: f64,
 }
 
 /// Parameters for a run: defaults, then the file, then `-p`, then `--estimator`.
@@ -138,6 +143,22 @@ pub fn run(
     if args.odometry {
         cfg.vehicle.odometry = Some((0.02, 0.002));
     }
+    if !(args.wall_slant.is_finite() && args.wall_slant.abs() < 60.0) {
+        anyhow::bail!("--wall-slant must be within ±60°, got {}", args.wall_slant);
+    }
+    cfg.vehicle.wall_slant = args.wall_slant.to_radians();
+    let slanted;
+    let make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync) =
+        if args.wall_slant != 0.0 {
+            let slant = cfg.vehicle.wall_slant;
+            let k = cfg.camera;
+            slanted = move || -> anyhow::Result<Box<dyn WallRenderer>> {
+                Ok(Box::new(RenderedWall::with_slant(&k, 7, 1, slant)?))
+            };
+            &slanted
+        } else {
+            make_renderer
+        };
     let pb = ProgressBar::new(args.trials as u64);
     pb.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
@@ -179,16 +200,19 @@ pub fn run(
 }
 
 fn print_summary(s: &Summary, results: &[TrialResult]) {
-    println!("trial  start_m  start_v   outcome     reason              stop_m   est_m   time_s");
+    println!(
+        "trial  start_m  start_v   outcome     reason              stop_m  range_m   est_m   time_s"
+    );
     for r in results {
         println!(
-            "{:5}  {:7.3}  {:7.3}   {:10}  {:18}  {:6.3}  {:6}  {:6.2}",
+            "{:5}  {:7.3}  {:7.3}   {:10}  {:18}  {:6.3}  {:7.3}  {:6}  {:6.2}",
             r.index,
             r.start_distance,
             r.start_speed,
             format!("{:?}", r.outcome).to_lowercase(),
             r.reason.as_str(),
             r.stop_distance,
+            r.stop_range,
             r.stop_estimate
                 .map_or("-".to_string(), |z| format!("{z:.3}")),
             r.time_to_dock
@@ -202,6 +226,11 @@ fn print_summary(s: &Summary, results: &[TrialResult]) {
     println!(
         "stop distance (docked, requested {:.3} m): mean {:.4} std {:.4} min {:.4} max {:.4}; |error| ≤ 1 cm: {}/{}",
         s.standoff_requested_m, st.mean, st.std, st.min, st.max, s.within_1cm, s.docked
+    );
+    let sr = &s.stop_range_m;
+    println!(
+        "stop range (bumper centre along the heading): mean {:.4} std {:.4} min {:.4} max {:.4}; |error| ≤ 1 cm: {}/{}",
+        sr.mean, sr.std, sr.min, sr.max, s.within_1cm_range, s.docked
     );
     println!(
         "time to dock: mean {:.2} s (min {:.2}, max {:.2}); wall time {:.1} s",
@@ -227,6 +256,17 @@ impl RenderedWall {
         texture_seed: u64,
         supersample: u32,
     ) -> anyhow::Result<Self> {
+        Self::with_slant(k, texture_seed, supersample, 0.0)
+    }
+
+    /// The same world with the wall's normal yawed by `slant` (rad) about the vertical through
+    /// (0, 0) (see `Scene::add_wall`).
+    pub fn with_slant(
+        k: &crate::camera::Intrinsics,
+        texture_seed: u64,
+        supersample: u32,
+        slant: f64,
+    ) -> anyhow::Result<Self> {
         use crate::sim::texture::{ProceduralKind, ProceduralSpec, Texture};
         use std::sync::Arc;
         let wall = Arc::new(Texture::procedural(&ProceduralSpec::new(
@@ -239,7 +279,7 @@ impl RenderedWall {
             texture_seed.wrapping_add(1),
         )));
         let mut scene = crate::sim::scene::Scene::new(200.0);
-        scene.add_wall(0.0, 0.0, 8.0, [0.0, 3.0], wall);
+        scene.add_wall(0.0, slant, 8.0, [0.0, 3.0], wall);
         scene.add_floor(floor, 0.8);
         let renderer =
             crate::sim::render::Renderer::new(scene.clone(), *k)?.with_supersample(supersample)?;

@@ -129,6 +129,9 @@ pub struct TrialResult {
     pub start_speed: f64,
     /// Bumper to wall at rest (m); for a collision 0.
     pub stop_distance: f64,
+    /// Final distance of the bumper's centre to the wall along the heading (m): what the
+    /// stand-off measures (equals `stop_distance` for a fronto-parallel wall and no yaw).
+    pub stop_range: f64,
     /// The supervisor's own stand-off estimate when it stopped (m).
     pub stop_estimate: Option<f64>,
     /// From start to the supervisor's stop (s).
@@ -335,6 +338,11 @@ pub fn run_from(
     } else {
         vehicle.front_distance()
     };
+    let stop_range = if vehicle.collided {
+        0.0
+    } else {
+        vehicle.front_range()
+    };
     Ok(TrialResult {
         index,
         seed,
@@ -343,6 +351,7 @@ pub fn run_from(
         start_distance,
         start_speed,
         stop_distance,
+        stop_range,
         stop_estimate,
         time_to_dock,
         frames,
@@ -403,6 +412,10 @@ pub struct Summary {
     /// |stop − requested| over docked trials.
     pub stop_error_m: Stats,
     pub within_1cm: usize,
+    /// Stop range (bumper centre along the heading) over docked trials, and how many are
+    /// within ±1 cm of the stand-off.
+    pub stop_range_m: Stats,
+    pub within_1cm_range: usize,
     pub time_to_dock_s: Stats,
     pub wall_time_s: f64,
     pub per_trial: Vec<TrialBrief>,
@@ -418,6 +431,7 @@ pub struct TrialBrief {
     pub start_distance_m: f64,
     pub start_speed_mps: f64,
     pub stop_distance_m: f64,
+    pub stop_range_m: f64,
     pub stop_estimate_m: Option<f64>,
     pub time_to_dock_s: f64,
     pub frames: usize,
@@ -431,6 +445,7 @@ impl Summary {
         let mut dock_reasons = std::collections::BTreeMap::new();
         let mut stops = Vec::new();
         let mut errs = Vec::new();
+        let mut ranges = Vec::new();
         let mut times = Vec::new();
         for r in results {
             match r.outcome {
@@ -444,6 +459,7 @@ impl Summary {
                         .entry(r.reason.as_str().to_string())
                         .or_insert(0) += 1;
                     stops.push(r.stop_distance);
+                    ranges.push(r.stop_range);
                     errs.push((r.stop_distance - params.standoff_distance).abs());
                     times.push(r.time_to_dock);
                 }
@@ -464,6 +480,11 @@ impl Summary {
             stop_distance_m: Stats::of(&stops),
             within_1cm: errs.iter().filter(|e| **e <= 0.01).count(),
             stop_error_m: Stats::of(&errs),
+            within_1cm_range: ranges
+                .iter()
+                .filter(|z| (**z - params.standoff_distance).abs() <= 0.01)
+                .count(),
+            stop_range_m: Stats::of(&ranges),
             time_to_dock_s: Stats::of(&times),
             wall_time_s,
             per_trial: results
@@ -476,6 +497,7 @@ impl Summary {
                     start_distance_m: r.start_distance,
                     start_speed_mps: r.start_speed,
                     stop_distance_m: r.stop_distance,
+                    stop_range_m: r.stop_range,
                     stop_estimate_m: r.stop_estimate,
                     time_to_dock_s: r.time_to_dock,
                     frames: r.frames,

@@ -52,6 +52,9 @@ pub struct VehicleConfig {
     pub drift: f64,
     /// Odometry: relative and absolute speed noise (1σ); `None`: no odometry.
     pub odometry: Option<(f64, f64)>,
+    /// Yaw of the wall's normal (rad): 0 is fronto-parallel to a robot heading +x; the wall is
+    /// the vertical plane through (`wall_x`, 0) with normal (cos, sin, 0).
+    pub wall_slant: f64,
     pub substeps: usize,
 }
 
@@ -73,6 +76,7 @@ impl Default for VehicleConfig {
             bump_duration: 0.15,
             drift: 0.0,
             odometry: None,
+            wall_slant: 0.0,
             substeps: 8,
         }
     }
@@ -131,7 +135,10 @@ impl Vehicle {
             f64::INFINITY
         };
         let wall_x = 0.0;
-        let x = wall_x - distance - cfg.camera_forward * yaw0.cos();
+        // Camera `distance` from the wall (perpendicular) at lateral position y.
+        let (c, s) = (cfg.wall_slant.cos(), cfg.wall_slant.sin());
+        let x_cam = wall_x - (distance + y * s) / c;
+        let x = x_cam - cfg.camera_forward * yaw0.cos();
         Self {
             cfg,
             wall_x,
@@ -183,20 +190,38 @@ impl Vehicle {
         )
     }
 
-    /// Distance of the camera's optical centre to the wall along x (m).
-    pub fn camera_distance(&self) -> f64 {
-        self.wall_x - self.camera_pose().position.x
+    /// Perpendicular distance of the point (x, y) to the wall plane (m, > 0 in front of it).
+    fn wall_distance(&self, x: f64, y: f64) -> f64 {
+        let (c, s) = (self.cfg.wall_slant.cos(), self.cfg.wall_slant.sin());
+        (self.wall_x - x) * c - y * s
     }
 
-    /// Smallest distance of the bumper (both corners) to the wall (m); ≤ 0 is a collision.
+    /// Distance of the camera's optical centre to the wall along the heading (m): the range
+    /// whose ratio to the speed is the true time to contact (= the perpendicular distance for
+    /// a fronto-parallel wall).
+    pub fn camera_distance(&self) -> f64 {
+        let p = self.camera_pose().position;
+        let cos = (self.yaw() - self.cfg.wall_slant).cos().max(0.05);
+        self.wall_distance(p.x, p.y) / cos
+    }
+
+    /// Smallest perpendicular distance of the bumper (both corners) to the wall (m); ≤ 0 is a
+    /// collision.
     pub fn front_distance(&self) -> f64 {
         let yaw = self.yaw();
         let f = self.cfg.camera_forward + self.cfg.front_offset;
         let (c, s) = (yaw.cos(), yaw.sin());
         let hw = 0.5 * self.cfg.width;
-        let x1 = self.x + f * c - hw * s;
-        let x2 = self.x + f * c + hw * s;
-        self.wall_x - x1.max(x2)
+        let (xf, yf) = (self.x + f * c, self.y + f * s);
+        let d1 = self.wall_distance(xf - hw * s, yf + hw * c);
+        let d2 = self.wall_distance(xf + hw * s, yf - hw * c);
+        d1.min(d2)
+    }
+
+    /// Distance of the bumper's centre to the wall along the heading (m): what the stand-off
+    /// Z = τ·v − camera_front_offset measures.
+    pub fn front_range(&self) -> f64 {
+        self.camera_distance() - self.cfg.front_offset
     }
 
     /// Measured forward speed (odometry), if the robot has it.
@@ -298,6 +323,34 @@ mod tests {
         }
         assert!(v.collided);
         assert!(v.front_distance().abs() < 0.01);
+    }
+
+    #[test]
+    fn slanted_wall_ranges_and_corner_clearance() {
+        // Wall normal yawed 10°, robot heading +x: the range along the heading is the
+        // perpendicular distance / cos 10°, and the nearer bumper corner is closer than the
+        // centre by half the width × tan 10°·cos 10° (perpendicular).
+        let slant = 10f64.to_radians();
+        let cfg = VehicleConfig {
+            wall_slant: slant,
+            front_offset: 0.0,
+            ..calm()
+        };
+        let v = Vehicle::new(cfg.clone(), 0.5, 0.1, 0.0, 0.0, 4);
+        let p = v.camera_pose().position;
+        let perp = (v.wall_x - p.x) * slant.cos() - p.y * slant.sin();
+        assert!(
+            (perp - 0.5).abs() < 1e-9,
+            "start distance is perpendicular: {perp}"
+        );
+        assert!((v.camera_distance() - 0.5 / slant.cos()).abs() < 1e-9);
+        assert!((v.front_range() - v.camera_distance()).abs() < 1e-12);
+        let hw = 0.5 * cfg.width;
+        assert!(
+            (v.front_distance() - (0.5 - hw * slant.sin())).abs() < 1e-9,
+            "{}",
+            v.front_distance()
+        );
     }
 
     #[test]
