@@ -95,6 +95,41 @@ proptest! {
     }
 }
 
+/// Reads every message of the MCAP file `body` (a `bag_file` input without its selector byte).
+fn mcap_messages(body: &[u8]) -> (Vec<(i64, Vec<u8>)>, flow_docking::bag::ReadStats) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("f.mcap");
+    std::fs::write(&p, body).unwrap();
+    let bag = flow_docking::bag::Bag::open(&p).unwrap();
+    let mut it = bag.messages(&[]).unwrap();
+    let msgs = it.by_ref().map(|m| (m.log_time, m.data)).collect();
+    (msgs, it.stats())
+}
+
+/// The open crash of session 1 (`mutate_seeds`), kept as
+/// `regressions/bag_file/mcap_zstd_record_len_3.6e17`: one byte changed inside the zstd chunk
+/// of the fixture makes a record in the decompressed chunk claim 360 848 695 181 307 378 bytes,
+/// which the mcap crate's chunk reader reserved (abort). The file has a summary, so the
+/// indexed path reads it: the records before the damaged one are delivered unchanged, the chunk
+/// counts as bad, nothing panics or aborts.
+#[test]
+fn mcap_chunk_record_length_regression() {
+    let bad = std::fs::read(root().join("regressions/bag_file/mcap_zstd_record_len_3.6e17")).unwrap();
+    let good = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/bags/mcap_zstd_mono8/mcap_zstd_mono8.mcap"),
+    );
+    let (msgs, stats) = mcap_messages(&bad[1..]);
+    assert_eq!(stats.bad_chunks, 1, "{stats:?}");
+    assert!(!msgs.is_empty(), "the records before the damage are kept");
+    if let Ok(good) = good {
+        let (orig, ostats) = mcap_messages(&good);
+        assert!(ostats.clean(), "{ostats:?}");
+        assert!(msgs.len() < orig.len());
+        assert_eq!(msgs[..], orig[..msgs.len()], "kept messages are the fixture's");
+    }
+}
+
 /// Writes the seed corpora (run by hand; the output is committed).
 #[test]
 #[ignore]

@@ -94,6 +94,7 @@ pub struct McapFile {
     seq: u64,
     last_out: u64,
     seen_message: bool,
+    file_len: u64,
     /// Messages delivered earlier than one already delivered (linear mode only).
     pub late: u64,
     pub stats: ReadStats,
@@ -129,6 +130,7 @@ impl McapFile {
         if n < 8 || &magic[..] != mcap::MAGIC {
             return Err(BagError::NotMcap(path.to_path_buf()));
         }
+        let file_len = f.metadata()?.len();
         let summary = match read_summary(&mut f) {
             Ok(s) => s,
             Err(e) => {
@@ -145,15 +147,19 @@ impl McapFile {
             schemas: HashMap::new(),
             channels: BTreeMap::new(),
             wanted: wanted.map(|w| w.iter().cloned().collect()),
-            // The record length limit keeps a corrupted length (also inside compressed chunks) from
-            // becoming a huge allocation (fuzz finding: abort on a 1.5e18-byte reserve).
+            // Chunks come out whole and are unpacked by `unpack_chunk` (bounded by the chunk's
+            // actual contents; the mcap crate's own chunk reader reserves whatever length a
+            // record inside a chunk claims — fuzz finding: abort on a 3.6e17-byte reserve).
+            // Every other record must fit in the file.
             mode: Mode::Linear {
                 reader: Box::new(LinearReader::new_with_options(
                     mcap::sans_io::linear_reader::LinearReaderOptions::default()
-                        .with_record_length_limit(1 << 30),
+                        .with_emit_chunks(true)
+                        .with_record_length_limit(usize::try_from(file_len).unwrap_or(usize::MAX)),
                 )),
                 done: false,
             },
+            file_len,
             heap: BinaryHeap::new(),
             heap_bytes: 0,
             seq: 0,
@@ -260,20 +266,21 @@ impl McapFile {
         }
     }
 
-    /// Reads and unpacks one chunk of the index into the heap.
-    ///
-    /// Records decoded before an error are kept (a decompression error or truncation loses
-    /// only the rest of the chunk). A chunk whose CRC does not match keeps its records — each
-    /// message is still checked by its CDR decoding, and dropping a whole chunk of frames for
-    /// one flipped bit would lose more than it protects — and is counted in
-    /// [`ReadStats::crc_mismatches`]; any other failure counts as a bad chunk.
+    /// Reads one chunk of the index (its record, bounded by the file's size) and unpacks it
+    /// into the heap ([`Self::unpack_chunk`]); a chunk that cannot be read counts as bad.
     fn load_chunk(&mut self, idx: &mcap::records::ChunkIndex) {
         let r = (|| -> Result<(), BagError> {
+            // The index's chunk length is untrusted: it must fit in the file (a corrupted one
+            // would otherwise become a huge zero-filled buffer).
+            let left = self.file_len.saturating_sub(idx.chunk_start_offset);
+            if idx.chunk_length < 9 || idx.chunk_length > left {
+                return Err(BagError::Corrupt(format!(
+                    "chunk length {} at offset {} (the file has {left} bytes from there)",
+                    idx.chunk_length, idx.chunk_start_offset
+                )));
+            }
             let len = usize::try_from(idx.chunk_length)
                 .map_err(|_| BagError::Corrupt("chunk length".into()))?;
-            if !(9..=(1usize << 34)).contains(&len) {
-                return Err(BagError::Corrupt(format!("chunk length {len}")));
-            }
             self.file.seek(SeekFrom::Start(idx.chunk_start_offset))?;
             let mut buf = vec![0u8; len];
             self.file.read_exact(&mut buf)?;
@@ -287,31 +294,62 @@ impl McapFile {
             let Record::Chunk { header, data } = rec else {
                 return Err(BagError::Corrupt("chunk record expected".into()));
             };
-            for r in mcap::read::ChunkReader::new(header, &data)? {
-                match r {
-                    Ok(rec) => self.on_record(rec),
-                    Err(mcap::McapError::BadChunkCrc { saved, calculated }) => {
-                        self.stats.crc_mismatches += 1;
-                        log::warn!(
-                            "{}: chunk at offset {} fails its CRC (saved {saved:#010x}, computed {calculated:#010x}); its messages are kept",
-                            self.path.display(),
-                            idx.chunk_start_offset
-                        );
-                        break;
-                    }
-                    Err(e) => return Err(e.into()),
-                }
-            }
+            self.unpack_chunk(&header, &data, idx.chunk_start_offset);
             Ok(())
         })();
         if let Err(e) = r {
             self.stats.bad_chunks += 1;
             log::warn!(
-                "{}: unreadable chunk at offset {} ({} – {} ns), the rest of it is skipped: {e}",
+                "{}: unreadable chunk at offset {} ({} – {} ns), skipped: {e}",
                 self.path.display(),
                 idx.chunk_start_offset,
                 idx.message_start_time,
                 idx.message_end_time
+            );
+        }
+    }
+
+    /// Decompresses one chunk ([`decompress_chunk`]) and feeds its records to the heap
+    /// ([`chunk_records`]). Records before a decompression error, a truncation or a corrupt
+    /// record are kept (only the rest of the chunk is lost; counted as a bad chunk). A chunk
+    /// whose CRC does not match keeps its records — each message is still checked by its CDR
+    /// decoding, and dropping a whole chunk of frames for one flipped bit would lose more than
+    /// it protects — and is counted in [`ReadStats::crc_mismatches`]. `offset`: for messages.
+    fn unpack_chunk(&mut self, header: &mcap::records::ChunkHeader, data: &[u8], offset: u64) {
+        let (records, mut problem) = decompress_chunk(header, data);
+        if problem.is_none() && header.uncompressed_crc != 0 {
+            let calculated = crc32fast::hash(&records);
+            if calculated != header.uncompressed_crc {
+                self.stats.crc_mismatches += 1;
+                log::warn!(
+                    "{}: chunk at offset {offset} fails its CRC (saved {:#010x}, computed {calculated:#010x}); its messages are kept",
+                    self.path.display(),
+                    header.uncompressed_crc
+                );
+            }
+        }
+        let mut bad = 0u64;
+        let r = chunk_records(&records, |opcode, body| {
+            match mcap::parse_record(opcode, body) {
+                Ok(rec) => self.on_record(rec),
+                Err(e) => {
+                    bad += 1;
+                    log::warn!(
+                        "{}: skipping a malformed record (opcode {opcode:#x}) in the chunk at offset {offset}: {e}",
+                        self.path.display()
+                    );
+                }
+            }
+        });
+        self.stats.bad_records += bad;
+        if let Err(e) = r {
+            problem.get_or_insert(e);
+        }
+        if let Some(e) = problem {
+            self.stats.bad_chunks += 1;
+            log::warn!(
+                "{}: chunk at offset {offset} is damaged, the rest of it is skipped: {e}",
+                self.path.display()
             );
         }
     }
@@ -344,9 +382,8 @@ impl McapFile {
                     // A corrupted record length can ask for more than the file holds (the
                     // reader would allocate it: found by fuzzing, an abort on an exabyte
                     // allocation). More than the rest of the file = truncated/corrupt.
-                    use std::io::Seek;
-                    let left = match (self.file.get_ref().metadata(), self.file.stream_position()) {
-                        (Ok(m), Ok(pos)) => m.len().saturating_sub(pos),
+                    let left = match self.file.stream_position() {
+                        Ok(pos) => self.file_len.saturating_sub(pos),
                         _ => 0,
                     };
                     if need as u64 > left {
@@ -366,6 +403,11 @@ impl McapFile {
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
                     match mcap::parse_record(opcode, data) {
+                        Ok(Record::Chunk { header, data }) => {
+                            let data = data.into_owned();
+                            let offset = self.file.stream_position().unwrap_or(0);
+                            self.unpack_chunk(&header, &data, offset);
+                        }
                         Ok(rec) => {
                             let rec = rec.into_owned();
                             self.on_record(rec);
@@ -431,5 +473,228 @@ impl McapFile {
             self.stats.messages += 1;
             return Some(e.msg);
         }
+    }
+}
+
+/// Largest uncompressed chunk accepted (1 GiB). Writers close a chunk at a target size of
+/// around 1 MB (rosbag2: 768 KiB) or after a single larger message; a claim beyond this is
+/// treated as corrupt rather than allocated.
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The records field of a chunk, decompressed. The output grows with the bytes the
+/// decompressor actually produces (never reserved from the header's claim) and stops at the
+/// header's `uncompressed_size`, itself capped at [`MAX_CHUNK_BYTES`]. On a decompression
+/// error or short output, what was decompressed is returned with the error, so the records
+/// before the damage can still be used.
+pub fn decompress_chunk<'a>(
+    header: &mcap::records::ChunkHeader,
+    data: &'a [u8],
+) -> (std::borrow::Cow<'a, [u8]>, Option<BagError>) {
+    use std::borrow::Cow;
+    let declared = header.uncompressed_size;
+    if header.compression.is_empty() {
+        return (Cow::Borrowed(data), None);
+    }
+    if declared > MAX_CHUNK_BYTES {
+        return (
+            Cow::Borrowed(&[]),
+            Some(BagError::Corrupt(format!(
+                "chunk claims {declared} uncompressed bytes (more than the {MAX_CHUNK_BYTES} accepted)"
+            ))),
+        );
+    }
+    // Start small: the claim is untrusted, the Vec grows as output arrives.
+    let mut out = Vec::with_capacity((declared as usize).min(data.len().saturating_mul(4)));
+    let r = match header.compression.as_str() {
+        "zstd" => zstd::stream::read::Decoder::with_buffer(data)
+            .and_then(|d| d.take(declared).read_to_end(&mut out)),
+        "lz4" => lz4::Decoder::new(data).and_then(|d| d.take(declared).read_to_end(&mut out)),
+        other => {
+            return (
+                Cow::Borrowed(&[]),
+                Some(mcap::McapError::UnsupportedCompression(other.into()).into()),
+            );
+        }
+    };
+    let problem = match r {
+        Err(e) => Some(BagError::Corrupt(format!(
+            "{} decompression failed after {} bytes: {e}",
+            header.compression,
+            out.len()
+        ))),
+        Ok(_) if (out.len() as u64) < declared => Some(BagError::Corrupt(format!(
+            "chunk decompresses to {} bytes, its header says {declared}",
+            out.len()
+        ))),
+        Ok(_) => None,
+    };
+    (Cow::Owned(out), problem)
+}
+
+/// Splits a decompressed chunk into its records (`opcode u8, length u64 LE, body`), calling
+/// `f(opcode, body)` for each. Every length is checked against the bytes that remain in the
+/// chunk; the first record that does not fit (or stray bytes too short for a record header)
+/// ends the chunk with [`BagError::Corrupt`], after the records before it were delivered.
+pub fn chunk_records(mut rest: &[u8], mut f: impl FnMut(u8, &[u8])) -> Result<(), BagError> {
+    while !rest.is_empty() {
+        let Some((head, tail)) = rest.split_first_chunk::<9>() else {
+            return Err(BagError::Corrupt(format!(
+                "{} stray bytes at the end of a chunk",
+                rest.len()
+            )));
+        };
+        let opcode = head[0];
+        let len = u64::from_le_bytes(head[1..].try_into().expect("8 bytes"));
+        if len > tail.len() as u64 {
+            return Err(BagError::Corrupt(format!(
+                "a record (opcode {opcode:#x}) claims {len} bytes, its chunk holds {} more",
+                tail.len()
+            )));
+        }
+        let (body, next) = tail.split_at(len as usize);
+        f(opcode, body);
+        rest = next;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mcap::records::{ChunkHeader, op};
+
+    fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![opcode];
+        r.extend((body.len() as u64).to_le_bytes());
+        r.extend(body);
+        r
+    }
+
+    fn message(channel: u16, log_time: u64, payload: &[u8]) -> Vec<u8> {
+        let mut b = channel.to_le_bytes().to_vec();
+        b.extend(7u32.to_le_bytes()); // sequence
+        b.extend(log_time.to_le_bytes());
+        b.extend(log_time.to_le_bytes()); // publish time
+        b.extend(payload);
+        record(op::MESSAGE, &b)
+    }
+
+    fn header(compression: &str, records: &[u8], data: &[u8]) -> ChunkHeader {
+        ChunkHeader {
+            message_start_time: 1,
+            message_end_time: 2,
+            uncompressed_size: records.len() as u64,
+            uncompressed_crc: crc32fast::hash(records),
+            compression: compression.into(),
+            compressed_size: data.len() as u64,
+        }
+    }
+
+    fn compress(compression: &str, records: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        match compression {
+            "zstd" => zstd::encode_all(records, 3).unwrap(),
+            "lz4" => {
+                let mut e = lz4::EncoderBuilder::new().build(Vec::new()).unwrap();
+                e.write_all(records).unwrap();
+                let (v, r) = e.finish();
+                r.unwrap();
+                v
+            }
+            _ => records.to_vec(),
+        }
+    }
+
+    /// The fuzz finding: a record inside a compressed chunk claiming ~3.6e17 bytes made the
+    /// mcap crate's chunk reader reserve that much (abort). Now it is a typed error after the
+    /// records before it, in every compression.
+    #[test]
+    fn record_claiming_more_than_its_chunk_is_an_error_after_the_good_records() {
+        for c in ["", "zstd", "lz4"] {
+            let mut records = message(1, 10, b"first");
+            records.extend(message(1, 11, b"second"));
+            let mut bad = vec![op::MESSAGE];
+            bad.extend(360_848_695_181_307_378u64.to_le_bytes());
+            bad.extend([0u8; 30]);
+            records.extend(&bad);
+            let data = compress(c, &records);
+            let (out, problem) = decompress_chunk(&header(c, &records, &data), &data);
+            assert!(problem.is_none(), "{c}: {problem:?}");
+            assert_eq!(&out[..], &records[..]);
+            let mut got = Vec::new();
+            let r = chunk_records(&out, |opcode, body| {
+                if let Ok(Record::Message { data, .. }) = mcap::parse_record(opcode, body) {
+                    got.push(data.into_owned());
+                }
+            });
+            assert!(
+                matches!(r, Err(BagError::Corrupt(ref m)) if m.contains("claims 360848695181307378")),
+                "{c}: {r:?}"
+            );
+            assert_eq!(got, vec![b"first".to_vec(), b"second".to_vec()], "{c}");
+        }
+    }
+
+    #[test]
+    fn uncompressed_size_claims_are_bounded() {
+        let records = message(1, 10, &[0u8; 4096]);
+        for c in ["zstd", "lz4"] {
+            let data = compress(c, &records);
+            // An absurd claim is refused without allocating it.
+            let mut h = header(c, &records, &data);
+            h.uncompressed_size = u64::MAX / 3;
+            let (out, problem) = decompress_chunk(&h, &data);
+            assert!(
+                out.is_empty() && matches!(problem, Some(BagError::Corrupt(_))),
+                "{c}"
+            );
+            // A large but accepted claim only costs what the data really decompresses to.
+            h.uncompressed_size = MAX_CHUNK_BYTES;
+            let (out, problem) = decompress_chunk(&h, &data);
+            assert_eq!(&out[..], &records[..], "{c}");
+            assert!(out.len() < 1 << 20);
+            assert!(
+                matches!(problem, Some(BagError::Corrupt(ref m)) if m.contains("decompresses to")),
+                "{c}"
+            );
+            // A claim shorter than the data stops there (the rest is not records).
+            h.uncompressed_size = 100;
+            let (out, problem) = decompress_chunk(&h, &data);
+            assert_eq!((out.len(), problem.is_none()), (100, true), "{c}");
+        }
+    }
+
+    #[test]
+    fn damaged_compressed_data_keeps_what_decompressed() {
+        let mut records = Vec::new();
+        for i in 0..2000u64 {
+            records.extend(message(
+                1,
+                i,
+                &(0..200).map(|k| (k * 7 + i) as u8).collect::<Vec<_>>(),
+            ));
+        }
+        for c in ["zstd", "lz4"] {
+            let data = compress(c, &records);
+            // Truncated compressed stream: a prefix decompresses, then an error.
+            let cut = &data[..data.len() / 2];
+            let (out, problem) = decompress_chunk(&header(c, &records, cut), cut);
+            assert!(problem.is_some(), "{c}");
+            assert_eq!(&out[..], &records[..out.len()], "{c}: prefix");
+            let mut n = 0;
+            let _ = chunk_records(&out, |_, _| n += 1);
+            assert!(n > 0 && n < 2000, "{c}: {n} records before the cut");
+        }
+        let h = header("brotli", &records, &records);
+        let (_, problem) = decompress_chunk(&h, &records);
+        assert!(matches!(
+            problem,
+            Some(BagError::Mcap(mcap::McapError::UnsupportedCompression(_)))
+        ));
+        assert!(matches!(
+            chunk_records(&[1, 2, 3], |_, _| ()),
+            Err(BagError::Corrupt(_))
+        ));
+        assert!(chunk_records(&[], |_, _| panic!()).is_ok());
     }
 }
