@@ -42,7 +42,7 @@ for t in "${targets[@]}"; do
     nice -n 10 "$bin/$t" -runs="$RUNS" -max_total_time="$FUZZ_SECS" -max_len="$(max_len "$t")" \
         -rss_limit_mb=2048 -malloc_limit_mb=2048 -timeout=20 -print_final_stats=1 \
         -artifact_prefix="artifacts/$t/" "work/$t" "corpus/$t" >"logs/$t.log" 2>&1 || status=$?
-    grep -E "^#[0-9]+ +(INITED|DONE)|^Done|stat::(number_of_executed_units|average_exec_per_sec|peak_rss_mb)|ERROR|SUMMARY|Test unit written" "logs/$t.log" || true
+    grep -E "^#[0-9]+[[:space:]]+(INITED|DONE)|^Done|stat::(number_of_executed_units|average_exec_per_sec|peak_rss_mb)|ERROR|SUMMARY|Test unit written" "logs/$t.log" || true
     if [ "$status" -ne 0 ]; then
         echo "$t: libFuzzer exit $status (see logs/$t.log, artifacts/$t/)" >&2
         exit "$status"
