@@ -55,6 +55,6 @@ for t in "${targets[@]}"; do
         nice -n 10 "$bin/$t" -merge=1 -max_len="$(max_len "$t")" -rss_limit_mb=2048 -timeout=20 \
             "corpus.min/$t" "corpus/$t" "work/$t" >"logs/$t.merge.log" 2>&1
         rm -rf "corpus/$t" && mv "corpus.min/$t" "corpus/$t" && rmdir corpus.min 2>/dev/null || true
-        echo "$t: minimised corpus: $(ls "corpus/$t" | wc -l) files, $(du -sh "corpus/$t" | cut -f1)"
+        echo "$t: minimised corpus: $(ls "corpus/$t" | wc -l) files, $(du -sh --apparent-size "corpus/$t" | cut -f1)"
     fi
 done

@@ -20,7 +20,6 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 
 use super::{BagError, ReadStats};
 
@@ -100,25 +99,190 @@ pub struct McapFile {
     pub stats: ReadStats,
 }
 
-fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, BagError> {
-    let len = file.seek(SeekFrom::End(0))?;
-    file.seek(SeekFrom::Start(0))?;
-    let mut reader = SummaryReader::new_with_options(
-        mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len),
-    );
-    while let Some(event) = reader.next_event() {
-        match event? {
-            SummaryReadEvent::ReadRequest(need) => {
-                let n = file.read(reader.insert(need))?;
-                reader.notify_read(n);
+/// What `open` needs from the summary section: channels (with their schema's name and
+/// encoding) and chunk indexes.
+struct Summary {
+    channels: Vec<(u16, ChannelInfo)>,
+    chunk_indexes: Vec<mcap::records::ChunkIndex>,
+}
+
+/// Reads the summary section through the footer (`Ok(None)`: the file has none). Every
+/// record is bounded by the section and checked by [`parse_record_checked`]; any damage is an
+/// error, and `open` then reads the file linearly. (Replaces the mcap crate's summary reader,
+/// which parses the records unchecked: a string claiming 4 GiB was reserved — fuzz finding.)
+fn read_summary(file: &mut File, len: u64) -> Result<Option<Summary>, BagError> {
+    use mcap::records::op;
+    // Footer record (opcode, length 20, summary_start, summary_offset_start, crc) + magic.
+    const TAIL: u64 = 1 + 8 + 20 + 8;
+    if len < 8 + TAIL {
+        return Ok(None);
+    }
+    let mut tail = [0u8; TAIL as usize];
+    file.seek(SeekFrom::Start(len - TAIL))?;
+    file.read_exact(&mut tail)?;
+    if &tail[29..] != mcap::MAGIC || tail[0] != op::FOOTER || tail[1..9] != 20u64.to_le_bytes() {
+        return Ok(None);
+    }
+    let word = |i: usize| u64::from_le_bytes(tail[i..i + 8].try_into().expect("8 bytes"));
+    let (start, offsets) = (word(9), word(17));
+    if start == 0 {
+        return Ok(None);
+    }
+    let footer_at = len - TAIL;
+    let end = if offsets != 0 { offsets } else { footer_at };
+    if start < 8 || start > end || end > footer_at {
+        return Err(BagError::Corrupt(format!(
+            "summary section {start}..{end} outside the file (footer at {footer_at})"
+        )));
+    }
+    let mut buf = vec![0u8; (end - start) as usize];
+    file.seek(SeekFrom::Start(start))?;
+    file.read_exact(&mut buf)?;
+    let mut schemas = HashMap::new();
+    let mut channels = Vec::new();
+    let mut chunk_indexes = Vec::new();
+    let mut bad = None;
+    chunk_records(&buf, |opcode, body| {
+        if bad.is_some() {
+            return;
+        }
+        match parse_record_checked(opcode, body) {
+            Ok(Record::Schema { header, .. }) => {
+                schemas.insert(header.id, (header.name, header.encoding));
             }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = file.seek(to)?;
-                reader.notify_seeked(pos);
+            Ok(Record::Channel(c)) => channels.push(c),
+            Ok(Record::ChunkIndex(c)) => chunk_indexes.push(c),
+            Ok(_) => {}
+            Err(e) => bad = Some(e),
+        }
+    })?;
+    if let Some(e) = bad {
+        return Err(e);
+    }
+    let channels = channels
+        .into_iter()
+        .map(|c| {
+            let (type_name, schema_encoding) =
+                schemas.get(&c.schema_id).cloned().unwrap_or_default();
+            (
+                c.id,
+                ChannelInfo {
+                    topic: c.topic,
+                    type_name,
+                    encoding: c.message_encoding,
+                    schema_encoding,
+                },
+            )
+        })
+        .collect();
+    Ok(Some(Summary {
+        channels,
+        chunk_indexes,
+    }))
+}
+
+/// `mcap::parse_record` after checking that every length-prefixed string and map of the
+/// record fits in its body. The mcap crate reserves a string's claimed length (u32) before
+/// reading it, so one corrupted length meant a 4 GiB allocation per string (fuzz finding:
+/// a Header record in a damaged file). Layouts from the MCAP specification; fields too short
+/// to hold a length are left to the crate, which reports them without allocating.
+pub fn parse_record_checked(opcode: u8, body: &[u8]) -> Result<Record<'_>, BagError> {
+    use mcap::records::op;
+    struct Walk<'a> {
+        b: &'a [u8],
+        i: usize,
+    }
+    impl Walk<'_> {
+        fn skip(&mut self, n: usize) -> Option<()> {
+            (self.b.len() - self.i >= n).then(|| self.i += n)
+        }
+        fn u32(&mut self) -> Option<usize> {
+            let v = self.b.get(self.i..self.i + 4)?;
+            self.i += 4;
+            Some(u32::from_le_bytes(v.try_into().ok()?) as usize)
+        }
+        /// A length-prefixed string (or byte-length-prefixed map): `Err` if it overruns.
+        fn string(&mut self) -> Result<Option<usize>, usize> {
+            let Some(n) = self.u32() else {
+                return Ok(None);
+            };
+            if n > self.b.len() - self.i {
+                return Err(n);
             }
+            let at = self.i;
+            self.i += n;
+            Ok(Some(at))
+        }
+        fn string_map(&mut self) -> Result<Option<()>, usize> {
+            let Some(at) = self.string()? else {
+                return Ok(None);
+            };
+            let end = self.i;
+            self.i = at;
+            while self.i < end {
+                if self.string()?.is_none() || self.string()?.is_none() {
+                    break;
+                }
+            }
+            self.i = end;
+            Ok(Some(()))
         }
     }
-    Ok(reader.finish())
+    let mut w = Walk { b: body, i: 0 };
+    let check = (|| -> Result<Option<()>, usize> {
+        match opcode {
+            op::HEADER => {
+                w.string()?;
+                w.string()?;
+            }
+            op::SCHEMA => {
+                let _ = w.skip(2);
+                w.string()?;
+                w.string()?;
+            }
+            op::CHANNEL => {
+                if w.skip(4).is_some() && w.string()?.is_some() && w.string()?.is_some() {
+                    w.string_map()?;
+                }
+            }
+            op::CHUNK => {
+                if w.skip(28).is_some() {
+                    w.string()?;
+                }
+            }
+            op::CHUNK_INDEX => {
+                if w.skip(32).is_some() && w.string()?.is_some() && w.skip(8).is_some() {
+                    w.string()?;
+                }
+            }
+            op::ATTACHMENT | op::ATTACHMENT_INDEX => {
+                let fixed = if opcode == op::ATTACHMENT { 16 } else { 40 };
+                if w.skip(fixed).is_some() && w.string()?.is_some() {
+                    w.string()?;
+                }
+            }
+            op::METADATA => {
+                if w.string()?.is_some() {
+                    w.string_map()?;
+                }
+            }
+            op::METADATA_INDEX => {
+                if w.skip(16).is_some() {
+                    w.string()?;
+                }
+            }
+            // Footer, Message, MessageIndex, Statistics, SummaryOffset, DataEnd: no strings.
+            _ => {}
+        }
+        Ok(Some(()))
+    })();
+    if let Err(n) = check {
+        return Err(BagError::Corrupt(format!(
+            "a string or map in a record (opcode {opcode:#x}) claims {n} bytes, the record has {}",
+            body.len()
+        )));
+    }
+    Ok(mcap::parse_record(opcode, body)?)
 }
 
 impl McapFile {
@@ -131,7 +295,7 @@ impl McapFile {
             return Err(BagError::NotMcap(path.to_path_buf()));
         }
         let file_len = f.metadata()?.len();
-        let summary = match read_summary(&mut f) {
+        let summary = match read_summary(&mut f, file_len) {
             Ok(s) => s,
             Err(e) => {
                 log::warn!(
@@ -170,23 +334,8 @@ impl McapFile {
         };
         match summary {
             Some(s) if !s.chunk_indexes.is_empty() => {
-                for (id, ch) in &s.channels {
-                    let (type_name, schema_encoding) = ch
-                        .schema
-                        .as_ref()
-                        .map(|s| (s.name.clone(), s.encoding.clone()))
-                        .unwrap_or_default();
-                    me.channels.insert(
-                        *id,
-                        ChannelInfo {
-                            topic: ch.topic.clone(),
-                            type_name,
-                            encoding: ch.message_encoding.clone(),
-                            schema_encoding,
-                        },
-                    );
-                }
-                let mut chunks = s.chunk_indexes.clone();
+                me.channels.extend(s.channels);
+                let mut chunks = s.chunk_indexes;
                 chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
                 me.mode = Mode::Indexed {
                     chunks,
@@ -290,7 +439,7 @@ impl McapFile {
                     idx.chunk_start_offset
                 )));
             }
-            let rec = mcap::parse_record(mcap::records::op::CHUNK, &buf[9..])?;
+            let rec = parse_record_checked(mcap::records::op::CHUNK, &buf[9..])?;
             let Record::Chunk { header, data } = rec else {
                 return Err(BagError::Corrupt("chunk record expected".into()));
             };
@@ -330,7 +479,7 @@ impl McapFile {
         }
         let mut bad = 0u64;
         let r = chunk_records(&records, |opcode, body| {
-            match mcap::parse_record(opcode, body) {
+            match parse_record_checked(opcode, body) {
                 Ok(rec) => self.on_record(rec),
                 Err(e) => {
                     bad += 1;
@@ -402,7 +551,7 @@ impl McapFile {
                     reader.notify_read(n);
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
-                    match mcap::parse_record(opcode, data) {
+                    match parse_record_checked(opcode, data) {
                         Ok(Record::Chunk { header, data }) => {
                             let data = data.into_owned();
                             let offset = self.file.stream_position().unwrap_or(0);
@@ -633,6 +782,50 @@ mod tests {
             );
             assert_eq!(got, vec![b"first".to_vec(), b"second".to_vec()], "{c}");
         }
+    }
+
+    /// Fuzz finding: a Header record whose string claims ~4 GiB made the mcap crate reserve
+    /// it. Strings and maps are now checked against the record first.
+    #[test]
+    fn strings_claiming_more_than_their_record_are_refused() {
+        let mut header = 0xFFFF_0000u32.to_le_bytes().to_vec();
+        header.extend(b"ros2");
+        let r = parse_record_checked(op::HEADER, &header);
+        assert!(
+            matches!(r, Err(BagError::Corrupt(ref m)) if m.contains("4294901760")),
+            "{r:?}"
+        );
+        // A channel whose metadata map holds a string longer than the map.
+        let mut ch = vec![1, 0, 2, 0];
+        for s in ["/cam", "cdr"] {
+            ch.extend((s.len() as u32).to_le_bytes());
+            ch.extend(s.as_bytes());
+        }
+        let mut good = ch.clone();
+        good.extend(13u32.to_le_bytes());
+        good.extend(1u32.to_le_bytes());
+        good.extend(b"k");
+        good.extend(4u32.to_le_bytes());
+        good.extend(b"v123");
+        match parse_record_checked(op::CHANNEL, &good) {
+            Ok(Record::Channel(c)) => {
+                assert_eq!((c.id, c.schema_id, c.topic.as_str()), (1, 2, "/cam"));
+                assert_eq!(c.metadata.get("k").map(String::as_str), Some("v123"));
+            }
+            r => panic!("{r:?}"),
+        }
+        let mut bad = ch;
+        bad.extend(9u32.to_le_bytes());
+        bad.extend(1u32.to_le_bytes());
+        bad.extend(b"k");
+        bad.extend(u32::MAX.to_le_bytes());
+        assert!(matches!(
+            parse_record_checked(op::CHANNEL, &bad),
+            Err(BagError::Corrupt(_))
+        ));
+        // Short fixed fields are the crate's (typed) error, not a panic.
+        assert!(parse_record_checked(op::CHUNK_INDEX, &[0; 5]).is_err());
+        assert!(parse_record_checked(op::ATTACHMENT, &[]).is_err());
     }
 
     #[test]
