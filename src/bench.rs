@@ -398,6 +398,11 @@ pub struct BenchReport {
     pub pipeline_ms: f64,
     /// Median CPU ms of the same.
     pub pipeline_cpu_ms: f64,
+    /// Medians of the pipeline's stages (wall ms, from `Estimator::stage_times`, the same runs
+    /// as `pipeline_ms`): what the pipeline spends where.
+    pub stages: StageMedians,
+    /// The LK point kernel that ran (`avx512`, `avx2`, `portable`).
+    pub kernel: String,
     /// Median ms of the reference per-point tracker on the same grid, if requested.
     pub reference_ms: Option<f64>,
     pub points: usize,
@@ -409,6 +414,18 @@ pub struct BenchReport {
     pub reference_errors: Option<FlowErrors>,
     /// Ground-truth homography (synthetic pairs only), row-major.
     pub truth: Option<[[f64; 3]; 3]>,
+}
+
+/// Per-stage medians of the pipeline (wall ms); see [`crate::estimator::StageTimes`].
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageMedians {
+    /// rgb8 → grey inside `Pipeline::on_frame` (the pipeline total minus the estimator's time).
+    pub decode_and_control_ms: f64,
+    pub pyramid_ms: f64,
+    pub grid_ms: f64,
+    pub foe_ms: f64,
+    pub patches_foe_ms: f64,
+    pub patches_centre_ms: f64,
 }
 
 /// CPU time of the calling thread in ms (`CLOCK_THREAD_CPUTIME_ID`): unlike wall time it does
@@ -570,7 +587,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
 
     // Whole pipeline (decode rgb8 → grey → flow → FOE → divergence → τ → command) on the two
     // frames alternately, 30 fps stamps, fallback intrinsics.
-    let (pipeline_ms, pipeline_cpu_ms) = {
+    let (pipeline_ms, pipeline_cpu_ms, stages) = {
         let params = crate::params::Params {
             lk_grid_step: opts.lk.grid_step as i64,
             lk_window_size: opts.lk.window as i64,
@@ -581,6 +598,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         let rgb_a = to_rgb8(&a);
         let mut pipe = crate::pipeline::Pipeline::new(params)?;
         let (mut wall, mut cpu) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
+        let mut st: [Vec<f64>; 6] = Default::default();
         for k in 0..2 * runs + 2 {
             let data = if k % 2 == 0 { &rgb_a } else { &rgb };
             let frame = crate::pipeline::Frame {
@@ -600,11 +618,36 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
             let t = Instant::now();
             let _ = pipe.on_frame(&frame);
             if k >= 2 {
-                wall.push(t.elapsed().as_secs_f64() * 1e3);
+                let total = t.elapsed().as_secs_f64() * 1e3;
+                wall.push(total);
                 cpu.push(thread_cpu_ms() - c);
+                let s = pipe.estimator().stage_times();
+                let parts = [
+                    s.pyramid_ms,
+                    s.grid_ms,
+                    s.foe_ms,
+                    s.patches_foe_ms,
+                    s.patches_centre_ms,
+                ];
+                let est: f64 = parts.iter().filter(|v| v.is_finite()).sum();
+                st[0].push(total - est);
+                for (v, x) in st[1..].iter_mut().zip(parts) {
+                    if x.is_finite() {
+                        v.push(x);
+                    }
+                }
             }
         }
-        (median(wall), median(cpu))
+        let [s0, s1, s2, s3, s4, s5] = st;
+        let stages = StageMedians {
+            decode_and_control_ms: median(s0),
+            pyramid_ms: median(s1),
+            grid_ms: median(s2),
+            foe_ms: median(s3),
+            patches_foe_ms: median(s4),
+            patches_centre_ms: median(s5),
+        };
+        (median(wall), median(cpu), stages)
     };
 
     let (mut reference_ms, mut reference_errors) = (None, None);
@@ -636,6 +679,8 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         pyramid_cpu_ms: median(pyr),
         pipeline_ms,
         pipeline_cpu_ms,
+        stages,
+        kernel: format!("{:?}", lk.kernel()).to_lowercase(),
         reference_ms,
         points: field.len(),
         valid: field.valid_count(),
@@ -668,6 +713,17 @@ impl BenchReport {
             self.points,
             self.valid,
             self.status_counts
+        );
+        let st = &self.stages;
+        s += &format!(
+            "pipeline stages (wall ms): decode+control {:.3}  pyramid {:.3}  grid {:.3}  foe {:.3}  patches_foe {:.3}  patches_centre {:.3}  (kernel {})\n",
+            st.decode_and_control_ms,
+            st.pyramid_ms,
+            st.grid_ms,
+            st.foe_ms,
+            st.patches_foe_ms,
+            st.patches_centre_ms,
+            self.kernel
         );
         if let Some(e) = &self.errors {
             s += &format!(

@@ -83,6 +83,9 @@ enum Cmd {
         /// Save the synthetic pair (a.png, b.png, truth.json) into this directory.
         #[arg(long)]
         save_pair: Option<std::path::PathBuf>,
+        /// LK point kernel: auto (widest the CPU has), avx512, avx2 or portable.
+        #[arg(long, default_value = "auto")]
+        kernel: String,
     },
     /// Render a scenario (looming_wall, looming_bush, looming_bricks, fig5, floor_wall, pallet)
     /// to DIR/frame_%05d.png + DIR/gt.csv.
@@ -274,7 +277,11 @@ fn main() -> anyhow::Result<()> {
             json,
             flow_out,
             save_pair,
+            kernel,
         } => {
+            let kernel = flow_docking::vision::lk::Kernel::parse(&kernel)
+                .ok_or_else(|| anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable"))?;
+            flow_docking::vision::lk_grid::set_auto_kernel(kernel);
             let frames = match frames {
                 Some(v) if v.len() == 2 => Some((v[0].clone(), v[1].clone())),
                 Some(_) => anyhow::bail!("--frames takes two files"),

@@ -105,6 +105,38 @@ impl RegionFlow for LucasKanade {
     }
 }
 
+/// Wall-clock milliseconds of each stage of the last [`Estimator::process`] (for the benchmark's
+/// per-stage breakdown; NaN for a stage that did not run).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageTimes {
+    /// Pyramid and gradients of the new frame.
+    pub pyramid_ms: f64,
+    /// Grid flow over the whole image.
+    pub grid_ms: f64,
+    /// FOE by sign counting (and tracking).
+    pub foe_ms: f64,
+    /// Dense patch flow + divergence fits about the FOE.
+    pub patches_foe_ms: f64,
+    /// Dense patch flow + divergence fits about the principal point.
+    pub patches_centre_ms: f64,
+}
+
+impl Default for StageTimes {
+    fn default() -> Self {
+        Self {
+            pyramid_ms: f64::NAN,
+            grid_ms: f64::NAN,
+            foe_ms: f64::NAN,
+            patches_foe_ms: f64::NAN,
+            patches_centre_ms: f64::NAN,
+        }
+    }
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
 /// The per-frame τ estimator (see the module docs).
 pub struct Estimator {
     lk: LucasKanade,
@@ -122,6 +154,7 @@ struct Core {
     patch_specs: Vec<PatchSpec>,
     prev_stamp: Option<f64>,
     prev_size: (usize, usize),
+    times: StageTimes,
 }
 
 impl Estimator {
@@ -145,6 +178,7 @@ impl Estimator {
                 patch_specs: Vec::new(),
                 prev_stamp: None,
                 prev_size: (0, 0),
+                times: StageTimes::default(),
             },
         }
     }
@@ -189,6 +223,11 @@ impl Estimator {
         self.core.prev_stamp = None;
     }
 
+    /// Per-stage timings of the last [`Estimator::process`].
+    pub fn stage_times(&self) -> StageTimes {
+        self.core.times
+    }
+
     /// The last grid flow (for debug images and benchmarks).
     pub fn grid_flow(&self) -> &FlowField {
         &self.grid
@@ -197,6 +236,7 @@ impl Estimator {
     /// Processes one frame: `stamp` in seconds, the grey image and the camera intrinsics.
     pub fn process(&mut self, stamp: f64, img: &GreyImage, k: &Intrinsics) -> Estimate {
         let t0 = Instant::now();
+        self.core.times = StageTimes::default();
         let sel = self.core.cfg.selected;
         if !stamp.is_finite() {
             return Estimate::invalid(stamp, f64::NAN, sel, Validity::BadInterval);
@@ -214,6 +254,7 @@ impl Estimator {
             return Estimate::invalid(stamp, dt, sel, Validity::BadInterval);
         }
         self.lk.push(img);
+        self.core.times.pyramid_ms = ms_since(t0);
         self.core.prev_stamp = Some(stamp);
         if dt.is_nan() || !self.lk.has_pair() {
             return Estimate::invalid(stamp, dt, sel, Validity::NoPreviousFrame);
@@ -221,7 +262,9 @@ impl Estimator {
         if dt > self.core.cfg.max_frame_interval {
             return Estimate::invalid(stamp, dt, sel, Validity::BadInterval);
         }
+        let tg = Instant::now();
         self.lk.grid_flow(&mut self.grid);
+        self.core.times.grid_ms = ms_since(tg);
         let flow_ms = t0.elapsed().as_secs_f64() * 1e3;
         let mut est = self.core.estimate_from_flow(
             stamp,
@@ -278,6 +321,7 @@ impl Core {
             est.validity_centre = Validity::TooFewVectors;
             return est;
         }
+        let tf = Instant::now();
         let raw = foe::sign_count_foe(grid, width, height, &self.cfg.foe, &mut self.foe_scratch);
         let f = self.tracker.update(raw);
         est.foe = Foe {
@@ -286,10 +330,12 @@ impl Core {
             valid: f.valid(),
             status: f.status,
         };
+        self.times.foe_ms = ms_since(tf);
 
         self.patch_specs = self.cfg.patches.patches(width);
         let specs = std::mem::take(&mut self.patch_specs);
         // FOE estimator.
+        let tp = Instant::now();
         if est.foe.valid {
             let anchor = (est.foe.x, est.foe.y);
             est.patches_foe = self.measure_patches(
@@ -322,7 +368,9 @@ impl Core {
         } else {
             est.validity_foe = Validity::FoeInvalid;
         }
+        self.times.patches_foe_ms = ms_since(tp);
         // Centre estimator (eq. 2) with the same patches about the principal point.
+        let tc = Instant::now();
         let anchor = (k.cx, k.cy);
         est.patches_centre =
             self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, None);
@@ -344,6 +392,7 @@ impl Core {
             };
         }
         self.patch_specs = specs;
+        self.times.patches_centre_ms = ms_since(tc);
         est
     }
 

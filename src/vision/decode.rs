@@ -147,6 +147,49 @@ pub fn decode_into(
 ) -> Result<(), DecodeError> {
     let (layout, w, h, step, row_bytes) = check(width, height, encoding, step, data.len())?;
     out.resize(w, h);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            unsafe { convert_rows_avx2(layout, w, h, step, row_bytes, is_bigendian, data, out) };
+            return Ok(());
+        }
+    }
+    convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out);
+    Ok(())
+}
+
+/// [`convert_rows`] compiled for AVX2 (the stride-3/4 colour reads vectorise with wide
+/// shuffles; same arithmetic, same results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn convert_rows_avx2(
+    layout: Layout,
+    w: usize,
+    h: usize,
+    step: usize,
+    row_bytes: usize,
+    is_bigendian: bool,
+    data: &[u8],
+    out: &mut GreyImage,
+) {
+    convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out);
+}
+
+/// Converts the checked rows of `data` into `out` (already sized `w × h`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn convert_rows(
+    layout: Layout,
+    w: usize,
+    h: usize,
+    step: usize,
+    row_bytes: usize,
+    is_bigendian: bool,
+    data: &[u8],
+    out: &mut GreyImage,
+) {
     for y in 0..h {
         let src = &data[y * step..y * step + row_bytes];
         let dst = &mut out.data[y * w..(y + 1) * w];
@@ -200,7 +243,6 @@ pub fn decode_into(
             }
         }
     }
-    Ok(())
 }
 
 /// Convenience: decodes into a new image.

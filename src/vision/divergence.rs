@@ -118,6 +118,7 @@ pub struct FitScratch {
     pts: Vec<[f64; 4]>,
     w: Vec<f64>,
     r: Vec<f64>,
+    sorted: Vec<f64>,
 }
 
 /// Fits the local quadratic model to the valid vectors of `field` inside the axis-aligned box
@@ -154,9 +155,12 @@ pub fn fit_local(
     for _ in 0..3 {
         s.r.clear();
         s.r.extend(s.pts.iter().map(|p| residual(&fit, p)));
-        let mut sorted = s.r.clone();
-        sorted.sort_by(|a, b| a.total_cmp(b));
-        let scale = (sorted[sorted.len() / 2] / 0.6745).max(1e-3);
+        // The median residual (the element a full sort would put at len/2), by selection.
+        s.sorted.clear();
+        s.sorted.extend_from_slice(&s.r);
+        let mid = s.sorted.len() / 2;
+        let (_, &mut med, _) = s.sorted.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+        let scale = (med / 0.6745).max(1e-3);
         let k = 1.345 * scale;
         for (w, &r) in s.w.iter_mut().zip(&s.r) {
             *w = if r <= k { 1.0 } else { k / r };
@@ -194,14 +198,31 @@ fn solve(pts: &[[f64; 4]], w: &[f64]) -> Option<LocalFit> {
         .iter()
         .map(|p| p[0].abs().max(p[1].abs()))
         .fold(1e-9, f64::max);
-    let mut m = Matrix6::<f64>::zeros();
+    // Normal equations Σ w·φφᵀ (upper triangle accumulated, then mirrored) and Σ w·u·φ, Σ w·v·φ.
+    let mut up = [0.0f64; 21];
     let mut bu = Vector6::<f64>::zeros();
     let mut bv = Vector6::<f64>::zeros();
     for (p, &wi) in pts.iter().zip(w) {
         let phi = basis(p[0], p[1], h);
-        m += wi * phi * phi.transpose();
-        bu += wi * p[2] * phi;
-        bv += wi * p[3] * phi;
+        let wp = wi * phi;
+        let mut q = 0;
+        for r in 0..6 {
+            for c in r..6 {
+                up[q] += wp[r] * phi[c];
+                q += 1;
+            }
+        }
+        bu += p[2] * wp;
+        bv += p[3] * wp;
+    }
+    let mut m = Matrix6::<f64>::zeros();
+    let mut q = 0;
+    for r in 0..6 {
+        for c in r..6 {
+            m[(r, c)] = up[q];
+            m[(c, r)] = up[q];
+            q += 1;
+        }
     }
     let chol = m.cholesky()?;
     let a = chol.solve(&bu);

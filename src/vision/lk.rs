@@ -62,6 +62,7 @@
 use super::flow::FlowField;
 use super::image::GreyImage;
 use super::lk_grid::{Grid, GridSolver, MAX_LANES};
+pub use super::lk_grid::Kernel;
 use super::lk_ref::{self, RefScratch};
 use super::pyramid::Pyramid;
 use crate::params::Params;
@@ -207,6 +208,17 @@ impl LucasKanade {
             solver: GridSolver::default(),
             scratch: RefScratch::default(),
         }
+    }
+
+    /// Chooses the grid solver's point kernel (default [`Kernel::Auto`]: the widest the CPU
+    /// supports); for benchmarks and for testing every kernel on one machine.
+    pub fn set_kernel(&mut self, k: Kernel) {
+        self.solver.kernel = k;
+    }
+
+    /// The point kernel that runs on this CPU.
+    pub fn kernel(&self) -> Kernel {
+        self.solver.kernel.resolve()
     }
 
     pub fn params(&self) -> &LkParams {

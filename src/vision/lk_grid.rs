@@ -178,7 +178,7 @@ fn floor_i(x: f32) -> isize {
 
 /// Per-level settings of the point kernel.
 #[derive(Clone, Copy)]
-struct Kernel {
+struct IterSettings {
     r: usize,
     max_iterations: usize,
     epsilon: f32,
@@ -194,35 +194,6 @@ struct Track {
     last_step: f32,
     /// Σ|J − I| over the window pixels inside the image at the last iteration (`RES` only).
     abs_sum: f32,
-}
-
-/// `a·b + c`, fused when the kernel is compiled for FMA (`F`), else plain (a libm `fmaf` call
-/// would be far slower than the rounding difference is worth).
-#[inline(always)]
-fn fma<const F: bool>(a: f32, b: f32, c: f32) -> f32 {
-    if F { a.mul_add(b, c) } else { a * b + c }
-}
-
-/// Sum of the lanes by pairwise halving (a short dependency chain; `L` is a power of two).
-#[inline(always)]
-fn hsum<const L: usize>(mut a: [f32; L]) -> f32 {
-    let mut w = L;
-    while w > 1 {
-        w /= 2;
-        for q in 0..w {
-            a[q] += a[q + w];
-        }
-    }
-    a[0]
-}
-
-/// Unaligned read of `L` lanes at `p + i`.
-///
-/// # Safety
-/// `p.add(i)..p.add(i + L)` must lie inside one allocation.
-#[inline(always)]
-unsafe fn ld<const L: usize>(p: *const f32, i: usize) -> [f32; L] {
-    unsafe { std::ptr::read_unaligned(p.add(i) as *const [f32; L]) }
 }
 
 /// Checks that the `(n + 1) × (span + 1)` block read for a window whose top-left is `(x0, y0)`
@@ -243,14 +214,101 @@ fn block_start(img: &PaddedImage, x0: isize, y0: isize, n: usize, span: usize) -
     Some(i)
 }
 
+/// A vector of `L` f32 lanes. All methods are `unsafe`: the caller must run on a CPU with the
+/// vector's features (they are only used inside `#[target_feature]` functions, where they
+/// inline), and `ld` must read inside one allocation.
+trait Vf: Copy {
+    const L: usize;
+    unsafe fn zero() -> Self;
+    unsafe fn splat(x: f32) -> Self;
+    unsafe fn ld(p: *const f32) -> Self;
+    unsafe fn add(a: Self, b: Self) -> Self;
+    unsafe fn sub(a: Self, b: Self) -> Self;
+    unsafe fn mul(a: Self, b: Self) -> Self;
+    /// `a·b + c`, fused.
+    unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
+    unsafe fn abs(a: Self) -> Self;
+    unsafe fn hsum(a: Self) -> f32;
+}
+
+/// A portable vector of 8 lanes (plain Rust arrays; for CPUs without AVX2).
+#[derive(Clone, Copy)]
+struct P8([f32; 8]);
+
+impl P8 {
+    #[inline(always)]
+    fn map2(a: Self, b: Self, f: impl Fn(f32, f32) -> f32) -> Self {
+        P8(std::array::from_fn(|q| f(a.0[q], b.0[q])))
+    }
+}
+
+impl Vf for P8 {
+    const L: usize = 8;
+    #[inline(always)]
+    unsafe fn zero() -> Self {
+        P8([0.0; 8])
+    }
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> Self {
+        P8([x; 8])
+    }
+    #[inline(always)]
+    unsafe fn ld(p: *const f32) -> Self {
+        P8(unsafe { std::ptr::read_unaligned(p as *const [f32; 8]) })
+    }
+    #[inline(always)]
+    unsafe fn add(a: Self, b: Self) -> Self {
+        Self::map2(a, b, |x, y| x + y)
+    }
+    #[inline(always)]
+    unsafe fn sub(a: Self, b: Self) -> Self {
+        Self::map2(a, b, |x, y| x - y)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: Self, b: Self) -> Self {
+        Self::map2(a, b, |x, y| x * y)
+    }
+    #[inline(always)]
+    unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+        // Unfused: a libm `fmaf` call would be far slower than the rounding is worth.
+        P8(std::array::from_fn(|q| a.0[q] * b.0[q] + c.0[q]))
+    }
+    #[inline(always)]
+    unsafe fn abs(a: Self) -> Self {
+        P8(a.0.map(f32::abs))
+    }
+    #[inline(always)]
+    unsafe fn hsum(a: Self) -> f32 {
+        let mut v = a.0;
+        for w in [4, 2, 1] {
+            for q in 0..w {
+                v[q] += v[q + w];
+            }
+        }
+        v[0]
+    }
+}
+
 /// Gauss–Newton iterations of one point (inverse-compositional, see [`super::lk`]): template
 /// at whole pixel `(xk, yk)` of `prev`, current frame `cur`, inverse tensor `inv`, template
-/// term `gt = Σ g·I` over the window, start `d`. With `b = Σ g·J(x + d) − gt` each iteration
-/// reads only the current frame and the template gradients. `tail` masks the lanes past the
-/// window in the last lane chunk (pixels outside the image need no mask: their gradient is 0).
+/// term `gt = Σ g·I` over the window, start `d`; vectors `V`.
+///
+/// With `b = Σ_w g(w)·J(p + d + w) − gt` and `J` read bilinearly with one weight set for the
+/// whole window (`d = ⌊d⌋ + (fx, fy)`), `b` is the same weighted sum of four whole-pixel
+/// correlations, `Σ_w g·J(p + d + w) = Σ_{a,b∈{0,1}} w_ab(fx, fy)·S_ab(⌊d⌋)` with
+/// `S_ab = Σ_w g(w)·J(p + ⌊d⌋ + (a, b) + w)` and `w_00 = (1−fx)(1−fy)`, `w_10 = fx(1−fy)`,
+/// `w_01 = (1−fx)fy`, `w_11 = fx·fy`. So the window is read only when `⌊d⌋` changes; the
+/// sub-pixel steps that follow (most iterations) cost a few scalar operations. The residual
+/// `Σ|J − I|` (`RES`, final level) is not linear in `J`; it is one extra window pass at the
+/// last iteration's position, after the loop. `tail` masks the lanes past the window in the last
+/// lane chunk (pixels outside the image need no mask in `S`: their gradient is 0; the residual
+/// uses `mask`).
+///
+/// # Safety
+/// The CPU must support `V`'s features; `tail.len() ≥ V::L`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn iterate_point<const L: usize, const F: bool, const RES: bool>(
+unsafe fn iterate_point<V: Vf, const RES: bool>(
     prev: &PyramidLevel,
     cur: &PaddedImage,
     xk: isize,
@@ -258,15 +316,16 @@ fn iterate_point<const L: usize, const F: bool, const RES: bool>(
     inv: [f32; 3],
     gt: (f32, f32),
     d: (f32, f32),
-    k: Kernel,
-    tail: &[f32; L],
+    k: IterSettings,
+    tail: &[f32],
     mask: &[f32],
     mask_stride: usize,
 ) -> Track {
+    let l = V::L;
     let r = k.r as isize;
     let n = 2 * k.r + 1;
-    let nch = n.div_ceil(L);
-    let span = nch * L;
+    let nch = n.div_ceil(l);
+    let span = nch * l;
     let st = cur.stride;
     let t0 = prev.gx.index(xk - r, yk - r);
     // Template gradient reads (rows 0..n, columns 0..span) stay inside their buffers.
@@ -274,6 +333,7 @@ fn iterate_point<const L: usize, const F: bool, const RES: bool>(
     assert!(prev.gx.stride == st && prev.gy.stride == st);
     assert!(!RES || (t0 + (n - 1) * st + span <= prev.img.data.len() && prev.img.stride == st));
     assert!(!RES || (n - 1) * mask_stride + span <= mask.len());
+    assert!(tail.len() >= l);
     let (gxp, gyp) = (prev.gx.data.as_ptr(), prev.gy.data.as_ptr());
     let (tp, mp) = (prev.img.data.as_ptr(), mask.as_ptr());
     let jp = cur.data.as_ptr();
@@ -287,105 +347,314 @@ fn iterate_point<const L: usize, const F: bool, const RES: bool>(
         last_step: f32::INFINITY,
         abs_sum: f32::NAN,
     };
-    for it in 0..k.max_iterations {
-        let (qx, qy) = (xk as f32 + du, yk as f32 + dv);
-        if !(qx.is_finite() && qy.is_finite()) || qx.abs() > 1e7 || qy.abs() > 1e7 {
-            out.lost = Some(FlowStatus::NonFinite);
-            return out;
-        }
-        let (ix, iy) = (floor_i(qx), floor_i(qy));
-        let Some(c0) = block_start(cur, ix - r, iy - r, n, span) else {
-            out.lost = Some(FlowStatus::OutOfImage);
-            return out;
-        };
-        let (fx, fy) = (qx - ix as f32, qy - iy as f32);
-        let (mut sx, mut sy) = (0.0f32, 0.0f32);
-        let mut ra = [0.0f32; L];
-        for ch in 0..nch {
-            let o = ch * L;
-            // Bilinear read as a horizontal blend per row, then a vertical blend of two rows;
-            // each row's horizontal blend serves two window rows.
-            // SAFETY: rows 0..=n, columns 0..=span of the block at c0 (checked by block_start).
-            let hrow = |row: usize| -> [f32; L] {
-                let s = c0 + row * st + o;
-                let (a, c) = unsafe { (ld::<L>(jp, s), ld::<L>(jp, s + 1)) };
-                let mut hr = [0.0f32; L];
-                for q in 0..L {
-                    hr[q] = fma::<F>(fx, c[q] - a[q], a[q]);
-                }
-                hr
+    // The integer cell of the correlations in `sc`, and where the last iteration read J.
+    let mut cell: Option<(isize, isize)> = None;
+    let mut sc = [0.0f32; 8]; // S00, S10, S01, S11 of gx, then of gy
+    let (mut last_c0, mut last_fx, mut last_fy) = (0usize, 0.0f32, 0.0f32);
+    // SAFETY (whole body): every read below lies in the blocks checked by the asserts above and
+    // by `block_start` (rows 0..=n, columns 0..=span of the current frame's block); the CPU
+    // features are the caller's obligation.
+    unsafe {
+        let tailv = V::ld(tail.as_ptr());
+        for it in 0..k.max_iterations {
+            let (qx, qy) = (xk as f32 + du, yk as f32 + dv);
+            if !(qx.is_finite() && qy.is_finite()) || qx.abs() > 1e7 || qy.abs() > 1e7 {
+                out.lost = Some(FlowStatus::NonFinite);
+                return out;
+            }
+            let (ix, iy) = (floor_i(qx), floor_i(qy));
+            let Some(c0) = block_start(cur, ix - r, iy - r, n, span) else {
+                out.lost = Some(FlowStatus::OutOfImage);
+                return out;
             };
-            let mut bx = [0.0f32; L];
-            let mut by = [0.0f32; L];
-            let mut h0 = hrow(0);
-            for wy in 0..n {
-                let h1 = hrow(wy + 1);
-                let to = t0 + wy * st + o;
-                // SAFETY: template rows 0..n, columns 0..span (asserted above).
-                let (gx, gy) = unsafe { (ld::<L>(gxp, to), ld::<L>(gyp, to)) };
-                if RES {
-                    // SAFETY: template image and mask reads asserted above.
-                    let (t, m) = unsafe { (ld::<L>(tp, to), ld::<L>(mp, wy * mask_stride + o)) };
-                    for q in 0..L {
-                        let jw = fma::<F>(fy, h1[q] - h0[q], h0[q]);
-                        bx[q] = fma::<F>(jw, gx[q], bx[q]);
-                        by[q] = fma::<F>(jw, gy[q], by[q]);
-                        ra[q] = fma::<F>((jw - t[q]).abs(), m[q], ra[q]);
+            if cell != Some((ix, iy)) {
+                cell = Some((ix, iy));
+                let mut acc = [0.0f32; 8];
+                for ch in 0..nch {
+                    let o = ch * l;
+                    let mut s = [V::zero(); 8];
+                    let row = |w: usize| -> (V, V) {
+                        let p = c0 + w * st + o;
+                        (V::ld(jp.add(p)), V::ld(jp.add(p + 1)))
+                    };
+                    let (mut a0, mut a1) = row(0);
+                    for wy in 0..n {
+                        let (b0, b1) = row(wy + 1);
+                        let to = t0 + wy * st + o;
+                        let (gx, gy) = (V::ld(gxp.add(to)), V::ld(gyp.add(to)));
+                        s[0] = V::fma(gx, a0, s[0]);
+                        s[1] = V::fma(gx, a1, s[1]);
+                        s[2] = V::fma(gx, b0, s[2]);
+                        s[3] = V::fma(gx, b1, s[3]);
+                        s[4] = V::fma(gy, a0, s[4]);
+                        s[5] = V::fma(gy, a1, s[5]);
+                        s[6] = V::fma(gy, b0, s[6]);
+                        s[7] = V::fma(gy, b1, s[7]);
+                        (a0, a1) = (b0, b1);
                     }
-                } else {
-                    for q in 0..L {
-                        let jw = fma::<F>(fy, h1[q] - h0[q], h0[q]);
-                        bx[q] = fma::<F>(jw, gx[q], bx[q]);
-                        by[q] = fma::<F>(jw, gy[q], by[q]);
+                    let last = ch + 1 == nch;
+                    for (a, v) in acc.iter_mut().zip(s) {
+                        *a += V::hsum(if last { V::mul(v, tailv) } else { v });
                     }
                 }
-                h0 = h1;
+                sc = acc;
             }
-            if ch + 1 == nch {
-                for q in 0..L {
-                    bx[q] *= tail[q];
-                    by[q] *= tail[q];
+            let (fx, fy) = (qx - ix as f32, qy - iy as f32);
+            (last_c0, last_fx, last_fy) = (c0, fx, fy);
+            let w = [
+                (1.0 - fx) * (1.0 - fy),
+                fx * (1.0 - fy),
+                (1.0 - fx) * fy,
+                fx * fy,
+            ];
+            let sx = w[0] * sc[0] + w[1] * sc[1] + w[2] * sc[2] + w[3] * sc[3];
+            let sy = w[0] * sc[4] + w[1] * sc[5] + w[2] * sc[6] + w[3] * sc[7];
+            let (bx, by) = (sx - gt.0, sy - gt.1);
+            let dx = -(inv[0] * bx + inv[1] * by);
+            let dy = -(inv[1] * bx + inv[2] * by);
+            if !(dx.is_finite() && dy.is_finite()) {
+                out.lost = Some(FlowStatus::NonFinite);
+                return out;
+            }
+            du += dx;
+            dv += dy;
+            let len = (dx * dx + dy * dy).sqrt();
+            out.last_step = len;
+            if len < k.epsilon {
+                out.converged = true;
+                break;
+            }
+            // Oscillation between two positions: take the midpoint and stop (as OpenCV does).
+            if it > 0 && ((dx + pdx) * (dx + pdx) + (dy + pdy) * (dy + pdy)).sqrt() < k.epsilon {
+                du -= 0.5 * dx;
+                dv -= 0.5 * dy;
+                out.converged = true;
+                break;
+            }
+            pdx = dx;
+            pdy = dy;
+        }
+        if RES && cell.is_some() {
+            // Σ|J − I| at the last iteration's position (bilinear J as a horizontal blend per
+            // row, then a vertical blend of two rows), masked to the window inside the image.
+            let (fxv, fyv) = (V::splat(last_fx), V::splat(last_fy));
+            let mut ra = V::zero();
+            for ch in 0..nch {
+                let o = ch * l;
+                let hrow = |w: usize| -> V {
+                    let p = last_c0 + w * st + o;
+                    let a = V::ld(jp.add(p));
+                    V::fma(fxv, V::sub(V::ld(jp.add(p + 1)), a), a)
+                };
+                let (mut r0, mut r1) = (V::zero(), V::zero());
+                let mut h0 = hrow(0);
+                let mut wy = 0;
+                while wy < n {
+                    let h1 = hrow(wy + 1);
+                    let jw = V::fma(fyv, V::sub(h1, h0), h0);
+                    let to = t0 + wy * st + o;
+                    let e = V::abs(V::sub(jw, V::ld(tp.add(to))));
+                    let m = V::ld(mp.add(wy * mask_stride + o));
+                    if wy % 2 == 0 {
+                        r0 = V::fma(e, m, r0);
+                    } else {
+                        r1 = V::fma(e, m, r1);
+                    }
+                    h0 = h1;
+                    wy += 1;
                 }
+                ra = V::add(ra, V::add(r0, r1));
             }
-            sx += hsum(bx);
-            sy += hsum(by);
+            out.abs_sum = V::hsum(ra);
         }
-        if RES {
-            out.abs_sum = hsum(ra);
-        }
-        let (bx, by) = (sx - gt.0, sy - gt.1);
-        let dx = -(inv[0] * bx + inv[1] * by);
-        let dy = -(inv[1] * bx + inv[2] * by);
-        if !(dx.is_finite() && dy.is_finite()) {
-            out.lost = Some(FlowStatus::NonFinite);
-            return out;
-        }
-        du += dx;
-        dv += dy;
-        let len = (dx * dx + dy * dy).sqrt();
-        out.last_step = len;
-        if len < k.epsilon {
-            out.converged = true;
-            break;
-        }
-        // Oscillation between two positions: take the midpoint and stop (as OpenCV does).
-        if it > 0 && ((dx + pdx) * (dx + pdx) + (dy + pdy) * (dy + pdy)).sqrt() < k.epsilon {
-            du -= 0.5 * dx;
-            dv -= 0.5 * dy;
-            out.converged = true;
-            break;
-        }
-        pdx = dx;
-        pdy = dy;
     }
     out.du = du;
     out.dv = dv;
     out
 }
 
+/// Explicit x86-64 vectors for [`iterate_point`]. Written out by hand with `std::arch`: the
+/// compiler's auto-vectorisation of portable `[f32; 8]` loops gave 4-wide code with scalar
+/// shuffles in the reductions (measured: ~3.5× the instructions of this kernel on AVX2).
+#[cfg(target_arch = "x86_64")]
+mod vx {
+    use super::Vf;
+    use std::arch::x86_64::*;
+
+    /// AVX2 + FMA, 8 lanes.
+    #[derive(Clone, Copy)]
+    pub(super) struct Y(__m256);
+
+    impl Vf for Y {
+        const L: usize = 8;
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            Y(unsafe { _mm256_setzero_ps() })
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            Y(unsafe { _mm256_set1_ps(x) })
+        }
+        #[inline(always)]
+        unsafe fn ld(p: *const f32) -> Self {
+            Y(unsafe { _mm256_loadu_ps(p) })
+        }
+        #[inline(always)]
+        unsafe fn add(a: Self, b: Self) -> Self {
+            Y(unsafe { _mm256_add_ps(a.0, b.0) })
+        }
+        #[inline(always)]
+        unsafe fn sub(a: Self, b: Self) -> Self {
+            Y(unsafe { _mm256_sub_ps(a.0, b.0) })
+        }
+        #[inline(always)]
+        unsafe fn mul(a: Self, b: Self) -> Self {
+            Y(unsafe { _mm256_mul_ps(a.0, b.0) })
+        }
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            Y(unsafe { _mm256_fmadd_ps(a.0, b.0, c.0) })
+        }
+        #[inline(always)]
+        unsafe fn abs(a: Self) -> Self {
+            Y(unsafe { _mm256_andnot_ps(_mm256_set1_ps(-0.0), a.0) })
+        }
+        #[inline(always)]
+        unsafe fn hsum(a: Self) -> f32 {
+            unsafe {
+                let s = _mm_add_ps(_mm256_castps256_ps128(a.0), _mm256_extractf128_ps(a.0, 1));
+                let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+                _mm_cvtss_f32(_mm_add_ss(s, _mm_movehdup_ps(s)))
+            }
+        }
+    }
+
+    /// AVX-512F, 16 lanes.
+    #[derive(Clone, Copy)]
+    pub(super) struct Z(__m512);
+
+    impl Vf for Z {
+        const L: usize = 16;
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            Z(unsafe { _mm512_setzero_ps() })
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            Z(unsafe { _mm512_set1_ps(x) })
+        }
+        #[inline(always)]
+        unsafe fn ld(p: *const f32) -> Self {
+            Z(unsafe { _mm512_loadu_ps(p) })
+        }
+        #[inline(always)]
+        unsafe fn add(a: Self, b: Self) -> Self {
+            Z(unsafe { _mm512_add_ps(a.0, b.0) })
+        }
+        #[inline(always)]
+        unsafe fn sub(a: Self, b: Self) -> Self {
+            Z(unsafe { _mm512_sub_ps(a.0, b.0) })
+        }
+        #[inline(always)]
+        unsafe fn mul(a: Self, b: Self) -> Self {
+            Z(unsafe { _mm512_mul_ps(a.0, b.0) })
+        }
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            Z(unsafe { _mm512_fmadd_ps(a.0, b.0, c.0) })
+        }
+        #[inline(always)]
+        unsafe fn abs(a: Self) -> Self {
+            Z(unsafe { _mm512_abs_ps(a.0) })
+        }
+        #[inline(always)]
+        unsafe fn hsum(a: Self) -> f32 {
+            unsafe {
+                let h = _mm256_add_ps(
+                    _mm512_castps512_ps256(a.0),
+                    _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(a.0), 1)),
+                );
+                let s = _mm_add_ps(_mm256_castps256_ps128(h), _mm256_extractf128_ps(h, 1));
+                let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+                _mm_cvtss_f32(_mm_add_ss(s, _mm_movehdup_ps(s)))
+            }
+        }
+    }
+}
+
+/// The point kernel of the grid solver: the widest the CPU supports by default (`Auto`), or a
+/// narrower one for comparisons and tests. A kernel the CPU lacks falls back to the next
+/// narrower one, so no choice can fault.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Kernel {
+    #[default]
+    Auto,
+    /// Portable Rust, 8 lanes (no target features).
+    Portable,
+    /// AVX2 + FMA, 8 lanes, hand-written.
+    Avx2,
+    /// AVX-512F, 16 lanes, hand-written.
+    Avx512,
+}
+
+/// What `Kernel::Auto` means process-wide (0 = the widest available); see [`set_auto_kernel`].
+static AUTO_KERNEL: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// Makes `Kernel::Auto` mean `k` in this process (for `flow_docking bench --kernel`, which
+/// times the pipeline's own solver); `Kernel::Auto` restores the default.
+pub fn set_auto_kernel(k: Kernel) {
+    let v = match k {
+        Kernel::Auto => 0,
+        Kernel::Portable => 1,
+        Kernel::Avx2 => 2,
+        Kernel::Avx512 => 3,
+    };
+    AUTO_KERNEL.store(v, std::sync::atomic::Ordering::Relaxed);
+}
+
+impl Kernel {
+    /// The kernel that will actually run on this CPU.
+    pub fn resolve(self) -> Kernel {
+        let k = match (self, AUTO_KERNEL.load(std::sync::atomic::Ordering::Relaxed)) {
+            (Kernel::Auto, 1) => Kernel::Portable,
+            (Kernel::Auto, 2) => Kernel::Avx2,
+            (Kernel::Auto, 3) => Kernel::Avx512,
+            (k, _) => k,
+        };
+        k.resolve_cpu()
+    }
+
+    fn resolve_cpu(self) -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let avx2 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
+            let avx512 = avx2 && std::arch::is_x86_feature_detected!("avx512f");
+            match self {
+                Kernel::Auto | Kernel::Avx512 if avx512 => return Kernel::Avx512,
+                Kernel::Auto | Kernel::Avx512 | Kernel::Avx2 if avx2 => return Kernel::Avx2,
+                _ => {}
+            }
+        }
+        Kernel::Portable
+    }
+
+    pub fn parse(s: &str) -> Option<Kernel> {
+        Some(match s {
+            "auto" => Kernel::Auto,
+            "portable" => Kernel::Portable,
+            "avx2" => Kernel::Avx2,
+            "avx512" => Kernel::Avx512,
+            _ => return None,
+        })
+    }
+}
+
 /// Reusable buffers of the grid solver.
 #[derive(Debug, Default)]
 pub struct GridSolver {
+    /// Which point kernel to run (default: the best the CPU supports).
+    pub kernel: Kernel,
     // Per grid point of the level being solved.
     du: Vec<f32>,
     dv: Vec<f32>,
@@ -562,22 +831,38 @@ impl GridSolver {
             &mut self.c3,
             &mut self.c4,
         ] {
-            b.clear();
+            // Only the length matters: every entry is written before it is read.
             b.resize(rw, 0.0);
+        }
+        for pf in [
+            &mut self.p0,
+            &mut self.p1,
+            &mut self.p2,
+            &mut self.p3,
+            &mut self.p4,
+        ] {
+            pf.resize(rw + 1, 0.0);
+            pf[0] = 0.0;
         }
         for j in 0..g.rows {
             let (c0, c1, c2) = (&mut self.c0[..rw], &mut self.c1[..rw], &mut self.c2[..rw]);
             let (c3, c4) = (&mut self.c3[..rw], &mut self.c4[..rw]);
-            c0.fill(0.0);
-            c1.fill(0.0);
-            c2.fill(0.0);
-            c3.fill(0.0);
-            c4.fill(0.0);
             for wy in 0..n {
                 let s = pl.gx.index(ox, oy + (j * g.step + wy) as isize);
                 let gx = &pl.gx.data[s..s + rw];
                 let gy = &pl.gy.data[s..s + rw];
                 let im = &pl.img.data[s..s + rw];
+                if wy == 0 {
+                    for c in 0..rw {
+                        let (a, b, v) = (gx[c], gy[c], im[c]);
+                        c0[c] = a * a;
+                        c1[c] = a * b;
+                        c2[c] = b * b;
+                        c3[c] = a * v;
+                        c4[c] = b * v;
+                    }
+                    continue;
+                }
                 for c in 0..rw {
                     let (a, b, v) = (gx[c], gy[c], im[c]);
                     c0[c] += a * a;
@@ -588,20 +873,29 @@ impl GridSolver {
                 }
             }
             // Prefix sums in f64 (entry 0 is zero): a flat window next to strong texture must
-            // come out as exactly flat, not as the rounding error of two large f32 sums.
-            for (pf, cs) in [
-                (&mut self.p0, &self.c0),
-                (&mut self.p1, &self.c1),
-                (&mut self.p2, &self.c2),
-                (&mut self.p3, &self.c3),
-                (&mut self.p4, &self.c4),
-            ] {
-                pf.clear();
-                pf.push(0.0);
-                let mut acc = 0.0f64;
-                for &v in cs.iter() {
-                    acc += v as f64;
-                    pf.push(acc);
+            // come out as exactly flat, not as the rounding error of two large f32 sums. The five
+            // sums run in one loop (five independent add chains instead of five serial ones).
+            {
+                let (p0, p1, p2) = (
+                    &mut self.p0[..=rw],
+                    &mut self.p1[..=rw],
+                    &mut self.p2[..=rw],
+                );
+                let (p3, p4) = (&mut self.p3[..=rw], &mut self.p4[..=rw]);
+                let (c0, c1, c2) = (&self.c0[..rw], &self.c1[..rw], &self.c2[..rw]);
+                let (c3, c4) = (&self.c3[..rw], &self.c4[..rw]);
+                let mut a = [0.0f64; 5];
+                for c in 0..rw {
+                    a[0] += c0[c] as f64;
+                    a[1] += c1[c] as f64;
+                    a[2] += c2[c] as f64;
+                    a[3] += c3[c] as f64;
+                    a[4] += c4[c] as f64;
+                    p0[c + 1] = a[0];
+                    p1[c + 1] = a[1];
+                    p2[c + 1] = a[2];
+                    p3[c + 1] = a[3];
+                    p4[c + 1] = a[4];
                 }
             }
             for i in 0..g.cols {
@@ -631,7 +925,10 @@ impl GridSolver {
     }
 
     #[inline(always)]
-    fn solve_level_impl<const L: usize, const F: bool>(
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s features.
+    unsafe fn solve_level_impl<V: Vf>(
         &mut self,
         pl: &PyramidLevel,
         ci: &PaddedImage,
@@ -642,6 +939,8 @@ impl GridSolver {
         let np = g.len();
         let r = p.radius();
         let n = 2 * r + 1;
+        #[allow(non_snake_case)]
+        let L = V::L;
         let span = n.div_ceil(L) * L;
         self.inv.clear();
         self.inv.resize(np, [0.0; 3]);
@@ -652,7 +951,7 @@ impl GridSolver {
         self.res.clear();
         self.res.resize(np, f32::NAN);
         self.tensors(pl, g, p);
-        let k = Kernel {
+        let k = IterSettings {
             r,
             max_iterations: p.max_iterations,
             epsilon: p.epsilon,
@@ -661,8 +960,8 @@ impl GridSolver {
         let (w, h) = (pl.img.width as isize, pl.img.height as isize);
         let ri = r as isize;
         // Lanes past the window in the last chunk.
-        let mut tail = [0.0f32; L];
-        for (q, t) in tail.iter_mut().enumerate() {
+        let mut tail = [0.0f32; MAX_LANES];
+        for (q, t) in tail.iter_mut().enumerate().take(L) {
             *t = if span - L + q < n { 1.0 } else { 0.0 };
         }
         // Residual masks: row 0..span is the interior mask (every row alike); edge windows get
@@ -694,34 +993,37 @@ impl GridSolver {
                     (&self.mask[span..], span)
                 };
                 let (inv, gt, d) = (self.inv[kk], self.gt[kk], (self.du[kk], self.dv[kk]));
-                let t = if final_level {
-                    iterate_point::<L, F, true>(
-                        pl,
-                        ci,
-                        x,
-                        y,
-                        inv,
-                        gt,
-                        d,
-                        k,
-                        &tail,
-                        mask,
-                        mask_stride,
-                    )
-                } else {
-                    iterate_point::<L, F, false>(
-                        pl,
-                        ci,
-                        x,
-                        y,
-                        inv,
-                        gt,
-                        d,
-                        k,
-                        &tail,
-                        mask,
-                        mask_stride,
-                    )
+                // SAFETY: the caller guarantees V's CPU features; `tail` has MAX_LANES ≥ L.
+                let t = unsafe {
+                    if final_level {
+                        iterate_point::<V, true>(
+                            pl,
+                            ci,
+                            x,
+                            y,
+                            inv,
+                            gt,
+                            d,
+                            k,
+                            &tail,
+                            mask,
+                            mask_stride,
+                        )
+                    } else {
+                        iterate_point::<V, false>(
+                            pl,
+                            ci,
+                            x,
+                            y,
+                            inv,
+                            gt,
+                            d,
+                            k,
+                            &tail,
+                            mask,
+                            mask_stride,
+                        )
+                    }
                 };
                 match t.lost {
                     // A lost point keeps its initial value (a smooth guess for its neighbours
@@ -757,22 +1059,16 @@ impl GridSolver {
         p: &LkParams,
         final_level: bool,
     ) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU supports AVX-512F (checked above).
-                unsafe { self.solve_level_avx512(pl, ci, g, p, final_level) };
-                return;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU supports AVX2 and FMA (checked above).
-                unsafe { self.solve_level_avx2(pl, ci, g, p, final_level) };
-                return;
-            }
+        match self.kernel.resolve() {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `resolve` picks AVX-512 only when the CPU supports AVX-512F, AVX2, FMA.
+            Kernel::Avx512 => unsafe { self.solve_level_avx512(pl, ci, g, p, final_level) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `resolve` picks AVX2 only when the CPU supports AVX2 and FMA.
+            Kernel::Avx2 => unsafe { self.solve_level_avx2(pl, ci, g, p, final_level) },
+            // SAFETY: the portable vector needs no CPU features.
+            _ => unsafe { self.solve_level_impl::<P8>(pl, ci, g, p, final_level) },
         }
-        self.solve_level_impl::<8, false>(pl, ci, g, p, final_level);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -785,7 +1081,7 @@ impl GridSolver {
         p: &LkParams,
         fl: bool,
     ) {
-        self.solve_level_impl::<16, true>(pl, ci, g, p, fl);
+        unsafe { self.solve_level_impl::<vx::Z>(pl, ci, g, p, fl) };
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -798,7 +1094,7 @@ impl GridSolver {
         p: &LkParams,
         fl: bool,
     ) {
-        self.solve_level_impl::<8, true>(pl, ci, g, p, fl);
+        unsafe { self.solve_level_impl::<vx::Y>(pl, ci, g, p, fl) };
     }
 }
 
@@ -835,6 +1131,45 @@ mod tests {
         assert_eq!(interp(&g, &a, 10.0, 7.0), 120.0);
         assert!((interp(&g, &a, 4.0, 5.0) - 55.0).abs() < 1e-4);
         assert_eq!(interp(&g, &a, -50.0, -50.0), 0.0); // clamped
+    }
+
+    #[test]
+    fn every_kernel_gives_the_same_flow() {
+        use crate::bench::{Texture, render_pair, standard_motion};
+        use crate::vision::{FlowField, LkParams, LucasKanade};
+        let (w, h) = (160, 120);
+        let pair = render_pair(&Texture::standard(3), w, h, standard_motion(w, h), 1.0, 5);
+        let run = |k: Kernel| {
+            let mut lk = LucasKanade::new(LkParams::default());
+            lk.set_kernel(k);
+            lk.push(&pair.a);
+            lk.push(&pair.b);
+            let mut grid = FlowField::default();
+            lk.grid_flow(&mut grid);
+            let mut patch = FlowField::default();
+            lk.region_flow(40.0, 30.0, 100.0, 80.0, 2.0, &mut patch);
+            (grid, patch, lk.kernel())
+        };
+        let (g0, p0, k0) = run(Kernel::Portable);
+        assert_eq!(k0, Kernel::Portable);
+        assert!(g0.valid_count() > g0.len() * 8 / 10);
+        for k in [Kernel::Avx2, Kernel::Avx512] {
+            let (g, p, _) = run(k);
+            for (a, b) in [(&g0, &g), (&p0, &p)] {
+                assert_eq!(a.len(), b.len());
+                let mut differ = 0;
+                for i in 0..a.len() {
+                    if a.valid[i] != b.valid[i] {
+                        differ += 1;
+                    } else if a.valid[i] {
+                        let e = (a.u[i] - b.u[i]).abs().max((a.v[i] - b.v[i]).abs());
+                        assert!(e < 2e-3, "{k:?}: vector {i} differs by {e}");
+                    }
+                }
+                // Only rounding separates the kernels: a status may flip at a threshold.
+                assert!(differ <= a.len() / 200, "{k:?}: {differ} validity flips");
+            }
+        }
     }
 
     #[test]

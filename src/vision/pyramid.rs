@@ -104,6 +104,16 @@ impl PaddedImage {
         }
         for y in 0..h {
             let row = self.index(-b, y);
+            if b < w {
+                // Reflect-101 without index arithmetic: I(−k) = I(k), I(w−1+k) = I(w−1−k).
+                let (bu, wu) = (b as usize, w as usize);
+                let d = &mut self.data[row..row + 2 * bu + wu];
+                for k in 1..=bu {
+                    d[bu - k] = d[bu + k];
+                    d[bu + wu - 1 + k] = d[bu + wu - 1 - k];
+                }
+                continue;
+            }
             for k in 1..=b {
                 self.data[row + (b - k) as usize] =
                     self.data[row + (b + reflect101(-k, w)) as usize];
@@ -268,8 +278,8 @@ fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut
     dst.resize(w, h, border);
     // Source columns −2 ..= 2w (needs src.border ≥ 2).
     let span = 2 * w + 3;
-    tmp.resize(span, 0.0);
-    let v = &mut tmp[..span];
+    tmp.resize(2 * span, 0.0);
+    let (v, hz) = tmp.split_at_mut(span);
     for j in 0..h {
         let row = |k: isize| {
             let s = src.index(-2, 2 * j as isize + k);
@@ -279,11 +289,16 @@ fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut
         for x in 0..span {
             v[x] = K5[0] * (r0[x] + r4[x]) + K5[1] * (r1[x] + r3[x]) + K5[2] * r2[x];
         }
+        // The horizontal pass at every column (contiguous, so it vectorises), then every
+        // second one is kept: hz[c] is centred on source column c − 2 + 2 = c.
+        let m = span - 4;
+        for c in 0..m {
+            hz[c] = K5[0] * (v[c] + v[c + 4]) + K5[1] * (v[c + 1] + v[c + 3]) + K5[2] * v[c + 2];
+        }
         let d = dst.index(0, j as isize);
         let out = &mut dst.data[d..d + w];
         for (i, o) in out.iter_mut().enumerate() {
-            let c = 2 * i; // v[c + 2] is source column 2i
-            *o = K5[0] * (v[c] + v[c + 4]) + K5[1] * (v[c + 1] + v[c + 3]) + K5[2] * v[c + 2];
+            *o = hz[2 * i]; // source column 2i
         }
     }
     dst.fill_border();
