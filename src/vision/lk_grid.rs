@@ -229,6 +229,11 @@ trait Vf: Copy {
     unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
     unsafe fn abs(a: Self) -> Self;
     unsafe fn hsum(a: Self) -> f32;
+    /// The lane sums of eight vectors.
+    #[inline(always)]
+    unsafe fn hsum8(v: [Self; 8]) -> [f32; 8] {
+        unsafe { v.map(|x| Self::hsum(x)) }
+    }
 }
 
 /// A portable vector of 8 lanes (plain Rust arrays; for CPUs without AVX2).
@@ -369,7 +374,7 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
             };
             if cell != Some((ix, iy)) {
                 cell = Some((ix, iy));
-                let mut acc = [0.0f32; 8];
+                let mut tot = [V::zero(); 8];
                 for ch in 0..nch {
                     let o = ch * l;
                     let mut s = [V::zero(); 8];
@@ -393,11 +398,11 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
                         (a0, a1) = (b0, b1);
                     }
                     let last = ch + 1 == nch;
-                    for (a, v) in acc.iter_mut().zip(s) {
-                        *a += V::hsum(if last { V::mul(v, tailv) } else { v });
+                    for (t, v) in tot.iter_mut().zip(s) {
+                        *t = V::add(*t, if last { V::mul(v, tailv) } else { v });
                     }
                 }
-                sc = acc;
+                sc = V::hsum8(tot);
             }
             let (fx, fy) = (qx - ix as f32, qy - iy as f32);
             (last_c0, last_fx, last_fy) = (c0, fx, fy);
@@ -447,21 +452,24 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
                     V::fma(fxv, V::sub(V::ld(jp.add(p + 1)), a), a)
                 };
                 let (mut r0, mut r1) = (V::zero(), V::zero());
+                // |J − I|·mask of window row w, accumulated into r.
+                let term = |r: V, jw: V, w: usize| -> V {
+                    let e = V::abs(V::sub(jw, V::ld(tp.add(t0 + w * st + o))));
+                    V::fma(e, V::ld(mp.add(w * mask_stride + o)), r)
+                };
                 let mut h0 = hrow(0);
                 let mut wy = 0;
-                while wy < n {
+                while wy + 2 <= n {
                     let h1 = hrow(wy + 1);
-                    let jw = V::fma(fyv, V::sub(h1, h0), h0);
-                    let to = t0 + wy * st + o;
-                    let e = V::abs(V::sub(jw, V::ld(tp.add(to))));
-                    let m = V::ld(mp.add(wy * mask_stride + o));
-                    if wy % 2 == 0 {
-                        r0 = V::fma(e, m, r0);
-                    } else {
-                        r1 = V::fma(e, m, r1);
-                    }
-                    h0 = h1;
-                    wy += 1;
+                    let h2 = hrow(wy + 2);
+                    r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
+                    r1 = term(r1, V::fma(fyv, V::sub(h2, h1), h1), wy + 1);
+                    h0 = h2;
+                    wy += 2;
+                }
+                if wy < n {
+                    let h1 = hrow(wy + 1);
+                    r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
                 }
                 ra = V::add(ra, V::add(r0, r1));
             }
@@ -527,6 +535,27 @@ mod vx {
                 _mm_cvtss_f32(_mm_add_ss(s, _mm_movehdup_ps(s)))
             }
         }
+        #[inline(always)]
+        unsafe fn hsum8(v: [Self; 8]) -> [f32; 8] {
+            unsafe { sums8([v[0].0, v[1].0, v[2].0, v[3].0, v[4].0, v[5].0, v[6].0, v[7].0]) }
+        }
+    }
+
+    /// The lane sums of eight 8-lane vectors by a horizontal-add tree: after two rounds of
+    /// `hadd` each 128-bit half holds four partial sums; adding the halves gives all eight.
+    #[inline(always)]
+    unsafe fn sums8(v: [__m256; 8]) -> [f32; 8] {
+        unsafe {
+            let q0 = _mm256_hadd_ps(_mm256_hadd_ps(v[0], v[1]), _mm256_hadd_ps(v[2], v[3]));
+            let q1 = _mm256_hadd_ps(_mm256_hadd_ps(v[4], v[5]), _mm256_hadd_ps(v[6], v[7]));
+            let r = _mm256_add_ps(
+                _mm256_permute2f128_ps(q0, q1, 0x20),
+                _mm256_permute2f128_ps(q0, q1, 0x31),
+            );
+            let mut out = [0.0f32; 8];
+            _mm256_storeu_ps(out.as_mut_ptr(), r);
+            out
+        }
     }
 
     /// AVX-512F, 16 lanes.
@@ -577,6 +606,18 @@ mod vx {
                 let s = _mm_add_ps(_mm256_castps256_ps128(h), _mm256_extractf128_ps(h, 1));
                 let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
                 _mm_cvtss_f32(_mm_add_ss(s, _mm_movehdup_ps(s)))
+            }
+        }
+        #[inline(always)]
+        unsafe fn hsum8(v: [Self; 8]) -> [f32; 8] {
+            unsafe {
+                let half = |a: __m512| {
+                    _mm256_add_ps(
+                        _mm512_castps512_ps256(a),
+                        _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(a), 1)),
+                    )
+                };
+                sums8(v.map(|x| half(x.0)))
             }
         }
     }
