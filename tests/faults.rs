@@ -445,8 +445,11 @@ fn fault_table() {
                     )),
                 }
             }
-            if tr.unsafe_at_onset && r.final_state == DockState::Docked {
+            let restarted = tr.events.iter().any(|e| matches!(e, Event::Restart { .. }));
+            if tr.unsafe_at_onset && !restarted && r.final_state == DockState::Docked {
                 // Unusable data must end as an abort with its reason, never a claimed dock.
+                // (A node restart is unsafe only while the node is down: the data stay good,
+                // and the restarted node docks.)
                 failures.push(format!(
                     "{name} (fps {}, seed {}): reported docked ({}) on unusable data",
                     tr.fps, tr.seed, r.final_reason

@@ -165,7 +165,9 @@ impl StandoffObserver {
 
     /// Adds a measurement with the relative standard error `rel` of its τ; its weight is the
     /// inverse variance 1/(Ẑ·rel)², with Ẑ the *prediction* (not the measurement, which would
-    /// hand a low outlier a large weight) and `rel` floored at [`MIN_REL_ERROR`].
+    /// hand a low outlier a large weight) and `rel` floored at [`MIN_REL_ERROR`]. The caller
+    /// passes `rel` about the prediction too (se(D)/D̂, D̂ the divergence Ẑ implies), so that
+    /// neither the gate nor the weight favours an overestimated divergence.
     fn push(&mut self, z_measured: f64, rel: f64) {
         let z_ref = self
             .z()
@@ -675,9 +677,7 @@ impl Supervisor {
         // Stand-off observer.
         self.observer.advance(v_interval * dt);
         // Without odometry the speed is only known well near steady state (the lag model's
-        // error scales with |command − model|): feed the observer only then. An imprecise τ
-        // (relative standard error above `standoff_max_rel_error`) neither enters the observer
-        // nor counts as a jump.
+        // error scales with |command − model|): feed the observer only then.
         let speed_known =
             measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
         if measured
@@ -686,25 +686,33 @@ impl Supervisor {
             && d > 0.0
             && tau.is_finite()
             && tau > 0.0
-            && rel <= self.params.standoff_max_rel_error
             && v_interval >= self.params.min_speed.max(1e-6)
         {
             let z_meas = tau * v_interval;
-            if let Some(z_hat) = self.observer.z().filter(|z| *z > 0.0) {
-                let r = self.params.tau_jump_ratio;
-                if z_meas > z_hat * r || z_meas < z_hat / r {
-                    self.implausible_count += 1;
-                    if self.implausible_count >= self.params.implausible_frames as u32 {
-                        log::warn!(
-                            "supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted"
-                        );
-                        return self.abort(stamp, Reason::ImplausibleTau);
+            let z_pred = self.observer.z().filter(|z| *z > 0.0);
+            // The relative error about the prediction, se(D)/D̂ with D̂ = D·z_meas/Ẑ: gate and
+            // weight must not depend on the measured value itself (se/D of the measurement
+            // favours overestimated divergences, which look more precise: 40 rendered trials
+            // stopped 5.57 cm from the wall for a 5 cm stand-off with it, 4.95 cm without).
+            let rel = z_pred.map_or(rel, |z| rel * z / z_meas);
+            // An imprecise τ neither enters the observer nor counts as a jump.
+            if rel <= self.params.standoff_max_rel_error {
+                if let Some(z_hat) = z_pred {
+                    let r = self.params.tau_jump_ratio;
+                    if z_meas > z_hat * r || z_meas < z_hat / r {
+                        self.implausible_count += 1;
+                        if self.implausible_count >= self.params.implausible_frames as u32 {
+                            log::warn!(
+                                "supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted"
+                            );
+                            return self.abort(stamp, Reason::ImplausibleTau);
+                        }
+                    } else {
+                        self.implausible_count = 0;
                     }
-                } else {
-                    self.implausible_count = 0;
                 }
+                self.observer.push(z_meas, rel);
             }
-            self.observer.push(z_meas, rel);
         }
         // The law (eq. 30).
         let v_before = self.v;
