@@ -47,18 +47,24 @@ fn rendered_trials_dock_without_collision_at_the_standoff() {
     let s = batch(&params, &cfg, 3, 11);
     assert_eq!(s.collisions, 0, "{:?}", s.per_trial);
     assert_eq!(s.docked, s.trials, "{:?}", s.per_trial);
-    // Achieved on the merged main (seed 11): stops 7.3–8.1 cm for a 5 cm stand-off — short of
-    // the wall, never past the stand-off; the ±1 cm goal of issue 3 is not met yet (τ reads low
-    // within ~10 cm of the wall at 320×240). Asserted: never closer than the stand-off − 1 cm,
-    // never more than 4 cm beyond it.
+    // Achieved (seed 11): stops 4.35, 6.65 and 4.60 cm for a 5 cm stand-off (100 trials of
+    // `simulate`: σ ≈ 0.7 cm, see the README). Asserted: every stop within ±2 cm of the
+    // stand-off (about 3σ), and their mean within ±1 cm.
+    let tol = 0.02;
     for t in &s.per_trial {
         assert!(
-            t.stop_distance_m >= params.standoff_distance - 0.01
-                && t.stop_distance_m <= params.standoff_distance + 0.04,
-            "trial {} stopped at {:.4} m, requested {:.3} m",
+            (t.stop_distance_m - params.standoff_distance).abs() <= tol,
+            "trial {} stopped at {:.4} m, requested {:.3} m ± {tol}",
             t.index,
             t.stop_distance_m,
             params.standoff_distance
         );
     }
+    let mean =
+        s.per_trial.iter().map(|t| t.stop_distance_m).sum::<f64>() / s.per_trial.len() as f64;
+    assert!(
+        (mean - params.standoff_distance).abs() <= 0.01,
+        "mean stop {mean:.4} m, requested {:.3} m",
+        params.standoff_distance
+    );
 }
