@@ -567,6 +567,16 @@ fn base_driver_peer_process() {
     }
 }
 
+/// The first end state (docked / aborted, with its reason) among `statuses` stamped at or
+/// before `wall` (s, wall clock).
+fn probe_end_before(statuses: &[(Instant, msgs::DockingStatus)], wall: f64) -> Option<String> {
+    statuses
+        .iter()
+        .filter(|(_, s)| s.header.stamp.as_secs() <= wall)
+        .find(|(_, s)| s.state == "docked" || s.state == "aborted")
+        .map(|(_, s)| format!("{} ({})", s.state, s.reason))
+}
+
 #[test]
 fn base_driver_killed_and_replaced() {
     let _g = serial();
@@ -640,7 +650,18 @@ fn base_driver_killed_and_replaced() {
 
     // The new driver heard only current commands: none stamped before it joined (volatile
     // durability; a transient-local writer would have replayed its last 10).
-    assert!(!cmds2.is_empty(), "the new driver received nothing");
+    // A node that already aborted (the static image contradicting the commanded speed is a τ
+    // jump: implausible_tau, about 0.35 s into the outage) sends nothing more: the new driver
+    // then hears nothing and the robot stays at rest.
+    let end_early = probe_end_before(&statuses, ready_wall);
+    assert!(
+        !cmds2.is_empty() || end_early.as_deref().is_some_and(|e| e.starts_with("aborted")),
+        "the new driver received nothing, and the node had not aborted ({end_early:?})"
+    );
+    assert!(
+        end_early.is_none() || cmds2.iter().all(|c| c.1 == 0.0),
+        "motion commanded after the node ended ({end_early:?}): {cmds2:?}"
+    );
     let stale: Vec<_> = cmds2.iter().filter(|c| c.2 < ready_wall - 0.005).collect();
     assert!(stale.is_empty(), "replayed commands: {stale:?}");
     let age_max = cmds2.iter().map(|c| c.0 - c.2).fold(0.0, f64::max);
@@ -648,7 +669,7 @@ fn base_driver_killed_and_replaced() {
         age_max < 0.2,
         "a command {age_max:.3} s old reached the new driver"
     );
-    let first_delay = cmds2[0].0 - ready_wall;
+    let first_delay = cmds2.first().map_or(f64::NAN, |c| c.0 - ready_wall);
     // The node's control loop kept running while its reliable cmd_vel writer had a dead reader:
     // it publishes ~/status for every frame it processes (the newest when several queued), so a
     // stall shows as a gap between the frame stamps of consecutive statuses.
@@ -671,7 +692,7 @@ fn base_driver_killed_and_replaced() {
     println!(
         "base driver SIGKILLed at {v_kill:.3} m/s; robot at rest after {:?} s (base timeout); new driver after {outage:.2} s, its first command {first_delay:.3} s after joining ({:.3} m/s; last before the kill {last_before:.3} m/s), {} commands, oldest {age_max:.3} s, none replayed; ~/status during the outage {states_during:?}, {} messages, largest gap {gap:.3} s; end {end:?}, front {front:.3} m (closest {min:.3} m)",
         t_rest.map(|t| t.duration_since(t_kill).as_secs_f64()),
-        cmds2[0].1,
+        cmds2.first().map_or(f64::NAN, |c| c.1),
         cmds2.len(),
         during.len()
     );

@@ -6,10 +6,50 @@
 //! `cargo test --release --test fuzz_regressions -- --ignored write_seeds` regenerates the
 //! seed corpora from valid messages, bags and files made by the crate itself.
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
 
 use flow_docking::fuzzing;
 use proptest::prelude::*;
+
+/// The system allocator, recording the largest single request per thread: a kept crash input
+/// that once made a reader reserve gigabytes (a corrupt length field) must not abort, and must
+/// not *succeed* in reserving it either (on a machine with the memory it would pass unseen).
+struct LargestAllocation;
+
+thread_local! {
+    static LARGEST: Cell<usize> = const { Cell::new(0) };
+}
+
+fn note(size: usize) {
+    let _ = LARGEST.try_with(|m| m.set(m.get().max(size)));
+}
+
+// SAFETY: every call is forwarded unchanged to `System`; `note` neither allocates nor panics.
+unsafe impl GlobalAlloc for LargestAllocation {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note(new_size);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: LargestAllocation = LargestAllocation;
+
+/// Largest single allocation any committed input may cause (the inputs are ≤ 40 KB).
+const MAX_ALLOCATION: usize = 256 << 20;
 
 type Harness = fn(&[u8]);
 
@@ -47,8 +87,15 @@ fn committed_corpora_and_regressions_pass() {
         let regs = files(&root().join("regressions").join(name));
         for f in seeds.iter().chain(&regs) {
             let data = std::fs::read(f).unwrap();
+            LARGEST.with(|m| m.set(0));
             let r = std::panic::catch_unwind(|| h(&data));
             assert!(r.is_ok(), "{name}: {} fails", f.display());
+            let largest = LARGEST.with(Cell::get);
+            assert!(
+                largest <= MAX_ALLOCATION,
+                "{name}: {} made a single allocation of {largest} bytes",
+                f.display()
+            );
             total += 1;
         }
     }
@@ -128,6 +175,39 @@ fn mcap_chunk_record_length_regression() {
         assert!(msgs.len() < orig.len());
         assert_eq!(msgs[..], orig[..msgs.len()], "kept messages are the fixture's");
     }
+}
+
+/// The allocation bound above can fail: a reservation beyond it is seen.
+#[test]
+fn largest_allocation_is_recorded() {
+    LARGEST.with(|m| m.set(0));
+    let v: Vec<u8> = Vec::with_capacity(MAX_ALLOCATION + 1);
+    assert!(LARGEST.with(Cell::get) > MAX_ALLOCATION);
+    drop(v);
+}
+
+/// The summary-section finding of the coverage-guided run, kept as
+/// `regressions/bag_file/mcap_summary_channel_topic_claims_4GiB` (rebuilt from the committed
+/// `mcap_written` seed: the topic length of the summary's Channel record set to 0xFFFF0000).
+/// The mcap crate's summary reader reserved the 4 GiB; now the summary is refused as corrupt
+/// and the file is read linearly: every message of the intact seed is delivered, and no single
+/// allocation comes near the claim.
+#[test]
+fn mcap_summary_string_length_regression() {
+    let bad = std::fs::read(
+        root().join("regressions/bag_file/mcap_summary_channel_topic_claims_4GiB"),
+    )
+    .unwrap();
+    let good = std::fs::read(root().join("corpus/bag_file/mcap_written")).unwrap();
+    assert_eq!(bad.len(), good.len());
+    LARGEST.with(|m| m.set(0));
+    let (msgs, _) = mcap_messages(&bad[1..]);
+    let largest = LARGEST.with(Cell::get);
+    assert!(largest <= MAX_ALLOCATION, "largest allocation {largest} bytes");
+    let (orig, ostats) = mcap_messages(&good[1..]);
+    assert!(ostats.clean(), "{ostats:?}");
+    assert!(!orig.is_empty());
+    assert_eq!(msgs, orig, "the linear read delivers the seed's messages");
 }
 
 /// Writes the seed corpora (run by hand; the output is committed).

@@ -180,7 +180,13 @@ fn foe_lost_centre(t: f64, d: f64) -> Estimate {
 
 #[test]
 fn foe_lost_falls_back_to_the_centre_estimate_then_aborts_after_its_budget() {
-    let p = Params::default();
+    // A centre divergence of 2·D_ref 5 m from the wall is also a τ jump (τ·v far below the
+    // observer's distance, aborted as implausible_tau after implausible_frames, see
+    // tau_jumps_beyond_belief_abort); this test is about the fallback, so jumps may last.
+    let p = Params {
+        implausible_frames: 1000,
+        ..Params::default()
+    };
     let (mut s, mut t) = moving(&p, 30);
     let mut v = s.last_command().speed;
     for i in 1..p.foe_lost_frames {

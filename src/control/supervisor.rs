@@ -105,10 +105,11 @@ const DEFAULT_REL_ERROR: f64 = 0.05;
 /// What one frame's estimate offers the law (see [`Supervisor::measurement`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Measurement {
-    /// The selected estimator's divergence, precise enough (`rel`: relative error of τ).
-    Selected { d: f64, tau: f64, rel: f64 },
+    /// The selected estimator's divergence, precise enough (`se`: its standard error, NaN when
+    /// the estimate reports none).
+    Selected { d: f64, tau: f64, se: f64 },
     /// The FOE was lost but the centre estimate is precise: the law acts on it for this frame.
-    Centre { d: f64, tau: f64, rel: f64 },
+    Centre { d: f64, tau: f64, se: f64 },
     /// No frame pair yet (first frame, a gap): nothing could be measured.
     NotYet,
     /// The image carried no usable divergence: too few vectors, none in the patches, or a
@@ -631,9 +632,9 @@ impl Supervisor {
         } else if !foe_lost {
             self.foe_lost_count = 0;
         }
-        let (d, tau, rel, mut reason) = match measurement {
-            Measurement::Selected { d, tau, rel } => (d, tau, rel, Reason::Tracking),
-            Measurement::Centre { d, tau, rel } => (d, tau, rel, Reason::CentreFallback),
+        let (d, tau, se, mut reason) = match measurement {
+            Measurement::Selected { d, tau, se } => (d, tau, se, Reason::Tracking),
+            Measurement::Centre { d, tau, se } => (d, tau, se, Reason::CentreFallback),
             Measurement::Uninformative if dead_reckoning => {
                 // D the fronto-parallel wall at the predicted distance gives: 2·v/Ẑ.
                 let z = self.observer.z().unwrap_or(f64::INFINITY).max(1e-3);
@@ -690,11 +691,17 @@ impl Supervisor {
         {
             let z_meas = tau * v_interval;
             let z_pred = self.observer.z().filter(|z| *z > 0.0);
-            // The relative error about the prediction, se(D)/D̂ with D̂ = D·z_meas/Ẑ: gate and
-            // weight must not depend on the measured value itself (se/D of the measurement
-            // favours overestimated divergences, which look more precise: 40 rendered trials
-            // stopped 5.57 cm from the wall for a 5 cm stand-off with it, 4.95 cm without).
-            let rel = z_pred.map_or(rel, |z| rel * z / z_meas);
+            // The relative error about the prediction, se(D)/D̂ with D̂ = D·z_meas/Ẑ the
+            // divergence Ẑ implies: gate and weight must not depend on the measured value itself
+            // (se/D of the measurement favours overestimated divergences, which look more
+            // precise: 40 rendered trials stopped 5.57 cm from the wall for a 5 cm stand-off
+            // with it, 4.95 cm without). An estimate without a standard error gets
+            // DEFAULT_REL_ERROR.
+            let rel = if se.is_nan() {
+                DEFAULT_REL_ERROR
+            } else {
+                se / z_pred.map_or(d, |z| d * z_meas / z)
+            };
             // An imprecise τ neither enters the observer nor counts as a jump.
             if rel <= self.params.standoff_max_rel_error {
                 if let Some(z_hat) = z_pred {
@@ -753,20 +760,13 @@ impl Supervisor {
         let max_se = self.params.max_divergence_error * self.params.divergence_ref;
         // An estimate reporting no standard error (NaN) counts as informative.
         let informative = |d: f64, se: f64| d.is_finite() && !(se > max_se);
-        let rel_of = |d: f64, se: f64| {
-            if se.is_nan() {
-                DEFAULT_REL_ERROR
-            } else {
-                se / d.abs()
-            }
-        };
         if est.is_valid() {
             let (d, se) = (est.divergence(), est.divergence_se());
             if informative(d, se) {
                 return Measurement::Selected {
                     d,
                     tau: est.tau(),
-                    rel: rel_of(d, se),
+                    se,
                 };
             }
             return Measurement::Uninformative;
@@ -781,7 +781,7 @@ impl Supervisor {
                 return Measurement::Centre {
                     d,
                     tau: est.tau_centre,
-                    rel: rel_of(d, se),
+                    se,
                 };
             }
         }
