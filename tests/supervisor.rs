@@ -673,3 +673,25 @@ fn centre_estimator_is_used_when_selected() {
         );
     }
 }
+
+/// Fuzz finding (`fuzz/regressions/pipeline_frames/nan_stamp_denormal_speed`): `start` at a
+/// non-finite time, with the robot already moving, commanded the measured speed stamped NaN
+/// (and left the watchdog without a reference). It is refused now: zero, aborted (bad_stamp).
+#[test]
+fn start_at_a_non_finite_time_is_refused() {
+    let p = Params::default();
+    for now in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let mut s = Supervisor::new(&p);
+        // Idle frames with odometry: the robot is moving at 0.2 m/s before the start.
+        for i in 0..3 {
+            s.on_estimate(&est(1.0 + i as f64 * DT, 0.1), Some(0.2));
+        }
+        let c = s.start(now);
+        assert_eq!(c.speed, 0.0, "{c:?}");
+        assert_eq!((c.state, c.reason), (DockState::Aborted, Reason::BadStamp));
+        // A later start at a good time works (from the measured speed).
+        let c = s.start(2.0);
+        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::Started));
+        assert!(c.stamp == 2.0 && c.speed > 0.0, "{c:?}");
+    }
+}

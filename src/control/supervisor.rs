@@ -327,6 +327,13 @@ impl Supervisor {
             log::warn!("supervisor: start refused: {e}");
             return self.abort(now, Reason::BadParameters);
         }
+        if !now.is_finite() {
+            // A start that may command motion (at the measured speed when already moving)
+            // needs a time for its command and for the watchdog (fuzz finding: a moving command
+            // stamped NaN).
+            log::warn!("supervisor: start refused: non-finite time {now}");
+            return self.abort(now, Reason::BadStamp);
+        }
         let lo = if self.params.allow_reverse {
             -self.params.max_speed
         } else {
@@ -350,14 +357,10 @@ impl Supervisor {
         self.stall_count = 0;
         self.observer = StandoffObserver::new(self.params.standoff_window.max(1) as usize);
         self.last_stamp = None;
-        self.last_input = if now.is_finite() {
-            now
-        } else {
-            f64::NEG_INFINITY
-        };
+        self.last_input = now;
         self.last_dt = 0.0;
         self.acquiring = true;
-        self.acquire_start = if now.is_finite() { now } else { 0.0 };
+        self.acquire_start = now;
         self.acquire_reason = Reason::Started;
         self.contrast_ref = f64::NAN;
         self.last = Command {
