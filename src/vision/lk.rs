@@ -39,12 +39,13 @@
 //! [`LucasKanade::grid_flow`] uses the grid solver of [`super::lk_grid`]. The windows of a grid
 //! with step 5 and window 15 overlap 9×, so it forms `G` (and the template term `Σ g·I`, since
 //! `b = Σ g·J(p+w+d) − Σ g·I(p+w)`) for all grid points at once from column sums of
-//! `gx², gx·gy, gy², gx·I, gy·I` with prefix sums along x; each Gauss–Newton step then reads
-//! only the current frame's window (one bilinear weight set per window) and the template
-//! gradients, vectorised (AVX-512 or AVX2, chosen at run time). Grid points sit on whole pixels
-//! at every level (coarse levels use a grid spaced at the window half-width, in that level's
-//! pixels), and each finer level starts from the bilinear interpolation of `2·d` of the coarser
-//! grid. [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
+//! `gx², gx·gy, gy², gx·I, gy·I` with prefix sums along x (or, when the window is a whole
+//! number of grid steps, as sums of row and column blocks one step wide, each formed once); each
+//! Gauss–Newton step then reads only the current frame's window (one bilinear weight set per
+//! window) and the template gradients, vectorised (AVX-512 or AVX2, chosen at run time). Grid
+//! points sit on whole pixels at every level (coarse levels use a grid spaced at the window
+//! half-width, in that level's pixels), and each finer level starts from the bilinear
+//! interpolation of `2·d` of the coarser grid. [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
 //! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`: template interpolated
 //! at `p/2^L`, each point's own coarse-to-fine chain), kept as the reference the fast solver is
 //! tested against (median difference ~0.005 px on a looming wall).

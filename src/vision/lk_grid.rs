@@ -9,8 +9,11 @@
 //! * **Shared window sums for the tensor.** Windows of a grid with step 5 and window 15 overlap
 //!   9×. For grid row j the column sums `C(x) = Σ_{|y−y_j|≤r} [gx², gx·gy, gy²](x, y)` are one
 //!   vectorised pass over the n rows; prefix sums of `C` along x give every
-//!   `G_k = Σ_{|x−x_k|≤r} C(x)` with two reads. `G_k⁻¹` and the eigenvalue test are done once per
-//!   level (the previous frame's gradients are fixed: inverse-compositional form).
+//!   `G_k = Σ_{|x−x_k|≤r} C(x)` with two reads. When the window is a whole number m of steps
+//!   (window 15, step 5: m = 3) the rows are summed in blocks of `step` instead, each block once,
+//!   and `C` and `G_k` are sums of m blocks (see `GridSolver::tensors_blocked`). `G_k⁻¹` and
+//!   the eigenvalue test are done once per level (the previous frame's gradients are fixed:
+//!   inverse-compositional form).
 //! * **Vectorised iterations.** Each Gauss–Newton step reads the current frame's window at
 //!   `p + d` with one bilinear weight set for the whole window, row by row in lanes of 8 (AVX2)
 //!   or 16 (AVX-512), chosen at run time, accumulating `b = Σ e·g` and `Σ|e|` lane-wise. A point
@@ -174,6 +177,25 @@ fn interp_valid(f: &FlowField, x: f32, y: f32) -> (f32, f32) {
 fn floor_i(x: f32) -> isize {
     let t = x as i32;
     (if (t as f32) > x { t - 1 } else { t }) as isize
+}
+
+/// `G⁻¹` of the tensor `[a11 a12; a12 a22]` of a window of `area` pixels and the status
+/// after the eigenvalue test (`NotConverged` for now when it passes, else `LowEigenvalue`).
+#[inline(always)]
+fn invert_tensor(
+    a11: f32,
+    a12: f32,
+    a22: f32,
+    area: f32,
+    min_eigenvalue: f32,
+) -> ([f32; 3], FlowStatus) {
+    let det = a11 * a22 - a12 * a12;
+    let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
+    if min_eig >= min_eigenvalue && det > f32::EPSILON * (a11 + a22) * (a11 + a22) && det > 0.0 {
+        ([a22 / det, -a12 / det, a11 / det], FlowStatus::NotConverged)
+    } else {
+        ([0.0; 3], FlowStatus::LowEigenvalue)
+    }
 }
 
 /// Per-level settings of the point kernel.
@@ -356,6 +378,8 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
     let mut cell: Option<(isize, isize)> = None;
     let mut sc = [0.0f32; 8]; // S00, S10, S01, S11 of gx, then of gy
     let (mut last_c0, mut last_fx, mut last_fy) = (0usize, 0.0f32, 0.0f32);
+    let eps2 = k.epsilon * k.epsilon;
+    let mut last2 = f32::INFINITY;
     // SAFETY (whole body): every read below lies in the blocks checked by the asserts above and
     // by `block_start` (rows 0..=n, columns 0..=span of the current frame's block); the CPU
     // features are the caller's obligation.
@@ -368,12 +392,14 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
                 return out;
             }
             let (ix, iy) = (floor_i(qx), floor_i(qy));
-            let Some(c0) = block_start(cur, ix - r, iy - r, n, span) else {
-                out.lost = Some(FlowStatus::OutOfImage);
-                return out;
-            };
+            // The block (and its bounds check) changes only with the cell.
             if cell != Some((ix, iy)) {
+                let Some(c0) = block_start(cur, ix - r, iy - r, n, span) else {
+                    out.lost = Some(FlowStatus::OutOfImage);
+                    return out;
+                };
                 cell = Some((ix, iy));
+                last_c0 = c0;
                 let mut tot = [V::zero(); 8];
                 for ch in 0..nch {
                     let o = ch * l;
@@ -405,7 +431,7 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
                 sc = V::hsum8(tot);
             }
             let (fx, fy) = (qx - ix as f32, qy - iy as f32);
-            (last_c0, last_fx, last_fy) = (c0, fx, fy);
+            (last_fx, last_fy) = (fx, fy);
             let w = [
                 (1.0 - fx) * (1.0 - fy),
                 fx * (1.0 - fy),
@@ -423,14 +449,16 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
             }
             du += dx;
             dv += dy;
-            let len = (dx * dx + dy * dy).sqrt();
-            out.last_step = len;
-            if len < k.epsilon {
+            // Squared lengths against ε² (no square root in the loop; `last_step` is formed once
+            // at the end).
+            let len2 = dx * dx + dy * dy;
+            last2 = len2;
+            if len2 < eps2 {
                 out.converged = true;
                 break;
             }
             // Oscillation between two positions: take the midpoint and stop (as OpenCV does).
-            if it > 0 && ((dx + pdx) * (dx + pdx) + (dy + pdy) * (dy + pdy)).sqrt() < k.epsilon {
+            if it > 0 && (dx + pdx) * (dx + pdx) + (dy + pdy) * (dy + pdy) < eps2 {
                 du -= 0.5 * dx;
                 dv -= 0.5 * dy;
                 out.converged = true;
@@ -439,13 +467,18 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
             pdx = dx;
             pdy = dy;
         }
+        out.last_step = last2.sqrt();
         if RES && cell.is_some() {
             // Σ|J − I| at the last iteration's position (bilinear J as a horizontal blend per
             // row, then a vertical blend of two rows), masked to the window inside the image.
             let (fxv, fyv) = (V::splat(last_fx), V::splat(last_fy));
+            let ones = V::splat(1.0);
             let mut ra = V::zero();
             for ch in 0..nch {
                 let o = ch * l;
+                // An interior window (`mask_stride == 0`) has the same mask on every row: all
+                // ones but past the window in the last chunk (`tail`), kept in a register.
+                let mrow = if ch + 1 == nch { tailv } else { ones };
                 let hrow = |w: usize| -> V {
                     let p = last_c0 + w * st + o;
                     let a = V::ld(jp.add(p));
@@ -455,7 +488,12 @@ unsafe fn iterate_point<V: Vf, const RES: bool>(
                 // |J − I|·mask of window row w, accumulated into r.
                 let term = |r: V, jw: V, w: usize| -> V {
                     let e = V::abs(V::sub(jw, V::ld(tp.add(t0 + w * st + o))));
-                    V::fma(e, V::ld(mp.add(w * mask_stride + o)), r)
+                    let m = if mask_stride == 0 {
+                        mrow
+                    } else {
+                        V::ld(mp.add(w * mask_stride + o))
+                    };
+                    V::fma(e, m, r)
                 };
                 let mut h0 = hrow(0);
                 let mut wy = 0;
@@ -537,7 +575,11 @@ mod vx {
         }
         #[inline(always)]
         unsafe fn hsum8(v: [Self; 8]) -> [f32; 8] {
-            unsafe { sums8([v[0].0, v[1].0, v[2].0, v[3].0, v[4].0, v[5].0, v[6].0, v[7].0]) }
+            unsafe {
+                sums8([
+                    v[0].0, v[1].0, v[2].0, v[3].0, v[4].0, v[5].0, v[6].0, v[7].0,
+                ])
+            }
         }
     }
 
@@ -717,6 +759,10 @@ pub struct GridSolver {
     p2: Vec<f64>,
     p3: Vec<f64>,
     p4: Vec<f64>,
+    // Blocked tensors: a ring of `n/step` row-block column sums (5 products × row width
+    // each) and the column-block sums of one grid row.
+    rb: Vec<f32>,
+    cb: Vec<[f32; 5]>,
     // Lane mask of one window (rows × padded columns).
     mask: Vec<f32>,
 }
@@ -861,6 +907,9 @@ impl GridSolver {
     fn tensors(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
         let r = p.radius();
         let n = 2 * r + 1;
+        if n % g.step == 0 {
+            return self.tensors_blocked(pl, g, p);
+        }
         let area = (n * n) as f32;
         let rw = (g.cols - 1) * g.step + n;
         let ox = g.x0 as isize - r as isize;
@@ -949,18 +998,131 @@ impl GridSolver {
                     (self.p3[e] - self.p3[s]) as f32,
                     (self.p4[e] - self.p4[s]) as f32,
                 );
-                let det = a11 * a22 - a12 * a12;
-                let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt())
-                    / (2.0 * area);
-                if min_eig >= p.min_eigenvalue
-                    && det > f32::EPSILON * (a11 + a22) * (a11 + a22)
-                    && det > 0.0
-                {
-                    self.inv[k] = [a22 / det, -a12 / det, a11 / det];
-                    self.st[k] = FlowStatus::NotConverged;
-                } else {
-                    self.st[k] = FlowStatus::LowEigenvalue;
+                (self.inv[k], self.st[k]) = invert_tensor(a11, a12, a22, area, p.min_eigenvalue);
+            }
+        }
+    }
+
+    /// [`Self::tensors`] when the window is a whole number `m = n/step` of grid steps (the
+    /// default grid: window 15, step 5, m = 3). The window rows of grid row j are then the row
+    /// blocks j … j+m−1 of `step` image rows each, and its window columns the column blocks
+    /// i … i+m−1 of `step` columns, so
+    ///
+    /// ```text
+    ///   C_j(x) = Σ_{b=j}^{j+m−1} R_b(x),   R_b(x) = Σ_{y ∈ block b} [gx², gx·gy, gy², gx·I, gy·I](x, y),
+    ///   G_k    = Σ_{q=i}^{i+m−1} B_q,      B_q    = Σ_{x ∈ column block q} C_j(x).
+    /// ```
+    ///
+    /// Each image row's products are formed once (not m times, as overlapping windows do), and
+    /// the horizontal sums are m−1 additions per point instead of a prefix-sum pass over every
+    /// column. All sums are direct (no differences of large prefix sums), so a flat window
+    /// still comes out exactly flat. (Inlined, like [`Self::tensors`], into the solver's
+    /// target-feature functions, so its loops are vectorised for the kernel's CPU.)
+    #[inline(always)]
+    fn tensors_blocked(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
+        let r = p.radius();
+        let n = 2 * r + 1;
+        let step = g.step;
+        let m = n / step;
+        let area = (n * n) as f32;
+        let rw = (g.cols - 1) * step + n;
+        let nb = rw / step; // = cols − 1 + m column blocks
+        let ox = g.x0 as isize - r as isize;
+        let oy = g.y0 as isize - r as isize;
+        // Only the lengths matter: every entry is written before it is read.
+        self.rb.resize(m * 5 * rw, 0.0);
+        self.cb.resize(nb, [0.0; 5]);
+        for b in [
+            &mut self.c0,
+            &mut self.c1,
+            &mut self.c2,
+            &mut self.c3,
+            &mut self.c4,
+        ] {
+            b.resize(rw, 0.0);
+        }
+        // Row block b (image rows oy + b·step + 0..step) into ring slot b mod m.
+        let row_block = |rb: &mut [f32], b: usize| {
+            let slot = &mut rb[(b % m) * 5 * rw..(b % m + 1) * 5 * rw];
+            let (s0, rest) = slot.split_at_mut(rw);
+            let (s1, rest) = rest.split_at_mut(rw);
+            let (s2, rest) = rest.split_at_mut(rw);
+            let (s3, s4) = rest.split_at_mut(rw);
+            for wy in 0..step {
+                let s = pl.gx.index(ox, oy + (b * step + wy) as isize);
+                let gx = &pl.gx.data[s..s + rw];
+                let gy = &pl.gy.data[s..s + rw];
+                let im = &pl.img.data[s..s + rw];
+                if wy == 0 {
+                    for c in 0..rw {
+                        let (a, bb, v) = (gx[c], gy[c], im[c]);
+                        s0[c] = a * a;
+                        s1[c] = a * bb;
+                        s2[c] = bb * bb;
+                        s3[c] = a * v;
+                        s4[c] = bb * v;
+                    }
+                    continue;
                 }
+                for c in 0..rw {
+                    let (a, bb, v) = (gx[c], gy[c], im[c]);
+                    s0[c] += a * a;
+                    s1[c] += a * bb;
+                    s2[c] += bb * bb;
+                    s3[c] += a * v;
+                    s4[c] += bb * v;
+                }
+            }
+        };
+        for b in 0..m - 1 {
+            row_block(&mut self.rb, b);
+        }
+        for j in 0..g.rows {
+            row_block(&mut self.rb, j + m - 1);
+            // C_j = Σ of the m row blocks j … j+m−1, in that order.
+            for (q, c) in [
+                &mut self.c0,
+                &mut self.c1,
+                &mut self.c2,
+                &mut self.c3,
+                &mut self.c4,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let c = &mut c[..rw];
+                let first = ((j % m) * 5 + q) * rw;
+                c.copy_from_slice(&self.rb[first..first + rw]);
+                for b in j + 1..j + m {
+                    let o = ((b % m) * 5 + q) * rw;
+                    for (x, y) in c.iter_mut().zip(&self.rb[o..o + rw]) {
+                        *x += *y;
+                    }
+                }
+            }
+            let (c0, c1, c2) = (&self.c0[..rw], &self.c1[..rw], &self.c2[..rw]);
+            let (c3, c4) = (&self.c3[..rw], &self.c4[..rw]);
+            for (q, cb) in self.cb.iter_mut().enumerate() {
+                let mut a = [0.0f32; 5];
+                for c in q * step..(q + 1) * step {
+                    a[0] += c0[c];
+                    a[1] += c1[c];
+                    a[2] += c2[c];
+                    a[3] += c3[c];
+                    a[4] += c4[c];
+                }
+                *cb = a;
+            }
+            for i in 0..g.cols {
+                let k = j * g.cols + i;
+                let mut a = self.cb[i];
+                for cb in &self.cb[i + 1..i + m] {
+                    for (x, y) in a.iter_mut().zip(cb) {
+                        *x += *y;
+                    }
+                }
+                self.gt[k] = (a[3], a[4]);
+                (self.inv[k], self.st[k]) = invert_tensor(a[0], a[1], a[2], area, p.min_eigenvalue);
             }
         }
     }
