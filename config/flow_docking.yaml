@@ -18,7 +18,7 @@
     max_divergence_error: 0.3   # A frame counts as informative when the standard error of its divergence is at most this fraction of divergence_ref; an uninformative one (noise-only flow: lens cap, textureless view) is treated as an invalid estimate: brake, abort after max_invalid_frames
     dead_reckoning_distance: 0.3   # [m] Within this distance beyond standoff_distance an uninformative image (texture too magnified close to the surface) is bridged by the observer's prediction D = 2·v/Ẑ
     blind_contrast_ratio: 0.25   # The camera counts as blind (no dead reckoning: brake, abort) when the image's grey-level contrast falls below this fraction of its running value over informative frames
-    standoff_max_rel_error: 0.25   # Stand-off observer: a τ measurement whose relative standard error (se(D)/D from the patch fits and their scatter) exceeds this is not used for the distance (nor counted as a τ jump); the observer then predicts from the odometer
+    standoff_max_rel_error: 0.25   # Stand-off observer: a τ measurement whose relative standard error (se(D) from the patch fits and their scatter, over the measured D or over the D the predicted distance implies) exceeds this is not used for the distance (nor counted as a τ jump); the observer then predicts from the odometer
     stop_latency: 0.1   # [s] Time from a frame's stamp until a zero command has stopped the base (latency + braking)
     base_lag: 0.1   # [s] Time constant of the base's speed response to a command (first-order lag model used for v in Z = τ·v when there is no odometry; 0: the base follows instantly)
     acquire_timeout: 3.0   # [s] Longest time after start without a usable estimate while moving (acquisition) before abort

@@ -321,9 +321,10 @@ params! {
     /// contrast falls below this fraction of its running value over informative frames.
     blind_contrast_ratio: f64 = 0.25, name = "blind_contrast_ratio", unit = "",
         range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
-    /// Stand-off observer: a τ measurement whose relative standard error (se(D)/D from the
-    /// patch fits and their scatter) exceeds this is not used for the distance (nor counted as a
-    /// τ jump); the observer then predicts from the odometer.
+    /// Stand-off observer: a τ measurement whose relative standard error (se(D) from the patch
+    /// fits and their scatter, over the measured D or over the D the predicted distance implies)
+    /// exceeds this is not used for the distance (nor counted as a τ jump); the observer then
+    /// predicts from the odometer.
     standoff_max_rel_error: f64 = 0.25, name = "standoff_max_rel_error", unit = "",
         range = (Some(0.001), Some(100.0)), choices = [], runtime = true;
     /// Time from a frame's stamp until a zero command has stopped the base (latency + braking).

@@ -47,7 +47,7 @@ fn rendered_trials_dock_without_collision_at_the_standoff() {
     let s = batch(&params, &cfg, 3, 11);
     assert_eq!(s.collisions, 0, "{:?}", s.per_trial);
     assert_eq!(s.docked, s.trials, "{:?}", s.per_trial);
-    // Achieved (seed 11): stops 4.35, 6.65 and 4.60 cm for a 5 cm stand-off (100 trials of
+    // Achieved (seed 11): stops 4.13, 6.64 and 4.82 cm for a 5 cm stand-off (100 trials of
     // `simulate`: σ ≈ 0.7 cm, see the README). Asserted: every stop within ±2 cm of the
     // stand-off (about 3σ), and their mean within ±1 cm.
     let tol = 0.02;

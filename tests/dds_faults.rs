@@ -650,9 +650,9 @@ fn base_driver_killed_and_replaced() {
 
     // The new driver heard only current commands: none stamped before it joined (volatile
     // durability; a transient-local writer would have replayed its last 10).
-    // A node that already aborted (the static image contradicting the commanded speed is a τ
-    // jump: implausible_tau, about 0.35 s into the outage) sends nothing more: the new driver
-    // then hears nothing and the robot stays at rest.
+    // A node that already ended (e.g. aborted: a static image while commanding motion may read
+    // as a τ jump, implausible_tau) sends nothing more: the new driver then hears nothing and
+    // the robot stays at rest. Otherwise the new driver must get current commands.
     let end_early = probe_end_before(&statuses, ready_wall);
     assert!(
         !cmds2.is_empty() || end_early.as_deref().is_some_and(|e| e.starts_with("aborted")),

@@ -131,6 +131,12 @@ fn cyclone_camera_and_base_dock_with_the_node() {
         "no accelerate-then-decelerate profile"
     );
     assert_eq!(*v.last().unwrap(), 0.0, "last command not zero");
+    let end = statuses
+        .iter()
+        .rev()
+        .find(|s| s["state"] != "approaching")
+        .map(|s| format!("{} ({})", s["state"], s["reason"]));
+    println!("end state {end:?}, camera {final_z:.3} m from the wall");
     assert!(final_z > 0.02, "the robot hit the wall");
     assert!(final_z < 0.6, "stopped too far ({final_z:.2} m)");
 
@@ -194,8 +200,18 @@ fn cyclone_camera_and_base_dock_with_the_node() {
     if let Some(line) = node_log.lines().find(|l| l.contains("latency median")) {
         println!("node: {}", line.split("shutdown: ").nth(1).unwrap_or(line));
     }
-    let tau_vals: Vec<f64> = taus.iter().map(|t| num(t, "tau")).collect();
-    // ~/tau carries every valid estimate; on approach nearly all are finite and positive.
+    // ~/tau carries every valid estimate; on approach nearly all are finite and positive (at
+    // rest, after the dock, τ is rightly infinite or negative: those are not counted).
+    let t_end = statuses
+        .iter()
+        .filter(|s| s["state"] != "approaching" && s["state"] != "idle")
+        .map(|s| num(s, "t"))
+        .fold(f64::INFINITY, f64::min);
+    let tau_vals: Vec<f64> = taus
+        .iter()
+        .filter(|t| num(t, "t") < t_end)
+        .map(|t| num(t, "tau"))
+        .collect();
     let good = tau_vals
         .iter()
         .filter(|t| t.is_finite() && **t > 0.0)

@@ -75,9 +75,10 @@
 //! every measurement is a position of the wall `W_t = τ_t·v_t + s_t`, a constant for a static
 //! wall; `Ŵ` = robust weighted mean (outliers beyond 2.5 robust σ of the weighted median are
 //! dropped) of the last `standoff_window` accepted values, with inverse-variance weights
-//! `1/(Ẑ_t·r_t)²`, Ẑ_t the prediction at the time and r_t the measurement's relative τ error
-//! (se(D)/D, floored at 1 %; measurements with r_t > `standoff_max_rel_error` are not
-//! accepted), and `Ẑ_t = Ŵ − s_t`: no lag
+//! `1/(Ẑ_t·r_t)²`, Ẑ_t the prediction at the time and r_t = se(D)/D̂ the relative τ error
+//! about the divergence D̂ the prediction implies (floored at 1 %; not about the measured D,
+//! which would favour overestimated divergences); a measurement is accepted only when both
+//! se(D)/D̂ and se(D)/D are within `standoff_max_rel_error`; and `Ẑ_t = Ŵ − s_t`: no lag
 //! bias, robust to outliers, and with a long window (1.5 s by default) little of the
 //! first-passage bias a noisy estimate has when it is compared with a threshold every frame
 //! (it would fire on the first low fluctuation, i.e. early). The distance of the robot's front
@@ -694,19 +695,22 @@ impl Supervisor {
         {
             let z_meas = tau * v_interval;
             let z_pred = self.observer.z().filter(|z| *z > 0.0);
-            // The relative error about the prediction, se(D)/D̂ with D̂ = D·z_meas/Ẑ the
-            // divergence Ẑ implies: gate and weight must not depend on the measured value itself
-            // (se/D of the measurement favours overestimated divergences, which look more
-            // precise: 40 rendered trials stopped 5.57 cm from the wall for a 5 cm stand-off
-            // with it, 4.95 cm without). An estimate without a standard error gets
-            // DEFAULT_REL_ERROR.
-            let rel = if se.is_nan() {
-                DEFAULT_REL_ERROR
+            // Relative errors of τ: about the measurement, se(D)/D, and about the prediction,
+            // se(D)/D̂ with D̂ = D·z_meas/Ẑ the divergence Ẑ implies. The weight uses the latter
+            // only: weighting by se/D of the measurement favours overestimated divergences,
+            // which look more precise (40 rendered trials stopped 5.57 cm from the wall for a
+            // 5 cm stand-off with it, 4.95 cm without). The gate needs both: a τ that is
+            // imprecise either way is not a wall position — an underestimated divergence
+            // (blurred texture close up) must not push Ẑ out, which would drive the robot on.
+            // An estimate without a standard error gets DEFAULT_REL_ERROR.
+            let (rel_meas, rel) = if se.is_nan() {
+                (DEFAULT_REL_ERROR, DEFAULT_REL_ERROR)
             } else {
-                se / z_pred.map_or(d, |z| d * z_meas / z)
+                (se / d, se / z_pred.map_or(d, |z| d * z_meas / z))
             };
             // An imprecise τ neither enters the observer nor counts as a jump.
-            if rel <= self.params.standoff_max_rel_error {
+            let max_rel = self.params.standoff_max_rel_error;
+            if rel <= max_rel && rel_meas <= max_rel {
                 if let Some(z_hat) = z_pred {
                     let r = self.params.tau_jump_ratio;
                     if z_meas > z_hat * r || z_meas < z_hat / r {
