@@ -279,8 +279,9 @@ fn main() -> anyhow::Result<()> {
             save_pair,
             kernel,
         } => {
-            let kernel = flow_docking::vision::lk::Kernel::parse(&kernel)
-                .ok_or_else(|| anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable"))?;
+            let kernel = flow_docking::vision::lk::Kernel::parse(&kernel).ok_or_else(|| {
+                anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable")
+            })?;
             flow_docking::vision::lk_grid::set_auto_kernel(kernel);
             let frames = match frames {
                 Some(v) if v.len() == 2 => Some((v[0].clone(), v[1].clone())),

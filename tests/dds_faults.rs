@@ -655,7 +655,10 @@ fn base_driver_killed_and_replaced() {
     // the robot stays at rest. Otherwise the new driver must get current commands.
     let end_early = probe_end_before(&statuses, ready_wall);
     assert!(
-        !cmds2.is_empty() || end_early.as_deref().is_some_and(|e| e.starts_with("aborted")),
+        !cmds2.is_empty()
+            || end_early
+                .as_deref()
+                .is_some_and(|e| e.starts_with("aborted")),
         "the new driver received nothing, and the node had not aborted ({end_early:?})"
     );
     assert!(

@@ -161,7 +161,8 @@ fn mcap_messages(body: &[u8]) -> (Vec<(i64, Vec<u8>)>, flow_docking::bag::ReadSt
 /// counts as bad, nothing panics or aborts.
 #[test]
 fn mcap_chunk_record_length_regression() {
-    let bad = std::fs::read(root().join("regressions/bag_file/mcap_zstd_record_len_3.6e17")).unwrap();
+    let bad =
+        std::fs::read(root().join("regressions/bag_file/mcap_zstd_record_len_3.6e17")).unwrap();
     let good = std::fs::read(
         Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/fixtures/bags/mcap_zstd_mono8/mcap_zstd_mono8.mcap"),
@@ -173,7 +174,11 @@ fn mcap_chunk_record_length_regression() {
         let (orig, ostats) = mcap_messages(&good);
         assert!(ostats.clean(), "{ostats:?}");
         assert!(msgs.len() < orig.len());
-        assert_eq!(msgs[..], orig[..msgs.len()], "kept messages are the fixture's");
+        assert_eq!(
+            msgs[..],
+            orig[..msgs.len()],
+            "kept messages are the fixture's"
+        );
     }
 }
 
@@ -194,16 +199,18 @@ fn largest_allocation_is_recorded() {
 /// allocation comes near the claim.
 #[test]
 fn mcap_summary_string_length_regression() {
-    let bad = std::fs::read(
-        root().join("regressions/bag_file/mcap_summary_channel_topic_claims_4GiB"),
-    )
-    .unwrap();
+    let bad =
+        std::fs::read(root().join("regressions/bag_file/mcap_summary_channel_topic_claims_4GiB"))
+            .unwrap();
     let good = std::fs::read(root().join("corpus/bag_file/mcap_written")).unwrap();
     assert_eq!(bad.len(), good.len());
     LARGEST.with(|m| m.set(0));
     let (msgs, _) = mcap_messages(&bad[1..]);
     let largest = LARGEST.with(Cell::get);
-    assert!(largest <= MAX_ALLOCATION, "largest allocation {largest} bytes");
+    assert!(
+        largest <= MAX_ALLOCATION,
+        "largest allocation {largest} bytes"
+    );
     let (orig, ostats) = mcap_messages(&good[1..]);
     assert!(ostats.clean(), "{ostats:?}");
     assert!(!orig.is_empty());

@@ -691,7 +691,10 @@ fn start_at_a_non_finite_time_is_refused() {
         assert_eq!((c.state, c.reason), (DockState::Aborted, Reason::BadStamp));
         // A later start at a good time works (from the measured speed).
         let c = s.start(2.0);
-        assert_eq!((c.state, c.reason), (DockState::Approaching, Reason::Started));
+        assert_eq!(
+            (c.state, c.reason),
+            (DockState::Approaching, Reason::Started)
+        );
         assert!(c.stamp == 2.0 && c.speed > 0.0, "{c:?}");
     }
 }

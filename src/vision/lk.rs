@@ -62,8 +62,8 @@
 
 use super::flow::FlowField;
 use super::image::GreyImage;
-use super::lk_grid::{Grid, GridSolver, MAX_LANES};
 pub use super::lk_grid::Kernel;
+use super::lk_grid::{Grid, GridSolver, MAX_LANES};
 use super::lk_ref::{self, RefScratch};
 use super::pyramid::Pyramid;
 use crate::params::Params;
