@@ -166,16 +166,13 @@ impl StandoffObserver {
     }
 
     /// Adds a measurement with the relative standard error `rel` of its τ; its weight is the
-    /// inverse variance 1/(Ẑ·rel)², with Ẑ the *prediction* (not the measurement, which would
-    /// hand a low outlier a large weight) and `rel` floored at [`MIN_REL_ERROR`]. The caller
-    /// passes `rel` about the prediction too (se(D)/D̂, D̂ the divergence Ẑ implies), so that
-    /// neither the gate nor the weight favours an overestimated divergence.
-    fn push(&mut self, z_measured: f64, rel: f64) {
-        let z_ref = self
-            .z()
-            .filter(|z| *z > 0.0)
-            .unwrap_or(z_measured)
-            .max(1e-6);
+    /// inverse variance 1/(Ẑ·rel)², with Ẑ = `z_pred` the *prediction* ([`Self::z`] before
+    /// this measurement; not the measurement, which would hand a low outlier a large weight)
+    /// and `rel` floored at [`MIN_REL_ERROR`]. The caller passes `rel` about the prediction too
+    /// (se(D)/D̂, D̂ the divergence Ẑ implies), so that the weight does not favour an
+    /// overestimated divergence.
+    fn push(&mut self, z_measured: f64, rel: f64, z_pred: Option<f64>) {
+        let z_ref = z_pred.unwrap_or(z_measured).max(1e-6);
         if self.walls.len() == self.window {
             self.walls.pop_front();
         }
@@ -699,7 +696,7 @@ impl Supervisor {
             // se(D)/D̂ with D̂ = D·z_meas/Ẑ the divergence Ẑ implies. The weight uses the latter
             // only: weighting by se/D of the measurement favours overestimated divergences,
             // which look more precise (40 rendered trials stopped 5.57 cm from the wall for a
-            // 5 cm stand-off with it, 4.95 cm without). The gate needs both: a τ that is
+            // 5 cm stand-off with it, 5.04 cm without). The gate needs both: a τ that is
             // imprecise either way is not a wall position — an underestimated divergence
             // (blurred texture close up) must not push Ẑ out, which would drive the robot on.
             // An estimate without a standard error gets DEFAULT_REL_ERROR.
@@ -725,7 +722,7 @@ impl Supervisor {
                         self.implausible_count = 0;
                     }
                 }
-                self.observer.push(z_meas, rel);
+                self.observer.push(z_meas, rel, z_pred);
             }
         }
         // The law (eq. 30).
