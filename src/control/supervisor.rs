@@ -90,6 +90,7 @@
 //! now lands within half a frame's travel of the stand-off:
 //! `Ẑ_front − v·stop_latency ≤ standoff_distance + v_next·Δt/2`.
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 
 use super::command::{Command, DockState, Reason};
@@ -127,6 +128,8 @@ struct StandoffObserver {
     /// Recent wall positions W = Z + s (m) with their weights 1/Z².
     walls: VecDeque<(f64, f64)>,
     window: usize,
+    /// Scratch of [`Self::z`]'s weighted medians (kept so that a frame allocates nothing).
+    scratch: RefCell<(Vec<(f64, f64)>, Vec<(f64, f64)>)>,
 }
 
 impl StandoffObserver {
@@ -135,6 +138,10 @@ impl StandoffObserver {
             odometer: 0.0,
             walls: VecDeque::with_capacity(window.max(1)),
             window: window.max(1),
+            scratch: RefCell::new((
+                Vec::with_capacity(window.max(1)),
+                Vec::with_capacity(window.max(1)),
+            )),
         }
     }
 
@@ -149,13 +156,17 @@ impl StandoffObserver {
         if self.walls.is_empty() {
             return None;
         }
-        let mut w: Vec<(f64, f64)> = self.walls.iter().copied().collect();
-        let med = weighted_median(&mut w);
-        let mut dev: Vec<(f64, f64)> = w.iter().map(|&(x, wt)| ((x - med).abs(), wt)).collect();
-        let sigma = 1.4826 * weighted_median(&mut dev);
+        let mut scratch = self.scratch.borrow_mut();
+        let (w, dev) = &mut *scratch;
+        w.clear();
+        w.extend(self.walls.iter().copied());
+        let med = weighted_median(w);
+        dev.clear();
+        dev.extend(w.iter().map(|&(x, wt)| ((x - med).abs(), wt)));
+        let sigma = 1.4826 * weighted_median(dev);
         let gate = 2.5 * sigma;
         let (mut sw, mut sx) = (0.0, 0.0);
-        for &(x, wt) in &w {
+        for &(x, wt) in w.iter() {
             if (x - med).abs() <= gate {
                 sw += wt;
                 sx += wt * x;
@@ -184,7 +195,9 @@ impl StandoffObserver {
 
 /// Weighted median of (value, weight) pairs (sorts in place; the lower median on a tie).
 fn weighted_median(w: &mut [(f64, f64)]) -> f64 {
-    w.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Unstable (a stable sort allocates a buffer): equal values are interchangeable here, the
+    // cumulative weight before and after a run of them is the same in any order.
+    w.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     let total: f64 = w.iter().map(|p| p.1).sum();
     let mut acc = 0.0;
     for &(x, wt) in w.iter() {
@@ -286,6 +299,10 @@ impl Supervisor {
         let window = p.standoff_window.max(1) as usize;
         if window != self.observer.window {
             self.observer.window = window;
+            self.observer.walls.reserve(window);
+            let scratch = self.observer.scratch.get_mut();
+            scratch.0.reserve(window);
+            scratch.1.reserve(window);
             while self.observer.walls.len() > window {
                 self.observer.walls.pop_front();
             }

@@ -21,7 +21,9 @@ pub mod types;
 
 use std::time::Instant;
 
-pub use types::{Estimate, EstimatorKind, Foe, FoeStatus, PatchEstimate, Validity};
+pub use types::{
+    Estimate, EstimatorKind, Foe, FoeStatus, MAX_PATCHES, PatchEstimate, Patches, Validity,
+};
 
 use crate::camera::Intrinsics;
 use crate::params::Params;
@@ -152,6 +154,8 @@ struct Core {
     fit_scratch: FitScratch,
     tracker: FoeTracker,
     patch_specs: Vec<PatchSpec>,
+    /// (divergence, standard error) of the valid patches being combined.
+    combined: Vec<(f64, f64)>,
     prev_stamp: Option<f64>,
     prev_size: (usize, usize),
     times: StageTimes,
@@ -176,6 +180,7 @@ impl Estimator {
                 fit_scratch: FitScratch::default(),
                 tracker,
                 patch_specs: Vec::new(),
+                combined: Vec::new(),
                 prev_stamp: None,
                 prev_size: (0, 0),
                 times: StageTimes::default(),
@@ -370,13 +375,14 @@ impl Core {
         };
         self.times.foe_ms = ms_since(tf);
 
-        self.patch_specs = self.cfg.patches.patches(width);
+        self.cfg.patches.patches_into(width, &mut self.patch_specs);
         let specs = std::mem::take(&mut self.patch_specs);
+        let mut combined = std::mem::take(&mut self.combined);
         // FOE estimator.
         let tp = Instant::now();
         if est.foe.valid {
             let anchor = (est.foe.x, est.foe.y);
-            est.patches_foe = self.measure_patches(
+            self.measure_patches(
                 &specs,
                 anchor,
                 dt,
@@ -385,21 +391,18 @@ impl Core {
                 height,
                 patch_flow,
                 Some(anchor),
+                &mut est.patches_foe,
             );
             let gamma = self.cfg.motion.gamma;
-            let eq: Vec<(f64, f64)> = est
-                .patches_foe
-                .iter()
-                .filter(|p| p.valid)
-                .map(|p| {
-                    let c = 2.0 / (gamma * p.gain);
-                    (c * p.divergence, c * p.divergence_se)
-                })
-                .collect();
-            if eq.is_empty() {
+            combined.clear();
+            combined.extend(est.patches_foe.iter().filter(|p| p.valid).map(|p| {
+                let c = 2.0 / (gamma * p.gain);
+                (c * p.divergence, c * p.divergence_se)
+            }));
+            if combined.is_empty() {
                 est.validity_foe = Validity::NoDivergence;
             } else {
-                (est.divergence_foe, est.divergence_se_foe) = combine(&eq);
+                (est.divergence_foe, est.divergence_se_foe) = combine(&combined);
                 est.tau_foe = 2.0 / est.divergence_foe;
                 est.validity_foe = if est.divergence_foe.is_finite() {
                     Validity::Valid
@@ -414,18 +417,28 @@ impl Core {
         // Centre estimator (eq. 2) with the same patches about the principal point.
         let tc = Instant::now();
         let anchor = (k.cx, k.cy);
-        est.patches_centre =
-            self.measure_patches(&specs, anchor, dt, k, width, height, patch_flow, None);
-        let ds: Vec<(f64, f64)> = est
-            .patches_centre
-            .iter()
-            .filter(|p| p.valid)
-            .map(|p| (p.divergence, p.divergence_se))
-            .collect();
-        if ds.is_empty() {
+        self.measure_patches(
+            &specs,
+            anchor,
+            dt,
+            k,
+            width,
+            height,
+            patch_flow,
+            None,
+            &mut est.patches_centre,
+        );
+        combined.clear();
+        combined.extend(
+            est.patches_centre
+                .iter()
+                .filter(|p| p.valid)
+                .map(|p| (p.divergence, p.divergence_se)),
+        );
+        if combined.is_empty() {
             est.validity_centre = Validity::NoDivergence;
         } else {
-            (est.divergence_centre, est.divergence_se_centre) = combine(&ds);
+            (est.divergence_centre, est.divergence_se_centre) = combine(&combined);
             est.tau_centre = tau::tau_centre(est.divergence_centre);
             est.validity_centre = if est.divergence_centre.is_finite() {
                 Validity::Valid
@@ -434,6 +447,7 @@ impl Core {
             };
         }
         self.patch_specs = specs;
+        self.combined = combined;
         self.times.patches_centre_ms = ms_since(tc);
         est
     }
@@ -449,79 +463,77 @@ impl Core {
         height: usize,
         patch_flow: &mut dyn RegionFlow,
         foe: Option<(f64, f64)>,
-    ) -> Vec<PatchEstimate> {
+        out: &mut Patches,
+    ) {
         let step = self.cfg.lk.patch_step.max(1) as f64;
         let (wmax, hmax) = (
             (width as f64 - 1.0).max(0.0),
             (height as f64 - 1.0).max(0.0),
         );
-        specs
-            .iter()
-            .map(|s| {
-                let half = 0.5 * s.size;
-                let (cx, cy) = (anchor.0 + s.dx, anchor.1 + s.dy);
-                // Clip to the image; the fit is evaluated at the clipped box's centre.
-                let (x0, x1) = ((cx - half).max(0.0), (cx + half).min(wmax));
-                let (y0, y1) = ((cy - half).max(0.0), (cy + half).min(hmax));
-                let mut pe = PatchEstimate {
-                    x: cx,
-                    y: cy,
-                    half_size: half,
-                    divergence: f64::NAN,
-                    gain: f64::NAN,
-                    vectors: 0,
-                    residual: f64::NAN,
-                    divergence_se: f64::NAN,
-                    valid: false,
-                };
-                let area = ((x1 - x0).max(0.0) * (y1 - y0).max(0.0)) / (s.size * s.size).max(1e-9);
-                if area < 0.5 {
-                    return pe;
-                }
-                let (pcx, pcy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-                let (hx, hy) = (0.5 * (x1 - x0), 0.5 * (y1 - y0));
-                // Centre the sampling grid on the clipped box so the fit stays symmetric.
-                let nx = (2.0 * hx / step).floor();
-                let ny = (2.0 * hy / step).floor();
-                let (sx0, sy0) = (pcx - 0.5 * nx * step, pcy - 0.5 * ny * step);
-                patch_flow.region_flow(
-                    sx0 as f32,
-                    sy0 as f32,
-                    (sx0 + nx * step) as f32,
-                    (sy0 + ny * step) as f32,
-                    step as f32,
-                    &mut self.region,
-                );
-                let Some(fit) = divergence::fit_local(
-                    &self.region,
-                    pcx,
-                    pcy,
-                    hx.max(hy),
-                    self.cfg.patch_min_vectors,
-                    &mut self.fit_scratch,
-                ) else {
-                    return pe;
-                };
-                pe.x = pcx;
-                pe.y = pcy;
-                pe.divergence = fit.divergence / dt;
-                pe.vectors = fit.vectors;
-                pe.residual = fit.rms;
-                // Dense vectors `step` apart share most of their `window`-wide tracking window,
-                // so they are not independent: about (window/2step)² of them carry one
-                // independent measurement (calibrated on rendered approaches: the τ scatter
-                // then matches se/D within about ×1.5 from 0.3 m to 2 m).
-                let correlation = (self.cfg.lk.window as f64 / (2.0 * step)).max(1.0);
-                pe.divergence_se = fit.divergence_se * correlation / dt;
-                pe.gain = match foe {
-                    Some(f) => tau::geometric_gain(k, &self.cfg.motion, f, (pcx, pcy)),
-                    None => 2.0,
-                };
-                pe.valid = pe.divergence.is_finite()
-                    && pe.gain.is_finite()
-                    && pe.gain >= self.cfg.min_gain;
-                pe
-            })
-            .collect()
+        out.clear();
+        out.extend(specs.iter().map(|s| {
+            let half = 0.5 * s.size;
+            let (cx, cy) = (anchor.0 + s.dx, anchor.1 + s.dy);
+            // Clip to the image; the fit is evaluated at the clipped box's centre.
+            let (x0, x1) = ((cx - half).max(0.0), (cx + half).min(wmax));
+            let (y0, y1) = ((cy - half).max(0.0), (cy + half).min(hmax));
+            let mut pe = PatchEstimate {
+                x: cx,
+                y: cy,
+                half_size: half,
+                divergence: f64::NAN,
+                gain: f64::NAN,
+                vectors: 0,
+                residual: f64::NAN,
+                divergence_se: f64::NAN,
+                valid: false,
+            };
+            let area = ((x1 - x0).max(0.0) * (y1 - y0).max(0.0)) / (s.size * s.size).max(1e-9);
+            if area < 0.5 {
+                return pe;
+            }
+            let (pcx, pcy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            let (hx, hy) = (0.5 * (x1 - x0), 0.5 * (y1 - y0));
+            // Centre the sampling grid on the clipped box so the fit stays symmetric.
+            let nx = (2.0 * hx / step).floor();
+            let ny = (2.0 * hy / step).floor();
+            let (sx0, sy0) = (pcx - 0.5 * nx * step, pcy - 0.5 * ny * step);
+            patch_flow.region_flow(
+                sx0 as f32,
+                sy0 as f32,
+                (sx0 + nx * step) as f32,
+                (sy0 + ny * step) as f32,
+                step as f32,
+                &mut self.region,
+            );
+            let Some(fit) = divergence::fit_local(
+                &self.region,
+                pcx,
+                pcy,
+                hx.max(hy),
+                self.cfg.patch_min_vectors,
+                &mut self.fit_scratch,
+            ) else {
+                return pe;
+            };
+            pe.x = pcx;
+            pe.y = pcy;
+            pe.divergence = fit.divergence / dt;
+            pe.vectors = fit.vectors;
+            pe.residual = fit.rms;
+            // Dense vectors `step` apart share most of their `window`-wide tracking window,
+            // so they are not independent: about (window/2step)² of them carry one
+            // independent measurement (calibrated on rendered approaches: the τ scatter
+            // then matches se/D within about ×1.5 from 0.3 m to 2 m).
+            let correlation = (self.cfg.lk.window as f64 / (2.0 * step)).max(1.0);
+            pe.divergence_se = fit.divergence_se * correlation / dt;
+            pe.gain = match foe {
+                Some(f) => tau::geometric_gain(k, &self.cfg.motion, f, (pcx, pcy)),
+                None => 2.0,
+            };
+            pe.valid =
+                pe.divergence.is_finite() && pe.gain.is_finite() && pe.gain >= self.cfg.min_gain;
+            pe
+        }));
     }
 }

@@ -1,6 +1,14 @@
 //! The per-frame output of the estimator.
 
 use serde::{Deserialize, Serialize};
+use smallvec::SmallVec;
+
+/// Most patches a layout can have (the upper bound of `patch.count`): an estimate's patches are
+/// stored inline, so that a frame allocates nothing.
+pub const MAX_PATCHES: usize = 16;
+
+/// The patches of one estimator, inline up to [`MAX_PATCHES`].
+pub type Patches = SmallVec<[PatchEstimate; MAX_PATCHES]>;
 
 /// Which τ/divergence the controller acts on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -119,8 +127,8 @@ pub struct Estimate {
     pub stamp: f64,
     pub dt: f64,
     pub foe: Foe,
-    pub patches_foe: Vec<PatchEstimate>,
-    pub patches_centre: Vec<PatchEstimate>,
+    pub patches_foe: Patches,
+    pub patches_centre: Patches,
     /// Equivalent fronto-parallel divergence 2/τ_foe (1/s): what the controller compares with
     /// D_ref when the FOE estimator is selected.
     pub divergence_foe: f64,
@@ -155,8 +163,8 @@ impl Estimate {
             stamp,
             dt,
             foe: Foe::default(),
-            patches_foe: Vec::new(),
-            patches_centre: Vec::new(),
+            patches_foe: Patches::new(),
+            patches_centre: Patches::new(),
             divergence_foe: f64::NAN,
             divergence_centre: f64::NAN,
             tau_foe: f64::NAN,

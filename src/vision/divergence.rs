@@ -73,29 +73,38 @@ pub struct PatchConfig {
 impl PatchConfig {
     /// The patches for an image `image_width` pixels wide.
     pub fn patches(&self, image_width: usize) -> Vec<PatchSpec> {
-        let (size, dist, angles): (f64, f64, Vec<f64>) = match self.layout {
-            Layout::Onboard => (40.0, 25.0, vec![45.0, 135.0]),
-            Layout::Four45 => (17.0, 12.0, vec![45.0, 135.0, 225.0, 315.0]),
-            Layout::Single51 => (51.0, 0.0, vec![0.0]),
-            Layout::Custom => (self.size, self.distance, self.angles_deg.clone()),
+        let mut out = Vec::new();
+        self.patches_into(image_width, &mut out);
+        out
+    }
+
+    /// [`Self::patches`] into a reused buffer (the per-frame path allocates nothing).
+    pub fn patches_into(&self, image_width: usize, out: &mut Vec<PatchSpec>) {
+        let (size, dist, angles): (f64, f64, &[f64]) = match self.layout {
+            Layout::Onboard => (40.0, 25.0, &[45.0, 135.0]),
+            Layout::Four45 => (17.0, 12.0, &[45.0, 135.0, 225.0, 315.0]),
+            Layout::Single51 => (51.0, 0.0, &[0.0]),
+            Layout::Custom => (self.size, self.distance, &self.angles_deg),
         };
         let scale = if self.reference_width > 0.0 {
             image_width as f64 / self.reference_width
         } else {
             1.0
         };
-        angles
-            .iter()
-            .map(|a| {
-                let t = a.to_radians();
-                PatchSpec {
-                    dx: dist * scale * t.cos(),
-                    dy: -dist * scale * t.sin(),
-                    size: size * scale,
-                }
-            })
-            .filter(|p| !self.above_only || p.dy <= 1e-9)
-            .collect()
+        out.clear();
+        out.extend(
+            angles
+                .iter()
+                .map(|a| {
+                    let t = a.to_radians();
+                    PatchSpec {
+                        dx: dist * scale * t.cos(),
+                        dy: -dist * scale * t.sin(),
+                        size: size * scale,
+                    }
+                })
+                .filter(|p| !self.above_only || p.dy <= 1e-9),
+        );
     }
 }
 

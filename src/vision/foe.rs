@@ -91,6 +91,8 @@ pub struct FoeScratch {
     /// (coordinate along the other axis, zero position, weight) per row / column.
     row_zeros: Vec<(f64, f64, f64)>,
     col_zeros: Vec<(f64, f64, f64)>,
+    /// Absolute residuals of [`robust_line`] (its median is the robust scale).
+    residuals: Vec<f64>,
 }
 
 /// Outcome of scanning one line.
@@ -186,6 +188,7 @@ fn robust_line(
     points: &[(f64, f64, f64)],
     iterations: usize,
     focus: Option<(f64, f64)>,
+    res: &mut Vec<f64>,
 ) -> Option<(f64, f64)> {
     if points.len() < 2 {
         return None;
@@ -224,12 +227,16 @@ fn robust_line(
     let mut pq = fit(None)?;
     for _ in 0..iterations {
         // Robust scale: median absolute residual.
-        let mut res: Vec<f64> = points
-            .iter()
-            .map(|&(c, z, _)| (z - (pq.0 + pq.1 * c)).abs())
-            .collect();
-        res.sort_by(|a, b| a.total_cmp(b));
-        let s = (res[res.len() / 2] / 0.6745).max(0.05);
+        res.clear();
+        res.extend(
+            points
+                .iter()
+                .map(|&(c, z, _)| (z - (pq.0 + pq.1 * c)).abs()),
+        );
+        // Selection, not a stable sort (which allocates a buffer): the same median.
+        let mid = res.len() / 2;
+        let (_, &mut median, _) = res.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+        let s = (median / 0.6745).max(0.05);
         pq = fit(Some((pq.0, pq.1, s)))?;
     }
     Some(pq)
@@ -333,8 +340,8 @@ pub fn sign_count_foe(
                         Some((x, 0.25 * width as f64)),
                     ),
                 };
-                let r = robust_line(&s.row_zeros, 3, focus.0);
-                let c = robust_line(&s.col_zeros, 3, focus.1);
+                let r = robust_line(&s.row_zeros, 3, focus.0, &mut s.residuals);
+                let c = robust_line(&s.col_zeros, 3, focus.1, &mut s.residuals);
                 xy = match (r, c) {
                     (Some((pr, qr)), Some((pc, qc))) => {
                         // x = pr + qr·y, y = pc + qc·x.
