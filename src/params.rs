@@ -476,10 +476,12 @@ params! {
     /// Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255.
     lk_min_eigenvalue: f64 = 1e-3, name = "lk.min_eigenvalue", unit = "(1/px)^2",
         range = (Some(0.0), Some(1e4)), choices = [], runtime = true;
-    /// Spacing of the dense flow in divergence patches (1 or 2). 2 measured as accurate as 1
-    /// (replayed looming_wall/floor_wall: same τ errors) at 45 % less pipeline time.
+    /// Spacing of the dense flow in divergence patches at patch.reference_width, scaled with
+    /// the image like the patches (rounded; 4 px at 640 wide): every patch gets the same ~21×21
+    /// vectors at any resolution. 2 measured as accurate as 1 at 320×240 (replayed
+    /// looming_wall/floor_wall: same τ errors); 4 at 320×240 aborted 1 of 100 closed-loop trials.
     lk_patch_step: i64 = 2, name = "lk.patch_step", unit = "px",
-        range = (Some(1.0), Some(2.0)), choices = [], runtime = true;
+        range = (Some(1.0), Some(8.0)), choices = [], runtime = true;
     /// Largest mean absolute window residual of a valid flow vector (grey levels on 0..255).
     lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",
         range = (Some(0.1), Some(255.0)), choices = [], runtime = true;

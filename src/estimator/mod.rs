@@ -465,7 +465,7 @@ impl Core {
         foe: Option<(f64, f64)>,
         out: &mut Patches,
     ) {
-        let step = self.cfg.lk.patch_step.max(1) as f64;
+        let step = self.cfg.patches.sample_step(self.cfg.lk.patch_step, width) as f64;
         let (wmax, hmax) = (
             (width as f64 - 1.0).max(0.0),
             (height as f64 - 1.0).max(0.0),

@@ -78,6 +78,22 @@ impl PatchConfig {
         out
     }
 
+    /// Factor from `reference_width` pixels to the image's (1 without a reference width).
+    pub fn scale(&self, image_width: usize) -> f64 {
+        if self.reference_width > 0.0 {
+            image_width as f64 / self.reference_width
+        } else {
+            1.0
+        }
+    }
+
+    /// Spacing of the dense patch flow for an image `image_width` pixels wide: `step` pixels at
+    /// `reference_width`, scaled like the patches (rounded, at least 1), so that a patch is
+    /// sampled by the same number of vectors at every resolution.
+    pub fn sample_step(&self, step: usize, image_width: usize) -> usize {
+        ((step.max(1) as f64 * self.scale(image_width)).round() as usize).max(1)
+    }
+
     /// [`Self::patches`] into a reused buffer (the per-frame path allocates nothing).
     pub fn patches_into(&self, image_width: usize, out: &mut Vec<PatchSpec>) {
         let (size, dist, angles): (f64, f64, &[f64]) = match self.layout {
@@ -86,11 +102,7 @@ impl PatchConfig {
             Layout::Single51 => (51.0, 0.0, &[0.0]),
             Layout::Custom => (self.size, self.distance, &self.angles_deg),
         };
-        let scale = if self.reference_width > 0.0 {
-            image_width as f64 / self.reference_width
-        } else {
-            1.0
-        };
+        let scale = self.scale(image_width);
         out.clear();
         out.extend(
             angles

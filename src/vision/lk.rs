@@ -83,7 +83,8 @@ pub struct LkParams {
     pub epsilon: f32,
     /// Minimum of λ_min(G)/n², (grey level/px)² (see the module doc).
     pub min_eigenvalue: f32,
-    /// Spacing of dense patch flow ([`LucasKanade::region_flow`] callers), px (1 or 2).
+    /// Spacing of dense patch flow at `patch.reference_width` (see
+    /// `PatchConfig::sample_step`), px.
     pub patch_step: usize,
     /// Largest mean absolute residual over the window of a valid vector, grey levels.
     pub max_residual: f32,
