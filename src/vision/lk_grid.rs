@@ -733,6 +733,57 @@ impl Kernel {
     }
 }
 
+/// The row blocks of [`GridSolver::tensors_blocked`]: sums over `step` image rows of the five
+/// gradient products, kept in a ring of `m` slots.
+struct RowBlocks<'a> {
+    pl: &'a PyramidLevel,
+    ox: isize,
+    oy: isize,
+    step: usize,
+    m: usize,
+    rw: usize,
+}
+
+impl RowBlocks<'_> {
+    /// Row block b (image rows oy + b·step + 0..step) into ring slot b mod m. A function, not
+    /// a closure, so that it is inlined into the solver's target-feature functions (a closure
+    /// was compiled on its own, for the baseline CPU).
+    #[inline(always)]
+    fn fill(&self, rb: &mut [f32], b: usize) {
+        let (pl, ox, oy, step, m, rw) = (self.pl, self.ox, self.oy, self.step, self.m, self.rw);
+        let slot = &mut rb[(b % m) * 5 * rw..(b % m + 1) * 5 * rw];
+        let (s0, rest) = slot.split_at_mut(rw);
+        let (s1, rest) = rest.split_at_mut(rw);
+        let (s2, rest) = rest.split_at_mut(rw);
+        let (s3, s4) = rest.split_at_mut(rw);
+        for wy in 0..step {
+            let s = pl.gx.index(ox, oy + (b * step + wy) as isize);
+            let gx = &pl.gx.data[s..s + rw];
+            let gy = &pl.gy.data[s..s + rw];
+            let im = &pl.img.data[s..s + rw];
+            if wy == 0 {
+                for c in 0..rw {
+                    let (a, bb, v) = (gx[c], gy[c], im[c]);
+                    s0[c] = a * a;
+                    s1[c] = a * bb;
+                    s2[c] = bb * bb;
+                    s3[c] = a * v;
+                    s4[c] = bb * v;
+                }
+                continue;
+            }
+            for c in 0..rw {
+                let (a, bb, v) = (gx[c], gy[c], im[c]);
+                s0[c] += a * a;
+                s1[c] += a * bb;
+                s2[c] += bb * bb;
+                s3[c] += a * v;
+                s4[c] += bb * v;
+            }
+        }
+    }
+}
+
 /// Reusable buffers of the grid solver.
 #[derive(Debug, Default)]
 pub struct GridSolver {
@@ -1041,44 +1092,19 @@ impl GridSolver {
         ] {
             b.resize(rw, 0.0);
         }
-        // Row block b (image rows oy + b·step + 0..step) into ring slot b mod m.
-        let row_block = |rb: &mut [f32], b: usize| {
-            let slot = &mut rb[(b % m) * 5 * rw..(b % m + 1) * 5 * rw];
-            let (s0, rest) = slot.split_at_mut(rw);
-            let (s1, rest) = rest.split_at_mut(rw);
-            let (s2, rest) = rest.split_at_mut(rw);
-            let (s3, s4) = rest.split_at_mut(rw);
-            for wy in 0..step {
-                let s = pl.gx.index(ox, oy + (b * step + wy) as isize);
-                let gx = &pl.gx.data[s..s + rw];
-                let gy = &pl.gy.data[s..s + rw];
-                let im = &pl.img.data[s..s + rw];
-                if wy == 0 {
-                    for c in 0..rw {
-                        let (a, bb, v) = (gx[c], gy[c], im[c]);
-                        s0[c] = a * a;
-                        s1[c] = a * bb;
-                        s2[c] = bb * bb;
-                        s3[c] = a * v;
-                        s4[c] = bb * v;
-                    }
-                    continue;
-                }
-                for c in 0..rw {
-                    let (a, bb, v) = (gx[c], gy[c], im[c]);
-                    s0[c] += a * a;
-                    s1[c] += a * bb;
-                    s2[c] += bb * bb;
-                    s3[c] += a * v;
-                    s4[c] += bb * v;
-                }
-            }
+        let blk = RowBlocks {
+            pl,
+            ox,
+            oy,
+            step,
+            m,
+            rw,
         };
         for b in 0..m - 1 {
-            row_block(&mut self.rb, b);
+            blk.fill(&mut self.rb, b);
         }
         for j in 0..g.rows {
-            row_block(&mut self.rb, j + m - 1);
+            blk.fill(&mut self.rb, j + m - 1);
             // C_j = Σ of the m row blocks j … j+m−1, in that order.
             for (q, c) in [
                 &mut self.c0,
