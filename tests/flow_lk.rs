@@ -3,41 +3,15 @@
 //! plane, noise; validity on textureless regions; agreement of the fast shared-window solver with
 //! the per-point reference; no heap allocation per frame in steady state.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use flow_docking::bench::{FlowErrors, Homography, Texture, flow_errors, render_pair};
 use flow_docking::vision::{FlowField, FlowStatus, GreyImage, LkParams, LucasKanade};
 
 // ───── allocation counting (per thread, so parallel tests do not disturb each other) ─────
-struct Counting;
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-fn bump() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc_zeroed(l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        bump();
-        unsafe { System.realloc(p, l, n) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
+mod alloc_count;
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-fn allocations() -> usize {
-    ALLOCS.with(|c| c.get())
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
+fn allocations() -> u64 {
+    alloc_count::count()
 }
 
 // ───── helpers ─────

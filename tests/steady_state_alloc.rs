@@ -4,8 +4,6 @@
 //! once as raw `rgb8` / `mono16` payloads (the decoder's path), and after a few warm-up frames
 //! (buffers reach their size) not one allocation may happen on the frame path.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
 
 use flow_docking::camera::Intrinsics;
@@ -14,42 +12,11 @@ use flow_docking::pipeline::{Frame, FrameImage, Pipeline};
 use flow_docking::sim::{CameraPose, ProceduralSpec, Renderer, Scene, Texture};
 use flow_docking::vision::GreyImage;
 
-/// The system allocator, counting allocations (and growing reallocations) per thread.
-struct Counting;
-
-thread_local! {
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-}
-
-fn count() -> u64 {
-    COUNT.with(|c| c.get())
-}
-
-// SAFETY: every call is forwarded unchanged to `System`; `note` neither allocates nor panics.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+mod alloc_count;
+use alloc_count::count;
 
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
 
 fn k(w: u32, h: u32) -> Intrinsics {
     Intrinsics {
