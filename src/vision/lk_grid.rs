@@ -316,210 +316,336 @@ impl Vf for P8 {
     }
 }
 
+/// What every point of one level shares in [`PointIter`]: the previous frame's level (template
+/// `I`, `gx`, `gy`), the current frame's image, the iteration settings and the lane mask of the
+/// last chunk (`tail`).
+struct IterCtx<'a> {
+    prev: &'a PyramidLevel,
+    cur: &'a PaddedImage,
+    k: IterSettings,
+    /// Window side `n = 2r + 1`, lane chunks per window row and their span `nch · L`.
+    n: usize,
+    nch: usize,
+    span: usize,
+    tail: &'a [f32],
+}
+
+impl<'a> IterCtx<'a> {
+    /// # Panics
+    /// If the levels' strides differ or `tail` is shorter than `L` lanes (caller bugs).
+    fn new(
+        prev: &'a PyramidLevel,
+        cur: &'a PaddedImage,
+        k: IterSettings,
+        lanes: usize,
+        tail: &'a [f32],
+    ) -> Self {
+        let n = 2 * k.r + 1;
+        let nch = n.div_ceil(lanes);
+        assert!(prev.gx.stride == cur.stride && prev.gy.stride == cur.stride);
+        assert!(prev.img.stride == cur.stride);
+        assert!(tail.len() >= lanes);
+        Self {
+            prev,
+            cur,
+            k,
+            n,
+            nch,
+            span: nch * lanes,
+            tail,
+        }
+    }
+}
+
 /// Gauss–Newton iterations of one point (inverse-compositional, see [`super::lk`]): template
-/// at whole pixel `(xk, yk)` of `prev`, current frame `cur`, inverse tensor `inv`, template
-/// term `gt = Σ g·I` over the window, start `d`; vectors `V`.
+/// at whole pixel `(xk, yk)` of `prev`, inverse tensor `inv`, template term `gt = Σ g·I` over
+/// the window, start `d`.
 ///
 /// With `b = Σ_w g(w)·J(p + d + w) − gt` and `J` read bilinearly with one weight set for the
 /// whole window (`d = ⌊d⌋ + (fx, fy)`), `b` is the same weighted sum of four whole-pixel
 /// correlations, `Σ_w g·J(p + d + w) = Σ_{a,b∈{0,1}} w_ab(fx, fy)·S_ab(⌊d⌋)` with
 /// `S_ab = Σ_w g(w)·J(p + ⌊d⌋ + (a, b) + w)` and `w_00 = (1−fx)(1−fy)`, `w_10 = fx(1−fy)`,
-/// `w_01 = (1−fx)fy`, `w_11 = fx·fy`. So the window is read only when `⌊d⌋` changes; the
-/// sub-pixel steps that follow (most iterations) cost a few scalar operations. The residual
-/// `Σ|J − I|` (`RES`, final level) is not linear in `J`; it is one extra window pass at the
-/// last iteration's position, after the loop. `tail` masks the lanes past the window in the last
-/// lane chunk (pixels outside the image need no mask in `S`: their gradient is 0; the residual
-/// uses `mask`).
-///
-/// # Safety
-/// The CPU must support `V`'s features; `tail.len() ≥ V::L`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn iterate_point<V: Vf, const RES: bool>(
-    prev: &PyramidLevel,
-    cur: &PaddedImage,
+/// `w_01 = (1−fx)fy`, `w_11 = fx·fy`. So the window is read only when `⌊d⌋` changes
+/// ([`Self::step`] calls [`correlate`]); the sub-pixel steps that follow (most iterations) cost
+/// a few scalar operations. Those form one long dependency chain (floor, weights, `b`, the
+/// update, the convergence test), so the solver advances a batch of points one iteration at a
+/// time, round robin ([`GridSolver::solve_level_impl`]): the chains of different points
+/// overlap in the CPU instead of waiting on each other. Every point still takes exactly the
+/// steps it would alone. The residual `Σ|J − I|` (final level) is not linear in `J`; it is one
+/// extra window pass at the last iteration's position ([`residual`]).
+#[derive(Clone, Copy)]
+struct PointIter {
     xk: isize,
     yk: isize,
+    /// First index of the template window in the previous level's buffers.
+    t0: usize,
     inv: [f32; 3],
     gt: (f32, f32),
-    d: (f32, f32),
-    k: IterSettings,
-    tail: &[f32],
-    mask: &[f32],
-    mask_stride: usize,
-) -> Track {
-    let l = V::L;
-    let r = k.r as isize;
-    let n = 2 * k.r + 1;
-    let nch = n.div_ceil(l);
-    let span = nch * l;
-    let st = cur.stride;
-    let t0 = prev.gx.index(xk - r, yk - r);
-    // Template gradient reads (rows 0..n, columns 0..span) stay inside their buffers.
-    assert!(t0 + (n - 1) * st + span <= prev.gx.data.len().min(prev.gy.data.len()));
-    assert!(prev.gx.stride == st && prev.gy.stride == st);
-    assert!(!RES || (t0 + (n - 1) * st + span <= prev.img.data.len() && prev.img.stride == st));
-    assert!(!RES || (n - 1) * mask_stride + span <= mask.len());
-    assert!(tail.len() >= l);
-    let (gxp, gyp) = (prev.gx.data.as_ptr(), prev.gy.data.as_ptr());
-    let (tp, mp) = (prev.img.data.as_ptr(), mask.as_ptr());
-    let jp = cur.data.as_ptr();
-    let (mut du, mut dv) = d;
-    let (mut pdx, mut pdy) = (0.0f32, 0.0f32);
-    let mut out = Track {
-        du,
-        dv,
-        converged: false,
-        lost: None,
-        last_step: f32::INFINITY,
-        abs_sum: f32::NAN,
-    };
-    // The integer cell of the correlations in `sc`, and where the last iteration read J.
-    let mut cell: Option<(isize, isize)> = None;
-    let mut sc = [0.0f32; 8]; // S00, S10, S01, S11 of gx, then of gy
-    let (mut last_c0, mut last_fx, mut last_fy) = (0usize, 0.0f32, 0.0f32);
-    let eps2 = k.epsilon * k.epsilon;
-    let mut last2 = f32::INFINITY;
-    // SAFETY (whole body): every read below lies in the blocks checked by the asserts above and
-    // by `block_start` (rows 0..=n, columns 0..=span of the current frame's block); the CPU
-    // features are the caller's obligation.
-    unsafe {
-        let tailv = V::ld(tail.as_ptr());
-        for it in 0..k.max_iterations {
-            let (qx, qy) = (xk as f32 + du, yk as f32 + dv);
-            if !(qx.is_finite() && qy.is_finite()) || qx.abs() > 1e7 || qy.abs() > 1e7 {
-                out.lost = Some(FlowStatus::NonFinite);
-                return out;
-            }
-            let (ix, iy) = (floor_i(qx), floor_i(qy));
-            // The block (and its bounds check) changes only with the cell.
-            if cell != Some((ix, iy)) {
-                let Some(c0) = block_start(cur, ix - r, iy - r, n, span) else {
-                    out.lost = Some(FlowStatus::OutOfImage);
-                    return out;
-                };
-                cell = Some((ix, iy));
-                last_c0 = c0;
-                let mut tot = [V::zero(); 8];
-                for ch in 0..nch {
-                    let o = ch * l;
-                    let mut s = [V::zero(); 8];
-                    let row = |w: usize| -> (V, V) {
-                        let p = c0 + w * st + o;
-                        (V::ld(jp.add(p)), V::ld(jp.add(p + 1)))
-                    };
-                    let (mut a0, mut a1) = row(0);
-                    for wy in 0..n {
-                        let (b0, b1) = row(wy + 1);
-                        let to = t0 + wy * st + o;
-                        let (gx, gy) = (V::ld(gxp.add(to)), V::ld(gyp.add(to)));
-                        s[0] = V::fma(gx, a0, s[0]);
-                        s[1] = V::fma(gx, a1, s[1]);
-                        s[2] = V::fma(gx, b0, s[2]);
-                        s[3] = V::fma(gx, b1, s[3]);
-                        s[4] = V::fma(gy, a0, s[4]);
-                        s[5] = V::fma(gy, a1, s[5]);
-                        s[6] = V::fma(gy, b0, s[6]);
-                        s[7] = V::fma(gy, b1, s[7]);
-                        (a0, a1) = (b0, b1);
-                    }
-                    let last = ch + 1 == nch;
-                    for (t, v) in tot.iter_mut().zip(s) {
-                        *t = V::add(*t, if last { V::mul(v, tailv) } else { v });
-                    }
-                }
-                sc = V::hsum8(tot);
-            }
-            let (fx, fy) = (qx - ix as f32, qy - iy as f32);
-            (last_fx, last_fy) = (fx, fy);
-            let w = [
-                (1.0 - fx) * (1.0 - fy),
-                fx * (1.0 - fy),
-                (1.0 - fx) * fy,
-                fx * fy,
-            ];
-            let sx = w[0] * sc[0] + w[1] * sc[1] + w[2] * sc[2] + w[3] * sc[3];
-            let sy = w[0] * sc[4] + w[1] * sc[5] + w[2] * sc[6] + w[3] * sc[7];
-            let (bx, by) = (sx - gt.0, sy - gt.1);
-            let dx = -(inv[0] * bx + inv[1] * by);
-            let dy = -(inv[1] * bx + inv[2] * by);
-            if !(dx.is_finite() && dy.is_finite()) {
-                out.lost = Some(FlowStatus::NonFinite);
-                return out;
-            }
-            du += dx;
-            dv += dy;
-            // Squared lengths against ε² (no square root in the loop; `last_step` is formed once
-            // at the end).
-            let len2 = dx * dx + dy * dy;
-            last2 = len2;
-            if len2 < eps2 {
-                out.converged = true;
-                break;
-            }
-            // Oscillation between two positions: take the midpoint and stop (as OpenCV does).
-            if it > 0 && (dx + pdx) * (dx + pdx) + (dy + pdy) * (dy + pdy) < eps2 {
-                du -= 0.5 * dx;
-                dv -= 0.5 * dy;
-                out.converged = true;
-                break;
-            }
-            pdx = dx;
-            pdy = dy;
-        }
-        out.last_step = last2.sqrt();
-        if RES && cell.is_some() {
-            // Σ|J − I| at the last iteration's position (bilinear J as a horizontal blend per
-            // row, then a vertical blend of two rows), masked to the window inside the image.
-            let (fxv, fyv) = (V::splat(last_fx), V::splat(last_fy));
-            let ones = V::splat(1.0);
-            let mut ra = V::zero();
-            for ch in 0..nch {
-                let o = ch * l;
-                // An interior window (`mask_stride == 0`) has the same mask on every row: all
-                // ones but past the window in the last chunk (`tail`), kept in a register.
-                let mrow = if ch + 1 == nch { tailv } else { ones };
-                let hrow = |w: usize| -> V {
-                    let p = last_c0 + w * st + o;
-                    let a = V::ld(jp.add(p));
-                    V::fma(fxv, V::sub(V::ld(jp.add(p + 1)), a), a)
-                };
-                let (mut r0, mut r1) = (V::zero(), V::zero());
-                // |J − I|·mask of window row w, accumulated into r.
-                let term = |r: V, jw: V, w: usize| -> V {
-                    let e = V::abs(V::sub(jw, V::ld(tp.add(t0 + w * st + o))));
-                    let m = if mask_stride == 0 {
-                        mrow
-                    } else {
-                        V::ld(mp.add(w * mask_stride + o))
-                    };
-                    V::fma(e, m, r)
-                };
-                let mut h0 = hrow(0);
-                let mut wy = 0;
-                while wy + 2 <= n {
-                    let h1 = hrow(wy + 1);
-                    let h2 = hrow(wy + 2);
-                    r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
-                    r1 = term(r1, V::fma(fyv, V::sub(h2, h1), h1), wy + 1);
-                    h0 = h2;
-                    wy += 2;
-                }
-                if wy < n {
-                    let h1 = hrow(wy + 1);
-                    r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
-                }
-                ra = V::add(ra, V::add(r0, r1));
-            }
-            out.abs_sum = V::hsum(ra);
-        }
-    }
-    out.du = du;
-    out.dv = dv;
-    out
+    du: f32,
+    dv: f32,
+    /// The previous update (oscillation test).
+    pdx: f32,
+    pdy: f32,
+    /// Iterations done.
+    it: usize,
+    /// The integer cell of the correlations in `sc` (S00, S10, S01, S11 of gx, then of gy),
+    /// the block's first index, and the fractional position of the last iteration.
+    cell: Option<(isize, isize)>,
+    sc: [f32; 8],
+    last_c0: usize,
+    last_fx: f32,
+    last_fy: f32,
+    /// Squared length of the last update.
+    last2: f32,
+    converged: bool,
+    lost: Option<FlowStatus>,
+    done: bool,
 }
 
-/// Explicit x86-64 vectors for [`iterate_point`]. Written out by hand with `std::arch`: the
+impl PointIter {
+    /// A point at `(xk, yk)` starting from `d`.
+    ///
+    /// # Panics
+    /// If the template window (rows 0..n, columns 0..span) leaves the previous level's
+    /// buffers (a caller bug: the border is sized for it).
+    fn new(
+        c: &IterCtx,
+        xk: isize,
+        yk: isize,
+        inv: [f32; 3],
+        gt: (f32, f32),
+        d: (f32, f32),
+    ) -> Self {
+        let r = c.k.r as isize;
+        let t0 = c.prev.gx.index(xk - r, yk - r);
+        let end = t0 + (c.n - 1) * c.cur.stride + c.span;
+        let prev = c.prev;
+        assert!(end <= prev.gx.data.len().min(prev.gy.data.len()).min(prev.img.data.len()));
+        Self {
+            xk,
+            yk,
+            t0,
+            inv,
+            gt,
+            du: d.0,
+            dv: d.1,
+            pdx: 0.0,
+            pdy: 0.0,
+            it: 0,
+            cell: None,
+            sc: [0.0; 8],
+            last_c0: 0,
+            last_fx: 0.0,
+            last_fy: 0.0,
+            last2: f32::INFINITY,
+            converged: false,
+            lost: None,
+            done: c.k.max_iterations == 0,
+        }
+    }
+
+    /// One Gauss–Newton iteration (reading the window first when the cell changed); sets
+    /// `done` when the point converged, was lost or used its iterations.
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s features, and `c.tail` and the lanes must be `V`'s.
+    #[inline(always)]
+    unsafe fn step<V: Vf>(&mut self, c: &IterCtx) {
+        let r = c.k.r as isize;
+        let (qx, qy) = (self.xk as f32 + self.du, self.yk as f32 + self.dv);
+        if !(qx.is_finite() && qy.is_finite()) || qx.abs() > 1e7 || qy.abs() > 1e7 {
+            self.lost = Some(FlowStatus::NonFinite);
+            self.done = true;
+            return;
+        }
+        let (ix, iy) = (floor_i(qx), floor_i(qy));
+        // The block (and its bounds check) changes only with the cell.
+        if self.cell != Some((ix, iy)) {
+            let Some(c0) = block_start(c.cur, ix - r, iy - r, c.n, c.span) else {
+                self.lost = Some(FlowStatus::OutOfImage);
+                self.done = true;
+                return;
+            };
+            self.cell = Some((ix, iy));
+            self.last_c0 = c0;
+            // SAFETY: `c0` is checked by `block_start`, `t0` by `new`; CPU features: caller.
+            self.sc = unsafe { correlate::<V>(c, self.t0, c0) };
+        }
+        let (fx, fy) = (qx - ix as f32, qy - iy as f32);
+        (self.last_fx, self.last_fy) = (fx, fy);
+        let w = [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ];
+        let sc = &self.sc;
+        let sx = w[0] * sc[0] + w[1] * sc[1] + w[2] * sc[2] + w[3] * sc[3];
+        let sy = w[0] * sc[4] + w[1] * sc[5] + w[2] * sc[6] + w[3] * sc[7];
+        let (bx, by) = (sx - self.gt.0, sy - self.gt.1);
+        let inv = self.inv;
+        let dx = -(inv[0] * bx + inv[1] * by);
+        let dy = -(inv[1] * bx + inv[2] * by);
+        if !(dx.is_finite() && dy.is_finite()) {
+            self.lost = Some(FlowStatus::NonFinite);
+            self.done = true;
+            return;
+        }
+        self.du += dx;
+        self.dv += dy;
+        // Squared lengths against ε² (no square root in the loop; `last_step` is formed once
+        // at the end).
+        let eps2 = c.k.epsilon * c.k.epsilon;
+        let len2 = dx * dx + dy * dy;
+        self.last2 = len2;
+        if len2 < eps2 {
+            self.converged = true;
+            self.done = true;
+            return;
+        }
+        // Oscillation between two positions: take the midpoint and stop (as OpenCV does).
+        let (sx2, sy2) = (dx + self.pdx, dy + self.pdy);
+        if self.it > 0 && sx2 * sx2 + sy2 * sy2 < eps2 {
+            self.du -= 0.5 * dx;
+            self.dv -= 0.5 * dy;
+            self.converged = true;
+            self.done = true;
+            return;
+        }
+        self.pdx = dx;
+        self.pdy = dy;
+        self.it += 1;
+        if self.it >= c.k.max_iterations {
+            self.done = true;
+        }
+    }
+
+    /// The outcome; `abs_sum` is the residual when the caller computed it (else NaN).
+    fn track(&self, abs_sum: f32) -> Track {
+        Track {
+            du: self.du,
+            dv: self.dv,
+            converged: self.converged,
+            lost: self.lost,
+            last_step: self.last2.sqrt(),
+            abs_sum,
+        }
+    }
+}
+
+/// The eight correlations `S_ab` of gx and gy (see [`PointIter`]) between the template window
+/// at `t0` of `c.prev` and the current frame's block at `c0`.
+///
+/// # Safety
+/// The CPU must support `V`'s features; `t0` and `c0` must be checked (rows 0..=n, columns
+/// 0..=span of the current frame's block; rows 0..n, columns 0..span of the template).
+#[inline(always)]
+unsafe fn correlate<V: Vf>(c: &IterCtx, t0: usize, c0: usize) -> [f32; 8] {
+    let l = V::L;
+    let (n, st) = (c.n, c.cur.stride);
+    let (gxp, gyp) = (c.prev.gx.data.as_ptr(), c.prev.gy.data.as_ptr());
+    let jp = c.cur.data.as_ptr();
+    // SAFETY: the reads lie in the checked blocks (see above).
+    unsafe {
+        let tailv = V::ld(c.tail.as_ptr());
+        let mut tot = [V::zero(); 8];
+        for ch in 0..c.nch {
+            let o = ch * l;
+            let mut s = [V::zero(); 8];
+            let row = |w: usize| -> (V, V) {
+                let p = c0 + w * st + o;
+                (V::ld(jp.add(p)), V::ld(jp.add(p + 1)))
+            };
+            let (mut a0, mut a1) = row(0);
+            for wy in 0..n {
+                let (b0, b1) = row(wy + 1);
+                let to = t0 + wy * st + o;
+                let (gx, gy) = (V::ld(gxp.add(to)), V::ld(gyp.add(to)));
+                s[0] = V::fma(gx, a0, s[0]);
+                s[1] = V::fma(gx, a1, s[1]);
+                s[2] = V::fma(gx, b0, s[2]);
+                s[3] = V::fma(gx, b1, s[3]);
+                s[4] = V::fma(gy, a0, s[4]);
+                s[5] = V::fma(gy, a1, s[5]);
+                s[6] = V::fma(gy, b0, s[6]);
+                s[7] = V::fma(gy, b1, s[7]);
+                (a0, a1) = (b0, b1);
+            }
+            let last = ch + 1 == c.nch;
+            for (t, v) in tot.iter_mut().zip(s) {
+                *t = V::add(*t, if last { V::mul(v, tailv) } else { v });
+            }
+        }
+        V::hsum8(tot)
+    }
+}
+
+/// `Σ|J − I|` at a point's last iteration position (bilinear J as a horizontal blend per row,
+/// then a vertical blend of two rows), masked to the window inside the image: `mask_stride`
+/// 0 means an interior window (every row all ones but past the window, `tail`), else `mask`
+/// holds one row of `span` weights per window row.
+///
+/// # Safety
+/// The CPU must support `V`'s features; the point must have read a cell (`cell` is some),
+/// and `mask` must hold `n` rows of `mask_stride` (when not 0).
+#[inline(always)]
+unsafe fn residual<V: Vf>(c: &IterCtx, p: &PointIter, mask: &[f32], mask_stride: usize) -> f32 {
+    let l = V::L;
+    let (n, st) = (c.n, c.cur.stride);
+    assert!(mask_stride == 0 || (n - 1) * mask_stride + c.span <= mask.len());
+    let (tp, mp) = (c.prev.img.data.as_ptr(), mask.as_ptr());
+    let jp = c.cur.data.as_ptr();
+    let (t0, c0) = (p.t0, p.last_c0);
+    // SAFETY: the reads lie in the blocks checked by `PointIter::new` and `block_start`, and
+    // the mask rows by the assert above.
+    unsafe {
+        let tailv = V::ld(c.tail.as_ptr());
+        let (fxv, fyv) = (V::splat(p.last_fx), V::splat(p.last_fy));
+        let ones = V::splat(1.0);
+        let mut ra = V::zero();
+        for ch in 0..c.nch {
+            let o = ch * l;
+            let mrow = if ch + 1 == c.nch { tailv } else { ones };
+            let hrow = |w: usize| -> V {
+                let q = c0 + w * st + o;
+                let a = V::ld(jp.add(q));
+                V::fma(fxv, V::sub(V::ld(jp.add(q + 1)), a), a)
+            };
+            let (mut r0, mut r1) = (V::zero(), V::zero());
+            // |J − I|·mask of window row w, accumulated into r.
+            let term = |r: V, jw: V, w: usize| -> V {
+                let e = V::abs(V::sub(jw, V::ld(tp.add(t0 + w * st + o))));
+                let m = if mask_stride == 0 {
+                    mrow
+                } else {
+                    V::ld(mp.add(w * mask_stride + o))
+                };
+                V::fma(e, m, r)
+            };
+            let mut h0 = hrow(0);
+            let mut wy = 0;
+            while wy + 2 <= n {
+                let h1 = hrow(wy + 1);
+                let h2 = hrow(wy + 2);
+                r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
+                r1 = term(r1, V::fma(fyv, V::sub(h2, h1), h1), wy + 1);
+                h0 = h2;
+                wy += 2;
+            }
+            if wy < n {
+                let h1 = hrow(wy + 1);
+                r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
+            }
+            ra = V::add(ra, V::add(r0, r1));
+        }
+        V::hsum(ra)
+    }
+}
+
+/// Points advanced together, round robin (see [`PointIter`]).
+const BATCH: usize = 8;
+
+/// Explicit x86-64 vectors for [`correlate`] and [`residual`]. Written out by hand with `std::arch`: the
 /// compiler's auto-vectorisation of portable `[f32; 8]` loops gave 4-wide code with scalar
 /// shuffles in the reductions (measured: ~3.5× the instructions of this kernel on AVX2).
 #[cfg(target_arch = "x86_64")]
@@ -1198,62 +1324,71 @@ impl GridSolver {
         self.mask.clear();
         self.mask.resize((n + 1) * span, 0.0);
         self.mask[..n].fill(1.0);
-        for j in 0..g.rows {
-            for i in 0..g.cols {
-                let kk = j * g.cols + i;
+        let ctx = IterCtx::new(pl, ci, k, L, &tail);
+        // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), iterated
+        // round robin until every one is done.
+        let mut idx = [0usize; BATCH];
+        let mut pts: [Option<PointIter>; BATCH] = [None; BATCH];
+        let mut next = 0;
+        while next < np {
+            let mut nb = 0;
+            while nb < BATCH && next < np {
+                let kk = next;
+                next += 1;
                 if self.st[kk] == FlowStatus::LowEigenvalue {
                     continue;
                 }
-                let (x, y) = g.position(i, j);
-                let (x, y) = (x as isize, y as isize);
-                let interior = x - ri >= 0 && y - ri >= 0 && x + ri < w && y + ri < h;
-                let (mask, mask_stride) = if interior || !final_level {
-                    (&self.mask[..span], 0)
-                } else {
-                    let em = &mut self.mask[span..];
-                    for wy in 0..n {
-                        let yy = y - ri + wy as isize;
-                        for c in 0..span {
-                            let xx = x - ri + c as isize;
-                            let inside = c < n && xx >= 0 && xx < w && yy >= 0 && yy < h;
-                            em[wy * span + c] = if inside { 1.0 } else { 0.0 };
-                        }
+                let (x, y) = g.position(kk % g.cols, kk / g.cols);
+                let d = (self.du[kk], self.dv[kk]);
+                idx[nb] = kk;
+                pts[nb] = Some(PointIter::new(
+                    &ctx,
+                    x as isize,
+                    y as isize,
+                    self.inv[kk],
+                    self.gt[kk],
+                    d,
+                ));
+                nb += 1;
+            }
+            loop {
+                let mut active = false;
+                for pt in pts[..nb].iter_mut().flatten() {
+                    if !pt.done {
+                        // SAFETY: the caller guarantees V's CPU features; `ctx` is V's.
+                        unsafe { pt.step::<V>(&ctx) };
+                        active = true;
                     }
-                    (&self.mask[span..], span)
-                };
-                let (inv, gt, d) = (self.inv[kk], self.gt[kk], (self.du[kk], self.dv[kk]));
-                // SAFETY: the caller guarantees V's CPU features; `tail` has MAX_LANES ≥ L.
-                let t = unsafe {
-                    if final_level {
-                        iterate_point::<V, true>(
-                            pl,
-                            ci,
-                            x,
-                            y,
-                            inv,
-                            gt,
-                            d,
-                            k,
-                            &tail,
-                            mask,
-                            mask_stride,
-                        )
+                }
+                if !active {
+                    break;
+                }
+            }
+            for (q, &kk) in idx[..nb].iter().enumerate() {
+                let Some(pt) = pts[q].take() else { continue };
+                let (x, y) = (pt.xk, pt.yk);
+                let abs_sum = if final_level && pt.lost.is_none() && pt.cell.is_some() {
+                    let interior = x - ri >= 0 && y - ri >= 0 && x + ri < w && y + ri < h;
+                    let (mask, mask_stride) = if interior {
+                        (&self.mask[..span], 0)
                     } else {
-                        iterate_point::<V, false>(
-                            pl,
-                            ci,
-                            x,
-                            y,
-                            inv,
-                            gt,
-                            d,
-                            k,
-                            &tail,
-                            mask,
-                            mask_stride,
-                        )
-                    }
+                        let em = &mut self.mask[span..];
+                        for wy in 0..n {
+                            let yy = y - ri + wy as isize;
+                            for c in 0..span {
+                                let xx = x - ri + c as isize;
+                                let inside = c < n && xx >= 0 && xx < w && yy >= 0 && yy < h;
+                                em[wy * span + c] = if inside { 1.0 } else { 0.0 };
+                            }
+                        }
+                        (&self.mask[span..], span)
+                    };
+                    // SAFETY: as above; the point read a cell, `mask` has n rows.
+                    unsafe { residual::<V>(&ctx, &pt, mask, mask_stride) }
+                } else {
+                    f32::NAN
                 };
+                let t = pt.track(abs_sum);
                 match t.lost {
                     // A lost point keeps its initial value (a smooth guess for its neighbours
                     // at the next level).
