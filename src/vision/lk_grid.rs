@@ -14,10 +14,15 @@
 //!   and `C` and `G_k` are sums of m blocks (see `GridSolver::tensors_blocked`). `G_k⁻¹` and
 //!   the eigenvalue test are done once per level (the previous frame's gradients are fixed:
 //!   inverse-compositional form).
-//! * **Vectorised iterations.** Each Gauss–Newton step reads the current frame's window at
-//!   `p + d` with one bilinear weight set for the whole window, row by row in lanes of 8 (AVX2)
-//!   or 16 (AVX-512), chosen at run time, accumulating `b = Σ e·g` and `Σ|e|` lane-wise. A point
-//!   stops as soon as its update is below ε, so converged points cost nothing further.
+//! * **Vectorised window passes.** A point's window is read (the four whole-pixel
+//!   correlations of the bilinear blend, see [`Batch`]) only when the integer part of its
+//!   displacement changes, row by row in lanes of 8 (AVX2) or 16 (AVX-512), chosen at run time;
+//!   the mean absolute residual is one more such pass at the final position.
+//! * **Points in lanes.** The sub-pixel Gauss–Newton steps between reads are a few scalar
+//!   operations but one long dependency chain per point; eight points are iterated together as
+//!   the eight lanes of one vector, with convergence, oscillation and loss as lane masks, so
+//!   a converged point's lane rides along idle and the result is bit-identical to iterating each
+//!   point alone.
 //!
 //! The pixels of a window outside the image have zero gradient (see [`super::pyramid`]) and are
 //! masked out of the residual, so a window reaching beyond the edge is clipped to the image.
@@ -172,13 +177,6 @@ fn interp_valid(f: &FlowField, x: f32, y: f32) -> (f32, f32) {
     }
 }
 
-/// `⌊x⌋` for |x| < 2³¹ without a libm call.
-#[inline(always)]
-fn floor_i(x: f32) -> isize {
-    let t = x as i32;
-    (if (t as f32) > x { t - 1 } else { t }) as isize
-}
-
 /// `G⁻¹` of the tensor `[a11 a12; a12 a22]` of a window of `area` pixels and the status
 /// after the eigenvalue test (`NotConverged` for now when it passes, else `LowEigenvalue`).
 #[inline(always)]
@@ -241,6 +239,8 @@ fn block_start(img: &PaddedImage, x0: isize, y0: isize, n: usize, span: usize) -
 /// inline), and `ld` must read inside one allocation.
 trait Vf: Copy {
     const L: usize;
+    /// The 8-lane vector that iterates a batch of points, one point per lane (see [`Batch`]).
+    type B: Lane8;
     unsafe fn zero() -> Self;
     unsafe fn splat(x: f32) -> Self;
     unsafe fn ld(p: *const f32) -> Self;
@@ -258,6 +258,18 @@ trait Vf: Copy {
     }
 }
 
+/// An 8-lane vector with the comparisons and selections of [`Batch::iterate`]. Masks are
+/// bit sets, bit `q` for lane `q`; comparisons are ordered (false where a lane is NaN).
+trait Lane8: Vf {
+    unsafe fn st(self, out: &mut [f32; 8]);
+    unsafe fn floor(a: Self) -> Self;
+    unsafe fn le_bits(a: Self, b: Self) -> u8;
+    unsafe fn lt_bits(a: Self, b: Self) -> u8;
+    unsafe fn eq_bits(a: Self, b: Self) -> u8;
+    /// Lane q of `a` where bit q of `m` is set, else of `b`.
+    unsafe fn select(m: u8, a: Self, b: Self) -> Self;
+}
+
 /// A portable vector of 8 lanes (plain Rust arrays; for CPUs without AVX2).
 #[derive(Clone, Copy)]
 struct P8([f32; 8]);
@@ -269,8 +281,38 @@ impl P8 {
     }
 }
 
+impl Lane8 for P8 {
+    #[inline(always)]
+    unsafe fn st(self, out: &mut [f32; 8]) {
+        *out = self.0;
+    }
+    #[inline(always)]
+    unsafe fn floor(a: Self) -> Self {
+        P8(a.0.map(f32::floor))
+    }
+    #[inline(always)]
+    unsafe fn le_bits(a: Self, b: Self) -> u8 {
+        (0..8).fold(0, |m, q| m | (((a.0[q] <= b.0[q]) as u8) << q))
+    }
+    #[inline(always)]
+    unsafe fn lt_bits(a: Self, b: Self) -> u8 {
+        (0..8).fold(0, |m, q| m | (((a.0[q] < b.0[q]) as u8) << q))
+    }
+    #[inline(always)]
+    unsafe fn eq_bits(a: Self, b: Self) -> u8 {
+        (0..8).fold(0, |m, q| m | (((a.0[q] == b.0[q]) as u8) << q))
+    }
+    #[inline(always)]
+    unsafe fn select(m: u8, a: Self, b: Self) -> Self {
+        P8(std::array::from_fn(|q| {
+            if m >> q & 1 == 1 { a.0[q] } else { b.0[q] }
+        }))
+    }
+}
+
 impl Vf for P8 {
     const L: usize = 8;
+    type B = P8;
     #[inline(always)]
     unsafe fn zero() -> Self {
         P8([0.0; 8])
@@ -316,7 +358,7 @@ impl Vf for P8 {
     }
 }
 
-/// What every point of one level shares in [`PointIter`]: the previous frame's level (template
+/// What every point of one level shares in [`Batch`]: the previous frame's level (template
 /// `I`, `gx`, `gy`), the current frame's image, the iteration settings and the lane mask of the
 /// last chunk (`tail`).
 struct IterCtx<'a> {
@@ -357,183 +399,255 @@ impl<'a> IterCtx<'a> {
     }
 }
 
-/// Gauss–Newton iterations of one point (inverse-compositional, see [`super::lk`]): template
-/// at whole pixel `(xk, yk)` of `prev`, inverse tensor `inv`, template term `gt = Σ g·I` over
-/// the window, start `d`.
+/// Gauss–Newton iterations of up to eight points (inverse-compositional, see [`super::lk`]),
+/// one point per vector lane: the template at whole pixel `(xk, yk)` of `prev`, inverse
+/// tensor `inv`, template term `gt = Σ g·I` over the window, start `d`.
 ///
 /// With `b = Σ_w g(w)·J(p + d + w) − gt` and `J` read bilinearly with one weight set for the
 /// whole window (`d = ⌊d⌋ + (fx, fy)`), `b` is the same weighted sum of four whole-pixel
 /// correlations, `Σ_w g·J(p + d + w) = Σ_{a,b∈{0,1}} w_ab(fx, fy)·S_ab(⌊d⌋)` with
 /// `S_ab = Σ_w g(w)·J(p + ⌊d⌋ + (a, b) + w)` and `w_00 = (1−fx)(1−fy)`, `w_10 = fx(1−fy)`,
-/// `w_01 = (1−fx)fy`, `w_11 = fx·fy`. So the window is read only when `⌊d⌋` changes
-/// ([`Self::step`] calls [`correlate`]); the sub-pixel steps that follow (most iterations) cost
-/// a few scalar operations. Those form one long dependency chain (floor, weights, `b`, the
-/// update, the convergence test), so the solver advances a batch of points one iteration at a
-/// time, round robin ([`GridSolver::solve_level_impl`]): the chains of different points
-/// overlap in the CPU instead of waiting on each other. Every point still takes exactly the
-/// steps it would alone. The residual `Σ|J − I|` (final level) is not linear in `J`; it is one
-/// extra window pass at the last iteration's position ([`residual`]).
-#[derive(Clone, Copy)]
-struct PointIter {
-    xk: isize,
-    yk: isize,
-    /// First index of the template window in the previous level's buffers.
-    t0: usize,
-    inv: [f32; 3],
-    gt: (f32, f32),
-    du: f32,
-    dv: f32,
+/// `w_01 = (1−fx)fy`, `w_11 = fx·fy`. So a point's window is read ([`correlate`]) only when
+/// its `⌊d⌋` changes; the sub-pixel steps that follow (most iterations) are a few arithmetic
+/// operations — but one long dependency chain (floor, weights, `b`, the update, the
+/// convergence test) with data-dependent exits. Run for one point at a time that chain left the
+/// CPU waiting and mispredicting; here the eight points' steps are the eight lanes of one
+/// vector, with the exits as lane masks. Every lane does exactly the arithmetic, in the same
+/// order, that the point would alone, so the flow is the same to the bit. The residual
+/// `Σ|J − I|` (final level) is not linear in `J`; it is one extra window pass at the last
+/// iteration's position ([`residual`]).
+struct Batch {
+    /// Lanes in use (bits).
+    used: u8,
+    xk: [f32; 8],
+    yk: [f32; 8],
+    /// First index of each template window in the previous level's buffers.
+    t0: [usize; 8],
+    inv: [[f32; 8]; 3],
+    gt: [[f32; 8]; 2],
+    du: [f32; 8],
+    dv: [f32; 8],
     /// The previous update (oscillation test).
-    pdx: f32,
-    pdy: f32,
-    /// Iterations done.
-    it: usize,
-    /// The integer cell of the correlations in `sc` (S00, S10, S01, S11 of gx, then of gy),
-    /// the block's first index, and the fractional position of the last iteration.
-    cell: Option<(isize, isize)>,
-    sc: [f32; 8],
-    last_c0: usize,
-    last_fx: f32,
-    last_fy: f32,
-    /// Squared length of the last update.
-    last2: f32,
-    converged: bool,
-    lost: Option<FlowStatus>,
-    done: bool,
+    pdx: [f32; 8],
+    pdy: [f32; 8],
+    /// Squared length of the last update (∞ before the first).
+    last2: [f32; 8],
+    /// The integer cell of each lane's correlations (bit set in `has_cell` once read), the
+    /// correlations `sc[q][lane]` (S00, S10, S01, S11 of gx, then of gy), the block's first
+    /// index and the fractional position of the last iteration.
+    cell: [[f32; 8]; 2],
+    has_cell: u8,
+    sc: [[f32; 8]; 8],
+    last_c0: [usize; 8],
+    last_f: [[f32; 8]; 2],
+    converged: u8,
+    lost: [Option<FlowStatus>; 8],
 }
 
-impl PointIter {
-    /// A point at `(xk, yk)` starting from `d`.
+impl Batch {
+    fn new() -> Self {
+        Self {
+            used: 0,
+            xk: [0.0; 8],
+            yk: [0.0; 8],
+            t0: [0; 8],
+            inv: [[0.0; 8]; 3],
+            gt: [[0.0; 8]; 2],
+            du: [0.0; 8],
+            dv: [0.0; 8],
+            pdx: [0.0; 8],
+            pdy: [0.0; 8],
+            last2: [f32::INFINITY; 8],
+            cell: [[0.0; 8]; 2],
+            has_cell: 0,
+            sc: [[0.0; 8]; 8],
+            last_c0: [0; 8],
+            last_f: [[0.0; 8]; 2],
+            converged: 0,
+            lost: [None; 8],
+        }
+    }
+
+    /// Puts a point at `(xk, yk)` starting from `d` into lane `q`.
     ///
     /// # Panics
     /// If the template window (rows 0..n, columns 0..span) leaves the previous level's
     /// buffers (a caller bug: the border is sized for it).
-    fn new(
+    fn add(
+        &mut self,
         c: &IterCtx,
-        xk: isize,
-        yk: isize,
+        q: usize,
+        (xk, yk): (isize, isize),
         inv: [f32; 3],
         gt: (f32, f32),
         d: (f32, f32),
-    ) -> Self {
+    ) {
         let r = c.k.r as isize;
         let t0 = c.prev.gx.index(xk - r, yk - r);
         let end = t0 + (c.n - 1) * c.cur.stride + c.span;
         let prev = c.prev;
-        assert!(end <= prev.gx.data.len().min(prev.gy.data.len()).min(prev.img.data.len()));
-        Self {
-            xk,
-            yk,
-            t0,
-            inv,
-            gt,
-            du: d.0,
-            dv: d.1,
-            pdx: 0.0,
-            pdy: 0.0,
-            it: 0,
-            cell: None,
-            sc: [0.0; 8],
-            last_c0: 0,
-            last_fx: 0.0,
-            last_fy: 0.0,
-            last2: f32::INFINITY,
-            converged: false,
-            lost: None,
-            done: c.k.max_iterations == 0,
+        assert!(
+            end <= prev
+                .gx
+                .data
+                .len()
+                .min(prev.gy.data.len())
+                .min(prev.img.data.len())
+        );
+        self.used |= 1 << q;
+        (self.xk[q], self.yk[q], self.t0[q]) = (xk as f32, yk as f32, t0);
+        for (a, v) in self.inv.iter_mut().zip(inv) {
+            a[q] = v;
         }
+        (self.gt[0][q], self.gt[1][q]) = gt;
+        (self.du[q], self.dv[q]) = d;
+        (self.pdx[q], self.pdy[q], self.last2[q]) = (0.0, 0.0, f32::INFINITY);
+        self.has_cell &= !(1 << q);
+        self.converged &= !(1 << q);
+        self.lost[q] = None;
     }
 
-    /// One Gauss–Newton iteration (reading the window first when the cell changed); sets
-    /// `done` when the point converged, was lost or used its iterations.
+    /// Up to `max_iterations` Gauss–Newton steps of every used lane.
     ///
     /// # Safety
-    /// The CPU must support `V`'s features, and `c.tail` and the lanes must be `V`'s.
+    /// The CPU must support `V`'s features (and so `V::B`'s), and `c` must be built for `V`.
     #[inline(always)]
-    unsafe fn step<V: Vf>(&mut self, c: &IterCtx) {
+    unsafe fn iterate<V: Vf>(&mut self, c: &IterCtx) {
         let r = c.k.r as isize;
-        let (qx, qy) = (self.xk as f32 + self.du, self.yk as f32 + self.dv);
-        if !(qx.is_finite() && qy.is_finite()) || qx.abs() > 1e7 || qy.abs() > 1e7 {
-            self.lost = Some(FlowStatus::NonFinite);
-            self.done = true;
-            return;
-        }
-        let (ix, iy) = (floor_i(qx), floor_i(qy));
-        // The block (and its bounds check) changes only with the cell.
-        if self.cell != Some((ix, iy)) {
-            let Some(c0) = block_start(c.cur, ix - r, iy - r, c.n, c.span) else {
-                self.lost = Some(FlowStatus::OutOfImage);
-                self.done = true;
-                return;
-            };
-            self.cell = Some((ix, iy));
-            self.last_c0 = c0;
-            // SAFETY: `c0` is checked by `block_start`, `t0` by `new`; CPU features: caller.
-            self.sc = unsafe { correlate::<V>(c, self.t0, c0) };
-        }
-        let (fx, fy) = (qx - ix as f32, qy - iy as f32);
-        (self.last_fx, self.last_fy) = (fx, fy);
-        let w = [
-            (1.0 - fx) * (1.0 - fy),
-            fx * (1.0 - fy),
-            (1.0 - fx) * fy,
-            fx * fy,
-        ];
-        let sc = &self.sc;
-        let sx = w[0] * sc[0] + w[1] * sc[1] + w[2] * sc[2] + w[3] * sc[3];
-        let sy = w[0] * sc[4] + w[1] * sc[5] + w[2] * sc[6] + w[3] * sc[7];
-        let (bx, by) = (sx - self.gt.0, sy - self.gt.1);
-        let inv = self.inv;
-        let dx = -(inv[0] * bx + inv[1] * by);
-        let dy = -(inv[1] * bx + inv[2] * by);
-        if !(dx.is_finite() && dy.is_finite()) {
-            self.lost = Some(FlowStatus::NonFinite);
-            self.done = true;
-            return;
-        }
-        self.du += dx;
-        self.dv += dy;
-        // Squared lengths against ε² (no square root in the loop; `last_step` is formed once
-        // at the end).
         let eps2 = c.k.epsilon * c.k.epsilon;
-        let len2 = dx * dx + dy * dy;
-        self.last2 = len2;
-        if len2 < eps2 {
-            self.converged = true;
-            self.done = true;
-            return;
-        }
-        // Oscillation between two positions: take the midpoint and stop (as OpenCV does).
-        let (sx2, sy2) = (dx + self.pdx, dy + self.pdy);
-        if self.it > 0 && sx2 * sx2 + sy2 * sy2 < eps2 {
-            self.du -= 0.5 * dx;
-            self.dv -= 0.5 * dy;
-            self.converged = true;
-            self.done = true;
-            return;
-        }
-        self.pdx = dx;
-        self.pdy = dy;
-        self.it += 1;
-        if self.it >= c.k.max_iterations {
-            self.done = true;
+        let mut act = self.used;
+        // SAFETY (whole body): plain lane arithmetic on arrays of 8; CPU features: caller.
+        unsafe {
+            let (xk, yk) = (V::B::ld(self.xk.as_ptr()), V::B::ld(self.yk.as_ptr()));
+            let inv = self.inv.map(|a| V::B::ld(a.as_ptr()));
+            let gt = self.gt.map(|a| V::B::ld(a.as_ptr()));
+            let (lim, big) = (V::B::splat(1e7), V::B::splat(f32::MAX));
+            let (one, half) = (V::B::splat(1.0), V::B::splat(0.5));
+            let eps2v = V::B::splat(eps2);
+            let mut du = V::B::ld(self.du.as_ptr());
+            let mut dv = V::B::ld(self.dv.as_ptr());
+            let mut pdx = V::B::ld(self.pdx.as_ptr());
+            let mut pdy = V::B::ld(self.pdy.as_ptr());
+            let mut last2 = V::B::ld(self.last2.as_ptr());
+            let mut lfx = V::B::ld(self.last_f[0].as_ptr());
+            let mut lfy = V::B::ld(self.last_f[1].as_ptr());
+            for it in 0..c.k.max_iterations {
+                if act == 0 {
+                    break;
+                }
+                let (qx, qy) = (V::B::add(xk, du), V::B::add(yk, dv));
+                // Non-finite or absurd positions (|q| ≤ 1e7 is false for NaN too).
+                let ok = V::B::le_bits(V::B::abs(qx), lim) & V::B::le_bits(V::B::abs(qy), lim);
+                for q in lanes(act & !ok) {
+                    self.lost[q] = Some(FlowStatus::NonFinite);
+                }
+                act &= ok;
+                let (fx0, fy0) = (V::B::floor(qx), V::B::floor(qy));
+                // Lanes whose cell changed read their window (the block and its bounds check
+                // change only with the cell).
+                let same = self.has_cell
+                    & V::B::eq_bits(fx0, V::B::ld(self.cell[0].as_ptr()))
+                    & V::B::eq_bits(fy0, V::B::ld(self.cell[1].as_ptr()));
+                let read = act & !same;
+                if read != 0 {
+                    let (mut fxa, mut fya) = ([0.0f32; 8], [0.0f32; 8]);
+                    fx0.st(&mut fxa);
+                    fy0.st(&mut fya);
+                    for q in lanes(read) {
+                        let (ix, iy) = (fxa[q] as isize, fya[q] as isize);
+                        let Some(c0) = block_start(c.cur, ix - r, iy - r, c.n, c.span) else {
+                            self.lost[q] = Some(FlowStatus::OutOfImage);
+                            act &= !(1 << q);
+                            continue;
+                        };
+                        (self.cell[0][q], self.cell[1][q]) = (fxa[q], fya[q]);
+                        self.has_cell |= 1 << q;
+                        self.last_c0[q] = c0;
+                        // SAFETY: `c0` is checked by `block_start`, `t0` by `add`.
+                        let sc = correlate::<V>(c, self.t0[q], c0);
+                        for (row, v) in self.sc.iter_mut().zip(sc) {
+                            row[q] = v;
+                        }
+                    }
+                }
+                let (fx, fy) = (V::B::sub(qx, fx0), V::B::sub(qy, fy0));
+                lfx = V::B::select(act, fx, lfx);
+                lfy = V::B::select(act, fy, lfy);
+                let (gx, gy) = (V::B::sub(one, fx), V::B::sub(one, fy));
+                let w = [
+                    V::B::mul(gx, gy),
+                    V::B::mul(fx, gy),
+                    V::B::mul(gx, fy),
+                    V::B::mul(fx, fy),
+                ];
+                let sc = self.sc.map(|a| V::B::ld(a.as_ptr()));
+                // Σ w·S in the order a single point sums it: ((w0·S0 + w1·S1) + w2·S2) + w3·S3.
+                let wsum = |o: usize| {
+                    let a = V::B::add(V::B::mul(w[0], sc[o]), V::B::mul(w[1], sc[o + 1]));
+                    let a = V::B::add(a, V::B::mul(w[2], sc[o + 2]));
+                    V::B::add(a, V::B::mul(w[3], sc[o + 3]))
+                };
+                let (bx, by) = (V::B::sub(wsum(0), gt[0]), V::B::sub(wsum(4), gt[1]));
+                // −x as (−1)·x: exact, sign of zero included (0 − x would turn −0 into +0).
+                let neg = V::B::splat(-1.0);
+                let dx = V::B::mul(neg, V::B::add(V::B::mul(inv[0], bx), V::B::mul(inv[1], by)));
+                let dy = V::B::mul(neg, V::B::add(V::B::mul(inv[1], bx), V::B::mul(inv[2], by)));
+                let ok = V::B::le_bits(V::B::abs(dx), big) & V::B::le_bits(V::B::abs(dy), big);
+                for q in lanes(act & !ok) {
+                    self.lost[q] = Some(FlowStatus::NonFinite);
+                }
+                act &= ok;
+                du = V::B::select(act, V::B::add(du, dx), du);
+                dv = V::B::select(act, V::B::add(dv, dy), dv);
+                let len2 = V::B::add(V::B::mul(dx, dx), V::B::mul(dy, dy));
+                last2 = V::B::select(act, len2, last2);
+                let conv = act & V::B::lt_bits(len2, eps2v);
+                // Oscillation between two positions: take the midpoint and stop (as OpenCV
+                // does).
+                let (sx2, sy2) = (V::B::add(dx, pdx), V::B::add(dy, pdy));
+                let osc_len = V::B::add(V::B::mul(sx2, sx2), V::B::mul(sy2, sy2));
+                let osc = if it > 0 {
+                    act & !conv & V::B::lt_bits(osc_len, eps2v)
+                } else {
+                    0
+                };
+                du = V::B::select(osc, V::B::sub(du, V::B::mul(half, dx)), du);
+                dv = V::B::select(osc, V::B::sub(dv, V::B::mul(half, dy)), dv);
+                self.converged |= conv | osc;
+                act &= !(conv | osc);
+                pdx = V::B::select(act, dx, pdx);
+                pdy = V::B::select(act, dy, pdy);
+            }
+            du.st(&mut self.du);
+            dv.st(&mut self.dv);
+            pdx.st(&mut self.pdx);
+            pdy.st(&mut self.pdy);
+            last2.st(&mut self.last2);
+            lfx.st(&mut self.last_f[0]);
+            lfy.st(&mut self.last_f[1]);
         }
     }
 
-    /// The outcome; `abs_sum` is the residual when the caller computed it (else NaN).
-    fn track(&self, abs_sum: f32) -> Track {
+    /// The outcome of lane `q`; `abs_sum` is its residual when the caller computed it.
+    fn track(&self, q: usize, abs_sum: f32) -> Track {
         Track {
-            du: self.du,
-            dv: self.dv,
-            converged: self.converged,
-            lost: self.lost,
-            last_step: self.last2.sqrt(),
+            du: self.du[q],
+            dv: self.dv[q],
+            converged: self.converged >> q & 1 == 1,
+            lost: self.lost[q],
+            last_step: self.last2[q].sqrt(),
             abs_sum,
         }
     }
 }
 
-/// The eight correlations `S_ab` of gx and gy (see [`PointIter`]) between the template window
+/// The lanes (bit positions) set in `m`.
+#[inline(always)]
+fn lanes(m: u8) -> impl Iterator<Item = usize> {
+    (0..8).filter(move |q| m >> q & 1 == 1)
+}
+
+/// The eight correlations `S_ab` of gx and gy (see [`Batch`]) between the template window
 /// at `t0` of `c.prev` and the current frame's block at `c0`.
 ///
 /// # Safety
@@ -589,18 +703,24 @@ unsafe fn correlate<V: Vf>(c: &IterCtx, t0: usize, c0: usize) -> [f32; 8] {
 /// The CPU must support `V`'s features; the point must have read a cell (`cell` is some),
 /// and `mask` must hold `n` rows of `mask_stride` (when not 0).
 #[inline(always)]
-unsafe fn residual<V: Vf>(c: &IterCtx, p: &PointIter, mask: &[f32], mask_stride: usize) -> f32 {
+unsafe fn residual<V: Vf>(
+    c: &IterCtx,
+    t0: usize,
+    c0: usize,
+    (fx, fy): (f32, f32),
+    mask: &[f32],
+    mask_stride: usize,
+) -> f32 {
     let l = V::L;
     let (n, st) = (c.n, c.cur.stride);
     assert!(mask_stride == 0 || (n - 1) * mask_stride + c.span <= mask.len());
     let (tp, mp) = (c.prev.img.data.as_ptr(), mask.as_ptr());
     let jp = c.cur.data.as_ptr();
-    let (t0, c0) = (p.t0, p.last_c0);
-    // SAFETY: the reads lie in the blocks checked by `PointIter::new` and `block_start`, and
+    // SAFETY: the reads lie in the blocks checked by `Batch::add` and `block_start`, and
     // the mask rows by the assert above.
     unsafe {
         let tailv = V::ld(c.tail.as_ptr());
-        let (fxv, fyv) = (V::splat(p.last_fx), V::splat(p.last_fy));
+        let (fxv, fyv) = (V::splat(fx), V::splat(fy));
         let ones = V::splat(1.0);
         let mut ra = V::zero();
         for ch in 0..c.nch {
@@ -642,7 +762,7 @@ unsafe fn residual<V: Vf>(c: &IterCtx, p: &PointIter, mask: &[f32], mask_stride:
     }
 }
 
-/// Points advanced together, round robin (see [`PointIter`]).
+/// Points iterated together, one per lane (see [`Batch`]).
 const BATCH: usize = 8;
 
 /// Explicit x86-64 vectors for [`correlate`] and [`residual`]. Written out by hand with `std::arch`: the
@@ -650,15 +770,48 @@ const BATCH: usize = 8;
 /// shuffles in the reductions (measured: ~3.5× the instructions of this kernel on AVX2).
 #[cfg(target_arch = "x86_64")]
 mod vx {
-    use super::Vf;
+    use super::{Lane8, Vf};
     use std::arch::x86_64::*;
 
     /// AVX2 + FMA, 8 lanes.
     #[derive(Clone, Copy)]
     pub(super) struct Y(__m256);
 
+    impl Lane8 for Y {
+        #[inline(always)]
+        unsafe fn st(self, out: &mut [f32; 8]) {
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        unsafe fn floor(a: Self) -> Self {
+            Y(unsafe { _mm256_floor_ps(a.0) })
+        }
+        #[inline(always)]
+        unsafe fn le_bits(a: Self, b: Self) -> u8 {
+            unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(a.0, b.0)) as u8 }
+        }
+        #[inline(always)]
+        unsafe fn lt_bits(a: Self, b: Self) -> u8 {
+            unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(a.0, b.0)) as u8 }
+        }
+        #[inline(always)]
+        unsafe fn eq_bits(a: Self, b: Self) -> u8 {
+            unsafe { _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(a.0, b.0)) as u8 }
+        }
+        #[inline(always)]
+        unsafe fn select(m: u8, a: Self, b: Self) -> Self {
+            unsafe {
+                let bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+                let sel = _mm256_and_si256(_mm256_set1_epi32(m as i32), bits);
+                let mask = _mm256_castsi256_ps(_mm256_cmpeq_epi32(sel, bits));
+                Y(_mm256_blendv_ps(b.0, a.0, mask))
+            }
+        }
+    }
+
     impl Vf for Y {
         const L: usize = 8;
+        type B = Y;
         #[inline(always)]
         unsafe fn zero() -> Self {
             Y(unsafe { _mm256_setzero_ps() })
@@ -732,6 +885,8 @@ mod vx {
 
     impl Vf for Z {
         const L: usize = 16;
+        // AVX-512F CPUs have AVX2 (and the solver enables it): batches run 8 lanes wide.
+        type B = Y;
         #[inline(always)]
         unsafe fn zero() -> Self {
             Z(unsafe { _mm512_setzero_ps() })
@@ -1325,13 +1480,14 @@ impl GridSolver {
         self.mask.resize((n + 1) * span, 0.0);
         self.mask[..n].fill(1.0);
         let ctx = IterCtx::new(pl, ci, k, L, &tail);
-        // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), iterated
-        // round robin until every one is done.
+        // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), one per
+        // lane.
         let mut idx = [0usize; BATCH];
-        let mut pts: [Option<PointIter>; BATCH] = [None; BATCH];
+        let mut batch = Batch::new();
         let mut next = 0;
         while next < np {
             let mut nb = 0;
+            batch.used = 0;
             while nb < BATCH && next < np {
                 let kk = next;
                 next += 1;
@@ -1341,33 +1497,23 @@ impl GridSolver {
                 let (x, y) = g.position(kk % g.cols, kk / g.cols);
                 let d = (self.du[kk], self.dv[kk]);
                 idx[nb] = kk;
-                pts[nb] = Some(PointIter::new(
+                batch.add(
                     &ctx,
-                    x as isize,
-                    y as isize,
+                    nb,
+                    (x as isize, y as isize),
                     self.inv[kk],
                     self.gt[kk],
                     d,
-                ));
+                );
                 nb += 1;
             }
-            loop {
-                let mut active = false;
-                for pt in pts[..nb].iter_mut().flatten() {
-                    if !pt.done {
-                        // SAFETY: the caller guarantees V's CPU features; `ctx` is V's.
-                        unsafe { pt.step::<V>(&ctx) };
-                        active = true;
-                    }
-                }
-                if !active {
-                    break;
-                }
-            }
+            // SAFETY: the caller guarantees V's CPU features; `ctx` is V's.
+            unsafe { batch.iterate::<V>(&ctx) };
             for (q, &kk) in idx[..nb].iter().enumerate() {
-                let Some(pt) = pts[q].take() else { continue };
-                let (x, y) = (pt.xk, pt.yk);
-                let abs_sum = if final_level && pt.lost.is_none() && pt.cell.is_some() {
+                let (x, y) = g.position(kk % g.cols, kk / g.cols);
+                let (x, y) = (x as isize, y as isize);
+                let has_cell = batch.has_cell >> q & 1 == 1;
+                let abs_sum = if final_level && batch.lost[q].is_none() && has_cell {
                     let interior = x - ri >= 0 && y - ri >= 0 && x + ri < w && y + ri < h;
                     let (mask, mask_stride) = if interior {
                         (&self.mask[..span], 0)
@@ -1383,12 +1529,14 @@ impl GridSolver {
                         }
                         (&self.mask[span..], span)
                     };
+                    let f = (batch.last_f[0][q], batch.last_f[1][q]);
+                    let (t0, c0) = (batch.t0[q], batch.last_c0[q]);
                     // SAFETY: as above; the point read a cell, `mask` has n rows.
-                    unsafe { residual::<V>(&ctx, &pt, mask, mask_stride) }
+                    unsafe { residual::<V>(&ctx, t0, c0, f, mask, mask_stride) }
                 } else {
                     f32::NAN
                 };
-                let t = pt.track(abs_sum);
+                let t = batch.track(q, abs_sum);
                 match t.lost {
                     // A lost point keeps its initial value (a smooth guess for its neighbours
                     // at the next level).
@@ -1536,10 +1684,82 @@ mod tests {
         }
     }
 
+    /// The batch lanes' floor, comparisons and selection: the portable vector against scalar
+    /// Rust, and the AVX2 one (where the CPU has it) against the portable one, on values that
+    /// include NaN, infinities and signed zeros.
     #[test]
-    fn floor_without_libm() {
-        for x in [-2.5f32, -2.0, -0.1, 0.0, 0.3, 1.0, 7.99, -1e6] {
-            assert_eq!(floor_i(x), x.floor() as isize, "{x}");
+    fn lane8_operations_agree() {
+        let vals = [
+            -2.5f32,
+            -2.0,
+            -0.1,
+            -0.0,
+            0.0,
+            0.3,
+            7.99,
+            -1e6,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1e7,
+            3.5,
+            -3.5,
+            0.5,
+            2.0,
+        ];
+        let ops = |a: [f32; 8], b: [f32; 8], m: u8| -> ([f32; 8], u8, u8, u8, [f32; 8]) {
+            // SAFETY: P8 needs no CPU feature.
+            unsafe {
+                let (va, vb) = (P8(a), P8(b));
+                let mut f = [0.0; 8];
+                P8::floor(va).st(&mut f);
+                let mut sel = [0.0; 8];
+                P8::select(m, va, vb).st(&mut sel);
+                (
+                    f,
+                    P8::le_bits(va, vb),
+                    P8::lt_bits(va, vb),
+                    P8::eq_bits(va, vb),
+                    sel,
+                )
+            }
+        };
+        for shift in 0..8 {
+            let a: [f32; 8] = std::array::from_fn(|q| vals[q]);
+            let b: [f32; 8] = std::array::from_fn(|q| vals[(q + shift) % vals.len()]);
+            let m = 0b1010_0110u8.rotate_left(shift as u32);
+            let (f, le, lt, eq, sel) = ops(a, b, m);
+            for q in 0..8 {
+                assert_eq!(f[q].to_bits(), a[q].floor().to_bits(), "floor {}", a[q]);
+                assert_eq!(le >> q & 1 == 1, a[q] <= b[q]);
+                assert_eq!(lt >> q & 1 == 1, a[q] < b[q]);
+                assert_eq!(eq >> q & 1 == 1, a[q] == b[q]);
+                let want = if m >> q & 1 == 1 { a[q] } else { b[q] };
+                assert_eq!(sel[q].to_bits(), want.to_bits());
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn y_ops(
+                    a: [f32; 8],
+                    b: [f32; 8],
+                    m: u8,
+                ) -> ([f32; 8], u8, u8, u8, [f32; 8]) {
+                    unsafe {
+                        let (va, vb) = (vx::Y::ld(a.as_ptr()), vx::Y::ld(b.as_ptr()));
+                        let (mut f, mut sel) = ([0.0; 8], [0.0; 8]);
+                        vx::Y::floor(va).st(&mut f);
+                        vx::Y::select(m, va, vb).st(&mut sel);
+                        let bits = (vx::Y::le_bits(va, vb), vx::Y::lt_bits(va, vb));
+                        (f, bits.0, bits.1, vx::Y::eq_bits(va, vb), sel)
+                    }
+                }
+                // SAFETY: AVX2 detected above.
+                let (yf, yle, ylt, yeq, ysel) = unsafe { y_ops(a, b, m) };
+                assert_eq!(yf.map(f32::to_bits), f.map(f32::to_bits));
+                assert_eq!((yle, ylt, yeq), (le, lt, eq));
+                assert_eq!(ysel.map(f32::to_bits), sel.map(f32::to_bits));
+            }
         }
     }
 }
