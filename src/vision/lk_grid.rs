@@ -1485,16 +1485,22 @@ impl GridSolver {
         let mut idx = [0usize; BATCH];
         let mut batch = Batch::new();
         let mut next = 0;
+        // Grid column and row of `next` (counted, not divided out of it).
+        let (mut gi, mut gj) = (0, 0);
         while next < np {
             let mut nb = 0;
             batch.used = 0;
             while nb < BATCH && next < np {
                 let kk = next;
+                let (x, y) = g.position(gi, gj);
                 next += 1;
+                gi += 1;
+                if gi == g.cols {
+                    (gi, gj) = (0, gj + 1);
+                }
                 if self.st[kk] == FlowStatus::LowEigenvalue {
                     continue;
                 }
-                let (x, y) = g.position(kk % g.cols, kk / g.cols);
                 let d = (self.du[kk], self.dv[kk]);
                 idx[nb] = kk;
                 batch.add(
@@ -1510,22 +1516,32 @@ impl GridSolver {
             // SAFETY: the caller guarantees V's CPU features; `ctx` is V's.
             unsafe { batch.iterate::<V>(&ctx) };
             for (q, &kk) in idx[..nb].iter().enumerate() {
-                let (x, y) = g.position(kk % g.cols, kk / g.cols);
-                let (x, y) = (x as isize, y as isize);
+                // Whole pixels, stored exactly as f32 (|x| < 2²⁴).
+                let (x, y) = (batch.xk[q] as isize, batch.yk[q] as isize);
                 let has_cell = batch.has_cell >> q & 1 == 1;
                 let abs_sum = if final_level && batch.lost[q].is_none() && has_cell {
                     let interior = x - ri >= 0 && y - ri >= 0 && x + ri < w && y + ri < h;
                     let (mask, mask_stride) = if interior {
                         (&self.mask[..span], 0)
                     } else {
-                        let em = &mut self.mask[span..];
-                        for wy in 0..n {
-                            let yy = y - ri + wy as isize;
-                            for c in 0..span {
-                                let xx = x - ri + c as isize;
-                                let inside = c < n && xx >= 0 && xx < w && yy >= 0 && yy < h;
-                                em[wy * span + c] = if inside { 1.0 } else { 0.0 };
+                        // The window clipped to the image: the columns inside on the rows
+                        // inside, nothing on the others.
+                        let (cols, em) = self.mask[span..].split_at_mut(span);
+                        for (c, m) in cols.iter_mut().enumerate() {
+                            let xx = x - ri + c as isize;
+                            *m = if c < n && xx >= 0 && xx < w { 1.0 } else { 0.0 };
+                        }
+                        let row_inside = |wy: usize| (0..h).contains(&(y - ri + wy as isize));
+                        for wy in 1..n {
+                            let row = &mut em[(wy - 1) * span..wy * span];
+                            if row_inside(wy) {
+                                row.copy_from_slice(cols);
+                            } else {
+                                row.fill(0.0);
                             }
+                        }
+                        if !row_inside(0) {
+                            cols.fill(0.0);
                         }
                         (&self.mask[span..], span)
                     };
