@@ -120,20 +120,27 @@ impl Grid {
     }
 }
 
-/// Bilinear interpolation of grid values `a` (row-major over `g`) at `(x, y)`, clamped to the
-/// grid's extent.
+/// Cell and weight of coordinate `p` along one axis of grid `g` (origin `o`, `n` nodes):
+/// `(i, i + 1, t)` with `p` at `i + t` nodes, clamped to the grid's extent.
 #[inline]
-fn interp(g: &Grid, a: &[f32], x: f32, y: f32) -> f32 {
-    let f = |p: f32, o: usize, n: usize| -> (usize, usize, f32) {
-        if n < 2 {
-            return (0, 0, 0.0);
-        }
-        let q = ((p - o as f32) / g.step as f32).clamp(0.0, (n - 1) as f32);
-        let i = (q as usize).min(n - 2);
-        (i, i + 1, q - i as f32)
-    };
-    let (i0, i1, fx) = f(x, g.x0, g.cols);
-    let (j0, j1, fy) = f(y, g.y0, g.rows);
+fn axis_weight(g: &Grid, p: f32, o: usize, n: usize) -> (usize, usize, f32) {
+    if n < 2 {
+        return (0, 0, 0.0);
+    }
+    let q = ((p - o as f32) / g.step as f32).clamp(0.0, (n - 1) as f32);
+    let i = (q as usize).min(n - 2);
+    (i, i + 1, q - i as f32)
+}
+
+/// Bilinear interpolation of grid values `a` (row-major over `g`) between the nodes given by
+/// [`axis_weight`] along x (`(i0, i1, fx)`) and y (`(j0, j1, fy)`).
+#[inline]
+fn interp_at(
+    g: &Grid,
+    a: &[f32],
+    (i0, i1, fx): (usize, usize, f32),
+    (j0, j1, fy): (usize, usize, f32),
+) -> f32 {
     let v00 = a[j0 * g.cols + i0];
     let v10 = a[j0 * g.cols + i1];
     let v01 = a[j1 * g.cols + i0];
@@ -141,6 +148,15 @@ fn interp(g: &Grid, a: &[f32], x: f32, y: f32) -> f32 {
     let top = v00 + fx * (v10 - v00);
     let bot = v01 + fx * (v11 - v01);
     top + fy * (bot - top)
+}
+
+/// Bilinear interpolation of grid values `a` (row-major over `g`) at `(x, y)`, clamped to the
+/// grid's extent.
+#[cfg(test)]
+fn interp(g: &Grid, a: &[f32], x: f32, y: f32) -> f32 {
+    let wx = axis_weight(g, x, g.x0, g.cols);
+    let wy = axis_weight(g, y, g.y0, g.rows);
+    interp_at(g, a, wx, wy)
 }
 
 /// Bilinear interpolation of the valid vectors of `f` at `(x, y)` (weights renormalised over
@@ -1077,9 +1093,11 @@ pub struct GridSolver {
     gt: Vec<(f32, f32)>,
     st: Vec<FlowStatus>,
     res: Vec<f32>,
-    // The coarser level's solution (initialises the finer one).
+    // The coarser level's solution (initialises the finer one), and the interpolation weights
+    // of the finer grid's columns.
     cu: Vec<f32>,
     cv: Vec<f32>,
+    wx: Vec<(usize, usize, f32)>,
     // Column sums (and their prefix sums) of the gradient products for one grid row.
     c0: Vec<f32>,
     c1: Vec<f32>,
@@ -1136,12 +1154,18 @@ impl GridSolver {
                     self.dv.resize(g.len(), 0.0);
                 }
                 Some(gc) => {
+                    // The bilinear weights are separable: one per column and one per row.
+                    self.wx.clear();
+                    self.wx.extend((0..g.cols).map(|i| {
+                        let x = 0.5 * g.position(i, 0).0 as f32;
+                        axis_weight(&gc, x, gc.x0, gc.cols)
+                    }));
                     for j in 0..g.rows {
-                        for i in 0..g.cols {
-                            let (x, y) = g.position(i, j);
-                            let (x, y) = (0.5 * x as f32, 0.5 * y as f32);
-                            self.du.push(2.0 * interp(&gc, &self.cu, x, y));
-                            self.dv.push(2.0 * interp(&gc, &self.cv, x, y));
+                        let y = 0.5 * g.position(0, j).1 as f32;
+                        let wy = axis_weight(&gc, y, gc.y0, gc.rows);
+                        for &wx in &self.wx {
+                            self.du.push(2.0 * interp_at(&gc, &self.cu, wx, wy));
+                            self.dv.push(2.0 * interp_at(&gc, &self.cv, wx, wy));
                         }
                     }
                 }
