@@ -1030,6 +1030,40 @@ impl Kernel {
     }
 }
 
+/// Column sums over `rows` image rows from `y0` of the five gradient products
+/// `[gx², gx·gy, gy², gx·I, gy·I]`, for the `out[q].len()` columns from `ox` (each output is
+/// overwritten). Inlined into the solver's target-feature functions, where it is vectorised.
+#[inline(always)]
+fn column_sums(pl: &PyramidLevel, ox: isize, y0: isize, rows: usize, out: [&mut [f32]; 5]) {
+    let [s0, s1, s2, s3, s4] = out;
+    let rw = s0.len();
+    for wy in 0..rows {
+        let s = pl.gx.index(ox, y0 + wy as isize);
+        let gx = &pl.gx.data[s..s + rw];
+        let gy = &pl.gy.data[s..s + rw];
+        let im = &pl.img.data[s..s + rw];
+        if wy == 0 {
+            for c in 0..rw {
+                let (a, b, v) = (gx[c], gy[c], im[c]);
+                s0[c] = a * a;
+                s1[c] = a * b;
+                s2[c] = b * b;
+                s3[c] = a * v;
+                s4[c] = b * v;
+            }
+            continue;
+        }
+        for c in 0..rw {
+            let (a, b, v) = (gx[c], gy[c], im[c]);
+            s0[c] += a * a;
+            s1[c] += a * b;
+            s2[c] += b * b;
+            s3[c] += a * v;
+            s4[c] += b * v;
+        }
+    }
+}
+
 /// The row blocks of [`GridSolver::tensors_blocked`]: sums over `step` image rows of the five
 /// gradient products, kept in a ring of `m` slots.
 struct RowBlocks<'a> {
@@ -1053,31 +1087,7 @@ impl RowBlocks<'_> {
         let (s1, rest) = rest.split_at_mut(rw);
         let (s2, rest) = rest.split_at_mut(rw);
         let (s3, s4) = rest.split_at_mut(rw);
-        for wy in 0..step {
-            let s = pl.gx.index(ox, oy + (b * step + wy) as isize);
-            let gx = &pl.gx.data[s..s + rw];
-            let gy = &pl.gy.data[s..s + rw];
-            let im = &pl.img.data[s..s + rw];
-            if wy == 0 {
-                for c in 0..rw {
-                    let (a, bb, v) = (gx[c], gy[c], im[c]);
-                    s0[c] = a * a;
-                    s1[c] = a * bb;
-                    s2[c] = bb * bb;
-                    s3[c] = a * v;
-                    s4[c] = bb * v;
-                }
-                continue;
-            }
-            for c in 0..rw {
-                let (a, bb, v) = (gx[c], gy[c], im[c]);
-                s0[c] += a * a;
-                s1[c] += a * bb;
-                s2[c] += bb * bb;
-                s3[c] += a * v;
-                s4[c] += bb * v;
-            }
-        }
+        column_sums(pl, ox, oy + (b * step) as isize, step, [s0, s1, s2, s3, s4]);
     }
 }
 
@@ -1293,31 +1303,7 @@ impl GridSolver {
         for j in 0..g.rows {
             let (c0, c1, c2) = (&mut self.c0[..rw], &mut self.c1[..rw], &mut self.c2[..rw]);
             let (c3, c4) = (&mut self.c3[..rw], &mut self.c4[..rw]);
-            for wy in 0..n {
-                let s = pl.gx.index(ox, oy + (j * g.step + wy) as isize);
-                let gx = &pl.gx.data[s..s + rw];
-                let gy = &pl.gy.data[s..s + rw];
-                let im = &pl.img.data[s..s + rw];
-                if wy == 0 {
-                    for c in 0..rw {
-                        let (a, b, v) = (gx[c], gy[c], im[c]);
-                        c0[c] = a * a;
-                        c1[c] = a * b;
-                        c2[c] = b * b;
-                        c3[c] = a * v;
-                        c4[c] = b * v;
-                    }
-                    continue;
-                }
-                for c in 0..rw {
-                    let (a, b, v) = (gx[c], gy[c], im[c]);
-                    c0[c] += a * a;
-                    c1[c] += a * b;
-                    c2[c] += b * b;
-                    c3[c] += a * v;
-                    c4[c] += b * v;
-                }
-            }
+            column_sums(pl, ox, oy + (j * g.step) as isize, n, [c0, c1, c2, c3, c4]);
             // Prefix sums in f64 (entry 0 is zero): a flat window next to strong texture must
             // come out as exactly flat, not as the rounding error of two large f32 sums. The five
             // sums run in one loop (five independent add chains instead of five serial ones).
