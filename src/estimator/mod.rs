@@ -341,6 +341,28 @@ fn combine(ds: &[(f64, f64)]) -> (f64, f64) {
     (mean, propagated.max(scatter))
 }
 
+/// [`combine`] over the valid patches, each mapped to (divergence, standard error) by `f`
+/// (`buf` is reused): the mean, its error and the verdict — `NoDivergence` (NaN, NaN) when no
+/// patch is valid, `NonFinite` when the mean is not finite.
+fn combine_valid(
+    buf: &mut Vec<(f64, f64)>,
+    patches: &[PatchEstimate],
+    f: impl Fn(&PatchEstimate) -> (f64, f64),
+) -> (f64, f64, Validity) {
+    buf.clear();
+    buf.extend(patches.iter().filter(|p| p.valid).map(f));
+    if buf.is_empty() {
+        return (f64::NAN, f64::NAN, Validity::NoDivergence);
+    }
+    let (d, se) = combine(buf);
+    let v = if d.is_finite() {
+        Validity::Valid
+    } else {
+        Validity::NonFinite
+    };
+    (d, se, v)
+}
+
 impl Core {
     #[allow(clippy::too_many_arguments)]
     fn estimate_from_flow(
@@ -394,21 +416,14 @@ impl Core {
                 &mut est.patches_foe,
             );
             let gamma = self.cfg.motion.gamma;
-            combined.clear();
-            combined.extend(est.patches_foe.iter().filter(|p| p.valid).map(|p| {
+            // Each patch as the equivalent fronto-parallel divergence 2/τ_i.
+            let (d, se, v) = combine_valid(&mut combined, &est.patches_foe, |p| {
                 let c = 2.0 / (gamma * p.gain);
                 (c * p.divergence, c * p.divergence_se)
-            }));
-            if combined.is_empty() {
-                est.validity_foe = Validity::NoDivergence;
-            } else {
-                (est.divergence_foe, est.divergence_se_foe) = combine(&combined);
-                est.tau_foe = 2.0 / est.divergence_foe;
-                est.validity_foe = if est.divergence_foe.is_finite() {
-                    Validity::Valid
-                } else {
-                    Validity::NonFinite
-                };
+            });
+            (est.divergence_foe, est.divergence_se_foe, est.validity_foe) = (d, se, v);
+            if v != Validity::NoDivergence {
+                est.tau_foe = 2.0 / d;
             }
         } else {
             est.validity_foe = Validity::FoeInvalid;
@@ -428,23 +443,16 @@ impl Core {
             None,
             &mut est.patches_centre,
         );
-        combined.clear();
-        combined.extend(
-            est.patches_centre
-                .iter()
-                .filter(|p| p.valid)
-                .map(|p| (p.divergence, p.divergence_se)),
-        );
-        if combined.is_empty() {
-            est.validity_centre = Validity::NoDivergence;
-        } else {
-            (est.divergence_centre, est.divergence_se_centre) = combine(&combined);
-            est.tau_centre = tau::tau_centre(est.divergence_centre);
-            est.validity_centre = if est.divergence_centre.is_finite() {
-                Validity::Valid
-            } else {
-                Validity::NonFinite
-            };
+        let (d, se, v) = combine_valid(&mut combined, &est.patches_centre, |p| {
+            (p.divergence, p.divergence_se)
+        });
+        (
+            est.divergence_centre,
+            est.divergence_se_centre,
+            est.validity_centre,
+        ) = (d, se, v);
+        if v != Validity::NoDivergence {
+            est.tau_centre = tau::tau_centre(d);
         }
         self.patch_specs = specs;
         self.combined = combined;
