@@ -31,8 +31,10 @@
 //! A vector is valid only when: its full-resolution window passes the eigenvalue test
 //! (`LowEigenvalue`), it never left the padded image and ends inside the image (`OutOfImage`),
 //! the iteration converged or its last step is below `10·ε` (`NotConverged`), everything is
-//! finite (`NonFinite`), and the mean absolute residual `Σ|e|/n²` after the last iteration is
-//! at most `lk.max_residual` grey levels (`LargeResidual`). Invalid vectors carry `valid =
+//! finite (`NonFinite`), and the mean absolute residual `Σ|e|` after the last iteration,
+//! over the window's central columns `|x − x_k| ≤ ⌊r/2⌋` on every row (7 × 15 pixels of the
+//! default window; see [`super::lk_grid::residual_columns`]), is at most `lk.max_residual` grey
+//! levels (`LargeResidual`). Invalid vectors carry `valid =
 //! false` in the [`FlowField`] (their u, v are not to be used).
 //!
 //! # Two solvers, same equations

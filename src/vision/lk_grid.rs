@@ -17,7 +17,8 @@
 //! * **Vectorised window passes.** A point's window is read (the four whole-pixel
 //!   correlations of the bilinear blend, see [`Batch`]) only when the integer part of its
 //!   displacement changes, row by row in lanes of 8 (AVX2) or 16 (AVX-512), chosen at run time;
-//!   the mean absolute residual is one more such pass at the final position.
+//!   the mean absolute residual is one more such pass at the final position, over the central
+//!   columns of the window ([`residual_columns`]).
 //! * **Points in lanes.** The sub-pixel Gauss–Newton steps between reads are a few scalar
 //!   operations but one long dependency chain per point; eight points are iterated together as
 //!   the eight lanes of one vector, with convergence, oscillation and loss as lane masks, so
@@ -228,7 +229,7 @@ struct Track {
     converged: bool,
     lost: Option<FlowStatus>,
     last_step: f32,
-    /// Σ|J − I| over the window pixels inside the image at the last iteration (`RES` only).
+    /// Σ|J − I| over the residual columns of the window inside the image at the last iteration.
     abs_sum: f32,
 }
 
@@ -375,44 +376,74 @@ impl Vf for P8 {
 }
 
 /// What every point of one level shares in [`Batch`]: the previous frame's level (template
-/// `I`, `gx`, `gy`), the current frame's image, the iteration settings and the lane mask of the
-/// last chunk (`tail`).
+/// `I`, `gx`, `gy`), the current frame's image, the iteration settings, the lane chunks of a
+/// window row and of its residual columns (see [`residual_columns`]), and the lane masks of
+/// their last chunks.
 struct IterCtx<'a> {
     prev: &'a PyramidLevel,
     cur: &'a PaddedImage,
     k: IterSettings,
-    /// Window side `n = 2r + 1`, lane chunks per window row and their span `nch · L`.
+    /// Window side `n = 2r + 1` and lane chunks per window row.
     n: usize,
     nch: usize,
-    span: usize,
-    tail: &'a [f32],
+    /// The residual's columns `rx .. rx + rn` of the window, in `rnch` chunks (`rspan` lanes).
+    rx: usize,
+    rn: usize,
+    rnch: usize,
+    rspan: usize,
+    /// Columns of a window's block that are read: `max(span, rx + rspan)`.
+    reach: usize,
+    /// Lane masks of the last chunk of a window row and of the residual's columns.
+    tail: [f32; MAX_LANES],
+    rtail: [f32; MAX_LANES],
 }
 
 impl<'a> IterCtx<'a> {
     /// # Panics
-    /// If the levels' strides differ or `tail` is shorter than `L` lanes (caller bugs).
-    fn new(
-        prev: &'a PyramidLevel,
-        cur: &'a PaddedImage,
-        k: IterSettings,
-        lanes: usize,
-        tail: &'a [f32],
-    ) -> Self {
+    /// If the levels' strides differ or `lanes` exceeds [`MAX_LANES`] (caller bugs).
+    fn new(prev: &'a PyramidLevel, cur: &'a PaddedImage, k: IterSettings, lanes: usize) -> Self {
         let n = 2 * k.r + 1;
         let nch = n.div_ceil(lanes);
+        let (rx, rn) = residual_columns(k.r);
+        let rnch = rn.div_ceil(lanes);
         assert!(prev.gx.stride == cur.stride && prev.gy.stride == cur.stride);
         assert!(prev.img.stride == cur.stride);
-        assert!(tail.len() >= lanes);
+        assert!(lanes <= MAX_LANES);
+        let (span, rspan) = (nch * lanes, rnch * lanes);
+        let mask = |used: usize, span: usize| {
+            std::array::from_fn(|q| {
+                if q < lanes && span - lanes + q < used {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+        };
         Self {
             prev,
             cur,
             k,
             n,
             nch,
-            span: nch * lanes,
-            tail,
+            rx,
+            rn,
+            rnch,
+            rspan,
+            reach: span.max(rx + rspan),
+            tail: mask(n, span),
+            rtail: mask(rn, rspan),
         }
     }
+}
+
+/// The columns of a window of radius `r` over which the residual is taken: the central
+/// `rn = 2⌊r/2⌋ + 1` (offsets `|x − x_k| ≤ ⌊r/2⌋`; 7 of the default 15), from window column
+/// `rx = r − ⌊r/2⌋`, and every row. As a test for gross mismatch (the only use of
+/// `lk.max_residual`) the central band of the window does what the whole window does, for
+/// half the pass.
+pub fn residual_columns(r: usize) -> (usize, usize) {
+    let h = r / 2;
+    (r - h, 2 * h + 1)
 }
 
 /// Gauss–Newton iterations of up to eight points (inverse-compositional, see [`super::lk`]),
@@ -500,7 +531,7 @@ impl Batch {
     ) {
         let r = c.k.r as isize;
         let t0 = c.prev.gx.index(xk - r, yk - r);
-        let end = t0 + (c.n - 1) * c.cur.stride + c.span;
+        let end = t0 + (c.n - 1) * c.cur.stride + c.reach;
         let prev = c.prev;
         assert!(
             end <= prev
@@ -571,7 +602,7 @@ impl Batch {
                     fy0.st(&mut fya);
                     for q in lanes(read) {
                         let (ix, iy) = (fxa[q] as isize, fya[q] as isize);
-                        let Some(c0) = block_start(c.cur, ix - r, iy - r, c.n, c.span) else {
+                        let Some(c0) = block_start(c.cur, ix - r, iy - r, c.n, c.reach) else {
                             self.lost[q] = Some(FlowStatus::OutOfImage);
                             act &= !(1 << q);
                             continue;
@@ -710,10 +741,10 @@ unsafe fn correlate<V: Vf>(c: &IterCtx, t0: usize, c0: usize) -> [f32; 8] {
     }
 }
 
-/// `Σ|J − I|` at a point's last iteration position (bilinear J as a horizontal blend per row,
-/// then a vertical blend of two rows), masked to the window inside the image: `mask_stride`
-/// 0 means an interior window (every row all ones but past the window, `tail`), else `mask`
-/// holds one row of `span` weights per window row.
+/// `Σ|J − I|` over the residual columns ([`residual_columns`]) of a point's window at its last
+/// iteration position (bilinear J as a horizontal blend per row, then a vertical blend of two
+/// rows), masked to the image: `mask_stride` 0 means an interior window (every row all ones
+/// but past the columns, `rtail`), else `mask` holds one row of `rspan` weights per window row.
 ///
 /// # Safety
 /// The CPU must support `V`'s features; the point must have read a cell (`cell` is some),
@@ -729,19 +760,20 @@ unsafe fn residual<V: Vf>(
 ) -> f32 {
     let l = V::L;
     let (n, st) = (c.n, c.cur.stride);
-    assert!(mask_stride == 0 || (n - 1) * mask_stride + c.span <= mask.len());
+    assert!(mask_stride == 0 || (n - 1) * mask_stride + c.rspan <= mask.len());
     let (tp, mp) = (c.prev.img.data.as_ptr(), mask.as_ptr());
     let jp = c.cur.data.as_ptr();
     // SAFETY: the reads lie in the blocks checked by `Batch::add` and `block_start`, and
     // the mask rows by the assert above.
     unsafe {
-        let tailv = V::ld(c.tail.as_ptr());
+        let tailv = V::ld(c.rtail.as_ptr());
         let (fxv, fyv) = (V::splat(fx), V::splat(fy));
         let ones = V::splat(1.0);
         let mut ra = V::zero();
-        for ch in 0..c.nch {
-            let o = ch * l;
-            let mrow = if ch + 1 == c.nch { tailv } else { ones };
+        for ch in 0..c.rnch {
+            // Window column of the chunk's first lane, and its mask column.
+            let (o, mo) = (c.rx + ch * l, ch * l);
+            let mrow = if ch + 1 == c.rnch { tailv } else { ones };
             let hrow = |w: usize| -> V {
                 let q = c0 + w * st + o;
                 let a = V::ld(jp.add(q));
@@ -754,7 +786,7 @@ unsafe fn residual<V: Vf>(
                 let m = if mask_stride == 0 {
                     mrow
                 } else {
-                    V::ld(mp.add(w * mask_stride + o))
+                    V::ld(mp.add(w * mask_stride + mo))
                 };
                 V::fma(e, m, r)
             };
@@ -1459,9 +1491,6 @@ impl GridSolver {
         let np = g.len();
         let r = p.radius();
         let n = 2 * r + 1;
-        #[allow(non_snake_case)]
-        let L = V::L;
-        let span = n.div_ceil(L) * L;
         self.inv.clear();
         self.inv.resize(np, [0.0; 3]);
         self.gt.clear();
@@ -1479,17 +1508,13 @@ impl GridSolver {
         let limit = p.non_convergence_step();
         let (w, h) = (pl.img.width as isize, pl.img.height as isize);
         let ri = r as isize;
-        // Lanes past the window in the last chunk.
-        let mut tail = [0.0f32; MAX_LANES];
-        for (q, t) in tail.iter_mut().enumerate().take(L) {
-            *t = if span - L + q < n { 1.0 } else { 0.0 };
-        }
-        // Residual masks: row 0..span is the interior mask (every row alike); edge windows get
-        // a per-row mask after it.
+        // Half-width of the residual's columns.
+        let rh = (residual_columns(r).1 / 2) as isize;
+        let ctx = IterCtx::new(pl, ci, k, V::L);
+        // Residual masks of edge windows: one row of `rspan` weights per window row.
+        let (rx, rn, rspan) = (ctx.rx, ctx.rn, ctx.rspan);
         self.mask.clear();
-        self.mask.resize((n + 1) * span, 0.0);
-        self.mask[..n].fill(1.0);
-        let ctx = IterCtx::new(pl, ci, k, L, &tail);
+        self.mask.resize(n * rspan, 0.0);
         // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), one per
         // lane.
         let mut idx = [0usize; BATCH];
@@ -1530,20 +1555,24 @@ impl GridSolver {
                 let (x, y) = (batch.xk[q] as isize, batch.yk[q] as isize);
                 let has_cell = batch.has_cell >> q & 1 == 1;
                 let abs_sum = if final_level && batch.lost[q].is_none() && has_cell {
-                    let interior = x - ri >= 0 && y - ri >= 0 && x + ri < w && y + ri < h;
+                    let interior = x - rh >= 0 && y - ri >= 0 && x + rh < w && y + ri < h;
                     let (mask, mask_stride) = if interior {
-                        (&self.mask[..span], 0)
+                        (&self.mask[..], 0)
                     } else {
-                        // The window clipped to the image: the columns inside on the rows
-                        // inside, nothing on the others.
-                        let (cols, em) = self.mask[span..].split_at_mut(span);
+                        // The residual's columns clipped to the image: those inside on the
+                        // rows inside, nothing on the others.
+                        let (cols, em) = self.mask.split_at_mut(rspan);
                         for (c, m) in cols.iter_mut().enumerate() {
-                            let xx = x - ri + c as isize;
-                            *m = if c < n && xx >= 0 && xx < w { 1.0 } else { 0.0 };
+                            let xx = x - ri + (rx + c) as isize;
+                            *m = if c < rn && xx >= 0 && xx < w {
+                                1.0
+                            } else {
+                                0.0
+                            };
                         }
                         let row_inside = |wy: usize| (0..h).contains(&(y - ri + wy as isize));
                         for wy in 1..n {
-                            let row = &mut em[(wy - 1) * span..wy * span];
+                            let row = &mut em[(wy - 1) * rspan..wy * rspan];
                             if row_inside(wy) {
                                 row.copy_from_slice(cols);
                             } else {
@@ -1553,7 +1582,7 @@ impl GridSolver {
                         if !row_inside(0) {
                             cols.fill(0.0);
                         }
-                        (&self.mask[span..], span)
+                        (&self.mask[..], rspan)
                     };
                     let f = (batch.last_f[0][q], batch.last_f[1][q]);
                     let (t0, c0) = (batch.t0[q], batch.last_c0[q]);
@@ -1578,7 +1607,7 @@ impl GridSolver {
                     }
                 }
                 if final_level {
-                    let count = ((x + ri).min(w - 1) - (x - ri).max(0) + 1)
+                    let count = ((x + rh).min(w - 1) - (x - rh).max(0) + 1)
                         * ((y + ri).min(h - 1) - (y - ri).max(0) + 1);
                     self.res[kk] = t.abs_sum / count.max(1) as f32;
                 }
