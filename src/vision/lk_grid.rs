@@ -194,22 +194,28 @@ fn interp_valid(f: &FlowField, x: f32, y: f32) -> (f32, f32) {
     }
 }
 
-/// `G⁻¹` of the tensor `[a11 a12; a12 a22]` of a window of `area` pixels and the status
-/// after the eigenvalue test (`NotConverged` for now when it passes, else `LowEigenvalue`).
+/// `G⁻¹` of every tensor `t = [a11, a12, a22]` (of a window of `area` pixels), in place, and the
+/// status after the eigenvalue test: `NotConverged` for now where it passes, else
+/// `LowEigenvalue` (and `G⁻¹ = 0`). One pass over the level after the sums, without the
+/// branches of a per-point test (fewer instructions than inverting inside the sum loops).
 #[inline(always)]
-fn invert_tensor(
-    a11: f32,
-    a12: f32,
-    a22: f32,
-    area: f32,
-    min_eigenvalue: f32,
-) -> ([f32; 3], FlowStatus) {
-    let det = a11 * a22 - a12 * a12;
-    let min_eig = (a11 + a22 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
-    if min_eig >= min_eigenvalue && det > f32::EPSILON * (a11 + a22) * (a11 + a22) && det > 0.0 {
-        ([a22 / det, -a12 / det, a11 / det], FlowStatus::NotConverged)
-    } else {
-        ([0.0; 3], FlowStatus::LowEigenvalue)
+fn invert_tensors(t: &mut [[f32; 3]], st: &mut [FlowStatus], area: f32, min_eigenvalue: f32) {
+    for (g, s) in t.iter_mut().zip(st.iter_mut()) {
+        let [a11, a12, a22] = *g;
+        let det = a11 * a22 - a12 * a12;
+        let tr = a11 + a22;
+        let min_eig = (tr - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
+        let ok = (min_eig >= min_eigenvalue) & (det > f32::EPSILON * tr * tr) & (det > 0.0);
+        *g = if ok {
+            [a22 / det, -a12 / det, a11 / det]
+        } else {
+            [0.0; 3]
+        };
+        *s = if ok {
+            FlowStatus::NotConverged
+        } else {
+            FlowStatus::LowEigenvalue
+        };
     }
 }
 
@@ -1303,12 +1309,26 @@ impl GridSolver {
     /// `LowEigenvalue` (others `NotConverged` for now).
     #[inline(always)]
     fn tensors(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
+        let n = 2 * p.radius() + 1;
+        if n % g.step == 0 {
+            self.tensors_blocked(pl, g, p);
+        } else {
+            self.tensors_prefix(pl, g, p);
+        }
+        invert_tensors(
+            &mut self.inv,
+            &mut self.st,
+            (n * n) as f32,
+            p.min_eigenvalue,
+        );
+    }
+
+    /// The tensors `[a11, a12, a22]` (into `inv`) and template terms of every grid point from
+    /// column sums and their prefix sums along x (any window and step).
+    #[inline(always)]
+    fn tensors_prefix(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
         let r = p.radius();
         let n = 2 * r + 1;
-        if n % g.step == 0 {
-            return self.tensors_blocked(pl, g, p);
-        }
-        let area = (n * n) as f32;
         let rw = (g.cols - 1) * g.step + n;
         let ox = g.x0 as isize - r as isize;
         let oy = g.y0 as isize - r as isize;
@@ -1372,12 +1392,12 @@ impl GridSolver {
                     (self.p3[e] - self.p3[s]) as f32,
                     (self.p4[e] - self.p4[s]) as f32,
                 );
-                (self.inv[k], self.st[k]) = invert_tensor(a11, a12, a22, area, p.min_eigenvalue);
+                self.inv[k] = [a11, a12, a22];
             }
         }
     }
 
-    /// [`Self::tensors`] when the window is a whole number `m = n/step` of grid steps (the
+    /// [`Self::tensors_prefix`] when the window is a whole number `m = n/step` of grid steps (the
     /// default grid: window 15, step 5, m = 3). The window rows of grid row j are then the row
     /// blocks j … j+m−1 of `step` image rows each, and its window columns the column blocks
     /// i … i+m−1 of `step` columns, so
@@ -1398,7 +1418,6 @@ impl GridSolver {
         let n = 2 * r + 1;
         let step = g.step;
         let m = n / step;
-        let area = (n * n) as f32;
         let rw = (g.cols - 1) * step + n;
         let nb = rw / step; // = cols − 1 + m column blocks
         let ox = g.x0 as isize - r as isize;
@@ -1471,7 +1490,7 @@ impl GridSolver {
                     }
                 }
                 self.gt[k] = (a[3], a[4]);
-                (self.inv[k], self.st[k]) = invert_tensor(a[0], a[1], a[2], area, p.min_eigenvalue);
+                self.inv[k] = [a[0], a[1], a[2]];
             }
         }
     }
