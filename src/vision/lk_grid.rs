@@ -402,6 +402,14 @@ struct IterCtx<'a> {
     /// Lane masks of the last chunk of a window row and of the residual's columns.
     tail: [f32; MAX_LANES],
     rtail: [f32; MAX_LANES],
+    /// The cells `(x, y)` whose block ([`block_start`]) lies in the current frame's buffer:
+    /// `cell_lo ≤ x ≤ cell_hi[0]`, `cell_lo ≤ y ≤ cell_hi[1]` (as f32: whole numbers, exact);
+    /// and the buffer index of cell `(0, 0)`'s block (may be negative).
+    cell_lo: f32,
+    cell_hi: [f32; 2],
+    cell0: isize,
+    /// The shortest of the previous level's buffers (bounds of the template windows).
+    prev_len: usize,
 }
 
 impl<'a> IterCtx<'a> {
@@ -425,6 +433,14 @@ impl<'a> IterCtx<'a> {
                 }
             })
         };
+        let reach = span.max(rx + rspan);
+        // `block_start`'s test for the block of cell (x, y), top-left (x − r, y − r):
+        // −b ≤ x − r, x − r + reach + 1 ≤ w + b, and the same for y with n rows.
+        let (r, b, st) = (k.r as isize, cur.border as isize, cur.stride as isize);
+        let cell_hi = [
+            cur.width as isize + b - reach as isize - 1 + r,
+            cur.height as isize + b - n as isize - 1 + r,
+        ];
         Self {
             prev,
             cur,
@@ -435,9 +451,18 @@ impl<'a> IterCtx<'a> {
             rn,
             rnch,
             rspan,
-            reach: span.max(rx + rspan),
+            reach,
             tail: mask(n, span),
             rtail: mask(rn, rspan),
+            cell_lo: (r - b) as f32,
+            cell_hi: cell_hi.map(|v| v as f32),
+            cell0: (b - r) * st + (b - r),
+            prev_len: prev
+                .gx
+                .data
+                .len()
+                .min(prev.gy.data.len())
+                .min(prev.img.data.len()),
         }
     }
 }
@@ -537,16 +562,7 @@ impl Batch {
     ) {
         let r = c.k.r as isize;
         let t0 = c.prev.gx.index(xk - r, yk - r);
-        let end = t0 + (c.n - 1) * c.cur.stride + c.reach;
-        let prev = c.prev;
-        assert!(
-            end <= prev
-                .gx
-                .data
-                .len()
-                .min(prev.gy.data.len())
-                .min(prev.img.data.len())
-        );
+        assert!(t0 + (c.n - 1) * c.cur.stride + c.reach <= c.prev_len);
         self.used |= 1 << q;
         (self.xk[q], self.yk[q], self.t0[q]) = (xk as f32, yk as f32, t0);
         for (a, v) in self.inv.iter_mut().zip(inv) {
@@ -606,17 +622,33 @@ impl Batch {
                     let (mut fxa, mut fya) = ([0.0f32; 8], [0.0f32; 8]);
                     fx0.st(&mut fxa);
                     fy0.st(&mut fya);
-                    for q in lanes(read) {
+                    // The blocks inside the buffer (`block_start`'s test, on all lanes at once).
+                    let (lo, hx, hy) = (
+                        V::B::splat(c.cell_lo),
+                        V::B::splat(c.cell_hi[0]),
+                        V::B::splat(c.cell_hi[1]),
+                    );
+                    let inside = V::B::le_bits(lo, fx0)
+                        & V::B::le_bits(fx0, hx)
+                        & V::B::le_bits(lo, fy0)
+                        & V::B::le_bits(fy0, hy);
+                    for q in lanes(read & !inside) {
+                        self.lost[q] = Some(FlowStatus::OutOfImage);
+                    }
+                    act &= !(read & !inside);
+                    for q in lanes(read & inside) {
                         let (ix, iy) = (fxa[q] as isize, fya[q] as isize);
-                        let Some(c0) = block_start(c.cur, ix - r, iy - r, c.n, c.reach) else {
-                            self.lost[q] = Some(FlowStatus::OutOfImage);
-                            act &= !(1 << q);
-                            continue;
-                        };
+                        let c0 = (c.cell0 + iy * c.cur.stride as isize + ix) as usize;
+                        debug_assert_eq!(
+                            Some(c0),
+                            block_start(c.cur, ix - r, iy - r, c.n, c.reach)
+                        );
+                        // Highest element read: row n, column `reach` of the block.
+                        assert!(c0 + c.n * c.cur.stride + c.reach < c.cur.data.len());
                         (self.cell[0][q], self.cell[1][q]) = (fxa[q], fya[q]);
                         self.has_cell |= 1 << q;
                         self.last_c0[q] = c0;
-                        // SAFETY: `c0` is checked by `block_start`, `t0` by `add`.
+                        // SAFETY: `c0` is checked above (`block_start`'s test), `t0` by `add`.
                         let sc = correlate::<V>(c, self.t0[q], c0);
                         for (row, v) in self.sc.iter_mut().zip(sc) {
                             row[q] = v;
@@ -694,10 +726,16 @@ impl Batch {
     }
 }
 
-/// The lanes (bit positions) set in `m`.
+/// The lanes (bit positions) set in `m`, lowest first (one step per set bit).
 #[inline(always)]
-fn lanes(m: u8) -> impl Iterator<Item = usize> {
-    (0..8).filter(move |q| m >> q & 1 == 1)
+fn lanes(mut m: u8) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (m != 0).then(|| {
+            let q = m.trailing_zeros() as usize;
+            m &= m - 1;
+            q
+        })
+    })
 }
 
 /// The eight correlations `S_ab` of gx and gy (see [`Batch`]) between the template window
@@ -1717,6 +1755,42 @@ mod tests {
         assert_eq!(interp(&g, &a, 10.0, 7.0), 120.0);
         assert!((interp(&g, &a, 4.0, 5.0) - 55.0).abs() < 1e-4);
         assert_eq!(interp(&g, &a, -50.0, -50.0), 0.0); // clamped
+    }
+
+    #[test]
+    fn cell_bounds_are_block_start() {
+        use crate::vision::pyramid::Pyramid;
+        use crate::vision::{GreyImage, LkParams};
+        let p = LkParams::default();
+        let mut pyr = Pyramid::new();
+        pyr.build(&GreyImage::new(37, 29), 1, p.border(), 8);
+        let (pl, cur) = (&pyr.levels()[0], &pyr.levels()[0].img);
+        let k = IterSettings {
+            r: p.radius(),
+            max_iterations: 1,
+            epsilon: 0.01,
+        };
+        for lanes in [8, 16] {
+            let c = IterCtx::new(pl, cur, k, lanes);
+            let (r, b) = (k.r as isize, cur.border as isize);
+            let (mut inside, mut outside) = (0, 0);
+            for iy in -b - 3..cur.height as isize + b + 3 {
+                for ix in -b - 3..cur.width as isize + b + 3 {
+                    let (x, y) = (ix as f32, iy as f32);
+                    let test =
+                        c.cell_lo <= x && x <= c.cell_hi[0] && c.cell_lo <= y && y <= c.cell_hi[1];
+                    let want = block_start(cur, ix - r, iy - r, c.n, c.reach);
+                    assert_eq!(test, want.is_some(), "cell ({ix}, {iy}), {lanes} lanes");
+                    if let Some(i) = want {
+                        assert_eq!(i as isize, c.cell0 + iy * cur.stride as isize + ix);
+                        inside += 1;
+                    } else {
+                        outside += 1;
+                    }
+                }
+            }
+            assert!(inside > 0 && outside > 0);
+        }
     }
 
     #[test]
