@@ -88,7 +88,8 @@ pub struct LkParams {
     /// Spacing of dense patch flow at `patch.reference_width` (see
     /// `PatchConfig::sample_step`), px.
     pub patch_step: usize,
-    /// Largest mean absolute residual over the window of a valid vector, grey levels.
+    /// Largest mean absolute residual of a valid vector over the window's central columns
+    /// ([`super::lk_grid::residual_columns`]), grey levels.
     pub max_residual: f32,
 }
 
