@@ -240,8 +240,9 @@ struct Track {
 }
 
 /// Checks that the `(n + 1) × (span + 1)` block read for a window whose top-left is `(x0, y0)`
-/// lies inside the padded buffer; returns its first index.
-#[inline(always)]
+/// lies inside the padded buffer; returns its first index. The statement of the window-read
+/// bounds that `IterCtx`'s lane test (`cell_lo`, `cell_hi`, `cell0`) is checked against.
+#[cfg(test)]
 fn block_start(img: &PaddedImage, x0: isize, y0: isize, n: usize, span: usize) -> Option<usize> {
     let b = img.border as isize;
     if x0 < -b
@@ -582,7 +583,6 @@ impl Batch {
     /// The CPU must support `V`'s features (and so `V::B`'s), and `c` must be built for `V`.
     #[inline(always)]
     unsafe fn iterate<V: Vf>(&mut self, c: &IterCtx) {
-        let r = c.k.r as isize;
         let eps2 = c.k.epsilon * c.k.epsilon;
         let mut act = self.used;
         // SAFETY (whole body): plain lane arithmetic on arrays of 8; CPU features: caller.
@@ -639,10 +639,6 @@ impl Batch {
                     for q in lanes(read & inside) {
                         let (ix, iy) = (fxa[q] as isize, fya[q] as isize);
                         let c0 = (c.cell0 + iy * c.cur.stride as isize + ix) as usize;
-                        debug_assert_eq!(
-                            Some(c0),
-                            block_start(c.cur, ix - r, iy - r, c.n, c.reach)
-                        );
                         // Highest element read: row n, column `reach` of the block.
                         assert!(c0 + c.n * c.cur.stride + c.reach < c.cur.data.len());
                         (self.cell[0][q], self.cell[1][q]) = (fxa[q], fya[q]);
@@ -1565,11 +1561,11 @@ impl GridSolver {
         let limit = p.non_convergence_step();
         let (w, h) = (pl.img.width as isize, pl.img.height as isize);
         let ri = r as isize;
-        // Half-width of the residual's columns.
-        let rh = (residual_columns(r).1 / 2) as isize;
         let ctx = IterCtx::new(pl, ci, k, V::L);
-        // Residual masks of edge windows: one row of `rspan` weights per window row.
+        // Residual masks of edge windows: one row of `rspan` weights per window row; `rh` is
+        // the half-width of the residual's columns.
         let (rx, rn, rspan) = (ctx.rx, ctx.rn, ctx.rspan);
+        let rh = (rn / 2) as isize;
         self.mask.clear();
         self.mask.resize(n * rspan, 0.0);
         // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), one per
