@@ -236,7 +236,7 @@ impl Pyramid {
                 return;
             }
         }
-        self.build_impl(img, max_levels, border, min_size);
+        self.build_impl::<false>(img, max_levels, border, min_size);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -248,11 +248,18 @@ impl Pyramid {
         border: usize,
         min_size: usize,
     ) {
-        self.build_impl(img, max_levels, border, min_size);
+        self.build_impl::<true>(img, max_levels, border, min_size);
     }
 
+    /// `AVX2`: the caller is compiled with AVX2 and the CPU has it (see [`decimate`]).
     #[inline(always)]
-    fn build_impl(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+    fn build_impl<const AVX2: bool>(
+        &mut self,
+        img: &GreyImage,
+        max_levels: usize,
+        border: usize,
+        min_size: usize,
+    ) {
         let border = border.max(2);
         let n = Self::usable_levels(img.width, img.height, max_levels.max(1), min_size);
         while self.levels.len() < n {
@@ -262,7 +269,7 @@ impl Pyramid {
         self.levels[0].img.copy_from(img, border, LEVEL_OFFSET);
         for l in 1..n {
             let (lo, hi) = self.levels.split_at_mut(l);
-            downsample(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp);
+            downsample::<AVX2>(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp);
         }
         for lvl in &mut self.levels[..n] {
             scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy, &mut self.tmp);
@@ -271,9 +278,15 @@ impl Pyramid {
 }
 
 /// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded. Vertical
-/// pass first (contiguous rows, vectorised), then the horizontal pass decimates one row.
+/// pass first (contiguous rows, vectorised), then the horizontal pass, then every second
+/// column is kept ([`decimate`]).
 #[inline(always)]
-fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut Vec<f32>) {
+fn downsample<const AVX2: bool>(
+    src: &PaddedImage,
+    dst: &mut PaddedImage,
+    border: usize,
+    tmp: &mut Vec<f32>,
+) {
     let (w, h) = (src.width.div_ceil(2), src.height.div_ceil(2));
     dst.resize(w, h, border);
     // Source columns −2 ..= 2w (needs src.border ≥ 2).
@@ -296,12 +309,41 @@ fn downsample(src: &PaddedImage, dst: &mut PaddedImage, border: usize, tmp: &mut
             hz[c] = K5[0] * (v[c] + v[c + 4]) + K5[1] * (v[c + 1] + v[c + 3]) + K5[2] * v[c + 2];
         }
         let d = dst.index(0, j as isize);
-        let out = &mut dst.data[d..d + w];
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = hz[2 * i]; // source column 2i
-        }
+        decimate::<AVX2>(&hz[..m], &mut dst.data[d..d + w]);
     }
     dst.fill_border();
+}
+
+/// `out[i] = hz[2i]` (source column 2i). With `AVX2` eight outputs at a time from two loads
+/// by one in-lane shuffle and one cross-lane permute (the scalar loop was a third of the
+/// pyramid's instructions); the values are copied, so both paths give the same bits.
+///
+/// # Panics
+/// If `hz` is shorter than `2·out.len() − 1` (a caller bug).
+#[inline(always)]
+fn decimate<const AVX2: bool>(hz: &[f32], out: &mut [f32]) {
+    assert!(out.is_empty() || hz.len() > 2 * (out.len() - 1));
+    let mut i = 0;
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        use std::arch::x86_64::*;
+        while i + 8 <= out.len() && 2 * i + 16 <= hz.len() {
+            // SAFETY: the loads read hz[2i .. 2i + 16] and the store writes out[i .. i + 8],
+            // both in bounds (loop condition); `AVX2` promises the CPU feature.
+            unsafe {
+                let a = _mm256_loadu_ps(hz.as_ptr().add(2 * i));
+                let b = _mm256_loadu_ps(hz.as_ptr().add(2 * i + 8));
+                // [a0 a2 b0 b2 | a4 a6 b4 b6] → [a0 a2 a4 a6 b0 b2 b4 b6]
+                let e = _mm256_shuffle_ps::<0x88>(a, b);
+                let e = _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(_mm256_castps_pd(e)));
+                _mm256_storeu_ps(out.as_mut_ptr().add(i), e);
+            }
+            i += 8;
+        }
+    }
+    for (k, o) in out.iter_mut().enumerate().skip(i) {
+        *o = hz[2 * k];
+    }
 }
 
 /// Normalised Scharr gradients of `img` inside the image (reading the reflected border), zero in
@@ -399,6 +441,27 @@ mod tests {
                     .all(|&v| (v + LEVEL_OFFSET - 7.0).abs() < 1e-4)
             );
             assert!(l.gx.data.iter().all(|&v| v.abs() < 1e-4));
+        }
+    }
+
+    #[test]
+    fn vector_and_portable_builds_agree_bit_for_bit() {
+        // Odd sizes leave tails in every row loop; the values are arbitrary but fixed.
+        for (w, h) in [(77, 53), (64, 48), (33, 20)] {
+            let data = (0..w * h)
+                .map(|k| ((k * 7919) % 251) as f32 * 0.75)
+                .collect();
+            let img = GreyImage::from_vec(w, h, data).unwrap();
+            let mut a = Pyramid::new();
+            a.build(&img, 3, 9, 4);
+            let mut b = Pyramid::new();
+            b.build_impl::<false>(&img, 3, 9, 4);
+            assert_eq!(a.len(), b.len());
+            for (la, lb) in a.levels().iter().zip(b.levels()) {
+                assert_eq!(la.img.data, lb.img.data);
+                assert_eq!(la.gx.data, lb.gx.data);
+                assert_eq!(la.gy.data, lb.gy.data);
+            }
         }
     }
 
