@@ -482,7 +482,7 @@ params! {
     /// looming_wall/floor_wall: same τ errors); 4 at 320×240 aborted 1 of 100 closed-loop trials.
     lk_patch_step: i64 = 2, name = "lk.patch_step", unit = "px",
         range = (Some(1.0), Some(8.0)), choices = [], runtime = true;
-    /// Largest mean absolute residual of a valid flow vector (grey levels on 0..255), over the window's central columns |x − x_k| ≤ ⌊r/2⌋ (7 × 15 pixels of the default window).
+    /// Largest mean absolute residual of a valid flow vector (grey levels on 0..255), over the window's central block |x − x_k|, |y − y_k| ≤ ⌊r/2⌋ (7 × 7 pixels of the default window).
     lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",
         range = (Some(0.1), Some(255.0)), choices = [], runtime = true;
 

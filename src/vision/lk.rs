@@ -32,8 +32,8 @@
 //! (`LowEigenvalue`), it never left the padded image and ends inside the image (`OutOfImage`),
 //! the iteration converged or its last step is below `10·ε` (`NotConverged`), everything is
 //! finite (`NonFinite`), and the mean absolute residual `Σ|e|` after the last iteration,
-//! over the window's central columns `|x − x_k| ≤ ⌊r/2⌋` on every row (7 × 15 pixels of the
-//! default window; see [`super::lk_grid::residual_columns`]), is at most `lk.max_residual` grey
+//! over the window's central block `|x − x_k|, |y − y_k| ≤ ⌊r/2⌋` (7 × 7 pixels of the
+//! default window; see [`super::lk_grid::residual_span`]), is at most `lk.max_residual` grey
 //! levels (`LargeResidual`). Invalid vectors carry `valid =
 //! false` in the [`FlowField`] (their u, v are not to be used).
 //!
@@ -88,8 +88,8 @@ pub struct LkParams {
     /// Spacing of dense patch flow at `patch.reference_width` (see
     /// `PatchConfig::sample_step`), px.
     pub patch_step: usize,
-    /// Largest mean absolute residual of a valid vector over the window's central columns
-    /// ([`super::lk_grid::residual_columns`]), grey levels.
+    /// Largest mean absolute residual of a valid vector over the window's central block
+    /// ([`super::lk_grid::residual_span`]), grey levels.
     pub max_residual: f32,
 }
 

@@ -18,7 +18,7 @@
 //!   correlations of the bilinear blend, see [`Batch`]) only when the integer part of its
 //!   displacement changes, row by row in lanes of 8 (AVX2) or 16 (AVX-512), chosen at run time;
 //!   the mean absolute residual is one more such pass at the final position, over the central
-//!   columns of the window ([`residual_columns`]).
+//!   block of the window ([`residual_span`]).
 //! * **Points in lanes.** The sub-pixel Gauss–Newton steps between reads are a few scalar
 //!   operations but one long dependency chain per point; eight points are iterated together as
 //!   the eight lanes of one vector, with convergence, oscillation and loss as lane masks, so
@@ -268,6 +268,8 @@ trait Vf: Copy {
     unsafe fn zero() -> Self;
     unsafe fn splat(x: f32) -> Self;
     unsafe fn ld(p: *const f32) -> Self;
+    /// Stores the `L` lanes at `p` (unaligned).
+    unsafe fn stu(self, p: *mut f32);
     unsafe fn add(a: Self, b: Self) -> Self;
     unsafe fn sub(a: Self, b: Self) -> Self;
     unsafe fn mul(a: Self, b: Self) -> Self;
@@ -350,6 +352,10 @@ impl Vf for P8 {
         P8(unsafe { std::ptr::read_unaligned(p as *const [f32; 8]) })
     }
     #[inline(always)]
+    unsafe fn stu(self, p: *mut f32) {
+        unsafe { std::ptr::write_unaligned(p as *mut [f32; 8], self.0) }
+    }
+    #[inline(always)]
     unsafe fn add(a: Self, b: Self) -> Self {
         Self::map2(a, b, |x, y| x + y)
     }
@@ -384,7 +390,7 @@ impl Vf for P8 {
 
 /// What every point of one level shares in [`Batch`]: the previous frame's level (template
 /// `I`, `gx`, `gy`), the current frame's image, the iteration settings, the lane chunks of a
-/// window row and of its residual columns (see [`residual_columns`]), and the lane masks of
+/// window row and of its residual block's rows (see [`residual_span`]), and the lane masks of
 /// their last chunks.
 struct IterCtx<'a> {
     prev: &'a PyramidLevel,
@@ -393,7 +399,8 @@ struct IterCtx<'a> {
     /// Window side `n = 2r + 1` and lane chunks per window row.
     n: usize,
     nch: usize,
-    /// The residual's columns `rx .. rx + rn` of the window, in `rnch` chunks (`rspan` lanes).
+    /// The residual's columns (and rows) `rx .. rx + rn` of the window, in `rnch` chunks
+    /// (`rspan` lanes) per row.
     rx: usize,
     rn: usize,
     rnch: usize,
@@ -419,7 +426,7 @@ impl<'a> IterCtx<'a> {
     fn new(prev: &'a PyramidLevel, cur: &'a PaddedImage, k: IterSettings, lanes: usize) -> Self {
         let n = 2 * k.r + 1;
         let nch = n.div_ceil(lanes);
-        let (rx, rn) = residual_columns(k.r);
+        let (rx, rn) = residual_span(k.r);
         let rnch = rn.div_ceil(lanes);
         assert!(prev.gx.stride == cur.stride && prev.gy.stride == cur.stride);
         assert!(prev.img.stride == cur.stride);
@@ -468,12 +475,13 @@ impl<'a> IterCtx<'a> {
     }
 }
 
-/// The columns of a window of radius `r` over which the residual is taken: the central
-/// `rn = 2⌊r/2⌋ + 1` (offsets `|x − x_k| ≤ ⌊r/2⌋`; 7 of the default 15), from window column
-/// `rx = r − ⌊r/2⌋`, and every row. As a test for gross mismatch (the only use of
-/// `lk.max_residual`) the central band of the window does what the whole window does, for
-/// half the pass.
-pub fn residual_columns(r: usize) -> (usize, usize) {
+/// The block of a window of radius `r` over which the residual is taken: its central
+/// `rn = 2⌊r/2⌋ + 1` columns and rows (offsets `|x − x_k|, |y − y_k| ≤ ⌊r/2⌋`; 7 × 7 of the
+/// default 15 × 15), from window column and row `rx = r − ⌊r/2⌋`. As a test for gross
+/// mismatch (the only use of `lk.max_residual`) the mean over the central block does what the
+/// mean over the whole window does, in under a quarter of the pass (measured: the same flow
+/// error and τ errors, see the README).
+pub fn residual_span(r: usize) -> (usize, usize) {
     let h = r / 2;
     (r - h, 2 * h + 1)
 }
@@ -781,14 +789,15 @@ unsafe fn correlate<V: Vf>(c: &IterCtx, t0: usize, c0: usize) -> [f32; 8] {
     }
 }
 
-/// `Σ|J − I|` over the residual columns ([`residual_columns`]) of a point's window at its last
+/// `Σ|J − I|` over the residual's block ([`residual_span`]) of a point's window at its last
 /// iteration position (bilinear J as a horizontal blend per row, then a vertical blend of two
 /// rows), masked to the image: `mask_stride` 0 means an interior window (every row all ones
-/// but past the columns, `rtail`), else `mask` holds one row of `rspan` weights per window row.
+/// but past the columns, `rtail`), else `mask` holds one row of `rspan` weights per row of the
+/// block.
 ///
 /// # Safety
 /// The CPU must support `V`'s features; the point must have read a cell (`cell` is some),
-/// and `mask` must hold `n` rows of `mask_stride` (when not 0).
+/// and `mask` must hold `rn` rows of `mask_stride` (when not 0).
 #[inline(always)]
 unsafe fn residual<V: Vf>(
     c: &IterCtx,
@@ -799,12 +808,14 @@ unsafe fn residual<V: Vf>(
     mask_stride: usize,
 ) -> f32 {
     let l = V::L;
-    let (n, st) = (c.n, c.cur.stride);
-    assert!(mask_stride == 0 || (n - 1) * mask_stride + c.rspan <= mask.len());
+    let st = c.cur.stride;
+    // The block's rows and columns are the same span of the window: rows rx .. rx + rn.
+    let (ry, rn) = (c.rx, c.rn);
+    assert!(mask_stride == 0 || (rn - 1) * mask_stride + c.rspan <= mask.len());
     let (tp, mp) = (c.prev.img.data.as_ptr(), mask.as_ptr());
     let jp = c.cur.data.as_ptr();
-    // SAFETY: the reads lie in the blocks checked by `Batch::add` and `block_start`, and
-    // the mask rows by the assert above.
+    // SAFETY: the reads lie in the blocks checked by `Batch::add` and `block_start` (the
+    // residual's block lies inside the window's), and the mask rows by the assert above.
     unsafe {
         let tailv = V::ld(c.rtail.as_ptr());
         let (fxv, fyv) = (V::splat(fx), V::splat(fy));
@@ -820,19 +831,20 @@ unsafe fn residual<V: Vf>(
                 V::fma(fxv, V::sub(V::ld(jp.add(q + 1)), a), a)
             };
             let (mut r0, mut r1) = (V::zero(), V::zero());
-            // |J − I|·mask of window row w, accumulated into r.
+            // |J − I|·mask of window row w (row w − ry of the block), accumulated into r.
             let term = |r: V, jw: V, w: usize| -> V {
                 let e = V::abs(V::sub(jw, V::ld(tp.add(t0 + w * st + o))));
                 let m = if mask_stride == 0 {
                     mrow
                 } else {
-                    V::ld(mp.add(w * mask_stride + mo))
+                    V::ld(mp.add((w - ry) * mask_stride + mo))
                 };
                 V::fma(e, m, r)
             };
-            let mut h0 = hrow(0);
-            let mut wy = 0;
-            while wy + 2 <= n {
+            let end = ry + rn;
+            let mut h0 = hrow(ry);
+            let mut wy = ry;
+            while wy + 2 <= end {
                 let h1 = hrow(wy + 1);
                 let h2 = hrow(wy + 2);
                 r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
@@ -840,7 +852,7 @@ unsafe fn residual<V: Vf>(
                 h0 = h2;
                 wy += 2;
             }
-            if wy < n {
+            if wy < end {
                 let h1 = hrow(wy + 1);
                 r0 = term(r0, V::fma(fyv, V::sub(h1, h0), h0), wy);
             }
@@ -911,6 +923,10 @@ mod vx {
         #[inline(always)]
         unsafe fn ld(p: *const f32) -> Self {
             Y(unsafe { _mm256_loadu_ps(p) })
+        }
+        #[inline(always)]
+        unsafe fn stu(self, p: *mut f32) {
+            unsafe { _mm256_storeu_ps(p, self.0) }
         }
         #[inline(always)]
         unsafe fn add(a: Self, b: Self) -> Self {
@@ -986,6 +1002,10 @@ mod vx {
         #[inline(always)]
         unsafe fn ld(p: *const f32) -> Self {
             Z(unsafe { _mm512_loadu_ps(p) })
+        }
+        #[inline(always)]
+        unsafe fn stu(self, p: *mut f32) {
+            unsafe { _mm512_storeu_ps(p, self.0) }
         }
         #[inline(always)]
         unsafe fn add(a: Self, b: Self) -> Self {
@@ -1104,34 +1124,86 @@ impl Kernel {
 
 /// Column sums over `rows` image rows from `y0` of the five gradient products
 /// `[gx², gx·gy, gy², gx·I, gy·I]`, for the `out[q].len()` columns from `ox` (each output is
-/// overwritten). Inlined into the solver's target-feature functions, where it is vectorised.
+/// overwritten). `V::L` columns at a time with the five sums in registers across the rows
+/// (the per-row loop over memory accumulators loaded and stored them at every row), then the
+/// last columns one by one; every sum starts from its first row's product and adds the others
+/// in row order, unfused, so both parts give the same bits as a plain loop.
+///
+/// # Safety
+/// The CPU must support `V`'s features.
 #[inline(always)]
-fn column_sums(pl: &PyramidLevel, ox: isize, y0: isize, rows: usize, out: [&mut [f32]; 5]) {
+unsafe fn column_sums<V: Vf>(
+    pl: &PyramidLevel,
+    ox: isize,
+    y0: isize,
+    rows: usize,
+    out: [&mut [f32]; 5],
+) {
     let [s0, s1, s2, s3, s4] = out;
     let rw = s0.len();
-    for wy in 0..rows {
-        let s = pl.gx.index(ox, y0 + wy as isize);
-        let gx = &pl.gx.data[s..s + rw];
-        let gy = &pl.gy.data[s..s + rw];
-        let im = &pl.img.data[s..s + rw];
-        if wy == 0 {
-            for c in 0..rw {
-                let (a, b, v) = (gx[c], gy[c], im[c]);
-                s0[c] = a * a;
-                s1[c] = a * b;
-                s2[c] = b * b;
-                s3[c] = a * v;
-                s4[c] = b * v;
+    if rows == 0 || rw == 0 {
+        return;
+    }
+    assert!([s1.len(), s2.len(), s3.len(), s4.len()] == [rw; 4]);
+    let st = pl.gx.stride;
+    assert!(pl.gy.stride == st && pl.img.stride == st);
+    let first = pl.gx.index(ox, y0);
+    // Highest element read: row rows − 1, column rw − 1.
+    let last = first + (rows - 1) * st + rw;
+    assert!(last <= pl.gx.data.len() && last <= pl.gy.data.len() && last <= pl.img.data.len());
+    let (gxp, gyp, imp) = (
+        pl.gx.data.as_ptr(),
+        pl.gy.data.as_ptr(),
+        pl.img.data.as_ptr(),
+    );
+    let l = V::L;
+    let mut c = 0;
+    // SAFETY: every read lies in first .. last (asserted), every write in 0 .. rw of its output.
+    unsafe {
+        while c + l <= rw {
+            let prod = |o: usize| {
+                let (a, b, v) = (V::ld(gxp.add(o)), V::ld(gyp.add(o)), V::ld(imp.add(o)));
+                [
+                    V::mul(a, a),
+                    V::mul(a, b),
+                    V::mul(b, b),
+                    V::mul(a, v),
+                    V::mul(b, v),
+                ]
+            };
+            let mut acc = prod(first + c);
+            for wy in 1..rows {
+                let p = prod(first + wy * st + c);
+                for (x, y) in acc.iter_mut().zip(p) {
+                    *x = V::add(*x, y);
+                }
             }
-            continue;
+            for (o, v) in [&mut *s0, &mut *s1, &mut *s2, &mut *s3, &mut *s4]
+                .into_iter()
+                .zip(acc)
+            {
+                V::stu(v, o.as_mut_ptr().add(c));
+            }
+            c += l;
         }
-        for c in 0..rw {
-            let (a, b, v) = (gx[c], gy[c], im[c]);
-            s0[c] += a * a;
-            s1[c] += a * b;
-            s2[c] += b * b;
-            s3[c] += a * v;
-            s4[c] += b * v;
+    }
+    for c in c..rw {
+        let at = |wy: usize| {
+            let o = first + wy * st + c;
+            let (a, b, v) = (pl.gx.data[o], pl.gy.data[o], pl.img.data[o]);
+            [a * a, a * b, b * b, a * v, b * v]
+        };
+        let mut acc = at(0);
+        for wy in 1..rows {
+            for (x, y) in acc.iter_mut().zip(at(wy)) {
+                *x += y;
+            }
+        }
+        for (o, v) in [&mut *s0, &mut *s1, &mut *s2, &mut *s3, &mut *s4]
+            .into_iter()
+            .zip(acc)
+        {
+            o[c] = v;
         }
     }
 }
@@ -1151,15 +1223,19 @@ impl RowBlocks<'_> {
     /// Row block b (image rows oy + b·step + 0..step) into ring slot b mod m. A function, not
     /// a closure, so that it is inlined into the solver's target-feature functions (a closure
     /// was compiled on its own, for the baseline CPU).
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s features.
     #[inline(always)]
-    fn fill(&self, rb: &mut [f32], b: usize) {
+    unsafe fn fill<V: Vf>(&self, rb: &mut [f32], b: usize) {
         let (pl, ox, oy, step, m, rw) = (self.pl, self.ox, self.oy, self.step, self.m, self.rw);
         let slot = &mut rb[(b % m) * 5 * rw..(b % m + 1) * 5 * rw];
         let (s0, rest) = slot.split_at_mut(rw);
         let (s1, rest) = rest.split_at_mut(rw);
         let (s2, rest) = rest.split_at_mut(rw);
         let (s3, s4) = rest.split_at_mut(rw);
-        column_sums(pl, ox, oy + (b * step) as isize, step, [s0, s1, s2, s3, s4]);
+        // SAFETY: CPU features as promised by the caller.
+        unsafe { column_sums::<V>(pl, ox, oy + (b * step) as isize, step, [s0, s1, s2, s3, s4]) };
     }
 }
 
@@ -1341,13 +1417,19 @@ impl GridSolver {
     /// Structure tensors and template terms of every grid point (see the module doc): fills
     /// `inv` (G⁻¹) and `gt` (Σ g·I), and marks the points failing the eigenvalue test
     /// `LowEigenvalue` (others `NotConverged` for now).
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s features.
     #[inline(always)]
-    fn tensors(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
+    unsafe fn tensors<V: Vf>(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
         let n = 2 * p.radius() + 1;
-        if n % g.step == 0 {
-            self.tensors_blocked(pl, g, p);
-        } else {
-            self.tensors_prefix(pl, g, p);
+        // SAFETY: CPU features as promised by the caller.
+        unsafe {
+            if n % g.step == 0 {
+                self.tensors_blocked::<V>(pl, g, p);
+            } else {
+                self.tensors_prefix::<V>(pl, g, p);
+            }
         }
         invert_tensors(
             &mut self.inv,
@@ -1359,8 +1441,11 @@ impl GridSolver {
 
     /// The tensors `[a11, a12, a22]` (into `inv`) and template terms of every grid point from
     /// column sums and their prefix sums along x (any window and step).
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s features.
     #[inline(always)]
-    fn tensors_prefix(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
+    unsafe fn tensors_prefix<V: Vf>(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
         let r = p.radius();
         let n = 2 * r + 1;
         let rw = (g.cols - 1) * g.step + n;
@@ -1389,7 +1474,10 @@ impl GridSolver {
         for j in 0..g.rows {
             let (c0, c1, c2) = (&mut self.c0[..rw], &mut self.c1[..rw], &mut self.c2[..rw]);
             let (c3, c4) = (&mut self.c3[..rw], &mut self.c4[..rw]);
-            column_sums(pl, ox, oy + (j * g.step) as isize, n, [c0, c1, c2, c3, c4]);
+            // SAFETY: CPU features as promised by the caller.
+            unsafe {
+                column_sums::<V>(pl, ox, oy + (j * g.step) as isize, n, [c0, c1, c2, c3, c4])
+            };
             // Prefix sums in f64 (entry 0 is zero): a flat window next to strong texture must
             // come out as exactly flat, not as the rounding error of two large f32 sums. The five
             // sums run in one loop (five independent add chains instead of five serial ones).
@@ -1446,8 +1534,11 @@ impl GridSolver {
     /// column. All sums are direct (no differences of large prefix sums), so a flat window
     /// still comes out exactly flat. (Inlined, like [`Self::tensors`], into the solver's
     /// target-feature functions, so its loops are vectorised for the kernel's CPU.)
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s features.
     #[inline(always)]
-    fn tensors_blocked(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
+    unsafe fn tensors_blocked<V: Vf>(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
         let r = p.radius();
         let n = 2 * r + 1;
         let step = g.step;
@@ -1477,10 +1568,12 @@ impl GridSolver {
             rw,
         };
         for b in 0..m - 1 {
-            blk.fill(&mut self.rb, b);
+            // SAFETY: CPU features as promised by the caller.
+            unsafe { blk.fill::<V>(&mut self.rb, b) };
         }
         for j in 0..g.rows {
-            blk.fill(&mut self.rb, j + m - 1);
+            // SAFETY: CPU features as promised by the caller.
+            unsafe { blk.fill::<V>(&mut self.rb, j + m - 1) };
             // C_j = Σ of the m row blocks j … j+m−1, in that order.
             for (q, c) in [
                 &mut self.c0,
@@ -1543,7 +1636,6 @@ impl GridSolver {
     ) {
         let np = g.len();
         let r = p.radius();
-        let n = 2 * r + 1;
         self.inv.clear();
         self.inv.resize(np, [0.0; 3]);
         self.gt.clear();
@@ -1552,7 +1644,8 @@ impl GridSolver {
         self.st.resize(np, FlowStatus::LowEigenvalue);
         self.res.clear();
         self.res.resize(np, f32::NAN);
-        self.tensors(pl, g, p);
+        // SAFETY: the caller guarantees V's CPU features.
+        unsafe { self.tensors::<V>(pl, g, p) };
         let k = IterSettings {
             r,
             max_iterations: p.max_iterations,
@@ -1562,12 +1655,12 @@ impl GridSolver {
         let (w, h) = (pl.img.width as isize, pl.img.height as isize);
         let ri = r as isize;
         let ctx = IterCtx::new(pl, ci, k, V::L);
-        // Residual masks of edge windows: one row of `rspan` weights per window row; `rh` is
-        // the half-width of the residual's columns.
+        // Residual masks of edge windows: one row of `rspan` weights per row of the residual's
+        // block; `rh` is the block's half-width.
         let (rx, rn, rspan) = (ctx.rx, ctx.rn, ctx.rspan);
         let rh = (rn / 2) as isize;
         self.mask.clear();
-        self.mask.resize(n * rspan, 0.0);
+        self.mask.resize(rn * rspan, 0.0);
         // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), one per
         // lane.
         let mut idx = [0usize; BATCH];
@@ -1608,11 +1701,11 @@ impl GridSolver {
                 let (x, y) = (batch.xk[q] as isize, batch.yk[q] as isize);
                 let has_cell = batch.has_cell >> q & 1 == 1;
                 let abs_sum = if final_level && batch.lost[q].is_none() && has_cell {
-                    let interior = x - rh >= 0 && y - ri >= 0 && x + rh < w && y + ri < h;
+                    let interior = x - rh >= 0 && y - rh >= 0 && x + rh < w && y + rh < h;
                     let (mask, mask_stride) = if interior {
                         (&self.mask[..], 0)
                     } else {
-                        // The residual's columns clipped to the image: those inside on the
+                        // The residual's block clipped to the image: the columns inside on the
                         // rows inside, nothing on the others.
                         let (cols, em) = self.mask.split_at_mut(rspan);
                         for (c, m) in cols.iter_mut().enumerate() {
@@ -1623,8 +1716,10 @@ impl GridSolver {
                                 0.0
                             };
                         }
-                        let row_inside = |wy: usize| (0..h).contains(&(y - ri + wy as isize));
-                        for wy in 1..n {
+                        // Row `wy` of the block is window row `rx + wy`.
+                        let row_inside =
+                            |wy: usize| (0..h).contains(&(y - ri + (rx + wy) as isize));
+                        for wy in 1..rn {
                             let row = &mut em[(wy - 1) * rspan..wy * rspan];
                             if row_inside(wy) {
                                 row.copy_from_slice(cols);
@@ -1639,7 +1734,7 @@ impl GridSolver {
                     };
                     let f = (batch.last_f[0][q], batch.last_f[1][q]);
                     let (t0, c0) = (batch.t0[q], batch.last_c0[q]);
-                    // SAFETY: as above; the point read a cell, `mask` has n rows.
+                    // SAFETY: as above; the point read a cell, `mask` has rn rows.
                     unsafe { residual::<V>(&ctx, t0, c0, f, mask, mask_stride) }
                 } else {
                     f32::NAN
@@ -1661,7 +1756,7 @@ impl GridSolver {
                 }
                 if final_level {
                     let count = ((x + rh).min(w - 1) - (x - rh).max(0) + 1)
-                        * ((y + ri).min(h - 1) - (y - ri).max(0) + 1);
+                        * ((y + rh).min(h - 1) - (y - rh).max(0) + 1);
                     self.res[kk] = t.abs_sum / count.max(1) as f32;
                 }
             }

@@ -13,8 +13,8 @@ pub struct PointFlow {
     pub u: f32,
     pub v: f32,
     pub status: FlowStatus,
-    /// Mean absolute intensity residual over the window's central columns
-    /// ([`super::lk_grid::residual_columns`]) after the last iteration (grey levels).
+    /// Mean absolute intensity residual over the window's central block
+    /// ([`super::lk_grid::residual_span`]) after the last iteration (grey levels).
     pub residual: f32,
 }
 
@@ -184,13 +184,13 @@ pub fn track_point(
     let Some((c0, cw)) = window_weights(ci, x + du, y + dv, r) else {
         return lost(FlowStatus::OutOfImage);
     };
-    // Over the residual's columns of the window (see `lk_grid::residual_columns`), on the pixels
+    // Over the residual's block of the window (see `lk_grid::residual_span`), on the pixels
     // inside the image (gradients are zero outside: see `pyramid`).
     let (xi, yi) = (x.round() as isize, y.round() as isize);
     let (mut res, mut count) = (0.0f32, 0usize);
     let (wi, hi) = (ci.width as isize, ci.height as isize);
-    let (rx, rn) = super::lk_grid::residual_columns(r);
-    for wy in 0..n {
+    let (rx, rn) = super::lk_grid::residual_span(r);
+    for wy in rx..rx + rn {
         let ty = yi + wy as isize - r as isize;
         for wx in rx..rx + rn {
             let tx = xi + wx as isize - r as isize;
