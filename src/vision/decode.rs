@@ -159,8 +159,8 @@ pub fn decode_into(
     Ok(())
 }
 
-/// [`convert_rows`] compiled for AVX2 (the stride-3/4 colour reads vectorise with wide
-/// shuffles; same arithmetic, same results).
+/// [`convert_rows`] compiled for AVX2, with the colour layouts by [`luma_row_avx2`] (same
+/// arithmetic, same results).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
@@ -174,7 +174,106 @@ unsafe fn convert_rows_avx2(
     data: &[u8],
     out: &mut GreyImage,
 ) {
-    convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out);
+    let (bpp, bgr) = match layout {
+        Layout::Rgb8 => (3, false),
+        Layout::Bgr8 => (3, true),
+        Layout::Rgba8 => (4, false),
+        Layout::Bgra8 => (4, true),
+        _ => return convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out),
+    };
+    for y in 0..h {
+        let src = &data[y * step..y * step + row_bytes];
+        let dst = &mut out.data[y * w..(y + 1) * w];
+        // SAFETY: this function's own target feature.
+        unsafe { luma_row_avx2(src, dst, bpp, bgr) };
+    }
+}
+
+/// One row of 3- or 4-byte colour pixels (`bgr`: blue first) into luma, eight pixels at a time:
+/// two 16-byte loads (pixels 0–3 and 4–7, one per 128-bit lane), three in-lane byte shuffles
+/// that widen each channel to 32 bits, conversion to f32 and [`luma`]'s products and sums in
+/// its order (unfused, so the same bits); the last pixels (a whole 16-byte load would pass the
+/// row's end) one by one. The scalar loop's stride-3 reads did not vectorise well (about 5
+/// instructions per pixel; this is under 2).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn luma_row_avx2(src: &[u8], dst: &mut [f32], bpp: usize, bgr: bool) {
+    use std::arch::x86_64::*;
+    let w = dst.len();
+    assert!(src.len() >= w * bpp);
+    // Byte q·bpp + c of each lane to 32-bit lane q (0x80: zero).
+    let mask = |c: i8| {
+        let b = bpp as i8;
+        let z = -128i8;
+        _mm256_setr_epi8(
+            c,
+            z,
+            z,
+            z,
+            b + c,
+            z,
+            z,
+            z,
+            2 * b + c,
+            z,
+            z,
+            z,
+            3 * b + c,
+            z,
+            z,
+            z, //
+            c,
+            z,
+            z,
+            z,
+            b + c,
+            z,
+            z,
+            z,
+            2 * b + c,
+            z,
+            z,
+            z,
+            3 * b + c,
+            z,
+            z,
+            z,
+        )
+    };
+    let (rc, bc) = if bgr { (2, 0) } else { (0, 2) };
+    let (mr, mg, mb) = (mask(rc), mask(1), mask(bc));
+    let (kr, kg, kb) = (
+        _mm256_set1_ps(0.299),
+        _mm256_set1_ps(0.587),
+        _mm256_set1_ps(0.114),
+    );
+    let mut x = 0;
+    // The second load reads bytes 4·bpp·… + 16 of the eight pixels' span.
+    while x + 8 <= w && (x + 4) * bpp + 16 <= src.len() {
+        // SAFETY: reads src[x·bpp .. (x + 4)·bpp + 16] (loop condition), writes dst[x .. x + 8].
+        unsafe {
+            let p = src.as_ptr().add(x * bpp);
+            let lo = _mm_loadu_si128(p as *const __m128i);
+            let hi = _mm_loadu_si128(p.add(4 * bpp) as *const __m128i);
+            let v = _mm256_set_m128i(hi, lo);
+            let r = _mm256_cvtepi32_ps(_mm256_shuffle_epi8(v, mr));
+            let g = _mm256_cvtepi32_ps(_mm256_shuffle_epi8(v, mg));
+            let b = _mm256_cvtepi32_ps(_mm256_shuffle_epi8(v, mb));
+            let y = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(kr, r), _mm256_mul_ps(kg, g)),
+                _mm256_mul_ps(kb, b),
+            );
+            _mm256_storeu_ps(dst.as_mut_ptr().add(x), y);
+        }
+        x += 8;
+    }
+    for (d, s) in dst[x..].iter_mut().zip(src[x * bpp..].chunks_exact(bpp)) {
+        *d = if bgr {
+            luma(s[2], s[1], s[0])
+        } else {
+            luma(s[0], s[1], s[2])
+        };
+    }
 }
 
 /// Converts the checked rows of `data` into `out` (already sized `w × h`).
@@ -271,6 +370,24 @@ mod tests {
         // The last row's padding may be missing.
         let img = decode(2, 2, "mono8", false, 3, &data[..5]).unwrap();
         assert_eq!(img.data, vec![1.0, 2.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn vector_colour_rows_match_the_scalar_loop() {
+        // Widths around the 8-pixel blocks and the end-of-row guard, padded and unpadded rows.
+        for (enc, bpp) in [("rgb8", 3), ("bgr8", 3), ("rgba8", 4), ("bgra8", 4)] {
+            for w in [1usize, 7, 8, 9, 15, 16, 17, 33] {
+                for pad in [0usize, 5] {
+                    let (h, step) = (3, w * bpp + pad);
+                    let data: Vec<u8> = (0..h * step).map(|k| (k * 37 % 256) as u8).collect();
+                    let fast = decode(w as u32, h as u32, enc, false, step as u32, &data).unwrap();
+                    let layout = Layout::from_encoding(enc).unwrap();
+                    let mut slow = GreyImage::new(w, h);
+                    convert_rows(layout, w, h, step, w * bpp, false, &data, &mut slow);
+                    assert_eq!(fast.data, slow.data, "{enc} {w} {pad}");
+                }
+            }
+        }
     }
 
     #[test]
