@@ -108,23 +108,25 @@ enum LineZero {
 
 /// Finds the sign-change zero of one line of (position, value) pairs, positions increasing.
 fn line_zero(pos: &[f64], val: &[f64], deadband: f64, min_vectors: usize) -> LineZero {
-    let n = val.iter().filter(|v| v.abs() > deadband).count();
+    // Counts without branches (the signs of a line are not predictable).
+    let (mut n_pos, mut neg_total) = (0usize, 0usize);
+    for &v in val {
+        n_pos += (v > deadband) as usize;
+        neg_total += (v < -deadband) as usize;
+    }
+    let n = n_pos + neg_total;
     if n < min_vectors {
         return LineZero::TooFew;
     }
     // errors(s) = #positive among the first s + #negative among the rest, for s = 0..=len.
     // Track the first minimum and the contiguous run of splits that tie with it.
     let len = val.len();
-    let neg_total = val.iter().filter(|&&v| v < -deadband).count();
     let (mut pos_left, mut neg_left) = (0usize, 0usize);
     let mut best_err = neg_total;
     let (mut best_s, mut last_s) = (0usize, 0usize);
     for (i, &v) in val.iter().enumerate() {
-        if v > deadband {
-            pos_left += 1;
-        } else if v < -deadband {
-            neg_left += 1;
-        }
+        pos_left += (v > deadband) as usize;
+        neg_left += (v < -deadband) as usize;
         let s = i + 1;
         let err = pos_left + (neg_total - neg_left);
         if err < best_err {
@@ -265,22 +267,29 @@ pub fn sign_count_foe(
     };
     s.row_zeros.clear();
     s.col_zeros.clear();
-    let db = p.deadband as f64;
+    let db = (p.deadband as f64).max(0.0);
     let (mut outside_rows, mut outside_cols) = ([0usize; 2], [0usize; 2]);
     let mut cons_sum = 0.0;
-    // Rows: horizontal components.
+    // Rows: horizontal components; columns: vertical components. The valid vectors of a line
+    // are gathered without branching (each is written, the count advances only when valid).
+    let longest = field.cols.max(field.rows);
+    s.line_pos.resize(longest, 0.0);
+    s.line_val.resize(longest, 0.0);
     for j in 0..field.rows {
-        s.line_pos.clear();
-        s.line_val.clear();
-        for i in 0..field.cols {
-            let k = field.index(i, j);
-            if field.valid[k] {
-                s.line_pos.push(field.position(i, j).0 as f64);
-                s.line_val.push(field.u[k] as f64);
-            }
+        let k0 = field.index(0, j);
+        let (valid, u) = (
+            &field.valid[k0..k0 + field.cols],
+            &field.u[k0..k0 + field.cols],
+        );
+        let (pos, val) = (&mut s.line_pos[..field.cols], &mut s.line_val[..field.cols]);
+        let mut m = 0;
+        for (i, (&ok, &ui)) in valid.iter().zip(u).enumerate() {
+            pos[m] = field.position(i, j).0 as f64;
+            val[m] = ui as f64;
+            m += ok as usize;
         }
         let y = field.position(0, j).1 as f64;
-        match line_zero(&s.line_pos, &s.line_val, db, p.min_vectors_per_line) {
+        match line_zero(&pos[..m], &val[..m], db, p.min_vectors_per_line) {
             LineZero::Zero { pos, consistency } => {
                 s.row_zeros.push((y, pos, consistency));
                 cons_sum += consistency;
@@ -289,19 +298,17 @@ pub fn sign_count_foe(
             LineZero::TooFew => {}
         }
     }
-    // Columns: vertical components.
     for i in 0..field.cols {
-        s.line_pos.clear();
-        s.line_val.clear();
+        let (pos, val) = (&mut s.line_pos[..field.rows], &mut s.line_val[..field.rows]);
+        let mut m = 0;
         for j in 0..field.rows {
             let k = field.index(i, j);
-            if field.valid[k] {
-                s.line_pos.push(field.position(i, j).1 as f64);
-                s.line_val.push(field.v[k] as f64);
-            }
+            pos[m] = field.position(i, j).1 as f64;
+            val[m] = field.v[k] as f64;
+            m += field.valid[k] as usize;
         }
         let x = field.position(i, 0).0 as f64;
-        match line_zero(&s.line_pos, &s.line_val, db, p.min_vectors_per_line) {
+        match line_zero(&pos[..m], &val[..m], db, p.min_vectors_per_line) {
             LineZero::Zero { pos, consistency } => {
                 s.col_zeros.push((x, pos, consistency));
                 cons_sum += consistency;
