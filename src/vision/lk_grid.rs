@@ -133,22 +133,36 @@ fn axis_weight(g: &Grid, p: f32, o: usize, n: usize) -> (usize, usize, f32) {
     (i, i + 1, q - i as f32)
 }
 
-/// Bilinear interpolation of grid values `a` (row-major over `g`) between the nodes given by
-/// [`axis_weight`] along x (`(i0, i1, fx)`) and y (`(j0, j1, fy)`).
-#[inline]
-fn interp_at(
-    g: &Grid,
-    a: &[f32],
-    (i0, i1, fx): (usize, usize, f32),
-    (j0, j1, fy): (usize, usize, f32),
-) -> f32 {
-    let v00 = a[j0 * g.cols + i0];
-    let v10 = a[j0 * g.cols + i1];
-    let v01 = a[j1 * g.cols + i0];
-    let v11 = a[j1 * g.cols + i1];
-    let top = v00 + fx * (v10 - v00);
-    let bot = v01 + fx * (v11 - v01);
-    top + fy * (bot - top)
+/// The two rows `j0`, `j1` of grid values (row-major over a grid) between which a finer
+/// grid's row lies (`(j0, j1, fy)` from [`axis_weight`]), for bilinear interpolation along
+/// that row with the row lookups done once.
+struct CoarseRows<'a> {
+    r0: &'a [f32],
+    r1: &'a [f32],
+    fy: f32,
+}
+
+impl<'a> CoarseRows<'a> {
+    #[inline]
+    fn new(g: &Grid, a: &'a [f32], (j0, j1, fy): (usize, usize, f32)) -> Self {
+        let row = |j: usize| &a[j * g.cols..(j + 1) * g.cols];
+        Self {
+            r0: row(j0),
+            r1: row(j1),
+            fy,
+        }
+    }
+
+    /// The value between the nodes given by the column weights `(i0, i1, fx)` (x first, then
+    /// y).
+    #[inline]
+    fn at(&self, (i0, i1, fx): (usize, usize, f32)) -> f32 {
+        let (v00, v10) = (self.r0[i0], self.r0[i1]);
+        let (v01, v11) = (self.r1[i0], self.r1[i1]);
+        let top = v00 + fx * (v10 - v00);
+        let bot = v01 + fx * (v11 - v01);
+        top + self.fy * (bot - top)
+    }
 }
 
 /// Bilinear interpolation of grid values `a` (row-major over `g`) at `(x, y)`, clamped to the
@@ -157,7 +171,7 @@ fn interp_at(
 fn interp(g: &Grid, a: &[f32], x: f32, y: f32) -> f32 {
     let wx = axis_weight(g, x, g.x0, g.cols);
     let wy = axis_weight(g, y, g.y0, g.rows);
-    interp_at(g, a, wx, wy)
+    CoarseRows::new(g, a, wy).at(wx)
 }
 
 /// Bilinear interpolation of the valid vectors of `f` at `(x, y)` (weights renormalised over
@@ -1318,12 +1332,20 @@ impl GridSolver {
                         let x = 0.5 * g.position(i, 0).0 as f32;
                         axis_weight(&gc, x, gc.x0, gc.cols)
                     }));
-                    for j in 0..g.rows {
+                    self.du.resize(g.len(), 0.0);
+                    self.dv.resize(g.len(), 0.0);
+                    let rows = self.du.chunks_exact_mut(g.cols.max(1));
+                    let rows = rows.zip(self.dv.chunks_exact_mut(g.cols.max(1)));
+                    for (j, (du, dv)) in rows.enumerate() {
                         let y = 0.5 * g.position(0, j).1 as f32;
                         let wy = axis_weight(&gc, y, gc.y0, gc.rows);
-                        for &wx in &self.wx {
-                            self.du.push(2.0 * interp_at(&gc, &self.cu, wx, wy));
-                            self.dv.push(2.0 * interp_at(&gc, &self.cv, wx, wy));
+                        let (cu, cv) = (
+                            CoarseRows::new(&gc, &self.cu, wy),
+                            CoarseRows::new(&gc, &self.cv, wy),
+                        );
+                        for ((u, v), &wx) in du.iter_mut().zip(dv.iter_mut()).zip(&self.wx) {
+                            *u = 2.0 * cu.at(wx);
+                            *v = 2.0 * cv.at(wx);
                         }
                     }
                 }
@@ -1384,18 +1406,33 @@ impl GridSolver {
         residual: &mut Vec<f32>,
     ) {
         out.reset(g.cols, g.rows, g.x0 as f32, g.y0 as f32, g.step as f32);
-        status.clear();
+        let np = g.len();
+        if np == 0 {
+            status.clear();
+            residual.clear();
+            return;
+        }
+        // The solved values as they are; only the status is re-examined below.
+        out.u.copy_from_slice(&self.du[..np]);
+        out.v.copy_from_slice(&self.dv[..np]);
         residual.clear();
+        residual.extend_from_slice(&self.res[..np]);
+        status.clear();
+        status.extend_from_slice(&self.st[..np]);
         let (w, h) = ((pl.img.width - 1) as f32, (pl.img.height - 1) as f32);
-        for j in 0..g.rows {
-            for i in 0..g.cols {
-                let k = j * g.cols + i;
-                let (x, y) = g.position(i, j);
-                let (x, y) = (x as f32, y as f32);
-                let (u, v, r) = (self.du[k], self.dv[k], self.res[k]);
-                let mut s = self.st[k];
-                if s == FlowStatus::Valid {
-                    s = if !(u.is_finite() && v.is_finite() && r.is_finite()) {
+        let rows = status
+            .chunks_exact_mut(g.cols)
+            .zip(out.valid.chunks_exact_mut(g.cols));
+        for (j, (srow, vrow)) in rows.enumerate() {
+            let y = g.position(0, j).1 as f32;
+            let k0 = j * g.cols;
+            let (us, vs) = (&out.u[k0..k0 + g.cols], &out.v[k0..k0 + g.cols]);
+            let rs = &residual[k0..k0 + g.cols];
+            for (i, (s, valid)) in srow.iter_mut().zip(vrow.iter_mut()).enumerate() {
+                if *s == FlowStatus::Valid {
+                    let x = g.position(i, 0).0 as f32;
+                    let (u, v, r) = (us[i], vs[i], rs[i]);
+                    *s = if !(u.is_finite() && v.is_finite() && r.is_finite()) {
                         FlowStatus::NonFinite
                     } else if x + u < 0.0 || y + v < 0.0 || x + u > w || y + v > h {
                         FlowStatus::OutOfImage
@@ -1405,11 +1442,7 @@ impl GridSolver {
                         FlowStatus::Valid
                     };
                 }
-                out.u[k] = u;
-                out.v[k] = v;
-                out.valid[k] = s == FlowStatus::Valid;
-                status.push(s);
-                residual.push(r);
+                *valid = *s == FlowStatus::Valid;
             }
         }
     }
