@@ -78,7 +78,10 @@ impl PaddedImage {
         &self.data[s..s + self.stride]
     }
 
-    /// Copies `img − offset` into the interior and fills the border by reflection.
+    /// Copies `img − offset` into the interior and fills the border by reflection. (Inlined,
+    /// like [`Self::fill_border`], into the pyramid's AVX2 build, where its loops vectorise
+    /// 8 wide.)
+    #[inline(always)]
     pub fn copy_from(&mut self, img: &GreyImage, border: usize, offset: f32) {
         self.resize(img.width, img.height, border);
         for y in 0..img.height {
@@ -91,7 +94,7 @@ impl PaddedImage {
     }
 
     /// Fills the border from the interior by reflect-101.
-    #[inline]
+    #[inline(always)]
     pub fn fill_border(&mut self) {
         let (w, h, b) = (
             self.width as isize,
