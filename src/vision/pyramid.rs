@@ -109,11 +109,20 @@ impl PaddedImage {
             let row = self.index(-b, y);
             if b < w {
                 // Reflect-101 without index arithmetic: I(−k) = I(k), I(w−1+k) = I(w−1−k).
+                // As two reversed copies (which vectorise): the left border is
+                // d[bu + 1 ..= 2bu] reversed, the right one d[wu − 1 .. bu + wu − 1] reversed.
                 let (bu, wu) = (b as usize, w as usize);
                 let d = &mut self.data[row..row + 2 * bu + wu];
-                for k in 1..=bu {
-                    d[bu - k] = d[bu + k];
-                    d[bu + wu - 1 + k] = d[bu + wu - 1 - k];
+                let (left, rest) = d.split_at_mut(bu);
+                for (l, &v) in left.iter_mut().zip(rest[1..=bu].iter().rev()) {
+                    *l = v;
+                }
+                let (inner, right) = d.split_at_mut(bu + wu);
+                for (r, &v) in right
+                    .iter_mut()
+                    .zip(inner[wu - 1..bu + wu - 1].iter().rev())
+                {
+                    *r = v;
                 }
                 continue;
             }
