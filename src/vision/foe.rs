@@ -48,7 +48,7 @@ pub struct FoeParams {
     pub min_consistency: f64,
     /// The FOE must lie at least this far inside the image (px).
     pub border_margin: f64,
-    /// |component| below this (px/frame) counts as neither sign.
+    /// |component| below this (px/frame) counts as neither sign (negative or NaN: 0).
     pub deadband: f32,
 }
 

@@ -249,7 +249,7 @@ struct Track {
     converged: bool,
     lost: Option<FlowStatus>,
     last_step: f32,
-    /// Σ|J − I| over the residual columns of the window inside the image at the last iteration.
+    /// Σ|J − I| over the residual's block of the window inside the image at the last iteration.
     abs_sum: f32,
 }
 
@@ -805,9 +805,9 @@ unsafe fn correlate<V: Vf>(c: &IterCtx, t0: usize, c0: usize) -> [f32; 8] {
 
 /// `Σ|J − I|` over the residual's block ([`residual_span`]) of a point's window at its last
 /// iteration position (bilinear J as a horizontal blend per row, then a vertical blend of two
-/// rows), masked to the image: `mask_stride` 0 means an interior window (every row all ones
-/// but past the columns, `rtail`), else `mask` holds one row of `rspan` weights per row of the
-/// block.
+/// rows), masked to the image: `mask_stride` 0 means an interior window (every row of the
+/// block all ones but past its columns, `rtail`), else `mask` holds one row of `rspan` weights
+/// per row of the block.
 ///
 /// # Safety
 /// The CPU must support `V`'s features; the point must have read a cell (`cell` is some),
@@ -1161,6 +1161,9 @@ unsafe fn column_sums<V: Vf>(
     assert!([s1.len(), s2.len(), s3.len(), s4.len()] == [rw; 4]);
     let st = pl.gx.stride;
     assert!(pl.gy.stride == st && pl.img.stride == st);
+    // The first column and row inside the buffers (so that `index` does not wrap).
+    let b = pl.gx.border as isize;
+    assert!(ox >= -b && y0 >= -b && pl.gy.border == pl.gx.border && pl.img.border == pl.gx.border);
     let first = pl.gx.index(ox, y0);
     // Highest element read: row rows − 1, column rw − 1.
     let last = first + (rows - 1) * st + rw;
@@ -1285,7 +1288,7 @@ pub struct GridSolver {
     // each) and the column-block sums of one grid row.
     rb: Vec<f32>,
     cb: Vec<[f32; 5]>,
-    // Lane mask of one window (rows × padded columns).
+    // Lane mask of one edge window's residual block (`rn` rows × `rspan` padded columns).
     mask: Vec<f32>,
 }
 
@@ -1458,7 +1461,7 @@ impl GridSolver {
         let n = 2 * p.radius() + 1;
         // SAFETY: CPU features as promised by the caller.
         unsafe {
-            if n % g.step == 0 {
+            if n.is_multiple_of(g.step) {
                 self.tensors_blocked::<V>(pl, g, p);
             } else {
                 self.tensors_prefix::<V>(pl, g, p);
@@ -1668,6 +1671,11 @@ impl GridSolver {
         final_level: bool,
     ) {
         let np = g.len();
+        if np == 0 {
+            self.st.clear();
+            self.res.clear();
+            return;
+        }
         let r = p.radius();
         self.inv.clear();
         self.inv.resize(np, [0.0; 3]);

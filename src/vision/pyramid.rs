@@ -248,7 +248,8 @@ impl Pyramid {
                 return;
             }
         }
-        self.build_impl::<false>(img, max_levels, border, min_size);
+        // SAFETY: the portable instantiation uses no CPU features.
+        unsafe { self.build_impl::<false>(img, max_levels, border, min_size) };
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -260,12 +261,16 @@ impl Pyramid {
         border: usize,
         min_size: usize,
     ) {
-        self.build_impl::<true>(img, max_levels, border, min_size);
+        // SAFETY: this function's own target features.
+        unsafe { self.build_impl::<true>(img, max_levels, border, min_size) };
     }
 
-    /// `AVX2`: the caller is compiled with AVX2 and the CPU has it (see [`decimate`]).
+    /// The build; `AVX2` selects the AVX2 code paths (see [`decimate`]).
+    ///
+    /// # Safety
+    /// With `AVX2` the CPU must support AVX2.
     #[inline(always)]
-    fn build_impl<const AVX2: bool>(
+    unsafe fn build_impl<const AVX2: bool>(
         &mut self,
         img: &GreyImage,
         max_levels: usize,
@@ -281,7 +286,8 @@ impl Pyramid {
         self.levels[0].img.copy_from(img, border, LEVEL_OFFSET);
         for l in 1..n {
             let (lo, hi) = self.levels.split_at_mut(l);
-            downsample::<AVX2>(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp);
+            // SAFETY: CPU features as promised by the caller.
+            unsafe { downsample::<AVX2>(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp) };
         }
         for lvl in &mut self.levels[..n] {
             scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy, &mut self.tmp);
@@ -292,8 +298,11 @@ impl Pyramid {
 /// `dst` = `src` blurred by [`K5`] ⊗ [`K5`] and decimated by 2, then reflect-padded. Vertical
 /// pass first (contiguous rows, vectorised), then the horizontal pass, then every second
 /// column is kept ([`decimate`]).
+///
+/// # Safety
+/// With `AVX2` the CPU must support AVX2.
 #[inline(always)]
-fn downsample<const AVX2: bool>(
+unsafe fn downsample<const AVX2: bool>(
     src: &PaddedImage,
     dst: &mut PaddedImage,
     border: usize,
@@ -321,7 +330,8 @@ fn downsample<const AVX2: bool>(
             hz[c] = K5[0] * (v[c] + v[c + 4]) + K5[1] * (v[c + 1] + v[c + 3]) + K5[2] * v[c + 2];
         }
         let d = dst.index(0, j as isize);
-        decimate::<AVX2>(&hz[..m], &mut dst.data[d..d + w]);
+        // SAFETY: CPU features as promised by the caller.
+        unsafe { decimate::<AVX2>(&hz[..m], &mut dst.data[d..d + w]) };
     }
     dst.fill_border();
 }
@@ -330,10 +340,13 @@ fn downsample<const AVX2: bool>(
 /// by one in-lane shuffle and one cross-lane permute (the scalar loop was a third of the
 /// pyramid's instructions); the values are copied, so both paths give the same bits.
 ///
+/// # Safety
+/// With `AVX2` the CPU must support AVX2.
+///
 /// # Panics
 /// If `hz` is shorter than `2·out.len() − 1` (a caller bug).
 #[inline(always)]
-fn decimate<const AVX2: bool>(hz: &[f32], out: &mut [f32]) {
+unsafe fn decimate<const AVX2: bool>(hz: &[f32], out: &mut [f32]) {
     assert!(out.is_empty() || hz.len() > 2 * (out.len() - 1));
     let mut i = 0;
     #[cfg(target_arch = "x86_64")]
@@ -341,7 +354,7 @@ fn decimate<const AVX2: bool>(hz: &[f32], out: &mut [f32]) {
         use std::arch::x86_64::*;
         while i + 8 <= out.len() && 2 * i + 16 <= hz.len() {
             // SAFETY: the loads read hz[2i .. 2i + 16] and the store writes out[i .. i + 8],
-            // both in bounds (loop condition); `AVX2` promises the CPU feature.
+            // both in bounds (loop condition); the caller promises the CPU feature.
             unsafe {
                 let a = _mm256_loadu_ps(hz.as_ptr().add(2 * i));
                 let b = _mm256_loadu_ps(hz.as_ptr().add(2 * i + 8));
@@ -467,7 +480,8 @@ mod tests {
             let mut a = Pyramid::new();
             a.build(&img, 3, 9, 4);
             let mut b = Pyramid::new();
-            b.build_impl::<false>(&img, 3, 9, 4);
+            // SAFETY: the portable instantiation uses no CPU features.
+            unsafe { b.build_impl::<false>(&img, 3, 9, 4) };
             assert_eq!(a.len(), b.len());
             for (la, lb) in a.levels().iter().zip(b.levels()) {
                 assert_eq!(la.img.data, lb.img.data);
