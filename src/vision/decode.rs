@@ -76,6 +76,17 @@ impl Layout {
             Layout::Rgba8 | Layout::Bgra8 => 4,
         }
     }
+
+    /// For the colour layouts: bytes per pixel and whether blue comes first.
+    fn colour(self) -> Option<(usize, bool)> {
+        match self {
+            Layout::Rgb8 => Some((3, false)),
+            Layout::Bgr8 => Some((3, true)),
+            Layout::Rgba8 => Some((4, false)),
+            Layout::Bgra8 => Some((4, true)),
+            _ => None,
+        }
+    }
 }
 
 #[inline]
@@ -174,12 +185,8 @@ unsafe fn convert_rows_avx2(
     data: &[u8],
     out: &mut GreyImage,
 ) {
-    let (bpp, bgr) = match layout {
-        Layout::Rgb8 => (3, false),
-        Layout::Bgr8 => (3, true),
-        Layout::Rgba8 => (4, false),
-        Layout::Bgra8 => (4, true),
-        _ => return convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out),
+    let Some((bpp, bgr)) = layout.colour() else {
+        return convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out);
     };
     for y in 0..h {
         let src = &data[y * step..y * step + row_bytes];
@@ -267,7 +274,13 @@ unsafe fn luma_row_avx2(src: &[u8], dst: &mut [f32], bpp: usize, bgr: bool) {
         }
         x += 8;
     }
-    for (d, s) in dst[x..].iter_mut().zip(src[x * bpp..].chunks_exact(bpp)) {
+    luma_row(&src[x * bpp..], &mut dst[x..], bpp, bgr);
+}
+
+/// One row of `bpp`-byte colour pixels (`bgr`: blue first) into luma, pixel by pixel.
+#[inline(always)]
+fn luma_row(src: &[u8], dst: &mut [f32], bpp: usize, bgr: bool) {
+    for (d, s) in dst.iter_mut().zip(src.chunks_exact(bpp)) {
         *d = if bgr {
             luma(s[2], s[1], s[0])
         } else {
@@ -308,26 +321,10 @@ fn convert_rows(
                     *d = v as f32 / 257.0;
                 }
             }
-            Layout::Rgb8 => {
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(3)) {
-                    *d = luma(s[0], s[1], s[2]);
-                }
-            }
-            Layout::Bgr8 => {
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(3)) {
-                    *d = luma(s[2], s[1], s[0]);
-                }
-            }
-            Layout::Rgba8 => {
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
-                    *d = luma(s[0], s[1], s[2]);
-                }
-            }
-            Layout::Bgra8 => {
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
-                    *d = luma(s[2], s[1], s[0]);
-                }
-            }
+            Layout::Rgb8 => luma_row(src, dst, 3, false),
+            Layout::Bgr8 => luma_row(src, dst, 3, true),
+            Layout::Rgba8 => luma_row(src, dst, 4, false),
+            Layout::Bgra8 => luma_row(src, dst, 4, true),
             Layout::Uyvy => {
                 for (d, s) in dst.chunks_exact_mut(2).zip(src.chunks_exact(4)) {
                     d[0] = s[1] as f32;
