@@ -1,13 +1,16 @@
-cmake_minimum_required(VERSION 3.8)
-project(flow_docking)
+cmake_minimum_required(VERSION 3.8...3.31)
+project(flow_docking_msgs)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/DockingStatus.msg"
-  DEPENDENCIES std_msgs
+  "action/Dock.action"
+  DEPENDENCIES std_msgs builtin_interfaces action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)
