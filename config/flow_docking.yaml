@@ -28,7 +28,7 @@
     tau_jump_ratio: 3.0   # τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump
     implausible_frames: 10   # [frames] Consecutive τ jumps before the approach is aborted as implausible
     autostart: false   # Start approaching as soon as the node runs (else wait for ~/start)
-    estimator: "foe"   # Which estimate the controller acts on: "foe" (eq. 20/21 about the FOE) or "centre" (eq. 2)
+    estimator: "foe"   # Which estimate the controller acts on: "field" (the rigid motion of a plane fitted to the whole grid flow; needs no FOE in the image), "foe" (eq. 20/21 about the FOE) or "centre" (eq. 2)
     patch:
       layout: "onboard"   # Divergence patch layout: "onboard" (two 40×40 at ±45° above the FOE, 25 px), "four_45" (four at 45°, 12 px), "single_51" (one 51×51 on the FOE) or "custom" (patch.* below)
       count: 2   # Custom layout: number of patches, spread evenly over patch.angles' range
@@ -50,12 +50,22 @@
     min_valid_fraction: 0.2   # Minimum fraction of valid grid vectors for an estimate
     max_frame_interval: 0.5   # [s] Largest frame interval that still forms a usable pair (a longer gap resets the pair)
     min_geometric_gain: 0.3   # Minimum geometric gain G of eq. 20 at a patch (small G: FOE too far off-axis)
+    field:
+      irls_passes: 4   # Whole-field estimator: reweighting passes of each plane's robust fit
+      tukey_c: 4.685   # Whole-field estimator: Tukey cut-off of the residual length, in robust σ
+      min_vectors: 40   # Whole-field estimator: least grid vectors a plane must explain to be used
+      second_plane: true   # Whole-field estimator: fit a second plane to the vectors the first leaves out (a visible floor, a box proud of the wall); the target is the plane in the path of travel
+      min_support: 0.2   # Whole-field estimator: least fraction of the vectors near the translational FOE a plane must explain to count as being in the path
+      local_fraction: 0.1   # Whole-field estimator: fraction of the valid vectors, those nearest the translational FOE, over which the inverse depth of the surface ahead is measured locally
+      local_threshold: 3.0   # Whole-field estimator: the local inverse depth ahead replaces the target plane's when they differ by more than this many standard errors (a box proud of a wall; 0: always the local one, which is noisier on a flat wall)
+      smoothing: 0.0   # Whole-field estimator: exponential smoothing of the motion parameters between frames (0 = off: the raw per-frame fit; 0.5 halves the noise at ~1 frame of lag)
     camera:
       fx: 0.0   # [px] Fallback focal length fx when no camera_info arrives (0: from camera.hfov)
       fy: 0.0   # [px] Fallback focal length fy (0: equal to fx)
       cx: -1.0   # [px] Fallback principal point x (negative: image centre)
       cy: -1.0   # [px] Fallback principal point y (negative: image centre)
       hfov: 60.0   # [deg] Fallback horizontal field of view, used when camera.fx is 0
+      rectified: false   # The images are rectified (image_rect): take fx, fy, cx, cy from camera_info's P and ignore its distortion D
     motion:
       alpha: 0.0   # Camera translation ratio α = t_x/t_z (eq. 5/7; 0 for a forward camera)
       beta: 0.0   # Camera translation ratio β = t_y/t_z (eq. 5/8; 0 for a forward camera)

@@ -427,6 +427,7 @@ pub fn pipeline_frames(data: &[u8]) {
                         fy: b.f64(),
                         cx: b.f64(),
                         cy: b.f64(),
+                        distortion: crate::camera::Distortion::None,
                     }),
                     _ => Some(Intrinsics::from_hfov(w * 2, h * 2, 1.0)),
                 };

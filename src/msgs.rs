@@ -101,9 +101,22 @@ pub struct CameraInfo {
 }
 
 impl CameraInfo {
-    /// Pinhole intrinsics from K (fx = K[0], fy = K[4], cx = K[2], cy = K[5]), validated.
-    /// Binning is honoured (the image is `width/binning_x` wide when binning_x > 1).
+    /// Intrinsics of the raw image: K (fx = K[0], fy = K[4], cx = K[2], cy = K[5]) and the
+    /// distortion model D, validated. Binning is honoured (the image is `width/binning_x`
+    /// wide when binning_x > 1). See [`Self::camera_model`] for rectified images.
     pub fn intrinsics(&self) -> Result<crate::camera::Intrinsics, crate::camera::IntrinsicsError> {
+        self.camera_model(false)
+    }
+
+    /// The camera model of the image this CameraInfo accompanies. A camera_info describes the
+    /// *raw* (distorted) image by K and D; a rectified image (`image_rect`, published by
+    /// image_proc with the same camera_info) is described by the projection matrix P
+    /// (fx = P[0], fy = P[5], cx = P[2], cy = P[6]) without distortion. `rectified` selects
+    /// which (a zero P falls back to K).
+    pub fn camera_model(
+        &self,
+        rectified: bool,
+    ) -> Result<crate::camera::Intrinsics, crate::camera::IntrinsicsError> {
         let bx = if self.binning_x > 1 {
             self.binning_x as f64
         } else {
@@ -114,25 +127,63 @@ impl CameraInfo {
         } else {
             1.0
         };
+        let use_p = rectified && self.p[0] > 0.0 && self.p[5] > 0.0;
+        let (fx, fy, cx, cy) = if use_p {
+            (self.p[0], self.p[5], self.p[2], self.p[6])
+        } else {
+            (self.k[0], self.k[4], self.k[2], self.k[5])
+        };
+        let distortion = if rectified {
+            crate::camera::Distortion::None
+        } else {
+            crate::camera::Distortion::from_camera_info(&self.distortion_model, &self.d)?
+        };
         let k = crate::camera::Intrinsics {
             width: (self.width as f64 / bx) as u32,
             height: (self.height as f64 / by) as u32,
-            fx: self.k[0] / bx,
-            fy: self.k[4] / by,
-            cx: self.k[2] / bx,
-            cy: self.k[5] / by,
+            fx: fx / bx,
+            fy: fy / by,
+            cx: cx / bx,
+            cy: cy / by,
+            distortion,
         };
         k.validate().map(|_| k)
     }
 
-    /// A CameraInfo for an ideal pinhole camera (no distortion), as the renderer publishes.
+    /// The CameraInfo of intrinsics `k` (the renderer publishes it): K, P and D (plumb_bob
+    /// zeros without distortion).
     pub fn from_intrinsics(header: Header, k: &crate::camera::Intrinsics) -> Self {
+        use crate::camera::Distortion;
+        let (distortion_model, d) = match k.distortion {
+            Distortion::None => ("plumb_bob", vec![0.0; 5]),
+            Distortion::Polynomial {
+                k1,
+                k2,
+                p1,
+                p2,
+                k3,
+                k4,
+                k5,
+                k6,
+            } if k4 == 0.0 && k5 == 0.0 && k6 == 0.0 => ("plumb_bob", vec![k1, k2, p1, p2, k3]),
+            Distortion::Polynomial {
+                k1,
+                k2,
+                p1,
+                p2,
+                k3,
+                k4,
+                k5,
+                k6,
+            } => ("rational_polynomial", vec![k1, k2, p1, p2, k3, k4, k5, k6]),
+            Distortion::Equidistant { k1, k2, k3, k4 } => ("equidistant", vec![k1, k2, k3, k4]),
+        };
         Self {
             header,
             height: k.height,
             width: k.width,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
+            distortion_model: distortion_model.into(),
+            d,
             k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
             r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             p: [
@@ -308,7 +359,7 @@ pub struct TriggerResponse {
     pub message: String,
 }
 
-/// flow_docking/msg/DockingStatus — our own message (msgs/msg/DockingStatus.msg).
+/// flow_docking_msgs/msg/DockingStatus — our own message (msgs/msg/DockingStatus.msg).
 /// Units: divergences in 1/s (> 0 expanding), times in s, speeds in m/s, distances in m,
 /// FOE in pixels of the input image. NaN where a value is not available.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -336,4 +387,13 @@ pub struct DockingStatus {
     pub measured_speed: f64,
     pub standoff_estimate: f64,
     pub processing_ms: f64,
+    /// Which estimate supplied `tau`: "field", "foe", "centre", "prediction" or "".
+    pub tau_source: String,
+    pub tau_field: f64,
+    pub divergence_field: f64,
+    /// Translational FOE (px; may lie outside the image).
+    pub heading_x: f64,
+    pub heading_y: f64,
+    /// Gain k of the law in force (m/s).
+    pub gain: f64,
 }

@@ -359,9 +359,11 @@ params! {
         range = (None, None), choices = [], runtime = false;
 
     // ───────────────────────────── estimator ─────────────────────────────
-    /// Which estimate the controller acts on: "foe" (eq. 20/21 about the FOE) or "centre" (eq. 2).
+    /// Which estimate the controller acts on: "field" (the rigid motion of a plane fitted to the
+    /// whole grid flow; needs no FOE in the image), "foe" (eq. 20/21 about the FOE) or "centre"
+    /// (eq. 2). When it has nothing, the law falls back to foe, then centre.
     estimator: String = "foe".into(), name = "estimator", unit = "",
-        range = (None, None), choices = ["foe", "centre"], runtime = true;
+        range = (None, None), choices = ["field", "foe", "centre"], runtime = true;
     /// Divergence patch layout: "onboard" (two 40×40 at ±45° above the FOE, 25 px), "four_45"
     /// (four at 45°, 12 px), "single_51" (one 51×51 on the FOE) or "custom" (patch.* below).
     patch_layout: String = "onboard".into(), name = "patch.layout", unit = "",
@@ -424,6 +426,36 @@ params! {
     /// Minimum geometric gain G of eq. 20 at a patch (small G: FOE too far off-axis).
     min_geometric_gain: f64 = 0.3, name = "min_geometric_gain", unit = "",
         range = (Some(0.01), Some(3.0)), choices = [], runtime = true;
+    /// Whole-field estimator: reweighting passes of each plane's robust fit.
+    field_irls_passes: i64 = 4, name = "field.irls_passes", unit = "",
+        range = (Some(1.0), Some(20.0)), choices = [], runtime = true;
+    /// Whole-field estimator: Tukey cut-off of the residual length, in robust σ.
+    field_tukey_c: f64 = 4.685, name = "field.tukey_c", unit = "",
+        range = (Some(1.5), Some(20.0)), choices = [], runtime = true;
+    /// Whole-field estimator: least grid vectors a plane must explain to be used.
+    field_min_vectors: i64 = 40, name = "field.min_vectors", unit = "",
+        range = (Some(8.0), Some(1000000.0)), choices = [], runtime = true;
+    /// Whole-field estimator: fit a second plane to the vectors the first leaves out (a visible
+    /// floor, a box proud of the wall); the target is the plane in the path of travel.
+    field_second_plane: bool = true, name = "field.second_plane", unit = "",
+        range = (None, None), choices = [], runtime = true;
+    /// Whole-field estimator: least fraction of the vectors near the translational FOE a plane
+    /// must explain to count as being in the path.
+    field_min_support: f64 = 0.2, name = "field.min_support", unit = "",
+        range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
+    /// Whole-field estimator: fraction of the valid vectors, those nearest the translational
+    /// FOE, over which the inverse depth of the surface ahead is measured locally.
+    field_local_fraction: f64 = 0.1, name = "field.local_fraction", unit = "",
+        range = (Some(0.01), Some(1.0)), choices = [], runtime = true;
+    /// Whole-field estimator: the local inverse depth ahead replaces the target plane's when
+    /// they differ by more than this many standard errors (a box proud of a wall; 0: always
+    /// the local one, which is noisier on a flat wall).
+    field_local_threshold: f64 = 3.0, name = "field.local_threshold", unit = "",
+        range = (Some(0.0), Some(1000.0)), choices = [], runtime = true;
+    /// Whole-field estimator: exponential smoothing of the motion parameters between frames
+    /// (0 = off: the raw per-frame fit; 0.5 halves the noise at ~1 frame of lag).
+    field_smoothing: f64 = 0.0, name = "field.smoothing", unit = "",
+        range = (Some(0.0), Some(0.99)), choices = [], runtime = true;
 
     // ───────────────────────────── camera and motion model (eq. 20) ─────────────────────────────
     /// Fallback focal length fx when no camera_info arrives (0: from camera.hfov).
@@ -441,6 +473,11 @@ params! {
     /// Fallback horizontal field of view, used when camera.fx is 0.
     camera_hfov: f64 = 60.0, name = "camera.hfov", unit = "deg",
         range = (Some(1.0), Some(179.0)), choices = [], runtime = false;
+    /// The images are rectified (image_rect): take fx, fy, cx, cy from camera_info's P and ignore
+    /// its distortion D. Off (image_raw): K and D, and the flow is undistorted before the
+    /// whole-field fit and the τ geometry.
+    camera_rectified: bool = false, name = "camera.rectified", unit = "",
+        range = (None, None), choices = [], runtime = false;
     /// Camera translation ratio α = t_x/t_z (eq. 5/7; 0 for a forward camera).
     motion_alpha: f64 = 0.0, name = "motion.alpha", unit = "",
         range = (Some(-10.0), Some(10.0)), choices = [], runtime = true;

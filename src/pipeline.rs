@@ -148,6 +148,7 @@ impl Pipeline {
             } else {
                 base.cy
             },
+            distortion: crate::camera::Distortion::None,
         }
     }
 
@@ -247,6 +248,7 @@ impl Pipeline {
                     fy: k.fy * sy,
                     cx: (k.cx + 0.5) * sx - 0.5,
                     cy: (k.cy + 0.5) * sy - 0.5,
+                    distortion: k.distortion,
                 }
             }
             other => {

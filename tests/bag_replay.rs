@@ -88,6 +88,7 @@ fn looming_bag(dir: &Path, with_info: bool) -> Sequence {
         fy: 277.0,
         cx: 159.5,
         cy: 119.5,
+        distortion: flow_docking::camera::Distortion::None,
     };
     let (z0, speed, rate, n) = (1.6, 0.25, 30.0, FRAMES);
     let bag = dir.join("looming");
@@ -182,7 +183,8 @@ fn looming_sequence_tau_is_recovered() {
     println!("{}", report.summary());
     assert_eq!(report.rows.len(), seq.frames);
     assert!(report.frames.read.clean());
-    let (foe, centre) = report.tau_errors.unwrap();
+    let errors = report.tau_errors.unwrap();
+    let (foe, centre) = (errors.foe, errors.centre);
     println!(
         "tau_foe median {:.3} p90 {:.3}; tau_centre median {:.3} p90 {:.3}",
         foe.median, foe.p90, centre.median, centre.p90
@@ -254,7 +256,7 @@ fn looming_sequence_tau_is_recovered() {
     }
     // the summary errors agree with recomputing them from the rows
     let gt = GroundTruth::load(&data.join("gt.csv")).unwrap();
-    assert_eq!(tau_errors(&report.rows, &gt), (foe, centre));
+    assert_eq!(tau_errors(&report.rows, &gt), errors);
 }
 
 #[test]
@@ -277,7 +279,7 @@ fn missing_camera_info_falls_back_to_parameters() {
     assert_eq!(report.rows.len(), seq.frames);
     assert!(report.topics.camera_info.is_none());
     println!("{}", report.summary());
-    let (foe, _) = report.tau_errors.unwrap();
+    let foe = report.tau_errors.unwrap().foe;
     assert!(
         foe.median < 0.05,
         "with the right hfov the fallback camera is exact: {}",
@@ -379,6 +381,7 @@ fn throughput_640x480() {
         fy: 554.0,
         cx: 319.5,
         cy: 239.5,
+        distortion: flow_docking::camera::Distortion::None,
     };
     let n = 90;
     let mut results = Vec::new();
@@ -465,6 +468,7 @@ fn bad_messages_are_reported_and_skipped() {
         fy: 55.0,
         cx: 31.5,
         cy: 23.5,
+        distortion: flow_docking::camera::Distortion::None,
     };
     let mut w = RosbagWriter::create(&dir, WriteOptions::default()).unwrap();
     w.add_topic("/cam/image_raw", msgdefs::IMAGE, &[]).unwrap();
@@ -551,7 +555,8 @@ fn rendered_looming_wall_replay() {
     let r = replay(&bag, Params::default(), &opts).unwrap();
     println!("{}", r.summary());
     assert_eq!(r.rows.len(), 60);
-    let (foe, centre) = r.tau_errors.unwrap();
+    let errors = r.tau_errors.unwrap();
+    let (foe, centre) = (errors.foe, errors.centre);
     // measured when written (60 frames, seed 3): see the printed summary in the report
     assert!(foe.n * 10 >= foe.of * 9, "{} of {}", foe.n, foe.of);
     assert!(

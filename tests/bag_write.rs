@@ -40,6 +40,7 @@ fn write_bag(
         fy: 61.0,
         cx: 31.5,
         cy: 23.5,
+        distortion: flow_docking::camera::Distortion::None,
     };
     let mut w = RosbagWriter::create(
         dir,
@@ -265,7 +266,7 @@ fn writer_rejects_bad_use() {
 fn message_definitions_and_hashes_match_rosbags() {
     let types: Vec<String> = msgdefs::known_types()
         .into_iter()
-        .filter(|t| !t.starts_with("flow_docking/"))
+        .filter(|t| !t.starts_with("flow_docking_msgs/"))
         .collect();
     let script = format!(
         "import json\nfrom rosbags.typesys import Stores, get_typestore\nts = get_typestore(Stores.ROS2_JAZZY)\nout = {{}}\nfor t in {types:?}:\n    out[t] = [ts.generate_msgdef(t, ros_version=2)[0], ts.hash_rihs01(t)]\nprint(json.dumps(out))\n"

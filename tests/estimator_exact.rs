@@ -48,6 +48,7 @@ fn camera() -> Intrinsics {
         fy: 522.0,
         cx: 318.6,
         cy: 241.2,
+        distortion: flow_docking::camera::Distortion::None,
     }
 }
 

@@ -31,6 +31,7 @@ const K: Intrinsics = Intrinsics {
     fy: 94.0,
     cx: 79.5,
     cy: 59.5,
+    distortion: flow_docking::camera::Distortion::None,
 };
 
 /// Extra events of a trial that are not frame-stream faults.

@@ -19,6 +19,7 @@ fn k320() -> Intrinsics {
         fy: 280.0,
         cx: 159.5,
         cy: 119.5,
+        distortion: flow_docking::camera::Distortion::None,
     }
 }
 

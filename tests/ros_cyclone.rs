@@ -2,7 +2,7 @@
 //! (tests/peers/cyclone_camera_base.py, PyPI cyclonedds 11.0.1) is the robot — it publishes
 //! sensor_msgs/Image (640×480 rgb8, 30 Hz) + CameraInfo with ROS 2 type names and XCDR1,
 //! integrates the cmd_vel (geometry_msgs/TwistStamped) it receives from `flow_docking run`,
-//! and decodes our ~/tau and ~/status (flow_docking/msg/DockingStatus built from the .msg
+//! and decodes our ~/tau and ~/status (flow_docking_msgs/msg/DockingStatus built from the .msg
 //! file). Values are checked, not just counts.
 //!
 //! Needs the venv `tests/run.sh` creates (its python in FLOW_DOCKING_PYTHON). Outside
@@ -159,11 +159,17 @@ fn cyclone_camera_and_base_dock_with_the_node() {
             flow_docking::params::Params::default().divergence_ref
         );
         if num(s, "tau").is_finite() {
-            // A frame with an estimate carries its patches and flow statistics.
+            // A frame with an estimate says where τ came from and carries its flow statistics,
+            // and the patches of a patch estimate.
+            let source = s["tau_source"].as_str().unwrap_or("");
             assert!(
-                s["n_patches"].as_u64().unwrap() > 0 && s["total_vectors"].as_u64().unwrap() > 0,
+                ["field", "foe", "centre", "prediction"].contains(&source),
                 "{s}"
             );
+            assert!(s["total_vectors"].as_u64().unwrap() > 0, "{s}");
+            if source == "foe" || source == "centre" {
+                assert!(s["n_patches"].as_u64().unwrap() > 0, "{s}");
+            }
         }
     }
     let (m, p) = median_p99(&rel);

@@ -26,6 +26,7 @@ fn k(w: u32, h: u32) -> Intrinsics {
         fy: 0.875 * w as f64,
         cx: 0.5 * (w as f64 - 1.0),
         cy: 0.5 * (h as f64 - 1.0),
+        distortion: flow_docking::camera::Distortion::None,
     }
 }
 

@@ -99,6 +99,7 @@ mod tests {
             fy: 51.0,
             cx: 31.5,
             cy: 23.5,
+            distortion: crate::camera::Distortion::None,
         };
         let ci = CameraInfo::from_intrinsics(
             Header {

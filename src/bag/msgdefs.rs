@@ -124,8 +124,34 @@ const DEFS: &[Def] = &[
         deps: &["std_msgs/Header", "diagnostic_msgs/DiagnosticStatus"],
     },
     Def {
-        name: "flow_docking/DockingStatus",
-        text: "std_msgs/Header header\nstring state\nstring reason\nfloat64 divergence\nfloat64 divergence_ref\nfloat64 tau\nfloat64 tau_foe\nfloat64 tau_centre\nfloat64 divergence_foe\nfloat64 divergence_centre\nfloat64 foe_x\nfloat64 foe_y\nbool foe_valid\nfloat64[] patch_divergence\nuint32 valid_vectors\nuint32 total_vectors\nfloat64 commanded_speed\nfloat64 measured_speed\nfloat64 standoff_estimate\nfloat64 processing_ms\n",
+        name: "flow_docking_msgs/DockingStatus",
+        text: "std_msgs/Header header
+string state
+string reason
+float64 divergence
+float64 divergence_ref
+float64 tau
+float64 tau_foe
+float64 tau_centre
+float64 divergence_foe
+float64 divergence_centre
+float64 foe_x
+float64 foe_y
+bool foe_valid
+float64[] patch_divergence
+uint32 valid_vectors
+uint32 total_vectors
+float64 commanded_speed
+float64 measured_speed
+float64 standoff_estimate
+float64 processing_ms
+string tau_source
+float64 tau_field
+float64 divergence_field
+float64 heading_x
+float64 heading_y
+float64 gain
+",
         deps: &["std_msgs/Header"],
     },
 ];
@@ -222,6 +248,22 @@ pub fn known_types() -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Our DockingStatus definition is the interface package's `.msg`, comments dropped.
+    #[test]
+    fn docking_status_definition_is_the_msg_file() {
+        let file = include_str!("../../msgs/msg/DockingStatus.msg");
+        let fields: String = file
+            .lines()
+            .map(|l| l.split('#').next().unwrap().trim())
+            .filter(|l| !l.is_empty())
+            .map(|l| l.split_whitespace().collect::<Vec<_>>().join(" ") + "\n")
+            .collect();
+        assert_eq!(
+            find("flow_docking_msgs/DockingStatus").unwrap().text,
+            fields
+        );
+    }
 
     #[test]
     fn camera_info_definition_lists_nested_types_depth_first() {

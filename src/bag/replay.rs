@@ -62,7 +62,8 @@ pub struct ReplayRow {
     pub stamp_s: f64,
     /// The header stamp in ns (written exactly as `stamp_s` in the CSV).
     pub stamp_ns: i64,
-    /// The τ the controller acts on (selected estimator); NaN = no estimate.
+    /// The τ the controller acts on for this frame, whichever estimate supplied it (the
+    /// command's); NaN = none.
     pub tau_s: f64,
     pub tau_foe_s: f64,
     pub tau_centre_s: f64,
@@ -80,9 +81,17 @@ pub struct ReplayRow {
     /// Wall time of `Pipeline::on_frame` in ms.
     pub process_ms: f64,
     pub warning: Option<String>,
+    /// Which estimate supplied `tau_s` ("field", "foe", "centre", "prediction", "").
+    pub tau_source: &'static str,
+    /// The whole-field estimate (`estimator::field`), τ and D = 2/τ.
+    pub tau_field_s: f64,
+    pub divergence_field: f64,
+    /// Its translational FOE (px; may lie outside the image).
+    pub heading_x: f64,
+    pub heading_y: f64,
 }
 
-pub const CSV_HEADER: &str = "frame,stamp_s,tau_s,tau_foe_s,tau_centre_s,divergence_foe,divergence_centre,foe_x,foe_y,foe_valid,valid_vectors,total_vectors,cmd_speed,state,reason,measured_speed,process_ms,warning";
+pub const CSV_HEADER: &str = "frame,stamp_s,tau_s,tau_foe_s,tau_centre_s,divergence_foe,divergence_centre,foe_x,foe_y,foe_valid,valid_vectors,total_vectors,cmd_speed,state,reason,measured_speed,process_ms,warning,tau_source,tau_field_s,divergence_field,heading_x,heading_y";
 
 fn num(v: f64) -> String {
     if v.is_finite() {
@@ -131,6 +140,11 @@ impl ReplayRow {
                 format!("{:.3}", self.process_ms)
             },
             quote(self.warning.as_deref().unwrap_or("")),
+            self.tau_source.to_string(),
+            num(self.tau_field_s),
+            num(self.divergence_field),
+            num(self.heading_x),
+            num(self.heading_y),
         ]
         .join(",")
     }
@@ -230,9 +244,30 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
-/// τ errors of (FOE, centre) estimators over the last two thirds of the rows (the first third
-/// is the start-up of the flow, as in the paper's evaluation of Fig. 6).
-pub fn tau_errors(rows: &[ReplayRow], gt: &GroundTruth) -> (TauErrors, TauErrors) {
+/// τ errors of each estimator over the last two thirds of the rows (the first third is the
+/// start-up of the flow, as in the paper's evaluation of Fig. 6).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorErrors {
+    pub field: TauErrors,
+    pub foe: TauErrors,
+    pub centre: TauErrors,
+    /// The τ the law acted on (`tau_s`, any source).
+    pub acted: TauErrors,
+}
+
+impl EstimatorErrors {
+    pub fn named(&self) -> [(&'static str, &TauErrors); 4] {
+        [
+            ("tau_field", &self.field),
+            ("tau_foe", &self.foe),
+            ("tau_centre", &self.centre),
+            ("tau (acted on)", &self.acted),
+        ]
+    }
+}
+
+/// τ errors of every estimator (see [`EstimatorErrors`]).
+pub fn tau_errors(rows: &[ReplayRow], gt: &GroundTruth) -> EstimatorErrors {
     let start = rows.len() / 3;
     let eval = |pick: fn(&ReplayRow) -> f64| {
         let mut of = 0;
@@ -254,7 +289,12 @@ pub fn tau_errors(rows: &[ReplayRow], gt: &GroundTruth) -> (TauErrors, TauErrors
             p90: percentile(&e, 0.9),
         }
     };
-    (eval(|r| r.tau_foe_s), eval(|r| r.tau_centre_s))
+    EstimatorErrors {
+        field: eval(|r| r.tau_field_s),
+        foe: eval(|r| r.tau_foe_s),
+        centre: eval(|r| r.tau_centre_s),
+        acted: eval(|r| r.tau_s),
+    }
 }
 
 /// Result of a replay.
@@ -267,7 +307,7 @@ pub struct ReplayReport {
     pub estimates: usize,
     pub mean_process_ms: f64,
     pub wall_s: f64,
-    pub tau_errors: Option<(TauErrors, TauErrors)>,
+    pub tau_errors: Option<EstimatorErrors>,
     pub truth: Option<GroundTruth>,
 }
 
@@ -311,8 +351,8 @@ impl ReplayReport {
                 if r.truncated { ", bag truncated (read up to the damage)" } else { "" }
             ));
         }
-        if let Some((foe, centre)) = &self.tau_errors {
-            for (name, e) in [("tau_foe", foe), ("tau_centre", centre)] {
+        if let Some(errors) = &self.tau_errors {
+            for (name, e) in errors.named() {
                 s.push_str(&format!(
                     "{name}: relative error over the last 2/3 of frames: median {:.3}, p90 {:.3} ({} of {} frames with an estimate)\n",
                     e.median, e.p90, e.n, e.of
@@ -408,7 +448,7 @@ pub fn replay(
             frame: f.index,
             stamp_s: f.stamp,
             stamp_ns: f.stamp_ns,
-            tau_s: e.filter(|e| e.is_valid()).map_or(f64::NAN, |e| e.tau()),
+            tau_s: out.command.tau,
             tau_foe_s: g(|e| e.tau_foe),
             tau_centre_s: g(|e| e.tau_centre),
             divergence_foe: g(|e| e.divergence_foe),
@@ -424,6 +464,11 @@ pub fn replay(
             measured_speed: f.measured_speed.unwrap_or(f64::NAN),
             process_ms: ms,
             warning: out.warning.clone(),
+            tau_source: out.command.tau_source.as_str(),
+            tau_field_s: g(|e| e.field.tau),
+            divergence_field: g(|e| e.field.divergence),
+            heading_x: g(|e| e.field.heading_x),
+            heading_y: g(|e| e.field.heading_y),
         };
         if let Some((p, w)) = &mut csv {
             writeln!(w, "{}", row.csv_line(opts.no_timing)).map_err(|source| ReplayError::Io {

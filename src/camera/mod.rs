@@ -1,13 +1,19 @@
-//! Pinhole camera intrinsics.
+//! Camera intrinsics and lens distortion.
 //!
 //! Image coordinates throughout the crate are pixels with the origin at the top-left pixel's
 //! centre, x to the right and y down (the ROS optical frame convention, REP-103 `_optical`).
 //! The maths of the paper uses coordinates relative to the principal point: `x' = x - cx`,
-//! `y' = y - cy`, and normalised coordinates `X = x'/fx`, `Y = y'/fy`.
+//! `y' = y - cy`, and normalised coordinates `X = x'/fx`, `Y = y'/fy`. With lens distortion
+//! ([`distortion`]) these are the *distorted* normalised coordinates; [`Intrinsics::undistort`]
+//! gives the undistorted ones (the pinhole model's X, Y of eqs. 3–8).
 
+pub mod distortion;
+
+pub use distortion::{Distortion, DistortionError};
 use serde::{Deserialize, Serialize};
 
-/// Pinhole intrinsics of the (rectified) camera: focal lengths and principal point in pixels.
+/// Camera intrinsics: pinhole focal lengths and principal point in pixels, plus the lens
+/// distortion of the image they describe ([`Distortion::None`] for a rectified image).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
     pub width: u32,
@@ -16,6 +22,8 @@ pub struct Intrinsics {
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
+    #[serde(default)]
+    pub distortion: Distortion,
 }
 
 /// Why a set of intrinsics cannot be used.
@@ -27,6 +35,8 @@ pub enum IntrinsicsError {
     BadFocal(f64, f64),
     #[error("principal point ({0}, {1}) must be finite")]
     BadPrincipalPoint(f64, f64),
+    #[error("distortion: {0}")]
+    Distortion(#[from] DistortionError),
 }
 
 impl Intrinsics {
@@ -34,14 +44,41 @@ impl Intrinsics {
     /// pixels and the principal point at the image centre.
     pub fn from_hfov(width: u32, height: u32, hfov_rad: f64) -> Self {
         let fx = 0.5 * width as f64 / (0.5 * hfov_rad).tan();
+        Self::pinhole(
+            width,
+            height,
+            fx,
+            fx,
+            (width as f64 - 1.0) / 2.0,
+            (height as f64 - 1.0) / 2.0,
+        )
+    }
+
+    /// Distortion-free intrinsics.
+    pub fn pinhole(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
         Self {
             width,
             height,
             fx,
-            fy: fx,
-            cx: (width as f64 - 1.0) / 2.0,
-            cy: (height as f64 - 1.0) / 2.0,
+            fy,
+            cx,
+            cy,
+            distortion: Distortion::None,
         }
+    }
+
+    /// Undistorted normalised coordinates (X, Y) of a pixel position (see the module docs);
+    /// `None` where the distortion model cannot be inverted.
+    pub fn undistort(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let (xd, yd) = self.normalise(x, y);
+        self.distortion.undistort(xd, yd)
+    }
+
+    /// Pixel position of undistorted normalised coordinates (X, Y) (the inverse of
+    /// [`Self::undistort`]).
+    pub fn project(&self, x: f64, y: f64) -> (f64, f64) {
+        let (xd, yd) = self.distortion.distort(x, y);
+        (self.cx + self.fx * xd, self.cy + self.fy * yd)
     }
 
     /// Checks that the intrinsics describe a usable pinhole camera.
@@ -72,6 +109,7 @@ impl Intrinsics {
             fy: self.fy * s,
             cx: (self.cx + 0.5) * s - 0.5,
             cy: (self.cy + 0.5) * s - 0.5,
+            distortion: self.distortion,
         }
     }
 }

@@ -42,8 +42,11 @@ pub enum Reason {
     /// The law braked to rest (or the FOE vanished at rest) while the stand-off observer still
     /// puts the wall beyond the stand-off: restarting from rest as in acquisition.
     Reacquiring,
-    /// The FOE was lost but the image-centre estimate is precise: the law acted on it.
+    /// The selected estimator had nothing (no FOE in the image, no whole-field fit) but the
+    /// image-centre estimate is precise: the law acted on it.
     CentreFallback,
+    /// The whole-field fit had nothing but the FOE estimate is precise: the law acted on it.
+    FoeFallback,
     /// Within `dead_reckoning_distance` of the stand-off the image carried no usable
     /// divergence: the law acted on the observer's prediction 2·v/Ẑ.
     DeadReckoning,
@@ -82,6 +85,7 @@ impl Reason {
             Reason::Stalled => "stalled",
             Reason::Reacquiring => "reacquiring",
             Reason::CentreFallback => "centre_fallback",
+            Reason::FoeFallback => "foe_fallback",
             Reason::DeadReckoning => "dead_reckoning",
             Reason::StaleImage => "stale_image",
             Reason::FoeLost => "foe_lost",
@@ -98,6 +102,47 @@ impl Reason {
     }
 }
 
+/// Which estimate supplied the τ a command acted on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TauSource {
+    /// No τ: no estimate this frame (blind, braking, idle).
+    #[default]
+    None,
+    /// The whole-field fit (`estimator::field`).
+    Field,
+    /// The patches about the FOE (eq. 20/21).
+    Foe,
+    /// The patches about the image centre (eq. 2).
+    Centre,
+    /// The stand-off observer's prediction Ẑ/v (dead reckoning).
+    Prediction,
+}
+
+impl TauSource {
+    /// The CSV / ~/status spelling ("" for none).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TauSource::None => "",
+            TauSource::Field => "field",
+            TauSource::Foe => "foe",
+            TauSource::Centre => "centre",
+            TauSource::Prediction => "prediction",
+        }
+    }
+}
+
+impl From<crate::estimator::types::EstimatorKind> for TauSource {
+    fn from(k: crate::estimator::types::EstimatorKind) -> Self {
+        use crate::estimator::types::EstimatorKind;
+        match k {
+            EstimatorKind::Field => TauSource::Field,
+            EstimatorKind::Foe => TauSource::Foe,
+            EstimatorKind::Centre => TauSource::Centre,
+        }
+    }
+}
+
 /// The velocity command for one control step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Command {
@@ -109,6 +154,9 @@ pub struct Command {
     pub reason: Reason,
     /// Estimated distance to the surface Z = τ·v (m), when observable.
     pub standoff_estimate: Option<f64>,
+    /// The τ the law acted on for this command (s; NaN when none) and where it came from.
+    pub tau: f64,
+    pub tau_source: TauSource,
 }
 
 impl Command {
@@ -120,6 +168,8 @@ impl Command {
             state,
             reason,
             standoff_estimate: None,
+            tau: f64::NAN,
+            tau_source: TauSource::None,
         }
     }
 }

@@ -93,7 +93,7 @@
 use std::cell::RefCell;
 use std::collections::VecDeque;
 
-use super::command::{Command, DockState, Reason};
+use super::command::{Command, DockState, Reason, TauSource};
 use super::law::Law;
 use crate::estimator::types::{Estimate, EstimatorKind, Validity};
 use crate::params::Params;
@@ -107,11 +107,16 @@ const DEFAULT_REL_ERROR: f64 = 0.05;
 /// What one frame's estimate offers the law (see [`Supervisor::measurement`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Measurement {
-    /// The selected estimator's divergence, precise enough (`se`: its standard error, NaN when
-    /// the estimate reports none).
-    Selected { d: f64, tau: f64, se: f64 },
-    /// The FOE was lost but the centre estimate is precise: the law acts on it for this frame.
-    Centre { d: f64, tau: f64, se: f64 },
+    /// A divergence precise enough (`se`: its standard error, NaN when the estimate reports
+    /// none) from estimator `source`: the selected one, or (`fallback`) the next one in the
+    /// fallback order when the selected one lost its estimate (field → foe → centre).
+    Measured {
+        d: f64,
+        tau: f64,
+        se: f64,
+        source: EstimatorKind,
+        fallback: bool,
+    },
     /// No frame pair yet (first frame, a gap): nothing could be measured.
     NotYet,
     /// The image carried no usable divergence: too few vectors, none in the patches, or a
@@ -384,6 +389,8 @@ impl Supervisor {
             state: self.state,
             reason: Reason::Started,
             standoff_estimate: None,
+            tau: f64::NAN,
+            tau_source: TauSource::None,
         };
         self.last
     }
@@ -521,6 +528,8 @@ impl Supervisor {
             state: DockState::Approaching,
             reason,
             standoff_estimate: self.standoff_estimate(),
+            tau: f64::NAN,
+            tau_source: TauSource::None,
         };
         self.last
     }
@@ -589,25 +598,37 @@ impl Supervisor {
         if let Some(m) = measured_speed {
             self.last_measured = Some(m);
         }
-        let foe_lost = est.selected == EstimatorKind::Foe
-            && (!est.foe.valid || validity == Validity::FoeInvalid);
-        let measurement = self.measurement(est, foe_lost);
+        // The selected estimator lost its estimate (not merely an imprecise one): the FOE left
+        // the image, or the whole-field fit found no plane.
+        let lost = match est.selected {
+            EstimatorKind::Foe => !est.foe.valid || validity == Validity::FoeInvalid,
+            EstimatorKind::Field => !matches!(
+                validity,
+                Validity::Valid | Validity::NoPreviousFrame | Validity::BadInterval
+            ),
+            EstimatorKind::Centre => false,
+        };
+        // Why an approach ends when nothing is measured for too long.
+        let lost_reason = if lost && est.selected == EstimatorKind::Foe {
+            Reason::FoeLost
+        } else {
+            Reason::InvalidEstimate
+        };
+        let measurement = self.measurement(est, lost);
+        let primary = matches!(
+            measurement,
+            Measurement::Measured {
+                fallback: false,
+                ..
+            }
+        );
         // Acquisition: until the first usable estimate of the selected estimator while moving,
         // missing flow is expected (a robot at rest has none).
         if self.acquiring {
-            if matches!(measurement, Measurement::Selected { .. })
-                && v_interval >= self.params.min_speed
-            {
+            if primary && v_interval >= self.params.min_speed {
                 self.acquiring = false;
             } else if stamp - self.acquire_start > self.params.acquire_timeout {
-                return self.abort(
-                    stamp,
-                    if foe_lost {
-                        Reason::FoeLost
-                    } else {
-                        Reason::InvalidEstimate
-                    },
-                );
+                return self.abort(stamp, lost_reason);
             } else if measurement == Measurement::NotYet {
                 // No frame pair yet: open loop (a gentle acceleration k·D_ref).
                 let v_new = self.law.step(self.v, dt, 0.0);
@@ -615,24 +636,15 @@ impl Supervisor {
                 return self.blind_frame(stamp, dt, v_interval, v_new, reason);
             }
         }
-        // At rest without a FOE: no flow, hence no FOE — the stall fallback or a restart.
-        if foe_lost
-            && !self.acquiring
-            && self.armed
-            && self.v < self.params.min_speed
-            && !matches!(measurement, Measurement::Selected { .. })
-        {
+        // At rest without an estimate: no flow, hence no FOE — the stall fallback or a restart.
+        if lost && !self.acquiring && self.armed && self.v < self.params.min_speed && !primary {
             return self.at_rest(stamp, dt, v_interval);
         }
         // Close to the stand-off an uninformative image is bridged by the observer.
         // Contrast of the view: a running reference over informative frames; a collapse below
         // `blind_contrast_ratio` of it means the camera went blind (lens cap, lights out).
         let blind = est.contrast < self.params.blind_contrast_ratio * self.contrast_ref;
-        if matches!(
-            measurement,
-            Measurement::Selected { .. } | Measurement::Centre { .. }
-        ) && est.contrast.is_finite()
-        {
+        if matches!(measurement, Measurement::Measured { .. }) && est.contrast.is_finite() {
             self.contrast_ref = if self.contrast_ref.is_finite() {
                 0.9 * self.contrast_ref + 0.1 * est.contrast
             } else {
@@ -641,18 +653,31 @@ impl Supervisor {
         }
         let dead_reckoning =
             measurement == Measurement::Uninformative && !blind && self.in_dead_reckoning_zone();
-        // FOE budget (after acquisition; not while dead reckoning, which does not use the image).
-        if foe_lost && !self.acquiring && !dead_reckoning {
+        // Lost-estimate budget (after acquisition; not while dead reckoning, which does not use
+        // the image).
+        if lost && !self.acquiring && !dead_reckoning {
             self.foe_lost_count += 1;
             if self.foe_lost_count >= self.params.foe_lost_frames as u32 {
-                return self.abort(stamp, Reason::FoeLost);
+                return self.abort(stamp, lost_reason);
             }
-        } else if !foe_lost {
+        } else if !lost {
             self.foe_lost_count = 0;
         }
-        let (d, tau, se, mut reason) = match measurement {
-            Measurement::Selected { d, tau, se } => (d, tau, se, Reason::Tracking),
-            Measurement::Centre { d, tau, se } => (d, tau, se, Reason::CentreFallback),
+        let (d, tau, se, mut reason, mut source) = match measurement {
+            Measurement::Measured {
+                d,
+                tau,
+                se,
+                source,
+                fallback,
+            } => {
+                let reason = match (fallback, source) {
+                    (false, _) => Reason::Tracking,
+                    (true, EstimatorKind::Foe) => Reason::FoeFallback,
+                    (true, _) => Reason::CentreFallback,
+                };
+                (d, tau, se, reason, TauSource::from(source))
+            }
             Measurement::Uninformative if dead_reckoning => {
                 // D the fronto-parallel wall at the predicted distance gives: 2·v/Ẑ.
                 let z = self.observer.z().unwrap_or(f64::INFINITY).max(1e-3);
@@ -661,16 +686,13 @@ impl Supervisor {
                     f64::NAN,
                     f64::INFINITY,
                     Reason::DeadReckoning,
+                    TauSource::Prediction,
                 )
             }
             Measurement::NotYet | Measurement::Uninformative => {
                 // Blind (lens cap, textureless view, garbage flow) or no pair: brake, then abort.
                 self.invalid_count += 1;
-                let why = if foe_lost {
-                    Reason::FoeLost
-                } else {
-                    Reason::InvalidEstimate
-                };
+                let why = lost_reason;
                 if self.invalid_count > self.params.max_invalid_frames as u32 {
                     return self.abort(stamp, why);
                 }
@@ -766,28 +788,49 @@ impl Supervisor {
             self.stall_count = 0;
         }
         self.v_acting = self.v;
+        // The τ the law acted on: the measurement's, or the prediction's Ẑ/v.
+        let tau_acted = if source == TauSource::Prediction {
+            self.observer
+                .z()
+                .filter(|_| v_interval > 0.0)
+                .map_or(f64::NAN, |z| z / v_interval)
+        } else {
+            tau
+        };
+        if !tau_acted.is_finite() {
+            source = TauSource::None;
+        }
         self.last = Command {
             stamp,
             speed: self.v,
             state: DockState::Approaching,
             reason,
             standoff_estimate: self.standoff_estimate(),
+            tau: if source == TauSource::None {
+                f64::NAN
+            } else {
+                tau_acted
+            },
+            tau_source: source,
         };
         self.last
     }
 
-    /// What this frame measured (module docs, "Informative estimates").
-    fn measurement(&self, est: &Estimate, foe_lost: bool) -> Measurement {
+    /// What this frame measured (module docs, "Informative estimates"). `lost`: the selected
+    /// estimator lost its estimate, so the next ones in the fallback order may stand in.
+    fn measurement(&self, est: &Estimate, lost: bool) -> Measurement {
         let max_se = self.params.max_divergence_error * self.params.divergence_ref;
         // An estimate reporting no standard error (NaN) counts as informative.
         let informative = |d: f64, se: f64| d.is_finite() && !(se > max_se);
         if est.is_valid() {
             let (d, se) = (est.divergence(), est.divergence_se());
             if informative(d, se) {
-                return Measurement::Selected {
+                return Measurement::Measured {
                     d,
                     tau: est.tau(),
                     se,
+                    source: est.selected,
+                    fallback: false,
                 };
             }
             return Measurement::Uninformative;
@@ -796,14 +839,26 @@ impl Supervisor {
             Validity::NoPreviousFrame | Validity::BadInterval => return Measurement::NotYet,
             _ => {}
         }
-        if foe_lost && est.validity_centre == Validity::Valid {
-            let (d, se) = (est.divergence_centre, est.divergence_se_centre);
-            if informative(d, se) {
-                return Measurement::Centre {
-                    d,
-                    tau: est.tau_centre,
-                    se,
-                };
+        if lost {
+            let order: &[EstimatorKind] = match est.selected {
+                EstimatorKind::Field => &[EstimatorKind::Foe, EstimatorKind::Centre],
+                EstimatorKind::Foe => &[EstimatorKind::Centre],
+                EstimatorKind::Centre => &[],
+            };
+            for &kind in order {
+                let (d, se, tau, v) = est.of(kind);
+                let usable = v == Validity::Valid
+                    && (kind != EstimatorKind::Foe || est.foe.valid)
+                    && informative(d, se);
+                if usable {
+                    return Measurement::Measured {
+                        d,
+                        tau,
+                        se,
+                        source: kind,
+                        fallback: true,
+                    };
+                }
             }
         }
         Measurement::Uninformative

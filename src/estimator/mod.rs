@@ -10,17 +10,22 @@
 //!    patch centre (`vision::divergence`);
 //! 4. τ: FOE estimator τ_i = γ·G(p_i)/D_i (eq. 20, [`tau`]), combined as the equivalent
 //!    fronto-parallel divergence D_foe = mean_i 2/τ_i and τ_foe = 2/D_foe; centre estimator
-//!    D_centre = mean_i D_i, τ_centre = 2/D_centre (eq. 2).
+//!    D_centre = mean_i D_i, τ_centre = 2/D_centre (eq. 2);
+//! 5. the whole-field estimator ([`field`]): the rigid motion of a plane fitted to the whole
+//!    grid flow (2 and 3 are not needed for it), τ along the direction of travel whether or
+//!    not the FOE is in the image, D_field = 2/τ_field.
 //!
 //! The controller acts on the *divergence* of the selected estimator (`estimator` parameter,
 //! FOE by default as in the paper), not on τ, to avoid inverting a value that may be near zero.
 
+pub mod field;
 pub mod motion_field;
 pub mod tau;
 pub mod types;
 
 use std::time::Instant;
 
+pub use field::{FieldConfig, FieldEstimate, FieldEstimator};
 pub use types::{
     Estimate, EstimatorKind, Foe, FoeStatus, MAX_PATCHES, PatchEstimate, Patches, Validity,
 };
@@ -49,12 +54,28 @@ pub struct EstimatorConfig {
     pub min_valid_fraction: f64,
     pub max_frame_interval: f64,
     pub min_gain: f64,
+    pub field: FieldConfig,
 }
 
 impl EstimatorConfig {
     pub fn from_params(p: &Params) -> Self {
+        let lk = LkParams::from_params(p);
+        let field = FieldConfig {
+            irls_passes: p.field_irls_passes.max(1) as usize,
+            tukey_c: p.field_tukey_c,
+            min_vectors: p.field_min_vectors.max(8) as usize,
+            second_plane: p.field_second_plane,
+            min_support: p.field_min_support,
+            smoothing: p.field_smoothing,
+            heading: (p.motion_alpha, p.motion_beta),
+            // As for the patches: neighbouring grid vectors share most of their LK window.
+            correlation: (lk.window as f64 / (2.0 * lk.grid_step as f64)).max(1.0),
+            local_fraction: p.field_local_fraction,
+            local_threshold: p.field_local_threshold,
+        };
         Self {
-            lk: LkParams::from_params(p),
+            lk,
+            field,
             foe: FoeParams {
                 method: if p.foe_method == "mean" {
                     FoeMethod::Mean
@@ -121,6 +142,8 @@ pub struct StageTimes {
     pub patches_foe_ms: f64,
     /// Dense patch flow + divergence fits about the principal point.
     pub patches_centre_ms: f64,
+    /// The whole-field fit.
+    pub field_ms: f64,
 }
 
 impl Default for StageTimes {
@@ -131,6 +154,7 @@ impl Default for StageTimes {
             foe_ms: f64::NAN,
             patches_foe_ms: f64::NAN,
             patches_centre_ms: f64::NAN,
+            field_ms: f64::NAN,
         }
     }
 }
@@ -156,6 +180,7 @@ struct Core {
     patch_specs: Vec<PatchSpec>,
     /// (divergence, standard error) of the valid patches being combined.
     combined: Vec<(f64, f64)>,
+    field: FieldEstimator,
     prev_stamp: Option<f64>,
     prev_size: (usize, usize),
     times: StageTimes,
@@ -174,6 +199,7 @@ impl Estimator {
             lk: LucasKanade::new(cfg.lk.clone()),
             grid: FlowField::default(),
             core: Core {
+                field: FieldEstimator::new(cfg.field.clone()),
                 cfg,
                 region: FlowField::default(),
                 foe_scratch: FoeScratch::default(),
@@ -214,6 +240,9 @@ impl Estimator {
                 cfg.foe_gate_frames,
             );
         }
+        if cfg.field != old.field {
+            self.core.field.set_config(cfg.field.clone());
+        }
         self.core.cfg = cfg;
     }
 
@@ -225,6 +254,7 @@ impl Estimator {
     pub fn reset(&mut self) {
         self.lk.reset();
         self.core.tracker.reset();
+        self.core.field.reset();
         self.core.prev_stamp = None;
     }
 
@@ -384,8 +414,13 @@ impl Core {
         {
             est.validity_foe = Validity::TooFewVectors;
             est.validity_centre = Validity::TooFewVectors;
+            est.field = FieldEstimate::invalid(Validity::TooFewVectors);
+            est.field.vectors = est.valid_vectors;
             return est;
         }
+        let tw = Instant::now();
+        est.field = self.field.estimate(grid, k, dt);
+        self.times.field_ms = ms_since(tw);
         let tf = Instant::now();
         let raw = foe::sign_count_foe(grid, width, height, &self.cfg.foe, &mut self.foe_scratch);
         let f = self.tracker.update(raw);

@@ -122,6 +122,7 @@ mod tests {
             fy: 190.0,
             cx: 160.3,
             cy: 118.7,
+            distortion: crate::camera::Distortion::None,
         }
     }
 

@@ -130,6 +130,7 @@ mod tests {
             fy: 515.0,
             cx: 322.5,
             cy: 236.0,
+            distortion: crate::camera::Distortion::None,
         }
     }
 

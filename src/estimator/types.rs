@@ -10,10 +10,14 @@ pub const MAX_PATCHES: usize = 16;
 /// The patches of one estimator, inline up to [`MAX_PATCHES`].
 pub type Patches = SmallVec<[PatchEstimate; MAX_PATCHES]>;
 
+pub use super::field::FieldEstimate;
+
 /// Which τ/divergence the controller acts on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatorKind {
+    /// The rigid motion of a plane fitted to the whole grid flow (`super::field`).
+    Field,
     /// Divergence in patches about the FOE, τ from eq. 20/21 (the paper's method).
     Foe,
     /// Divergence in the same patches about the image centre, τ = 2/D (eq. 2).
@@ -23,6 +27,7 @@ pub enum EstimatorKind {
 impl EstimatorKind {
     pub fn parse(s: &str) -> Option<Self> {
         match s {
+            "field" => Some(Self::Field),
             "foe" => Some(Self::Foe),
             "centre" | "center" => Some(Self::Centre),
             _ => None,
@@ -30,6 +35,7 @@ impl EstimatorKind {
     }
     pub fn as_str(self) -> &'static str {
         match self {
+            Self::Field => "field",
             Self::Foe => "foe",
             Self::Centre => "centre",
         }
@@ -143,6 +149,9 @@ pub struct Estimate {
     pub divergence_se_foe: f64,
     #[serde(default = "nan")]
     pub divergence_se_centre: f64,
+    /// The whole-field estimate (`super::field`).
+    #[serde(default)]
+    pub field: FieldEstimate,
     pub selected: EstimatorKind,
     pub validity_foe: Validity,
     pub validity_centre: Validity,
@@ -171,6 +180,7 @@ impl Estimate {
             tau_centre: f64::NAN,
             divergence_se_foe: f64::NAN,
             divergence_se_centre: f64::NAN,
+            field: FieldEstimate::invalid(why),
             selected,
             validity_foe: why,
             validity_centre: why,
@@ -182,20 +192,38 @@ impl Estimate {
         }
     }
 
+    /// (divergence, its standard error, τ, verdict) of estimator `kind` (1/s, 1/s, s).
+    pub fn of(&self, kind: EstimatorKind) -> (f64, f64, f64, Validity) {
+        match kind {
+            EstimatorKind::Field => (
+                self.field.divergence,
+                self.field.divergence_se,
+                self.field.tau,
+                self.field.validity,
+            ),
+            EstimatorKind::Foe => (
+                self.divergence_foe,
+                self.divergence_se_foe,
+                self.tau_foe,
+                self.validity_foe,
+            ),
+            EstimatorKind::Centre => (
+                self.divergence_centre,
+                self.divergence_se_centre,
+                self.tau_centre,
+                self.validity_centre,
+            ),
+        }
+    }
+
     /// Divergence the controller acts on (1/s).
     pub fn divergence(&self) -> f64 {
-        match self.selected {
-            EstimatorKind::Foe => self.divergence_foe,
-            EstimatorKind::Centre => self.divergence_centre,
-        }
+        self.of(self.selected).0
     }
 
     /// Standard error of [`Estimate::divergence`] (1/s).
     pub fn divergence_se(&self) -> f64 {
-        match self.selected {
-            EstimatorKind::Foe => self.divergence_se_foe,
-            EstimatorKind::Centre => self.divergence_se_centre,
-        }
+        self.of(self.selected).1
     }
 
     /// Relative standard error of [`Estimate::tau`] (= se(D)/D), NaN when unknown.
@@ -204,20 +232,14 @@ impl Estimate {
         self.divergence_se() / d.abs()
     }
 
-    /// τ the controller acts on (s).
+    /// τ of the selected estimator (s).
     pub fn tau(&self) -> f64 {
-        match self.selected {
-            EstimatorKind::Foe => self.tau_foe,
-            EstimatorKind::Centre => self.tau_centre,
-        }
+        self.of(self.selected).2
     }
 
     /// Verdict of the selected estimator.
     pub fn validity(&self) -> Validity {
-        match self.selected {
-            EstimatorKind::Foe => self.validity_foe,
-            EstimatorKind::Centre => self.validity_centre,
-        }
+        self.of(self.selected).3
     }
 
     pub fn is_valid(&self) -> bool {

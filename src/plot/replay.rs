@@ -102,6 +102,7 @@ where
     let frames = 0f64..(n - 1.0);
     let foe_c = RGBColor(0, 90, 200);
     let centre_c = RGBColor(220, 90, 0);
+    let field_c = RGBColor(0, 150, 60);
     let truth_c = RGBColor(0, 0, 0);
 
     // (a) τ per frame
@@ -113,7 +114,7 @@ where
     let (_, tmax) = range(
         r.rows
             .iter()
-            .flat_map(|x| [x.tau_foe_s, x.tau_centre_s])
+            .flat_map(|x| [x.tau_foe_s, x.tau_centre_s, x.tau_field_s])
             .chain(truth.iter().flatten().copied())
             .filter(|t| *t > 0.0),
         true,
@@ -136,7 +137,7 @@ where
         .draw()?;
     let in_range = |v: f64| finite(v).filter(|v| *v >= 0.0 && *v <= tmax);
     let mut labelled = false;
-    // centre first so that the FOE estimate (the one the paper argues for) is drawn on top
+    // centre first, then the FOE estimate (the paper's), the whole-field fit on top
     for (name, colour, pick) in [
         (
             "τ centre (eq. 2)",
@@ -144,6 +145,7 @@ where
             (|x: &crate::bag::replay::ReplayRow| x.tau_centre_s) as fn(&_) -> f64,
         ),
         ("τ FOE (eq. 20/21)", foe_c, |x| x.tau_foe_s),
+        ("τ whole field", field_c, |x| x.tau_field_s),
     ] {
         let segs = runs(r.rows.iter().map(|x| (x.frame as f64, in_range(pick(x)))));
         let mut first = true;

@@ -46,7 +46,7 @@ use super::params_service::{ParamServers, ParamState};
 use super::qos;
 use super::types::{RosMessage, trigger_service_type};
 use crate::camera::Intrinsics;
-use crate::control::command::{Command, DockState, Reason};
+use crate::control::command::{Command, DockState, Reason, TauSource};
 use crate::estimator::types::Estimate;
 use crate::msgs;
 use crate::params::Params;
@@ -763,10 +763,19 @@ impl Core {
             measured_speed: measured.unwrap_or(nan),
             standoff_estimate: c.standoff_estimate.unwrap_or(nan),
             processing_ms: self.last_processing_ms,
+            tau_source: String::new(),
+            tau_field: nan,
+            divergence_field: nan,
+            heading_x: nan,
+            heading_y: nan,
+            gain: self.state.params.gain,
         };
         if let Some(e) = &out.estimate {
-            fill_estimate(&mut s, e);
+            fill_estimate(&mut s, e, c.tau_source);
         }
+        // The τ the law acted on, whichever estimate (or the prediction) supplied it.
+        s.tau = c.tau;
+        s.tau_source = c.tau_source.as_str().into();
         s
     }
 
@@ -996,7 +1005,9 @@ fn tail(v: &[f64], n: usize) -> &[f64] {
     &v[v.len().saturating_sub(n)..]
 }
 
-fn fill_estimate(s: &mut msgs::DockingStatus, e: &Estimate) {
+/// The estimate's values in a status; the patches are those of the estimate that supplied τ
+/// (`source`), else of the selected estimator.
+fn fill_estimate(s: &mut msgs::DockingStatus, e: &Estimate, source: TauSource) {
     s.divergence = e.divergence();
     s.tau = e.tau();
     s.tau_foe = e.tau_foe;
@@ -1006,9 +1017,19 @@ fn fill_estimate(s: &mut msgs::DockingStatus, e: &Estimate) {
     s.foe_x = e.foe.x;
     s.foe_y = e.foe.y;
     s.foe_valid = e.foe.valid;
-    let patches = match e.selected {
-        crate::estimator::types::EstimatorKind::Foe => &e.patches_foe,
-        crate::estimator::types::EstimatorKind::Centre => &e.patches_centre,
+    s.tau_field = e.field.tau;
+    s.divergence_field = e.field.divergence;
+    s.heading_x = e.field.heading_x;
+    s.heading_y = e.field.heading_y;
+    let centre = match source {
+        TauSource::Centre => true,
+        TauSource::Foe => false,
+        _ => e.selected == crate::estimator::types::EstimatorKind::Centre,
+    };
+    let patches = if centre {
+        &e.patches_centre
+    } else {
+        &e.patches_foe
     };
     s.patch_divergence = patches
         .iter()

@@ -48,7 +48,7 @@ ros_message! {
     msgs::Float64 => "std_msgs" / "Float64",
     msgs::Clock => "rosgraph_msgs" / "Clock",
     msgs::DiagnosticArray => "diagnostic_msgs" / "DiagnosticArray",
-    msgs::DockingStatus => "flow_docking" / "DockingStatus",
+    msgs::DockingStatus => "flow_docking_msgs" / "DockingStatus",
 }
 
 impl Message for msgs::TriggerRequest {}
@@ -94,7 +94,7 @@ mod tests {
         );
         assert_eq!(
             msgs::DockingStatus::dds_type_name(),
-            "flow_docking::msg::dds_::DockingStatus_"
+            "flow_docking_msgs::msg::dds_::DockingStatus_"
         );
     }
 

@@ -793,6 +793,7 @@ mod tests {
             fy: 60.0,
             cx: 31.5,
             cy: 23.5,
+            distortion: crate::camera::Distortion::None,
         }
     }
 

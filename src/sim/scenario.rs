@@ -264,6 +264,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
         fy: f,
         cx: (w as f64 - 1.0) / 2.0,
         cy: (h as f64 - 1.0) / 2.0,
+        distortion: crate::camera::Distortion::None,
     };
     let indoor = Jitter {
         yaw: 0.001,

@@ -630,6 +630,7 @@ mod tests {
             fy: 300.0,
             cx: 159.5,
             cy: 119.5,
+            distortion: crate::camera::Distortion::None,
         }
     }
 

@@ -80,6 +80,7 @@ impl Default for TrialConfig {
                 fy: 188.0,
                 cx: 159.5,
                 cy: 119.5,
+                distortion: crate::camera::Distortion::None,
             },
             vehicle: VehicleConfig::default(),
             record_profile: true,

@@ -6,7 +6,7 @@ It publishes sensor_msgs/Image (rgb8, a fronto-parallel textured wall rendered f
 camera) and sensor_msgs/CameraInfo with ROS 2 type names and XCDR1 (classic CDR, as
 rmw_cyclonedds), subscribes cmd_vel (geometry_msgs/Twist or TwistStamped), integrates a
 first-order vehicle, and listens to the node's ~/tau (std_msgs/Float64) and ~/status
-(flow_docking/msg/DockingStatus, whose IDL is built here from msgs/msg/DockingStatus.msg, so the
+(flow_docking_msgs/msg/DockingStatus, whose IDL is built here from msgs/msg/DockingStatus.msg, so the
 wire layout of the .msg file is checked against the Rust struct). At the end it prints one JSON
 object with everything it saw, for the Rust test to check values, not just counts.
 """
@@ -214,7 +214,7 @@ def main():
     cmd_t = TwistStamped if a.stamped else Twist
     cmd_r = DataReader(dp, Topic(dp, "rt/cmd_vel", cmd_t, qos=in_qos), qos=in_qos)
     tau_r = DataReader(dp, Topic(dp, f"rt/{a.node}/tau", Float64, qos=in_qos), qos=in_qos)
-    Status = struct_from_msg(a.msg, "flow_docking::msg::dds_::DockingStatus_")
+    Status = struct_from_msg(a.msg, "flow_docking_msgs::msg::dds_::DockingStatus_")
     st_r = DataReader(dp, Topic(dp, f"rt/{a.node}/status", Status, qos=in_qos), qos=in_qos)
 
     ren = Renderer(a.width, a.height, a.hfov, seed=7)
@@ -262,7 +262,8 @@ def main():
                                  "state": s.state, "reason": s.reason, "tau": s.tau, "divergence": s.divergence,
                                  "divergence_ref": s.divergence_ref, "foe_x": s.foe_x, "foe_y": s.foe_y,
                                  "commanded_speed": s.commanded_speed, "n_patches": len(s.patch_divergence),
-                                 "total_vectors": s.total_vectors})
+                                 "total_vectors": s.total_vectors, "tau_source": s.tau_source,
+                                 "tau_field": s.tau_field})
             if not got:
                 time.sleep(0.001)
 

@@ -1,0 +1,1407 @@
+//! Whole-field rigid-motion estimator: τ from the instantaneous motion of a plane fitted to the
+//! whole grid flow, with no need for the flow's zero (the FOE) to lie in the image.
+//!
+//! # The model (eqs. 7–8 in matrix form)
+//! With undistorted normalised coordinates p = (X, Y, 1), a camera translating with t and
+//! rotating with ω (camera frame, `super::motion_field`) in front of the plane whose inverse
+//! depth is ρ(p) = n·p (n = (−a, −b, 1)/Z0 for Z = Z0 + aX + bY, eq. 3–4), the image motion in
+//! normalised units is
+//!
+//! ```text
+//! (U, V) = −(I − p e₃ᵀ) H p,   H = t nᵀ + [ω]×                      (eq. 7–8, ω_z included)
+//! ```
+//!
+//! Adding λI to H changes nothing ((I − p e₃ᵀ) p = 0), so the flow fixes H only up to λI: the
+//! eight numbers left are the classic planar-flow parameters (Longuet-Higgins & Prazdny 1980;
+//! Waxman & Ullman 1985), and the flow is *linear* in them:
+//!
+//! ```text
+//! U = a₁ + a₂X + a₃Y + a₇X² + a₈XY
+//! V = a₄ + a₅X + a₆Y + a₇XY + a₈Y²
+//! H ≅ [[−a₂, −a₃, −a₁], [−a₅, −a₆, −a₄], [a₇, a₈, 0]]   (the gauge H₃₃ = 0)
+//! ```
+//!
+//! # τ without decomposing
+//! The symmetric part of t nᵀ is (t nᵀ + n tᵀ)/2, with eigenvalues ((t·n) ± |t||n|)/2 and 0
+//! (on t × n); the rotation [ω]× is skew and adds nothing to it. So the *middle* eigenvalue of
+//! the symmetric part of the fitted H is exactly the unknown gauge λ, and
+//!
+//! ```text
+//! 1/τ = n·t = tr(H) − 3·λ_mid(½(H + Hᵀ))   (per frame; τ = Δt/(n·t) in seconds)
+//! ```
+//!
+//! — the time for the camera to reach the plane *along its direction of travel* t (the ray
+//! s·t meets n·P = 1 at s = 1/(n·t)), whatever the rotation, the slant or the heading, and
+//! whether or not the flow's zero is in the image. It is symmetric in t and n, so the planar
+//! two-fold ambiguity below does not touch it. For the displacement between two frames of a
+//! fronto-parallel approach it is exactly the τ of the current frame (as for the patches, see
+//! `super::tau`'s "Discrete frames").
+//!
+//! # The motion and the plane (for diagnostics and the target choice)
+//! With M = H − λ_mid I, its symmetric part is (t nᵀ + n tᵀ)/2 = V diag(μ₁, 0, μ₃)/2 Vᵀ
+//! (μ₁ ≥ 0 ≥ μ₃). Writing t = αv₁ + βv₃, n = γv₁ + δv₃ (|t| = 1): α = √(μ₁/(μ₁ − μ₃)),
+//! β = ±√(−μ₃/(μ₁ − μ₃)), γ = μ₁/(2α), δ = −βγ/α; then [ω]× is the skew part of M − t nᵀ. The
+//! two signs of β are the two planes that explain the same flow (t and n trade places); the
+//! one whose t is nearer the camera's configured heading (`motion.alpha`, `motion.beta`) is
+//! reported. The translational FOE is t projected into the image (it may be far outside); the
+//! slant is a = −n_x/n_z, b = −n_y/n_z.
+//!
+//! # Fitting robustly, and only the target surface
+//! Weighted linear least squares (normal equations from 15 weighted moments of X, Y and 10 of
+//! the flow, Cholesky of 8×8), residuals in pixels, iteratively reweighted with Tukey's
+//! biweight on the residual length (c = `field.tukey_c` robust σ; σ from the median residual
+//! of the current inliers, so a minority plane that was seeded stays itself). Seeds: the
+//! previous frame's segmentation of the grid (the scene moves slowly across the image even
+//! when the rotation jumps), else MSAC over minimal 4-point samples (deterministic, so a
+//! replay repeats itself exactly).
+//!
+//! A visible floor, a box standing proud of the wall or a second wall move with the same (t, ω)
+//! but another n: they do not fit the first plane. When enough vectors are left out
+//! (`field.second_plane`), a second plane is fitted to them the same way. The *target* is the
+//! surface the robot drives into: among the planes with support near the translational FOE
+//! (at least `field.min_support` of the vectors within a quarter of the image of it, the FOE
+//! clamped to the image), the one with the shortest positive τ — a floor is parallel to the
+//! travel (n·t ≈ 0, τ → ∞), a box in the path is nearer than the wall behind it.
+//!
+//! # Standard error
+//! Cov(a) = σ̂²·N⁻¹ (σ̂² the weighted residual variance per component, N the weighted normal
+//! matrix), inflated by `correlation` for the overlap of neighbouring LK windows; se(1/τ)
+//! follows by the gradient of tr(H) − 3λ_mid (∂λ_mid/∂S = v vᵀ, v its eigenvector).
+//!
+//! # Lens distortion
+//! Positions and flow vectors are undistorted before the fit ([`crate::camera::Distortion`]):
+//! the grid positions once per grid and camera, the end point of each vector per frame by
+//! Newton's method started from the local Jacobian (one or two steps).
+
+use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+use super::types::Validity;
+use crate::camera::Intrinsics;
+use crate::vision::FlowField;
+
+type Mat8 = SMatrix<f64, 8, 8>;
+type Vec8 = SVector<f64, 8>;
+
+/// Settings of the whole-field estimator (ROS group `field.*`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FieldConfig {
+    /// Reweighting passes of each plane's fit (≥ 1).
+    pub irls_passes: usize,
+    /// Tukey cut-off in robust σ of the residual length.
+    pub tukey_c: f64,
+    /// Least vectors a plane must explain to be used.
+    pub min_vectors: usize,
+    /// Fit a second plane to what the first leaves out (floor, box, second wall).
+    pub second_plane: bool,
+    /// Least fraction of the valid vectors near the translational FOE a plane must explain
+    /// to be the target.
+    pub min_support: f64,
+    /// Smoothing of the motion parameters between frames (0 = off, the raw per-frame fit).
+    pub smoothing: f64,
+    /// Camera heading (α, β) = (t_x/t_z, t_y/t_z) the translation is expected near (picks one
+    /// of the two planar solutions for the reported motion; τ does not depend on it).
+    pub heading: (f64, f64),
+    /// Standard-error inflation for correlated vectors (≥ 1).
+    pub correlation: f64,
+    /// Fraction of the valid vectors, nearest the translational FOE, over which the local
+    /// inverse depth ahead is measured.
+    pub local_fraction: f64,
+    /// The local inverse depth ahead replaces the plane's when they differ by more than this
+    /// many standard errors (0: always the local one).
+    pub local_threshold: f64,
+}
+
+impl Default for FieldConfig {
+    fn default() -> Self {
+        Self {
+            irls_passes: 4,
+            tukey_c: 4.685,
+            min_vectors: 40,
+            second_plane: true,
+            min_support: 0.2,
+            smoothing: 0.0,
+            heading: (0.0, 0.0),
+            correlation: 1.5,
+            local_fraction: 0.1,
+            local_threshold: 3.0,
+        }
+    }
+}
+
+/// The whole-field estimate of one frame pair (all rates per second).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FieldEstimate {
+    pub validity: Validity,
+    /// Time to contact along the direction of travel (s; negative when receding).
+    pub tau: f64,
+    /// Equivalent fronto-parallel divergence 2/τ (1/s): what the controller compares with
+    /// D_ref, and its standard error.
+    pub divergence: f64,
+    pub divergence_se: f64,
+    /// Translational FOE, the image of the direction of travel (px; may lie far outside the
+    /// image; NaN when the camera does not move forward).
+    pub heading_x: f64,
+    pub heading_y: f64,
+    /// Camera angular velocity (rad/s, camera frame).
+    pub omega: [f64; 3],
+    /// Slant of the target plane Z = Z0 + aX + bY.
+    pub slant_a: f64,
+    pub slant_b: f64,
+    /// Vectors of the target plane, of the other plane (0 when none) and the valid ones used.
+    pub inliers: usize,
+    pub other_inliers: usize,
+    pub vectors: usize,
+    /// Robust residual σ of the target plane's fit (px per frame).
+    pub residual: f64,
+    /// τ is the local inverse depth ahead rather than the target plane's (the surface ahead
+    /// is not flat: module docs).
+    #[serde(default)]
+    pub local: bool,
+}
+
+impl FieldEstimate {
+    pub fn invalid(why: Validity) -> Self {
+        Self {
+            validity: why,
+            tau: f64::NAN,
+            divergence: f64::NAN,
+            divergence_se: f64::NAN,
+            heading_x: f64::NAN,
+            heading_y: f64::NAN,
+            omega: [f64::NAN; 3],
+            slant_a: f64::NAN,
+            slant_b: f64::NAN,
+            inliers: 0,
+            other_inliers: 0,
+            vectors: 0,
+            residual: f64::NAN,
+            local: false,
+        }
+    }
+
+    /// Whether the translational FOE lies inside an image of `w`×`h`.
+    pub fn heading_in_image(&self, w: usize, h: usize) -> bool {
+        self.heading_x >= 0.0
+            && self.heading_y >= 0.0
+            && self.heading_x <= (w as f64 - 1.0)
+            && self.heading_y <= (h as f64 - 1.0)
+    }
+}
+
+impl Default for FieldEstimate {
+    fn default() -> Self {
+        Self::invalid(Validity::NoPreviousFrame)
+    }
+}
+
+/// Flow vectors in undistorted normalised units (structure of arrays).
+#[derive(Clone, Debug, Default)]
+struct Points {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    u: Vec<f64>,
+    v: Vec<f64>,
+    /// Grid index of each vector.
+    grid: Vec<u32>,
+}
+
+impl Points {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.u.clear();
+        self.v.clear();
+        self.grid.clear();
+    }
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+    fn push(&mut self, x: f64, y: f64, u: f64, v: f64, g: u32) {
+        self.x.push(x);
+        self.y.push(y);
+        self.u.push(u);
+        self.v.push(v);
+        self.grid.push(g);
+    }
+}
+
+/// One plane's fit.
+#[derive(Clone, Copy, Debug)]
+struct PlaneFit {
+    a: [f64; 8],
+    /// Inverse of the weighted normal matrix (for the covariance).
+    n_inv: Mat8,
+    /// Per-component residual variance (px²).
+    var: f64,
+    /// Robust σ of the residual length (px).
+    sigma: f64,
+    inliers: usize,
+}
+
+/// The motion and plane one fit implies (per frame).
+#[derive(Clone, Copy, Debug)]
+struct Motion {
+    inv_tau: f64,
+    /// Gradient of inv_tau with respect to a.
+    grad: [f64; 8],
+    /// Unit direction of travel (camera frame), chosen by the heading prior.
+    t: [f64; 3],
+    n: [f64; 3],
+    omega: [f64; 3],
+}
+
+/// Exponents (i, j) of X^i Y^j of the U row's five non-zero entries (parameters 0, 1, 2, 6, 7)
+/// and of the V row's (parameters 3, 4, 5, 6, 7).
+const U_TERMS: [(usize, (usize, usize)); 5] = [
+    (0, (0, 0)),
+    (1, (1, 0)),
+    (2, (0, 1)),
+    (6, (2, 0)),
+    (7, (1, 1)),
+];
+const V_TERMS: [(usize, (usize, usize)); 5] = [
+    (3, (0, 0)),
+    (4, (1, 0)),
+    (5, (0, 1)),
+    (6, (1, 1)),
+    (7, (0, 2)),
+];
+
+/// Index of the moment Σw X^i Y^j (i + j ≤ 4) in [`Moments::m`].
+const fn moment_index(i: usize, j: usize) -> usize {
+    let d = i + j;
+    d * (d + 1) / 2 + j
+}
+
+/// Weighted sums of one fit pass.
+#[derive(Clone, Copy, Debug, Default)]
+struct Moments {
+    /// Σw X^i Y^j, i + j ≤ 4 (15), ordered by degree then j.
+    m: [f64; 15],
+    /// Σw U·{1, X, Y, X², XY} and Σw V·{1, X, Y, XY, Y²}.
+    bu: [f64; 5],
+    bv: [f64; 5],
+}
+
+impl Moments {
+    fn accumulate(p: &Points, w: &[f64]) -> Self {
+        // Four independent lanes so the compiler can vectorise the reduction.
+        let mut acc = [[0.0f64; 25]; 4];
+        let n = p.len();
+        let chunks = n / 4;
+        let one = |acc: &mut [f64; 25], i: usize| {
+            let (x, y, wi) = (p.x[i], p.y[i], w[i]);
+            let (wu, wv) = (wi * p.u[i], wi * p.v[i]);
+            let (x2, xy, y2) = (x * x, x * y, y * y);
+            let wx = wi * x;
+            let wy = wi * y;
+            let wx2 = wi * x2;
+            let wxy = wi * xy;
+            let wy2 = wi * y2;
+            acc[0] += wi;
+            acc[1] += wx;
+            acc[2] += wy;
+            acc[3] += wx2;
+            acc[4] += wxy;
+            acc[5] += wy2;
+            acc[6] += wx2 * x;
+            acc[7] += wx2 * y;
+            acc[8] += wxy * y;
+            acc[9] += wy2 * y;
+            acc[10] += wx2 * x2;
+            acc[11] += wx2 * xy;
+            acc[12] += wx2 * y2;
+            acc[13] += wxy * y2;
+            acc[14] += wy2 * y2;
+            acc[15] += wu;
+            acc[16] += wu * x;
+            acc[17] += wu * y;
+            acc[18] += wu * x2;
+            acc[19] += wu * xy;
+            acc[20] += wv;
+            acc[21] += wv * x;
+            acc[22] += wv * y;
+            acc[23] += wv * xy;
+            acc[24] += wv * y2;
+        };
+        for c in 0..chunks {
+            for (l, a) in acc.iter_mut().enumerate() {
+                one(a, 4 * c + l);
+            }
+        }
+        for i in 4 * chunks..n {
+            one(&mut acc[0], i);
+        }
+        let mut s = [0.0f64; 25];
+        for a in &acc {
+            for (t, v) in s.iter_mut().zip(a) {
+                *t += v;
+            }
+        }
+        let mut out = Moments::default();
+        out.m.copy_from_slice(&s[..15]);
+        out.bu.copy_from_slice(&s[15..20]);
+        out.bv.copy_from_slice(&s[20..25]);
+        out
+    }
+
+    /// Normal equations N a = b with the U rows weighted fx², the V rows fy² (residuals in px).
+    fn normal_equations(&self, fx: f64, fy: f64) -> (Mat8, Vec8) {
+        let mut n = Mat8::zeros();
+        let mut b = Vec8::zeros();
+        let (wu, wv) = (fx * fx, fy * fy);
+        for (terms, w, rhs) in [(&U_TERMS, wu, &self.bu), (&V_TERMS, wv, &self.bv)] {
+            for (r, &(pi, (i1, j1))) in terms.iter().enumerate() {
+                b[pi] += w * rhs[r];
+                for &(pj, (i2, j2)) in terms.iter() {
+                    n[(pi, pj)] += w * self.m[moment_index(i1 + i2, j1 + j2)];
+                }
+            }
+        }
+        (n, b)
+    }
+}
+
+/// Model flow (U, V) of parameters `a` at (X, Y).
+#[inline]
+fn model(a: &[f64; 8], x: f64, y: f64) -> (f64, f64) {
+    let quad = a[6] * x + a[7] * y;
+    (
+        a[0] + a[1] * x + a[2] * y + quad * x,
+        a[3] + a[4] * x + a[5] * y + quad * y,
+    )
+}
+
+/// The gauge-fixed matrix H (H₃₃ = 0) of parameters `a` (module docs).
+fn h_matrix(a: &[f64; 8]) -> Matrix3<f64> {
+    Matrix3::new(-a[1], -a[2], -a[0], -a[4], -a[5], -a[3], a[6], a[7], 0.0)
+}
+
+/// 1/τ per frame, its gradient, and the decomposition (module docs). `prior`: the expected
+/// direction of travel; `mean_p`: a typical point of the plane (fixes the sign of n).
+fn decompose(a: &[f64; 8], prior: [f64; 3], mean_p: [f64; 3]) -> Option<Motion> {
+    let h = h_matrix(a);
+    let s = (h + h.transpose()) * 0.5;
+    let eig = SymmetricEigen::new(s);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    let (i1, im, i3) = (order[0], order[1], order[2]);
+    let lam = eig.eigenvalues[im];
+    let inv_tau = h.trace() - 3.0 * lam;
+    if !inv_tau.is_finite() {
+        return None;
+    }
+    let v = eig.eigenvectors.column(im);
+    // ∂λ/∂a (module docs): S11 = −a2, S22 = −a6, S12 = −(a3 + a5)/2, S13 = (a7 − a1)/2,
+    // S23 = (a8 − a4)/2.
+    let (v1, v2, v3) = (v[0], v[1], v[2]);
+    let dl = [
+        -v1 * v3,
+        -v1 * v1,
+        -v1 * v2,
+        -v2 * v3,
+        -v1 * v2,
+        -v2 * v2,
+        v1 * v3,
+        v2 * v3,
+    ];
+    let mut grad = [0.0; 8];
+    for (k, g) in grad.iter_mut().enumerate() {
+        *g = -3.0 * dl[k];
+    }
+    grad[1] -= 1.0;
+    grad[5] -= 1.0;
+    // Decomposition of M = H − λI: sym(M) eigenvalues μ/2 = λ_i − λ.
+    let mu1 = 2.0 * (eig.eigenvalues[i1] - lam);
+    let mu3 = 2.0 * (eig.eigenvalues[i3] - lam);
+    let e1 = eig.eigenvectors.column(i1);
+    let e3 = eig.eigenvectors.column(i3);
+    let spread = mu1 - mu3;
+    let m = h - Matrix3::identity() * lam;
+    let mut best: Option<([f64; 3], [f64; 3], f64)> = None;
+    if spread > 1e-300 {
+        let alpha = (mu1.max(0.0) / spread).sqrt();
+        for sign in [1.0, -1.0] {
+            let beta = sign * ((-mu3).max(0.0) / spread).sqrt();
+            let (gamma, delta) = if alpha > 1e-12 {
+                let g = mu1 / (2.0 * alpha);
+                (g, -beta * g / alpha)
+            } else {
+                // μ₁ = 0: t = ±v₃ and n along v₃ (2βδ = μ₃).
+                (0.0, mu3 / (2.0 * beta))
+            };
+            let mut t = [0.0; 3];
+            let mut n = [0.0; 3];
+            for r in 0..3 {
+                t[r] = alpha * e1[r] + beta * e3[r];
+                n[r] = gamma * e1[r] + delta * e3[r];
+            }
+            // (t, n) and (−t, −n) are the same product: the plane lies in front (n·p > 0).
+            if n.iter().zip(&mean_p).map(|(a, b)| a * b).sum::<f64>() < 0.0 {
+                t = t.map(|c| -c);
+                n = n.map(|c| -c);
+            }
+            let score = t.iter().zip(&prior).map(|(a, b)| a * b).sum::<f64>();
+            if best.is_none_or(|b| score > b.2) {
+                best = Some((t, n, score));
+            }
+        }
+    }
+    let (t, n) = match best {
+        Some((t, n, _)) => (t, n),
+        None => ([f64::NAN; 3], [f64::NAN; 3]),
+    };
+    // [ω]× = skew part of M − t nᵀ.
+    let mut k = m;
+    for r in 0..3 {
+        for c in 0..3 {
+            k[(r, c)] -= t[r] * n[c];
+        }
+    }
+    let sk = (k - k.transpose()) * 0.5;
+    let omega = [sk[(2, 1)], sk[(0, 2)], sk[(1, 0)]];
+    Some(Motion {
+        inv_tau,
+        grad,
+        t,
+        n,
+        omega,
+    })
+}
+
+/// A small deterministic generator (SplitMix64): the fit of a frame depends on its flow only.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        ((self.next() >> 11) as f64 / (1u64 << 53) as f64 * n as f64) as usize
+    }
+}
+
+/// MSAC hypotheses per seeding, and the most points they are scored on.
+const HYPOTHESES: usize = 48;
+const SCORE_POINTS: usize = 192;
+
+/// Cache of the grid positions' undistorted normalised coordinates.
+#[derive(Clone, Debug, Default)]
+struct PositionCache {
+    key: Option<(usize, usize, u32, u32, u32, [u64; 6], u64)>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    /// ∂(X, Y)/∂(X_d, Y_d) at each grid point (row-major 2×2), for the end points' Newton start.
+    jac: Vec<[f64; 4]>,
+    ok: Vec<bool>,
+}
+
+impl PositionCache {
+    fn update(&mut self, grid: &FlowField, k: &Intrinsics) {
+        let dist_hash = {
+            let kind = match k.distortion {
+                crate::camera::Distortion::None => 0u64,
+                crate::camera::Distortion::Polynomial { .. } => 1,
+                crate::camera::Distortion::Equidistant { .. } => 2,
+            };
+            k.distortion
+                .coefficients()
+                .iter()
+                .fold(0xcbf2_9ce4_8422_2325u64 ^ kind, |h, c| {
+                    (h ^ c.to_bits()).wrapping_mul(0x100_0000_01b3)
+                })
+        };
+        let key = (
+            grid.cols,
+            grid.rows,
+            grid.x0.to_bits(),
+            grid.y0.to_bits(),
+            grid.step.to_bits(),
+            [
+                k.fx.to_bits(),
+                k.fy.to_bits(),
+                k.cx.to_bits(),
+                k.cy.to_bits(),
+                k.width as u64,
+                k.height as u64,
+            ],
+            dist_hash,
+        );
+        if self.key == Some(key) {
+            return;
+        }
+        self.key = Some(key);
+        let n = grid.len();
+        self.x.clear();
+        self.y.clear();
+        self.jac.clear();
+        self.ok.clear();
+        for j in 0..grid.rows {
+            for i in 0..grid.cols {
+                let (px, py) = grid.position(i, j);
+                match k.undistort(px as f64, py as f64) {
+                    Some((x, y)) => {
+                        let (_, [[a, b], [c, d]]) = k.distortion.distort_with_jacobian(x, y);
+                        let det = a * d - b * c;
+                        self.x.push(x);
+                        self.y.push(y);
+                        self.jac.push([d / det, -b / det, -c / det, a / det]);
+                        self.ok.push(det.is_finite() && det.abs() > 1e-9);
+                    }
+                    None => {
+                        self.x.push(f64::NAN);
+                        self.y.push(f64::NAN);
+                        self.jac.push([0.0; 4]);
+                        self.ok.push(false);
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(self.x.len(), n);
+    }
+}
+
+/// Smallest relative difference between the inverse depth measured ahead and the target
+/// plane's there that counts as a surface standing proud of it (see `estimate`).
+const MIN_DEPTH_STEP: f64 = 0.05;
+
+/// Most planes fitted per frame (the target, a floor, and a wall behind a box, say).
+pub const MAX_PLANES: usize = 3;
+
+/// One fitted plane of a frame.
+#[derive(Clone, Copy, Debug)]
+struct Plane {
+    fit: PlaneFit,
+    motion: Motion,
+    /// Its vectors: `members[range.0..range.1]` (indices into `all`).
+    range: (usize, usize),
+}
+
+/// The whole-field estimator (module docs); buffers are reused, so a frame allocates nothing
+/// once they have grown.
+#[derive(Clone, Debug, Default)]
+pub struct FieldEstimator {
+    cfg: FieldConfig,
+    cache: PositionCache,
+    all: Points,
+    sub: Points,
+    /// Index into `all` of each point of `sub`.
+    sub_index: Vec<u32>,
+    /// Vectors not yet explained by a plane (indices into `all`).
+    remaining: Vec<u32>,
+    /// Each plane's vectors, one after the other (indices into `all`).
+    members: Vec<u32>,
+    /// Plane of each vector of `all` (0: none, i + 1: plane i).
+    assign: Vec<u8>,
+    /// Indices of the vectors MSAC scores hypotheses on.
+    scored: Vec<u32>,
+    /// (squared distance to the heading, index) for the target's neighbourhood.
+    near: Vec<(f64, u32)>,
+    w: Vec<f64>,
+    r: Vec<f64>,
+    scratch: Vec<f64>,
+    /// Plane of each grid point in the last frame (0: none, i + 1: plane i), seeding this one.
+    labels: Vec<u8>,
+    labels_key: (usize, usize),
+    /// Smoothed parameters (per second) when `smoothing` > 0.
+    smoothed: Option<[f64; 8]>,
+}
+
+impl FieldEstimator {
+    pub fn new(cfg: FieldConfig) -> Self {
+        Self {
+            cfg,
+            ..Self::default()
+        }
+    }
+
+    pub fn set_config(&mut self, cfg: FieldConfig) {
+        if cfg.smoothing != self.cfg.smoothing {
+            self.smoothed = None;
+        }
+        self.cfg = cfg;
+    }
+
+    pub fn config(&self) -> &FieldConfig {
+        &self.cfg
+    }
+
+    /// Grows every per-vector buffer to `n` at once, so that no later frame allocates.
+    fn reserve(&mut self, n: usize) {
+        for p in [&mut self.all, &mut self.sub] {
+            p.x.reserve(n);
+            p.y.reserve(n);
+            p.u.reserve(n);
+            p.v.reserve(n);
+            p.grid.reserve(n);
+        }
+        for b in [
+            &mut self.sub_index,
+            &mut self.remaining,
+            &mut self.members,
+            &mut self.scored,
+        ] {
+            b.reserve(n);
+        }
+        self.assign.reserve(n);
+        self.near.reserve(n);
+        self.w.reserve(n);
+        self.r.reserve(n);
+        self.scratch.reserve(n);
+    }
+
+    /// Forgets the previous frame's segmentation and smoothing.
+    pub fn reset(&mut self) {
+        self.labels.clear();
+        self.smoothed = None;
+    }
+
+    /// Fits the grid flow `grid` (displacements in px from the previous frame, Δt = `dt` s
+    /// apart) seen by camera `k`.
+    pub fn estimate(&mut self, grid: &FlowField, k: &Intrinsics, dt: f64) -> FieldEstimate {
+        if !(dt.is_finite() && dt > 0.0) {
+            return FieldEstimate::invalid(Validity::BadInterval);
+        }
+        self.cache.update(grid, k);
+        self.collect(grid, k);
+        let n = self.all.len();
+        let min_vectors = self.cfg.min_vectors.max(8);
+        let mut est = FieldEstimate::invalid(Validity::TooFewVectors);
+        est.vectors = n;
+        if self.labels_key != (grid.cols, grid.rows) || self.labels.len() != grid.len() {
+            self.labels.clear();
+            self.labels.resize(grid.len(), 0);
+            self.labels_key = (grid.cols, grid.rows);
+            self.reserve(grid.len());
+        }
+        if n < min_vectors {
+            self.labels.iter_mut().for_each(|l| *l = 0);
+            return est;
+        }
+        let (fx, fy) = (k.fx, k.fy);
+        let prior = {
+            let (a, b) = self.cfg.heading;
+            let l = (a * a + b * b + 1.0).sqrt();
+            [a / l, b / l, 1.0 / l]
+        };
+        // Planes one after the other, each from what the earlier ones left out.
+        let mut planes: [Option<Plane>; MAX_PLANES] = [None; MAX_PLANES];
+        let max_planes = if self.cfg.second_plane { MAX_PLANES } else { 1 };
+        self.remaining.clear();
+        self.remaining.extend(0..n as u32);
+        self.members.clear();
+        self.assign.clear();
+        self.assign.resize(n, 0);
+        for (pi, slot) in planes.iter_mut().enumerate().take(max_planes) {
+            if self.remaining.len() < min_vectors {
+                break;
+            }
+            self.sub.clear();
+            self.sub_index.clear();
+            for &i in &self.remaining {
+                let i = i as usize;
+                let a = &self.all;
+                self.sub.push(a.x[i], a.y[i], a.u[i], a.v[i], a.grid[i]);
+                self.sub_index.push(i as u32);
+            }
+            self.w.clear();
+            self.w.resize(self.sub.len(), 0.0);
+            // Seed: this plane's vectors of the last frame, else MSAC.
+            let label = pi as u8 + 1;
+            let mut seeded = 0;
+            for (i, w) in self.w.iter_mut().enumerate() {
+                let hit = self.labels[self.sub.grid[i] as usize] == label;
+                *w = if hit { 1.0 } else { 0.0 };
+                seeded += hit as usize;
+            }
+            if seeded < min_vectors && !self.seed_by_msac(fx, fy) {
+                break;
+            }
+            let Some(fit) = self.irls(fx, fy) else {
+                break;
+            };
+            if fit.inliers < min_vectors {
+                break;
+            }
+            let start = self.members.len();
+            let (mut sx, mut sy) = (0.0, 0.0);
+            self.remaining.clear();
+            for (j, &w) in self.w.iter().enumerate() {
+                let i = self.sub_index[j];
+                if w > 0.0 {
+                    self.members.push(i);
+                    self.assign[i as usize] = label;
+                    sx += self.all.x[i as usize];
+                    sy += self.all.y[i as usize];
+                } else {
+                    self.remaining.push(i);
+                }
+            }
+            let cnt = (self.members.len() - start) as f64;
+            let Some(motion) = decompose(&fit.a, prior, [sx / cnt, sy / cnt, 1.0]) else {
+                break;
+            };
+            *slot = Some(Plane {
+                fit,
+                motion,
+                range: (start, self.members.len()),
+            });
+        }
+        // Segmentation for the next frame.
+        for l in self.labels.iter_mut() {
+            *l = 0;
+        }
+        for (i, &a) in self.assign.iter().enumerate() {
+            self.labels[self.all.grid[i] as usize] = a;
+        }
+        let Some(first) = planes[0] else {
+            est.validity = Validity::NoDivergence;
+            return est;
+        };
+        // The target: among the planes owning at least `min_support` of the vectors nearest
+        // the translational FOE, the shortest positive τ (module docs).
+        let shares = self.shares_near_heading(grid, k, prior);
+        let mut target = 0usize;
+        let mut best: Option<(bool, f64)> = None;
+        for (pi, p) in planes.iter().enumerate() {
+            let Some(p) = p else { continue };
+            if shares[pi] < self.cfg.min_support {
+                continue;
+            }
+            let key = (p.motion.inv_tau > 0.0, p.motion.inv_tau);
+            if best.is_none_or(|b| key.0 && (!b.0 || key.1 > b.1)) {
+                best = Some(key);
+                target = pi;
+            }
+        }
+        if best.is_none() {
+            // No plane near the heading owns enough: the one owning most of it.
+            target = (0..MAX_PLANES)
+                .max_by(|&a, &b| shares[a].total_cmp(&shares[b]))
+                .unwrap_or(0);
+            if planes[target].is_none() {
+                target = 0;
+            }
+        }
+        if log::log_enabled!(log::Level::Trace) {
+            let desc: Vec<String> = planes
+                .iter()
+                .flatten()
+                .enumerate()
+                .map(|(i, p)| {
+                    format!(
+                        "#{i}: {} vectors, τ {:.3} s, σ {:.3} px, share {:.2}",
+                        p.range.1 - p.range.0,
+                        dt / p.motion.inv_tau,
+                        p.fit.sigma,
+                        shares[i]
+                    )
+                })
+                .collect();
+            log::trace!("field: {} → target #{target}", desc.join("; "));
+        }
+        let plane = planes[target].unwrap_or(first);
+        let (fit, mut motion) = (plane.fit, plane.motion);
+        // Standard error of 1/τ, then per second.
+        let g = Vec8::from_row_slice(&motion.grad);
+        let var_inv_tau = (g.transpose() * fit.n_inv * g)[(0, 0)] * fit.var;
+        let mut se_inv_tau = var_inv_tau.max(0.0).sqrt() * self.cfg.correlation.max(1.0);
+        let mut inv_tau = motion.inv_tau;
+        // Not flat ahead: the local inverse depth at the heading, when it differs from the
+        // plane's beyond `local_threshold` standard errors (a box proud of the wall behind it).
+        est.local = false;
+        if let Some((loc, se_loc)) =
+            self.local_inverse_depth(grid, k, prior, &motion, target as u8 + 1, fit.sigma)
+        {
+            // The plane's own inverse depth in that direction, and its error (relative as τ's).
+            let ph = [prior[0] / prior[2], prior[1] / prior[2], 1.0];
+            let g_rho: f64 = motion.n.iter().zip(&ph).map(|(a, b)| a * b).sum();
+            let g_se = (g_rho * se_inv_tau / inv_tau).abs();
+            let z = (loc - g_rho) / (se_loc * se_loc + g_se * g_se).sqrt();
+            log::trace!(
+                "field local: ρ ahead {loc:.3e} ± {se_loc:.1e} vs plane {g_rho:.3e} ± {g_se:.1e}, z {z:.2}"
+            );
+            // A depth step of less than MIN_DEPTH_STEP is treated as flat: a wrong heading biases
+            // the local fit by about heading error × slant (a few per cent at 10° and 20°).
+            let step = loc / g_rho - 1.0;
+            if g_rho > 0.0
+                && loc > 0.0
+                && z.abs() > self.cfg.local_threshold
+                && step.abs() > MIN_DEPTH_STEP
+            {
+                inv_tau = loc * prior[2];
+                se_inv_tau = se_loc * prior[2];
+                est.local = true;
+            }
+        }
+        let mut inv_tau_s = inv_tau / dt;
+        if self.cfg.smoothing > 0.0 {
+            let s = self.cfg.smoothing.clamp(0.0, 0.99);
+            let per_s = fit.a.map(|c| c / dt);
+            let sm = match self.smoothed {
+                Some(prev) => {
+                    let mut out = [0.0; 8];
+                    for i in 0..8 {
+                        out[i] = s * prev[i] + (1.0 - s) * per_s[i];
+                    }
+                    out
+                }
+                None => per_s,
+            };
+            self.smoothed = Some(sm);
+            let mean = {
+                let (mut sx, mut sy) = (0.0, 0.0);
+                let m = &self.members[plane.range.0..plane.range.1];
+                for &i in m {
+                    sx += self.all.x[i as usize];
+                    sy += self.all.y[i as usize];
+                }
+                let c = m.len().max(1) as f64;
+                [sx / c, sy / c, 1.0]
+            };
+            if let Some(ms) = decompose(&sm.map(|c| c * dt), prior, mean) {
+                inv_tau_s = ms.inv_tau / dt;
+                motion = ms;
+            }
+        }
+        est.validity = if inv_tau_s.is_finite() {
+            Validity::Valid
+        } else {
+            Validity::NonFinite
+        };
+        est.tau = 1.0 / inv_tau_s;
+        est.divergence = 2.0 * inv_tau_s;
+        est.divergence_se = 2.0 * se_inv_tau / dt;
+        if motion.t[2] > 1e-9 {
+            let (hx, hy) = k.project(motion.t[0] / motion.t[2], motion.t[1] / motion.t[2]);
+            est.heading_x = hx;
+            est.heading_y = hy;
+        }
+        est.omega = motion.omega.map(|w| w / dt);
+        if motion.n[2].abs() > 1e-12 {
+            est.slant_a = -motion.n[0] / motion.n[2];
+            est.slant_b = -motion.n[1] / motion.n[2];
+        }
+        est.inliers = fit.inliers;
+        est.other_inliers = planes
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != target)
+            .filter_map(|(_, p)| p.map(|p| p.range.1 - p.range.0))
+            .sum();
+        est.residual = fit.sigma;
+        est
+    }
+
+    /// Inverse depth (per frame, |t| = 1 units) of the surface ahead, in the direction of travel
+    /// `t` (the camera's heading, `motion.alpha/beta`: the robot drives where its camera points;
+    /// rotation does not move it), from the target's vectors nearest its image: the flow minus
+    /// the plane's rotation is ρ(p)·(X t_z − t_x,
+    /// Y t_z − t_y) (eq. 7–8); ρ is fitted as c₀ + c₁(X − X_h) + c₂(Y − Y_h), plus a constant
+    /// flow (which takes up, to first order, an error of the plane's rotation or heading over
+    /// the neighbourhood), robustly; c₀ is ρ at the heading, with its standard error. `None` when the heading is not ahead
+    /// or too few vectors are near it.
+    fn local_inverse_depth(
+        &mut self,
+        grid: &FlowField,
+        k: &Intrinsics,
+        t: [f64; 3],
+        m: &Motion,
+        label: u8,
+        sigma: f64,
+    ) -> Option<(f64, f64)> {
+        if !(t[2] > 0.2) {
+            return None;
+        }
+        let (xh, yh) = (t[0] / t[2], t[1] / t[2]);
+        // Nearest target vectors to the heading, measured in pixels (clamped into the image).
+        let (hx, hy) = k.project(xh, yh);
+        let (w, h) = (k.width as f64, k.height as f64);
+        let (hx, hy) = (hx.clamp(0.0, w - 1.0), hy.clamp(0.0, h - 1.0));
+        if !(hx.is_finite() && hy.is_finite()) {
+            return None;
+        }
+        self.near.clear();
+        for i in 0..self.all.len() {
+            if self.assign[i] != label {
+                continue;
+            }
+            let g = self.all.grid[i] as usize;
+            let (gx, gy) = grid.position(g % grid.cols, g / grid.cols);
+            let (dx, dy) = (gx as f64 - hx, gy as f64 - hy);
+            self.near.push((dx * dx + dy * dy, i as u32));
+        }
+        let kn = ((self.all.len() as f64 * self.cfg.local_fraction) as usize).max(32);
+        if self.near.len() < kn {
+            return None;
+        }
+        if kn < self.near.len() {
+            self.near
+                .select_nth_unstable_by(kn - 1, |a, b| a.0.total_cmp(&b.0));
+        }
+        let (fx, fy) = (k.fx, k.fy);
+        let [wx, wy, wz] = m.omega;
+        type M5 = SMatrix<f64, 5, 5>;
+        type V5 = SVector<f64, 5>;
+        let mut c = V5::zeros();
+        let cut = self.cfg.tukey_c.max(1.0) * sigma.max(0.005);
+        let mut cov = M5::zeros();
+        let mut var = 0.0;
+        for pass in 0..3 {
+            let mut a = M5::zeros();
+            let mut b = V5::zeros();
+            let (mut sw, mut swr2) = (0.0, 0.0);
+            for &(_, i) in &self.near[..kn] {
+                let i = i as usize;
+                let (x, y) = (self.all.x[i], self.all.y[i]);
+                let fu = self.all.u[i] - (wx * x * y - wy * (1.0 + x * x) + wz * y);
+                let fv = self.all.v[i] - (wx * (1.0 + y * y) - wy * x * y - wz * x);
+                let (gu, gv) = (x * t[2] - t[0], y * t[2] - t[1]);
+                let (dx, dy) = (x - xh, y - yh);
+                let ru = V5::from([gu, dx * gu, dy * gu, 1.0, 0.0]) * fx;
+                let rv = V5::from([gv, dx * gv, dy * gv, 0.0, 1.0]) * fy;
+                let r = ((fu * fx - ru.dot(&c)).powi(2) + (fv * fy - rv.dot(&c)).powi(2)).sqrt();
+                let wgt = if pass == 0 {
+                    1.0
+                } else {
+                    let q = r / cut;
+                    if q < 1.0 { (1.0 - q * q).powi(2) } else { 0.0 }
+                };
+                if pass > 0 {
+                    sw += wgt;
+                    swr2 += wgt * r * r;
+                }
+                a += (ru * ru.transpose() + rv * rv.transpose()) * wgt;
+                b += (ru * (fu * fx) + rv * (fv * fy)) * wgt;
+            }
+            let chol = a.cholesky()?;
+            c = chol.solve(&b);
+            cov = chol.inverse();
+            if pass > 0 {
+                var = swr2 / (2.0 * sw - 5.0).max(1.0);
+            }
+        }
+        let se = (cov[(0, 0)] * var).max(0.0).sqrt() * self.cfg.correlation.max(1.0);
+        (c[0].is_finite() && se.is_finite()).then_some((c[0], se))
+    }
+
+    /// The share of each plane among the valid vectors nearest the image of the direction of
+    /// travel `t` (clamped to the image when it lies outside): the nearest `max(16, n/20)`
+    /// vectors, i.e. the surface the robot drives into as far as the segmentation tells.
+    fn shares_near_heading(
+        &mut self,
+        grid: &FlowField,
+        k: &Intrinsics,
+        t: [f64; 3],
+    ) -> [f64; MAX_PLANES] {
+        let (w, h) = (k.width as f64, k.height as f64);
+        let (hx, hy) = if t[2] > 1e-9 {
+            k.project(t[0] / t[2], t[1] / t[2])
+        } else {
+            // Moving sideways or back: the direction's side of the image.
+            (k.cx + t[0].signum() * w, k.cy + t[1].signum() * h)
+        };
+        let hx = if hx.is_finite() {
+            hx.clamp(0.0, w - 1.0)
+        } else {
+            k.cx
+        };
+        let hy = if hy.is_finite() {
+            hy.clamp(0.0, h - 1.0)
+        } else {
+            k.cy
+        };
+        self.near.clear();
+        for i in 0..self.all.len() {
+            let g = self.all.grid[i] as usize;
+            let (gx, gy) = grid.position(g % grid.cols, g / grid.cols);
+            let (dx, dy) = (gx as f64 - hx, gy as f64 - hy);
+            self.near.push((dx * dx + dy * dy, i as u32));
+        }
+        let kn = (self.all.len() / 20).max(16).min(self.near.len());
+        let mut shares = [0.0; MAX_PLANES];
+        if kn == 0 {
+            return shares;
+        }
+        if kn < self.near.len() {
+            self.near
+                .select_nth_unstable_by(kn - 1, |a, b| a.0.total_cmp(&b.0));
+        }
+        for &(_, i) in &self.near[..kn] {
+            let a = self.assign[i as usize];
+            if a > 0 {
+                shares[a as usize - 1] += 1.0 / kn as f64;
+            }
+        }
+        shares
+    }
+
+    /// The valid grid vectors in undistorted normalised coordinates.
+    fn collect(&mut self, grid: &FlowField, k: &Intrinsics) {
+        self.all.clear();
+        let undistorted = k.distortion.is_none();
+        for g in 0..grid.len() {
+            if !grid.valid[g] || !self.cache.ok[g] {
+                continue;
+            }
+            let (du, dv) = (grid.u[g] as f64, grid.v[g] as f64);
+            if !(du.is_finite() && dv.is_finite()) {
+                continue;
+            }
+            let (x0, y0) = (self.cache.x[g], self.cache.y[g]);
+            let (u, v) = if undistorted {
+                (du / k.fx, dv / k.fy)
+            } else {
+                let (ex, ey) = (du / k.fx, dv / k.fy);
+                let j = self.cache.jac[g];
+                let guess = (x0 + j[0] * ex + j[1] * ey, y0 + j[2] * ex + j[3] * ey);
+                let (px, py) = grid.position(g % grid.cols, g / grid.cols);
+                let (xd, yd) = k.normalise(px as f64 + du, py as f64 + dv);
+                match k.distortion.undistort_from(xd, yd, Some(guess)) {
+                    Some((x1, y1)) => (x1 - x0, y1 - y0),
+                    None => continue,
+                }
+            };
+            self.all.push(x0, y0, u, v, g as u32);
+        }
+    }
+
+    /// MSAC over minimal 4-vector samples of `sub`; on success `self.w` holds the best
+    /// hypothesis' inliers.
+    fn seed_by_msac(&mut self, fx: f64, fy: f64) -> bool {
+        let pts = &self.sub;
+        let n = pts.len();
+        if n < 8 {
+            return false;
+        }
+        // Score on an evenly strided subset; the threshold follows the flow's size.
+        let stride = n.div_ceil(SCORE_POINTS).max(1);
+        self.scored.clear();
+        self.scored.extend((0..n).step_by(stride).map(|i| i as u32));
+        let scored = &self.scored;
+        self.scratch.clear();
+        self.scratch.extend(scored.iter().map(|&i| {
+            let i = i as usize;
+            ((pts.u[i] * fx).powi(2) + (pts.v[i] * fy).powi(2)).sqrt()
+        }));
+        let mid = self.scratch.len() / 2;
+        let med = *self.scratch.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let thr = (0.05 * med).max(0.3);
+        let thr2 = thr * thr;
+        // Extent of the points, for the spread test of a sample.
+        let (mut xlo, mut xhi, mut ylo, mut yhi) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &i in scored {
+            let i = i as usize;
+            xlo = xlo.min(pts.x[i]);
+            xhi = xhi.max(pts.x[i]);
+            ylo = ylo.min(pts.y[i]);
+            yhi = yhi.max(pts.y[i]);
+        }
+        let (ex, ey) = ((xhi - xlo) * 0.15, (yhi - ylo) * 0.15);
+        let mut rng = Rng(0x5eed_f1e1_d000_0000 ^ n as u64);
+        let mut best: Option<([f64; 8], f64)> = None;
+        let mut tries = 0;
+        let mut made = 0;
+        while made < HYPOTHESES && tries < 4 * HYPOTHESES {
+            tries += 1;
+            let mut s = [0usize; 4];
+            for q in 0..4 {
+                s[q] = scored[rng.below(scored.len())] as usize;
+            }
+            let (sx0, sx1) = s.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &i| {
+                (lo.min(pts.x[i]), hi.max(pts.x[i]))
+            });
+            let (sy0, sy1) = s.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &i| {
+                (lo.min(pts.y[i]), hi.max(pts.y[i]))
+            });
+            if sx1 - sx0 < ex || sy1 - sy0 < ey {
+                continue;
+            }
+            let mut a = Mat8::zeros();
+            let mut b = Vec8::zeros();
+            for (q, &i) in s.iter().enumerate() {
+                let (x, y) = (pts.x[i], pts.y[i]);
+                let ru = [1.0, x, y, 0.0, 0.0, 0.0, x * x, x * y];
+                let rv = [0.0, 0.0, 0.0, 1.0, x, y, x * y, y * y];
+                for c in 0..8 {
+                    a[(2 * q, c)] = ru[c];
+                    a[(2 * q + 1, c)] = rv[c];
+                }
+                b[2 * q] = pts.u[i];
+                b[2 * q + 1] = pts.v[i];
+            }
+            let Some(sol) = a.lu().solve(&b) else {
+                continue;
+            };
+            made += 1;
+            let par: [f64; 8] = sol.into();
+            if par.iter().any(|c| !c.is_finite()) {
+                continue;
+            }
+            let mut cost = 0.0;
+            for &i in scored {
+                let i = i as usize;
+                let (mu, mv) = model(&par, pts.x[i], pts.y[i]);
+                let r2 = ((pts.u[i] - mu) * fx).powi(2) + ((pts.v[i] - mv) * fy).powi(2);
+                cost += r2.min(thr2);
+            }
+            if best.is_none_or(|b| cost < b.1) {
+                best = Some((par, cost));
+            }
+        }
+        let Some((par, _)) = best else {
+            return false;
+        };
+        let pts = &self.sub;
+        let mut c = 0;
+        for i in 0..n {
+            let (mu, mv) = model(&par, pts.x[i], pts.y[i]);
+            let r2 = ((pts.u[i] - mu) * fx).powi(2) + ((pts.v[i] - mv) * fy).powi(2);
+            let inl = r2 <= thr2;
+            self.w[i] = if inl { 1.0 } else { 0.0 };
+            c += inl as usize;
+        }
+        c >= 8
+    }
+
+    /// Iteratively reweighted fit of `sub` from the seed weights in `self.w`; leaves the final
+    /// Tukey weights in `self.w`.
+    fn irls(&mut self, fx: f64, fy: f64) -> Option<PlaneFit> {
+        let passes = self.cfg.irls_passes.max(1);
+        let c = self.cfg.tukey_c.max(1.0);
+        let mut last = None;
+        for pass in 0..=passes {
+            let pts = &self.sub;
+            let n = pts.len();
+            let mom = Moments::accumulate(pts, &self.w);
+            let (nm, b) = mom.normal_equations(fx, fy);
+            let chol = nm.cholesky()?;
+            let sol = chol.solve(&b);
+            let a: [f64; 8] = sol.into();
+            if a.iter().any(|v| !v.is_finite()) {
+                return None;
+            }
+            // Residual lengths (px); σ from the median over the current inliers.
+            self.r.clear();
+            self.r.reserve(n);
+            for i in 0..n {
+                let (mu, mv) = model(&a, pts.x[i], pts.y[i]);
+                let r2 = ((pts.u[i] - mu) * fx).powi(2) + ((pts.v[i] - mv) * fy).powi(2);
+                self.r.push(r2.sqrt());
+            }
+            self.scratch.clear();
+            let stride = (n / 4096).max(1);
+            for i in (0..n).step_by(stride) {
+                if self.w[i] > 0.0 {
+                    self.scratch.push(self.r[i]);
+                }
+            }
+            if self.scratch.len() < 8 {
+                return None;
+            }
+            let mid = self.scratch.len() / 2;
+            let med = *self.scratch.select_nth_unstable_by(mid, f64::total_cmp).1;
+            // Median of a 2-D Gaussian residual's length is 1.1774 σ; floor: LK's precision.
+            let sigma = (med / 1.1774).max(0.005);
+            if pass == passes {
+                // Final pass: the fit with the weights it was solved with.
+                let (mut sw, mut swr2, mut inl) = (0.0, 0.0, 0usize);
+                for i in 0..n {
+                    let w = self.w[i];
+                    sw += w;
+                    swr2 += w * self.r[i] * self.r[i];
+                    inl += (w > 0.0) as usize;
+                }
+                let dof = (2.0 * sw - 8.0).max(1.0);
+                let n_inv = chol.inverse();
+                last = Some(PlaneFit {
+                    a,
+                    n_inv,
+                    var: swr2 / dof,
+                    sigma,
+                    inliers: inl,
+                });
+                break;
+            }
+            let cut = c * sigma;
+            for i in 0..n {
+                let q = self.r[i] / cut;
+                self.w[i] = if q < 1.0 {
+                    let t = 1.0 - q * q;
+                    t * t
+                } else {
+                    0.0
+                };
+            }
+        }
+        last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::motion_field::{self, CameraMotion, Plane};
+
+    fn cam() -> Intrinsics {
+        Intrinsics::pinhole(640, 480, 525.0, 522.0, 318.6, 241.2)
+    }
+
+    fn grid(k: &Intrinsics, f: impl Fn(f64, f64) -> Option<(f64, f64)>) -> FlowField {
+        let mut g = FlowField::default();
+        g.reset(128, 96, 0.0, 0.0, 5.0);
+        g.fill_with(|x, y| match f(x as f64, y as f64) {
+            Some((u, v)) => (u as f32, v as f32),
+            None => (f32::NAN, f32::NAN),
+        });
+        let _ = k;
+        g
+    }
+
+    #[test]
+    fn exact_plane_gives_exact_tau_with_rotation_far_beyond_eq_23() {
+        let k = cam();
+        let dt = 1.0 / 30.0;
+        // Rotation 5× what would keep the flow's zero in the image.
+        let m = CameraMotion {
+            t: [0.03, -0.02, 0.5],
+            omega: [0.4, -0.6, 0.05],
+        };
+        let plane = Plane {
+            z0: 1.5,
+            a: 0.3,
+            b: -0.2,
+        };
+        let g = grid(&k, |x, y| {
+            let (u, v) = motion_field::flow(&k, &m, &plane, x, y);
+            Some((u * dt, v * dt))
+        });
+        let mut f = FieldEstimator::new(FieldConfig {
+            heading: (0.0, 0.0),
+            ..FieldConfig::default()
+        });
+        let e = f.estimate(&g, &k, dt);
+        assert_eq!(e.validity, Validity::Valid);
+        // Time to reach the plane along t: 1/(n·t), n = (−a, −b, 1)/Z0.
+        let n = [-plane.a / plane.z0, -plane.b / plane.z0, 1.0 / plane.z0];
+        let truth = 1.0 / (n[0] * m.t[0] + n[1] * m.t[1] + n[2] * m.t[2]);
+        // The grid stores f32 displacements: agreement to ~1e-8.
+        assert!((e.tau / truth - 1.0).abs() < 1e-6, "τ {} vs {truth}", e.tau);
+        for (a, b) in e.omega.iter().zip(m.omega) {
+            assert!((a - b).abs() < 1e-5, "ω {:?} vs {:?}", e.omega, m.omega);
+        }
+        assert!((e.slant_a - plane.a).abs() < 1e-5 && (e.slant_b - plane.b).abs() < 1e-5);
+        let hx = k.cx + k.fx * m.t[0] / m.t[2];
+        let hy = k.cy + k.fy * m.t[1] / m.t[2];
+        assert!((e.heading_x - hx).abs() < 1e-3 && (e.heading_y - hy).abs() < 1e-3);
+        assert!(
+            e.divergence_se.is_finite() && e.divergence_se < 1e-4,
+            "{}",
+            e.divergence_se
+        );
+    }
+
+    /// Exact displacement (px per frame) of the plane ρ = n·p under (t, ω), per frame units.
+    fn plane_flow(
+        k: &Intrinsics,
+        t: [f64; 3],
+        w: [f64; 3],
+        n: [f64; 3],
+        x: f64,
+        y: f64,
+    ) -> (f64, f64) {
+        let (px, py) = k.normalise(x, y);
+        let rho = n[0] * px + n[1] * py + n[2];
+        let u = rho * (px * t[2] - t[0]) + w[0] * px * py - w[1] * (1.0 + px * px) + w[2] * py;
+        let v = rho * (py * t[2] - t[1]) + w[0] * (1.0 + py * py) - w[1] * px * py - w[2] * px;
+        (u * k.fx, v * k.fy)
+    }
+
+    /// A wall with a floor below it, as the camera sees them: the nearer plane at each pixel.
+    fn wall_and_floor(
+        k: &Intrinsics,
+        t: [f64; 3],
+        w: [f64; 3],
+        wall: [f64; 3],
+        floor: [f64; 3],
+    ) -> FlowField {
+        grid(k, |x, y| {
+            let (px, py) = k.normalise(x, y);
+            let rw = wall[0] * px + wall[1] * py + wall[2];
+            let rf = floor[0] * px + floor[1] * py + floor[2];
+            let n = if rf > rw { floor } else { wall };
+            Some(plane_flow(k, t, w, n, x, y))
+        })
+    }
+
+    #[test]
+    fn wall_above_a_visible_floor_gives_the_walls_tau() {
+        let k = cam();
+        let dt = 1.0 / 30.0;
+        for (z0, h, pitch) in [
+            (3.0, 0.3, 0.0f64),
+            (2.0, 0.3, 0.04),
+            (4.0, 0.25, 0.02),
+            (1.2, 0.4, 0.0),
+        ] {
+            // Per-frame motion: forward 2 cm, rotation jitter of a few mrad.
+            let t = [0.0, 0.0, 0.02];
+            let w = [0.004, -0.006, 0.001];
+            // Camera pitched down by `pitch`: the floor's normal (up) and the wall's (forward)
+            // rotate with it; the translation stays parallel to the floor.
+            let (sp, cp) = (pitch.sin(), pitch.cos());
+            let wall = [0.0, -sp / z0, cp / z0];
+            let floor = [0.0, cp / h, sp / h];
+            let t = [t[0], t[2] * sp, t[2] * cp];
+            let g = wall_and_floor(&k, t, w, wall, floor);
+            let mut f = FieldEstimator::new(FieldConfig::default());
+            let e = f.estimate(&g, &k, dt);
+            let truth = dt / (wall[0] * t[0] + wall[1] * t[1] + wall[2] * t[2]);
+            assert_eq!(e.validity, Validity::Valid);
+            let err = (e.tau / truth - 1.0).abs();
+            assert!(err < 0.01, "z0 {z0} h {h}: τ {} vs {truth} ({err})", e.tau);
+            assert!(e.other_inliers > 0, "the floor is found as the other plane");
+        }
+    }
+
+    #[test]
+    fn lens_distortion_is_undone_before_the_fit() {
+        use crate::camera::Distortion;
+        let mut k = cam();
+        k.distortion =
+            Distortion::from_camera_info("plumb_bob", &[-0.3, 0.09, 0.0005, -0.0004, -0.01])
+                .unwrap();
+        let dt = 1.0 / 30.0;
+        let t = [0.01, 0.0, 0.4];
+        let w = [0.1, -0.2, 0.0];
+        let n = [0.1, -0.05, 1.0 / 1.5];
+        // Exact flow of the distorted image: undistort the pixel, move it, distort again.
+        let g = grid(&k, |x, y| {
+            let (px, py) = k.undistort(x, y)?;
+            let rho = n[0] * px + n[1] * py + n[2];
+            let u = rho * (px * t[2] - t[0]) + w[0] * px * py - w[1] * (1.0 + px * px);
+            let v = rho * (py * t[2] - t[1]) + w[0] * (1.0 + py * py) - w[1] * px * py;
+            let (qx, qy) = k.project(px + u * dt, py + v * dt);
+            Some((qx - x, qy - y))
+        });
+        let truth = 1.0 / (n[0] * t[0] + n[1] * t[1] + n[2] * t[2]);
+        let mut f = FieldEstimator::new(FieldConfig::default());
+        let e = f.estimate(&g, &k, dt);
+        let with = (e.tau / truth - 1.0).abs();
+        let mut k0 = k;
+        k0.distortion = Distortion::None;
+        let e0 = FieldEstimator::new(FieldConfig::default()).estimate(&g, &k0, dt);
+        let without = (e0.tau / truth - 1.0).abs();
+        // Displacements over one frame of an instantaneous field: second-order terms remain.
+        assert!(with < 0.005, "with the model: {with}");
+        assert!(
+            without > 4.0 * with,
+            "ignoring the distortion: {without} vs {with}"
+        );
+    }
+}
