@@ -269,6 +269,8 @@ pub struct FrameReader {
     msgs: Messages,
     sel: TopicSelection,
     intrinsics: Option<Intrinsics>,
+    /// Camera model from P without distortion (rectified images), else K and D.
+    rectified: bool,
     speed: Option<f64>,
     window: BTreeMap<(i64, u64), BagFrame>,
     seq: u64,
@@ -283,7 +285,19 @@ fn rate_limited(count: u64) -> bool {
 }
 
 impl FrameReader {
+    /// Reads the selection's frames, the camera model from camera_info's K and D (see
+    /// [`Self::rectified`] for images that are already rectified).
     pub fn new(bag: &Bag, sel: TopicSelection) -> Result<FrameReader, FrameError> {
+        Self::with_model(bag, sel, false)
+    }
+
+    /// As [`Self::new`], for rectified images (`camera.rectified`): the camera model from
+    /// camera_info's P, without distortion (`CameraInfo::camera_model`).
+    pub fn rectified(bag: &Bag, sel: TopicSelection) -> Result<FrameReader, FrameError> {
+        Self::with_model(bag, sel, true)
+    }
+
+    fn with_model(bag: &Bag, sel: TopicSelection, rectified: bool) -> Result<FrameReader, FrameError> {
         // The first camera_info, for images recorded before it (drivers often publish the
         // info just after the image).
         let mut intrinsics = None;
@@ -291,7 +305,7 @@ impl FrameReader {
         if let Some(ci) = &sel.camera_info {
             for m in bag.messages(std::slice::from_ref(ci))? {
                 if let Ok(CameraMessage::Info(info)) = decode(&m) {
-                    match info.intrinsics() {
+                    match info.camera_model(rectified) {
                         Ok(k) => {
                             intrinsics = Some(k);
                             break;
@@ -316,6 +330,7 @@ impl FrameReader {
             msgs,
             sel,
             intrinsics,
+            rectified,
             speed: None,
             window: BTreeMap::new(),
             seq: 0,
@@ -405,7 +420,7 @@ impl FrameReader {
     }
 
     fn on_info(&mut self, info: &CameraInfo) {
-        match info.intrinsics() {
+        match info.camera_model(self.rectified) {
             Ok(k) => self.intrinsics = Some(k),
             Err(e) => {
                 self.stats.bad_camera_info += 1;

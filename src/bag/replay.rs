@@ -414,7 +414,11 @@ pub fn replay(
         }
         None => None,
     };
-    let mut reader = FrameReader::new(bag, sel.clone())?;
+    let mut reader = if pipeline.params().camera_rectified {
+        FrameReader::rectified(bag, sel.clone())?
+    } else {
+        FrameReader::new(bag, sel.clone())?
+    };
     let mut rows = Vec::new();
     let t_start = Instant::now();
     let mut started = false;

@@ -452,7 +452,8 @@ impl Core {
             }
         }
         while let Ok(Some((m, _))) = self.info_sub.take() {
-            self.intrinsics = Some(m.intrinsics().map_err(|e| e.to_string()));
+            let rectified = self.state.params.camera_rectified;
+            self.intrinsics = Some(m.camera_model(rectified).map_err(|e| e.to_string()));
         }
         if let Some(o) = &self.odom_sub {
             while let Ok(Some((m, _))) = o.take() {
