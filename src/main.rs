@@ -87,8 +87,8 @@ enum Cmd {
         #[arg(long, default_value = "auto")]
         kernel: String,
     },
-    /// Render a scenario (looming_wall, looming_bush, looming_bricks, fig5, floor_wall, pallet)
-    /// to DIR/frame_%05d.png + DIR/gt.csv.
+    /// Render a scenario (looming_wall, looming_bush, looming_bricks, fig5, floor_wall, pallet,
+    /// jitter_strong, floor_close, slanted_wall, hedge) to DIR/frame_%05d.png + DIR/gt.csv.
     Render {
         scenario: String,
         #[arg(long)]
@@ -108,6 +108,13 @@ enum Cmd {
         /// Do not write the rosbag2 (MCAP) DIR/bag.
         #[arg(long)]
         no_bag: bool,
+        /// Texture of the target surface: bricks, mottled, grass, bush, gravel, fine_noise, or
+        /// an image file (2 m wide).
+        #[arg(long)]
+        texture: Option<String>,
+        /// σ of the yaw/pitch jitter walk in degrees (roll: half), instead of the scenario's.
+        #[arg(long)]
+        jitter: Option<f64>,
     },
     /// Run the docking pipeline open loop over a rosbag2 (MCAP or sqlite3): CSV, figure, τ errors.
     Replay(ReplayArgs),
@@ -326,6 +333,8 @@ fn main() -> anyhow::Result<()> {
             fps,
             encoding,
             no_bag,
+            texture,
+            jitter,
         } => {
             let args = flow_docking::sim::render_cmd::RenderArgs {
                 scenario,
@@ -335,6 +344,8 @@ fn main() -> anyhow::Result<()> {
                 seed,
                 fps,
                 encoding,
+                texture,
+                jitter_deg: jitter,
             };
             let s = if no_bag {
                 flow_docking::sim::render_cmd::run(&args)?

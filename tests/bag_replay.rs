@@ -542,6 +542,7 @@ fn rendered_looming_wall_replay() {
         seed: 3,
         fps: None,
         encoding: FrameEncoding::Rgb8,
+        ..Default::default()
     };
     let mut sink =
         flow_docking::bag::render_sink::BagSink::create(&tmp.path().join("bag")).unwrap();

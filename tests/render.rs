@@ -445,6 +445,7 @@ fn render_command_writes_frames_and_ground_truth() {
         seed: 5,
         fps: Some(20.0),
         encoding: Default::default(),
+        ..Default::default()
     };
     let s = render_cmd::run(&args).unwrap();
     assert_eq!((s.frames, s.width, s.height), (6, 80, 60));
@@ -585,6 +586,7 @@ fn render_subcommand_writes_a_rosbag2_with_images_and_camera_info() {
                 size: Some((64, 48)),
                 seed: 3,
                 fps: Some(8.0),
+                ..Default::default()
             },
         )
         .unwrap();

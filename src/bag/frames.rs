@@ -297,7 +297,11 @@ impl FrameReader {
         Self::with_model(bag, sel, true)
     }
 
-    fn with_model(bag: &Bag, sel: TopicSelection, rectified: bool) -> Result<FrameReader, FrameError> {
+    fn with_model(
+        bag: &Bag,
+        sel: TopicSelection,
+        rectified: bool,
+    ) -> Result<FrameReader, FrameError> {
         // The first camera_info, for images recorded before it (drivers often publish the
         // info just after the image).
         let mut intrinsics = None;

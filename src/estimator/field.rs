@@ -570,6 +570,10 @@ impl PositionCache {
 /// plane's there that counts as a surface standing proud of it (see `estimate`).
 const MIN_DEPTH_STEP: f64 = 0.05;
 
+/// A later plane whose vectors an earlier one fits with a median residual below this many times
+/// their own is the same surface (see `merge_alike`).
+const MERGE_RATIO: f64 = 1.5;
+
 /// Most planes fitted per frame (the target, a floor, and a wall behind a box, say).
 pub const MAX_PLANES: usize = 3;
 
@@ -752,6 +756,15 @@ impl FieldEstimator {
                 range: (start, self.members.len()),
             });
         }
+        // Competition: each vector goes to the plane it fits best (the smallest residual, within
+        // that plane's cut),
+        // and each plane is refitted to its own. The sequential fits hand the first plane the
+        // vectors of a second one that lie within its cut near their common edge (a floor just
+        // below the wall-floor line), which biases it.
+        if planes.iter().flatten().count() >= 2 {
+            self.merge_alike(&mut planes, fx, fy);
+            self.compete(&mut planes, fx, fy, prior, min_vectors);
+        }
         // Segmentation for the next frame.
         for l in self.labels.iter_mut() {
             *l = 0;
@@ -896,6 +909,124 @@ impl FieldEstimator {
             .sum();
         est.residual = fit.sigma;
         est
+    }
+
+    /// A later plane whose vectors an earlier plane explains nearly as well (median residual
+    /// under the earlier model below MERGE_RATIO times its own) is the same surface split by
+    /// noise, not a second one: its vectors go back to the earlier plane (`assign`), to be
+    /// refitted by [`Self::compete`].
+    fn merge_alike(&mut self, planes: &mut [Option<Plane>; MAX_PLANES], fx: f64, fy: f64) {
+        for j in 1..MAX_PLANES {
+            let Some(pj) = planes[j] else { continue };
+            let members = pj.range.0..pj.range.1;
+            let median_under = |s: &mut Self, a: &[f64; 8]| {
+                s.scratch.clear();
+                for &i in &s.members[members.clone()] {
+                    let i = i as usize;
+                    let (mu, mv) = model(a, s.all.x[i], s.all.y[i]);
+                    s.scratch.push(
+                        (((s.all.u[i] - mu) * fx).powi(2) + ((s.all.v[i] - mv) * fy).powi(2))
+                            .sqrt(),
+                    );
+                }
+                if s.scratch.is_empty() {
+                    return f64::INFINITY;
+                }
+                let mid = s.scratch.len() / 2;
+                *s.scratch.select_nth_unstable_by(mid, f64::total_cmp).1
+            };
+            let own = median_under(self, &pj.fit.a);
+            for i in 0..j {
+                let Some(pi) = planes[i] else { continue };
+                let other = median_under(self, &pi.fit.a);
+                if other < MERGE_RATIO * own.max(1e-6) {
+                    for &m in &self.members[pj.range.0..pj.range.1] {
+                        self.assign[m as usize] = i as u8 + 1;
+                    }
+                    planes[j] = None;
+                    break;
+                }
+            }
+        }
+    }
+
+    /// The competitive reassignment of `estimate` (see there): `assign`, `members` and the
+    /// planes' fits are replaced; a plane left with too few vectors is dropped.
+    fn compete(
+        &mut self,
+        planes: &mut [Option<Plane>; MAX_PLANES],
+        fx: f64,
+        fy: f64,
+        prior: [f64; 3],
+        min_vectors: usize,
+    ) {
+        let c = self.cfg.tukey_c.max(1.0);
+        for i in 0..self.all.len() {
+            let (x, y) = (self.all.x[i], self.all.y[i]);
+            let mut best = (f64::INFINITY, 0u8);
+            for (pi, p) in planes.iter().enumerate() {
+                let Some(p) = p else { continue };
+                let (mu, mv) = model(&p.fit.a, x, y);
+                let r = (((self.all.u[i] - mu) * fx).powi(2) + ((self.all.v[i] - mv) * fy).powi(2))
+                    .sqrt();
+                // The smallest residual in pixels wins (not relative to each plane's σ, which
+                // would hand vectors to the sloppiest plane), within the plane's own cut.
+                if r < c * p.fit.sigma && r < best.0 {
+                    best = (r, pi as u8 + 1);
+                }
+            }
+            self.assign[i] = best.1;
+        }
+        self.members.clear();
+        for (pi, slot) in planes.iter_mut().enumerate() {
+            if slot.is_none() {
+                continue;
+            }
+            let label = pi as u8 + 1;
+            self.sub.clear();
+            self.sub_index.clear();
+            for i in 0..self.all.len() {
+                if self.assign[i] == label {
+                    let a = &self.all;
+                    self.sub.push(a.x[i], a.y[i], a.u[i], a.v[i], a.grid[i]);
+                    self.sub_index.push(i as u32);
+                }
+            }
+            self.w.clear();
+            self.w.resize(self.sub.len(), 1.0);
+            let fit = if self.sub.len() >= min_vectors {
+                self.irls_passes(fx, fy, 2)
+            } else {
+                None
+            };
+            let start = self.members.len();
+            let (mut sx, mut sy) = (0.0, 0.0);
+            for (j, &w) in self.w.iter().enumerate() {
+                let i = self.sub_index[j];
+                if fit.is_some() && w > 0.0 {
+                    self.members.push(i);
+                    sx += self.all.x[i as usize];
+                    sy += self.all.y[i as usize];
+                } else {
+                    self.assign[i as usize] = 0;
+                }
+            }
+            let cnt = (self.members.len() - start) as f64;
+            *slot = fit.filter(|f| f.inliers >= min_vectors).and_then(|fit| {
+                let m = decompose(&fit.a, prior, [sx / cnt, sy / cnt, 1.0])?;
+                Some(Plane {
+                    fit,
+                    motion: m,
+                    range: (start, self.members.len()),
+                })
+            });
+            if slot.is_none() {
+                for &i in &self.members[start..] {
+                    self.assign[i as usize] = 0;
+                }
+                self.members.truncate(start);
+            }
+        }
     }
 
     /// Inverse depth (per frame, |t| = 1 units) of the surface ahead, in the direction of travel
@@ -1172,7 +1303,10 @@ impl FieldEstimator {
     /// Iteratively reweighted fit of `sub` from the seed weights in `self.w`; leaves the final
     /// Tukey weights in `self.w`.
     fn irls(&mut self, fx: f64, fy: f64) -> Option<PlaneFit> {
-        let passes = self.cfg.irls_passes.max(1);
+        self.irls_passes(fx, fy, self.cfg.irls_passes.max(1))
+    }
+
+    fn irls_passes(&mut self, fx: f64, fy: f64, passes: usize) -> Option<PlaneFit> {
         let c = self.cfg.tukey_c.max(1.0);
         let mut last = None;
         for pass in 0..=passes {

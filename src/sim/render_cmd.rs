@@ -55,7 +55,7 @@ impl std::str::FromStr for FrameEncoding {
 }
 
 /// Arguments of the `render` subcommand.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct RenderArgs {
     pub scenario: String,
     pub out: PathBuf,
@@ -65,6 +65,9 @@ pub struct RenderArgs {
     pub fps: Option<f64>,
     /// Encoding of the frames given to the sink (PNGs are always 8-bit grey).
     pub encoding: FrameEncoding,
+    /// Target texture and jitter overrides (`ScenarioOptions`).
+    pub texture: Option<String>,
+    pub jitter_deg: Option<f64>,
 }
 
 /// One rendered frame, as handed to a [`FrameSink`].
@@ -131,6 +134,8 @@ pub fn run_with_sink(
         size: args.size,
         seed: args.seed,
         fps: args.fps,
+        texture: args.texture.clone(),
+        jitter_deg: args.jitter_deg,
     };
     let sc = scenario::build(&args.scenario, &opts)?;
     fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;

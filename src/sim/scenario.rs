@@ -9,6 +9,14 @@
 //! | `fig5` | fronto-parallel textured wall, f = 188 px | constant speed along the heading, random yaw rate \|ω_y\| ≤ 0.1 rad/s per frame (Fig. 5) |
 //! | `floor_wall` | wall plus a visible gravel floor (lower ~40 % of the image at 4 m), camera 0.3 m high tilted 2.3° down | 2 cm/frame from 4 m |
 //! | `pallet` | a pallet load (box) standing proud of a corrugated wall, floor | 2 cm/frame toward the box front |
+//! | `jitter_strong` | textured wall, floor far below, 15 fps | 2.5 cm/frame from 3 m, yaw/pitch jitter σ 0.6°: the flow's zero leaves the image on many frames |
+//! | `floor_close` | wall above a gravel floor, camera 0.15 m high: the floor starts just below the FOE | 2 cm/frame from 3 m, mild jitter |
+//! | `slanted_wall` | brick wall slanted 20° to the path, floor | 2 cm/frame from 3 m, mild jitter |
+//! | `hedge` | non-planar hedge (bush texture on a corrugated relief, ±12 cm), grass floor | 3 cm/frame from 4 m, outdoor jitter |
+//!
+//! `--texture NAME|FILE` replaces the target surface's texture (bricks, mottled, grass, bush,
+//! gravel, fine_noise, or an image file, 2 m wide) and `--jitter DEG` the σ of the yaw and pitch
+//! jitter (roll: half), so any scenario can be varied beyond its defaults.
 //!
 //! Jitter is a mean-reverting random walk per angle, `a_k = 0.8 a_{k−1} + N(0, σ)`, so the
 //! frame-to-frame rotation is a few mrad and the absolute angles stay bounded (≈ 1.7 σ).
@@ -46,6 +54,10 @@ pub const NAMES: &[&str] = &[
     "fig5",
     "floor_wall",
     "pallet",
+    "jitter_strong",
+    "floor_close",
+    "slanted_wall",
+    "hedge",
 ];
 
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +70,12 @@ pub enum ScenarioError {
     BadFps(f64),
     #[error("frame count {0} must be 2..=100000")]
     BadFrames(usize),
+    #[error(
+        "texture {0:?}: neither a procedural texture (bricks, mottled, grass, bush, gravel, fine_noise) nor a readable image: {1}"
+    )]
+    BadTexture(String, String),
+    #[error("jitter {0}° must be finite and in [0, 10]")]
+    BadJitter(f64),
 }
 
 /// Overrides for a scenario's defaults.
@@ -68,6 +86,11 @@ pub struct ScenarioOptions {
     pub size: Option<(u32, u32)>,
     pub seed: u64,
     pub fps: Option<f64>,
+    /// The target surface's texture instead of the scenario's: a procedural name or an image
+    /// file (2 m wide).
+    pub texture: Option<String>,
+    /// σ of the yaw and pitch jitter walk in degrees (roll: half) instead of the scenario's.
+    pub jitter_deg: Option<f64>,
 }
 
 /// A fully specified sequence: world, camera, the true pose of every frame, effects.
@@ -234,6 +257,31 @@ fn tex(spec: ProceduralSpec) -> Arc<Texture> {
     Texture::shared(&spec)
 }
 
+/// The target texture: the override (`name` or image file), else the scenario's `default`.
+fn target_texture(
+    over: Option<&str>,
+    seed: u64,
+    default: ProceduralSpec,
+) -> Result<Arc<Texture>, ScenarioError> {
+    let Some(name) = over else {
+        return Ok(tex(default));
+    };
+    let spec = match name {
+        "bricks" => ProceduralSpec::bricks(seed),
+        "mottled" => ProceduralSpec::mottled(seed),
+        "grass" => ProceduralSpec::grass(seed),
+        "bush" => ProceduralSpec::bush(seed),
+        "gravel" => ProceduralSpec::gravel(seed),
+        "fine_noise" => ProceduralSpec::fine_noise(seed),
+        file => {
+            return Texture::from_image_file(std::path::Path::new(file), [2.0, 2.0])
+                .map(Arc::new)
+                .map_err(|e| ScenarioError::BadTexture(file.to_string(), e.to_string()));
+        }
+    };
+    Ok(tex(spec))
+}
+
 /// Builds a named scenario.
 pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioError> {
     if !NAMES.contains(&name) {
@@ -243,7 +291,11 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
     if !(16..=4096).contains(&w) || !(16..=4096).contains(&h) {
         return Err(ScenarioError::BadSize(w, h));
     }
-    let fps = opts.fps.unwrap_or(if name == "fig5" { 25.0 } else { 10.0 });
+    let fps = opts.fps.unwrap_or(match name {
+        "fig5" => 25.0,
+        "jitter_strong" | "floor_close" | "slanted_wall" | "hedge" => 15.0,
+        _ => 10.0,
+    });
     if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
         return Err(ScenarioError::BadFps(fps));
     }
@@ -254,6 +306,23 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
     }
     let seed = opts.seed;
     let ts = |k: u64| mix64(seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    if let Some(j) = opts.jitter_deg
+        && !(j.is_finite() && (0.0..=10.0).contains(&j))
+    {
+        return Err(ScenarioError::BadJitter(j));
+    }
+    let jit = |default: Jitter| match opts.jitter_deg {
+        Some(d) => {
+            let r = d.to_radians();
+            Jitter {
+                yaw: r,
+                pitch: r,
+                roll: 0.5 * r,
+            }
+        }
+        None => default,
+    };
+    let target = |default: ProceduralSpec| target_texture(opts.texture.as_deref(), ts(1), default);
     // ≈ 60° horizontal field of view unless the paper fixes f.
     let f_per_width = if name == "fig5" { 188.0 / 320.0 } else { 0.875 };
     let f = f_per_width * w as f64;
@@ -299,7 +368,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.0,
                 16.0,
                 [-4.0, 6.0],
-                tex(ProceduralSpec::mottled(ts(1))),
+                target(ProceduralSpec::mottled(ts(1)))?,
             );
             let poses = straight_approach(
                 Vector3::new(0.0, 0.0, 1.0),
@@ -307,7 +376,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.03,
                 n,
                 0.0,
-                indoor,
+                jit(indoor),
                 ts(2),
             );
             (
@@ -320,7 +389,13 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
         "looming_bush" => {
             let n = opts.frames.unwrap_or(65);
             let mut s = Scene::new(225.0);
-            s.add_wall(9.0, 0.0, 40.0, [0.0, 5.0], tex(ProceduralSpec::bush(ts(1))));
+            s.add_wall(
+                9.0,
+                0.0,
+                40.0,
+                [0.0, 5.0],
+                target(ProceduralSpec::bush(ts(1)))?,
+            );
             s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
             let poses = straight_approach(
                 Vector3::new(0.0, 0.0, 1.0),
@@ -328,7 +403,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.13,
                 n,
                 0.0,
-                outdoor,
+                jit(outdoor),
                 ts(2),
             );
             (
@@ -346,7 +421,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.0,
                 40.0,
                 [0.0, 6.0],
-                tex(ProceduralSpec::bricks(ts(1))),
+                target(ProceduralSpec::bricks(ts(1)))?,
             );
             s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
             let poses = straight_approach(
@@ -355,7 +430,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.205,
                 n,
                 0.0,
-                outdoor,
+                jit(outdoor),
                 ts(2),
             );
             (
@@ -373,7 +448,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.0,
                 40.0,
                 [-10.0, 12.0],
-                tex(ProceduralSpec::mottled(ts(1))),
+                target(ProceduralSpec::mottled(ts(1)))?,
             );
             // 0.5 m/s along the heading from 2.4 m (τ ≤ 4.8 s: for |ω_y| ≤ 0.1 rad/s a zero of
             // the flow exists, T/Z ≥ 2|ω_y|, and lies inside a 188 px-focal image, eq. 23);
@@ -413,7 +488,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.0,
                 20.0,
                 [0.0, 2.5],
-                tex(ProceduralSpec::mottled(ts(1))),
+                target(ProceduralSpec::mottled(ts(1)))?,
             );
             s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
             let poses = straight_approach(
@@ -422,7 +497,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.02,
                 n,
                 0.04,
-                indoor,
+                jit(indoor),
                 ts(2),
             );
             (
@@ -430,6 +505,120 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 s,
                 poses,
                 mild,
+            )
+        }
+        "jitter_strong" => {
+            let n = opts.frames.unwrap_or(100);
+            let mut s = Scene::new(200.0);
+            s.add_wall(
+                3.0,
+                0.0,
+                16.0,
+                [0.0, 5.0],
+                target(ProceduralSpec::mottled(ts(1)))?,
+            );
+            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 1.2),
+                fwd,
+                0.025,
+                n,
+                0.0,
+                jit(Jitter {
+                    yaw: 0.6f64.to_radians(),
+                    pitch: 0.6f64.to_radians(),
+                    roll: 0.3f64.to_radians(),
+                }),
+                ts(2),
+            );
+            (
+                "textured wall, 2.5 cm/frame from 3 m at 15 fps, strong yaw/pitch jitter (σ 0.6°): the flow's zero often off-image",
+                s,
+                poses,
+                mild,
+            )
+        }
+        "floor_close" => {
+            let n = opts.frames.unwrap_or(120);
+            let mut s = Scene::new(190.0);
+            s.add_wall(
+                3.0,
+                0.0,
+                20.0,
+                [0.0, 3.0],
+                target(ProceduralSpec::bricks(ts(1)))?,
+            );
+            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 0.15),
+                fwd,
+                0.02,
+                n,
+                0.0,
+                jit(indoor),
+                ts(2),
+            );
+            (
+                "wall above a gravel floor, camera 0.15 m high: the floor starts just below the FOE, 2 cm/frame from 3 m",
+                s,
+                poses,
+                mild,
+            )
+        }
+        "slanted_wall" => {
+            let n = opts.frames.unwrap_or(120);
+            let mut s = Scene::new(190.0);
+            s.add_wall(
+                3.0,
+                20f64.to_radians(),
+                20.0,
+                [0.0, 3.0],
+                target(ProceduralSpec::bricks(ts(1)))?,
+            );
+            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 0.4),
+                fwd,
+                0.02,
+                n,
+                0.0,
+                jit(indoor),
+                ts(2),
+            );
+            (
+                "brick wall slanted 20° to the path, gravel floor, 2 cm/frame from 3 m",
+                s,
+                poses,
+                mild,
+            )
+        }
+        "hedge" => {
+            let n = opts.frames.unwrap_or(110);
+            let mut s = Scene::new(225.0);
+            s.add_corrugated_wall(
+                4.0,
+                0.12,
+                0.9,
+                6,
+                20.0,
+                [0.0, 2.5],
+                target(ProceduralSpec::bush(ts(1)))?,
+            );
+            s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
+            let poses = straight_approach(
+                Vector3::new(0.0, 0.0, 0.6),
+                fwd,
+                0.03,
+                n,
+                0.0,
+                jit(outdoor),
+                ts(2),
+            );
+            (
+                "non-planar hedge (bush texture on a ±12 cm relief), grass floor, 3 cm/frame from 4 m, outdoor jitter",
+                s,
+                poses,
+                outdoor_fx,
             )
         }
         _ => {
@@ -445,12 +634,11 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 [0.0, 3.0],
                 tex(ProceduralSpec::bricks(ts(1))),
             );
-            let load = tex(ProceduralSpec::new(
-                ProceduralKind::Mottled,
-                2.0,
-                1024,
+            let load = target_texture(
+                opts.texture.as_deref(),
                 ts(4),
-            ));
+                ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 1024, ts(4)),
+            )?;
             s.add_box(
                 Vector3::new(4.0, 0.0, 0.0),
                 [0.8, 1.2, 1.0],
@@ -465,7 +653,7 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
                 0.02,
                 n,
                 0.0,
-                indoor,
+                jit(indoor),
                 ts(2),
             );
             (
