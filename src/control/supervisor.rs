@@ -641,18 +641,22 @@ impl Supervisor {
             return self.at_rest(stamp, dt, v_interval);
         }
         // Close to the stand-off an uninformative image is bridged by the observer.
-        // Contrast of the view: a running reference over informative frames; a collapse below
-        // `blind_contrast_ratio` of it means the camera went blind (lens cap, lights out).
+        // Contrast of the view: a running reference over the frames the law uses (informative
+        // ones, and dead-reckoned ones that are not blind: approaching a surface its magnified
+        // texture fades gradually); a collapse below `blind_contrast_ratio` of it from one frame
+        // to the next means the camera went blind (lens cap, lights out).
         let blind = est.contrast < self.params.blind_contrast_ratio * self.contrast_ref;
-        if matches!(measurement, Measurement::Measured { .. }) && est.contrast.is_finite() {
+        let dead_reckoning =
+            measurement == Measurement::Uninformative && !blind && self.in_dead_reckoning_zone();
+        if (matches!(measurement, Measurement::Measured { .. }) || dead_reckoning)
+            && est.contrast.is_finite()
+        {
             self.contrast_ref = if self.contrast_ref.is_finite() {
                 0.9 * self.contrast_ref + 0.1 * est.contrast
             } else {
                 est.contrast
             };
         }
-        let dead_reckoning =
-            measurement == Measurement::Uninformative && !blind && self.in_dead_reckoning_zone();
         // Lost-estimate budget (after acquisition; not while dead reckoning, which does not use
         // the image).
         if lost && !self.acquiring && !dead_reckoning {

@@ -66,7 +66,14 @@
 //! # Standard error
 //! Cov(a) = σ̂²·N⁻¹ (σ̂² the weighted residual variance per component, N the weighted normal
 //! matrix), inflated by `correlation` for the overlap of neighbouring LK windows; se(1/τ)
-//! follows by the gradient of tr(H) − 3λ_mid (∂λ_mid/∂S = v vᵀ, v its eigenvector).
+//! follows by the gradient of tr(H) − 3λ_mid (∂λ_mid/∂S = v vᵀ, v its eigenvector). That error
+//! falls as 1/√N over thousands of vectors; LK's errors do not: close to a surface the
+//! magnified texture blurs, the residual σ grows from ~0.05 to ~1 px and the noise shrinks the
+//! flow (measured: τ 20–40 % long at 10 cm in the simulator). So the divergence's standard
+//! error is floored at 2σ/r per frame, r the RMS radius (px) of the target's vectors about
+//! their centre — a divergence seen through an aperture r from vectors of noise σ — which
+//! makes such frames uninformative to the supervisor (dead reckoning takes over), as the
+//! patches' own errors do for the other estimators.
 //!
 //! # Lens distortion
 //! Positions and flow vectors are undistorted before the fit ([`crate::camera::Distortion`]):
@@ -154,6 +161,10 @@ pub struct FieldEstimate {
     pub vectors: usize,
     /// Robust residual σ of the target plane's fit (px per frame).
     pub residual: f64,
+    /// RMS length of the target plane's flow vectors (px per frame): with `residual`, the
+    /// flow's signal to noise.
+    #[serde(default)]
+    pub flow_rms: f64,
     /// τ is the local inverse depth ahead rather than the target plane's (the surface ahead
     /// is not flat: module docs).
     #[serde(default)]
@@ -176,6 +187,7 @@ impl FieldEstimate {
             other_inliers: 0,
             vectors: 0,
             residual: f64::NAN,
+            flow_rms: f64::NAN,
             local: false,
         }
     }
@@ -724,12 +736,15 @@ impl FieldEstimator {
                 seeded += hit as usize;
             }
             if seeded < min_vectors && !self.seed_by_msac(fx, fy) {
+                log::trace!("field: plane #{pi}: no MSAC seed among {}", self.sub.len());
                 break;
             }
             let Some(fit) = self.irls(fx, fy) else {
+                log::trace!("field: plane #{pi}: the fit failed");
                 break;
             };
             if fit.inliers < min_vectors {
+                log::trace!("field: plane #{pi}: {} vectors only", fit.inliers);
                 break;
             }
             let start = self.members.len();
@@ -748,6 +763,7 @@ impl FieldEstimator {
             }
             let cnt = (self.members.len() - start) as f64;
             let Some(motion) = decompose(&fit.a, prior, [sx / cnt, sy / cnt, 1.0]) else {
+                log::trace!("field: plane #{pi}: no decomposition of {:?}", fit.a);
                 break;
             };
             *slot = Some(Plane {
@@ -772,14 +788,17 @@ impl FieldEstimator {
         for (i, &a) in self.assign.iter().enumerate() {
             self.labels[self.all.grid[i] as usize] = a;
         }
-        let Some(first) = planes[0] else {
+        // The first plane left (the competition may have handed all of a plane's vectors to a
+        // better fit of the same surface).
+        let Some(first_index) = planes.iter().position(|p| p.is_some()) else {
             est.validity = Validity::NoDivergence;
             return est;
         };
+        let first = planes[first_index].expect("position found it");
         // The target: among the planes owning at least `min_support` of the vectors nearest
         // the translational FOE, the shortest positive τ (module docs).
         let shares = self.shares_near_heading(grid, k, prior);
-        let mut target = 0usize;
+        let mut target = first_index;
         let mut best: Option<(bool, f64)> = None;
         for (pi, p) in planes.iter().enumerate() {
             let Some(p) = p else { continue };
@@ -798,7 +817,7 @@ impl FieldEstimator {
                 .max_by(|&a, &b| shares[a].total_cmp(&shares[b]))
                 .unwrap_or(0);
             if planes[target].is_none() {
-                target = 0;
+                target = first_index;
             }
         }
         if log::log_enabled!(log::Level::Trace) {
@@ -828,27 +847,26 @@ impl FieldEstimator {
         // Not flat ahead: the local inverse depth at the heading, when it differs from the
         // plane's beyond `local_threshold` standard errors (a box proud of the wall behind it).
         est.local = false;
-        if let Some((loc, se_loc)) =
-            self.local_inverse_depth(grid, k, prior, &motion, target as u8 + 1, fit.sigma)
+        if let Some((d0, se_d0)) =
+            self.local_inverse_depth(grid, k, prior, &fit.a, target as u8 + 1, fit.sigma)
         {
-            // The plane's own inverse depth in that direction, and its error (relative as τ's).
+            // The plane's own inverse depth in that direction.
             let ph = [prior[0] / prior[2], prior[1] / prior[2], 1.0];
             let g_rho: f64 = motion.n.iter().zip(&ph).map(|(a, b)| a * b).sum();
-            let g_se = (g_rho * se_inv_tau / inv_tau).abs();
-            let z = (loc - g_rho) / (se_loc * se_loc + g_se * g_se).sqrt();
+            let loc = g_rho + d0;
+            let z = d0 / se_d0;
             log::trace!(
-                "field local: ρ ahead {loc:.3e} ± {se_loc:.1e} vs plane {g_rho:.3e} ± {g_se:.1e}, z {z:.2}"
+                "field local: ρ ahead {loc:.3e} (plane {g_rho:.3e} + {d0:.2e} ± {se_d0:.1e}), z {z:.2}"
             );
-            // A depth step of less than MIN_DEPTH_STEP is treated as flat: a wrong heading biases
-            // the local fit by about heading error × slant (a few per cent at 10° and 20°).
-            let step = loc / g_rho - 1.0;
+            // A depth step of less than MIN_DEPTH_STEP is treated as flat.
+            let step = d0 / g_rho;
             if g_rho > 0.0
                 && loc > 0.0
                 && z.abs() > self.cfg.local_threshold
                 && step.abs() > MIN_DEPTH_STEP
             {
                 inv_tau = loc * prior[2];
-                se_inv_tau = se_loc * prior[2];
+                se_inv_tau = se_d0 * prior[2];
                 est.local = true;
             }
         }
@@ -889,7 +907,28 @@ impl FieldEstimator {
         };
         est.tau = 1.0 / inv_tau_s;
         est.divergence = 2.0 * inv_tau_s;
-        est.divergence_se = 2.0 * se_inv_tau / dt;
+        // The fit's statistical error falls as 1/√N over thousands of vectors, but LK's errors
+        // are neither independent nor unbiased where the texture blurs (close to a surface, the
+        // noise shrinks the flow): a divergence measured over an aperture of RMS radius r from
+        // vectors of residual σ is not known better than σ/r, whatever N (module docs).
+        let aperture = {
+            let m = &self.members[plane.range.0..plane.range.1];
+            let c = m.len().max(1) as f64;
+            let (mx, my) = m.iter().fold((0.0, 0.0), |(a, b), &i| {
+                (a + self.all.x[i as usize], b + self.all.y[i as usize])
+            });
+            let (mx, my) = (mx / c, my / c);
+            let r2 = m
+                .iter()
+                .map(|&i| {
+                    (self.all.x[i as usize] - mx).powi(2) + (self.all.y[i as usize] - my).powi(2)
+                })
+                .sum::<f64>()
+                / c;
+            r2.sqrt().max(1e-3) * 0.5 * (k.fx + k.fy)
+        };
+        let se_floor = 2.0 * fit.sigma / aperture;
+        est.divergence_se = (2.0 * se_inv_tau).hypot(se_floor) / dt;
         if motion.t[2] > 1e-9 {
             let (hx, hy) = k.project(motion.t[0] / motion.t[2], motion.t[1] / motion.t[2]);
             est.heading_x = hx;
@@ -908,6 +947,25 @@ impl FieldEstimator {
             .filter_map(|(_, p)| p.map(|p| p.range.1 - p.range.0))
             .sum();
         est.residual = fit.sigma;
+        est.flow_rms = {
+            let m = &self.members[plane.range.0..plane.range.1];
+            let s2: f64 = m
+                .iter()
+                .map(|&i| {
+                    let i = i as usize;
+                    (self.all.u[i] * k.fx).powi(2) + (self.all.v[i] * k.fy).powi(2)
+                })
+                .sum();
+            (s2 / m.len().max(1) as f64).sqrt()
+        };
+        log::trace!(
+            "field target: τ {:.3} s, σ {:.3} px, flow rms {:.3} px, {} vectors{}",
+            est.tau,
+            est.residual,
+            est.flow_rms,
+            est.inliers,
+            if est.local { ", local" } else { "" }
+        );
         est
     }
 
@@ -1021,6 +1079,11 @@ impl FieldEstimator {
                 })
             });
             if slot.is_none() {
+                log::trace!(
+                    "field: plane #{pi} dropped in the competition ({} vectors, fit {})",
+                    self.sub.len(),
+                    if fit.is_some() { "ok" } else { "failed" }
+                );
                 for &i in &self.members[start..] {
                     self.assign[i as usize] = 0;
                 }
@@ -1029,20 +1092,21 @@ impl FieldEstimator {
         }
     }
 
-    /// Inverse depth (per frame, |t| = 1 units) of the surface ahead, in the direction of travel
-    /// `t` (the camera's heading, `motion.alpha/beta`: the robot drives where its camera points;
-    /// rotation does not move it), from the target's vectors nearest its image: the flow minus
-    /// the plane's rotation is ρ(p)·(X t_z − t_x,
-    /// Y t_z − t_y) (eq. 7–8); ρ is fitted as c₀ + c₁(X − X_h) + c₂(Y − Y_h), plus a constant
-    /// flow (which takes up, to first order, an error of the plane's rotation or heading over
-    /// the neighbourhood), robustly; c₀ is ρ at the heading, with its standard error. `None` when the heading is not ahead
-    /// or too few vectors are near it.
+    /// How far the inverse depth of the surface ahead, in the direction of travel `t` (the
+    /// camera's heading, `motion.alpha/beta`: the robot drives where its camera points; rotation
+    /// does not move it), departs from the target plane's (per frame, |t| = 1 units), from the
+    /// target's vectors nearest its image: what the plane leaves unexplained there is
+    /// δρ(p)·(X t_z − t_x, Y t_z − t_y) (eq. 7–8) for a surface at ρ_plane + δρ; δρ is fitted
+    /// as d₀ + d₁(X − X_h) + d₂(Y − Y_h), plus a constant flow (which takes up, to first order,
+    /// an error of the plane's own rotation or heading over the neighbourhood), robustly; d₀ and
+    /// its standard error are returned. A flat target leaves nothing (d₀ = 0) whatever the
+    /// heading. `None` when the heading is not ahead or too few vectors are near it.
     fn local_inverse_depth(
         &mut self,
         grid: &FlowField,
         k: &Intrinsics,
         t: [f64; 3],
-        m: &Motion,
+        plane: &[f64; 8],
         label: u8,
         sigma: f64,
     ) -> Option<(f64, f64)> {
@@ -1076,7 +1140,6 @@ impl FieldEstimator {
                 .select_nth_unstable_by(kn - 1, |a, b| a.0.total_cmp(&b.0));
         }
         let (fx, fy) = (k.fx, k.fy);
-        let [wx, wy, wz] = m.omega;
         type M5 = SMatrix<f64, 5, 5>;
         type V5 = SVector<f64, 5>;
         let mut c = V5::zeros();
@@ -1090,8 +1153,9 @@ impl FieldEstimator {
             for &(_, i) in &self.near[..kn] {
                 let i = i as usize;
                 let (x, y) = (self.all.x[i], self.all.y[i]);
-                let fu = self.all.u[i] - (wx * x * y - wy * (1.0 + x * x) + wz * y);
-                let fv = self.all.v[i] - (wx * (1.0 + y * y) - wy * x * y - wz * x);
+                // What the plane leaves unexplained near the heading.
+                let (mu, mv) = model(plane, x, y);
+                let (fu, fv) = (self.all.u[i] - mu, self.all.v[i] - mv);
                 let (gu, gv) = (x * t[2] - t[0], y * t[2] - t[1]);
                 let (dx, dy) = (x - xh, y - yh);
                 let ru = V5::from([gu, dx * gu, dy * gu, 1.0, 0.0]) * fx;
@@ -1491,7 +1555,7 @@ mod tests {
             let (sp, cp) = (pitch.sin(), pitch.cos());
             let wall = [0.0, -sp / z0, cp / z0];
             let floor = [0.0, cp / h, sp / h];
-            let t = [t[0], t[2] * sp, t[2] * cp];
+            let t = [t[0], -t[2] * sp, t[2] * cp];
             let g = wall_and_floor(&k, t, w, wall, floor);
             let mut f = FieldEstimator::new(FieldConfig::default());
             let e = f.estimate(&g, &k, dt);

@@ -6,9 +6,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::trials::{
-    Outcome, Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed,
-};
+use super::trials::{Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed};
 use crate::params::{ParamValue, Params};
 
 /// Command-line options of `simulate`.
@@ -27,7 +25,7 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Estimator the controller acts on (overrides the parameter).
-    #[arg(long, value_parser = ["foe", "centre", "center"])]
+    #[arg(long, value_parser = ["field", "foe", "centre", "center"])]
     pub estimator: Option<String>,
     /// ROS 2 parameters file applied before the run.
     #[arg(long)]
@@ -38,9 +36,9 @@ pub struct SimulateArgs {
     /// Give the simulated robot odometry (measured speed, 2 % noise) for the stand-off.
     #[arg(long)]
     pub odometry: bool,
-    /// Image noise (grey levels, 1σ).
-    #[arg(long, default_value_t = 2.0)]
-    pub image_noise: f64,
+    /// Image noise (grey levels, 1σ; default 2, with --harsh 3).
+    #[arg(long)]
+    pub image_noise: Option<f64>,
     /// Frame rate of the simulated camera (1/s).
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
@@ -53,13 +51,39 @@ pub struct SimulateArgs {
     /// Slant of the wall (degrees, yaw of its normal; 0 = fronto-parallel). The stand-off is
     /// then measured along the heading from the bumper's centre (`stop_range_m`); the bumper's
     /// nearer corner is closer by half its width × tan(slant).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    pub wall_slant: f64,
+    /// Default 0, with --harsh 10.
+    #[arg(long, allow_hyphen_values = true)]
+    pub wall_slant: Option<f64>,
+    /// Texture of the wall: mottled (default), bricks, grass (--harsh), bush, gravel, fine_noise.
+    #[arg(long)]
+    pub texture: Option<String>,
+    /// Largest heading offset from the wall's normal at the start (degrees; default 3, with
+    /// --harsh 5).
+    #[arg(long)]
+    pub heading: Option<f64>,
+    /// Scale of the vehicle's rotation disturbances: yaw wobble and random walk, bumps in
+    /// pitch and roll (default 1, with --harsh 5).
+    #[arg(long)]
+    pub jitter: Option<f64>,
+    /// A harsher world: wall slanted 10°, heading up to 5°, rotation disturbances ×5, a grass
+    /// wall (less texture), image noise σ 3, stand-off 0.15 m (explicit options still win).
+    #[arg(long)]
+    pub harsh: bool,
 }
 
-/// Parameters for a run: defaults, then the file, then `-p`, then `--estimator`.
+impl SimulateArgs {
+    fn or_harsh<T: Copy>(&self, v: Option<T>, default: T, harsh: T) -> T {
+        v.unwrap_or(if self.harsh { harsh } else { default })
+    }
+}
+
+/// Parameters for a run: defaults (with --harsh: stand-off 0.15 m), then the file, then `-p`,
+/// then `--estimator`.
 pub fn build_params(args: &SimulateArgs) -> anyhow::Result<Params> {
     let mut p = Params::default();
+    if args.harsh {
+        p.standoff_distance = 0.15;
+    }
     if let Some(f) = &args.params_file {
         let text = std::fs::read_to_string(f)?;
         p.apply_yaml(&text, "flow_docking", "/")?;
@@ -136,26 +160,53 @@ pub fn run(
 ) -> anyhow::Result<Summary> {
     let params = build_params(args)?;
     let mut cfg = TrialConfig {
-        image_noise: args.image_noise,
+        image_noise: args.or_harsh(args.image_noise, 2.0, 3.0),
         fps: args.fps,
         ..TrialConfig::default()
     };
+    if !(cfg.image_noise.is_finite() && (0.0..=100.0).contains(&cfg.image_noise)) {
+        anyhow::bail!("--image-noise must be in [0, 100], got {}", cfg.image_noise);
+    }
     if args.odometry {
         cfg.vehicle.odometry = Some((0.02, 0.002));
     }
-    if !(args.wall_slant.is_finite() && args.wall_slant.abs() < 60.0) {
-        anyhow::bail!("--wall-slant must be within ±60°, got {}", args.wall_slant);
+    let slant = args.or_harsh(args.wall_slant, 0.0, 10.0);
+    if !(slant.is_finite() && slant.abs() < 60.0) {
+        anyhow::bail!("--wall-slant must be within ±60°, got {slant}");
     }
-    cfg.vehicle.wall_slant = args.wall_slant.to_radians();
-    let slanted;
+    cfg.vehicle.wall_slant = slant.to_radians();
+    let heading = args.or_harsh(args.heading, 3.0, 5.0);
+    if !(heading.is_finite() && (0.0..45.0).contains(&heading)) {
+        anyhow::bail!("--heading must be in [0, 45)°, got {heading}");
+    }
+    cfg.heading = heading.to_radians();
+    let jitter = args.or_harsh(args.jitter, 1.0, 5.0);
+    if !(jitter.is_finite() && (0.0..=20.0).contains(&jitter)) {
+        anyhow::bail!("--jitter must be in [0, 20], got {jitter}");
+    }
+    let v = &mut cfg.vehicle;
+    v.yaw_amplitude *= jitter;
+    v.yaw_noise *= jitter;
+    v.bump_pitch *= jitter;
+    v.bump_roll *= jitter;
+    let texture = match (&args.texture, args.harsh) {
+        (Some(t), _) => Some(t.clone()),
+        (None, true) => Some("grass".to_string()),
+        (None, false) => None,
+    };
+    let custom;
     let make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync) =
-        if args.wall_slant != 0.0 {
+        if slant != 0.0 || texture.is_some() {
             let slant = cfg.vehicle.wall_slant;
             let k = cfg.camera;
-            slanted = move || -> anyhow::Result<Box<dyn WallRenderer>> {
-                Ok(Box::new(RenderedWall::with_slant(&k, 7, 1, slant)?))
+            let kind = match texture.as_deref() {
+                None | Some("mottled") => crate::sim::texture::ProceduralKind::Mottled,
+                Some(name) => texture_kind(name)?,
             };
-            &slanted
+            custom = move || -> anyhow::Result<Box<dyn WallRenderer>> {
+                Ok(Box::new(RenderedWall::with(&k, 7, 1, slant, kind.clone())?))
+            };
+            &custom
         } else {
             make_renderer
         };
@@ -236,7 +287,16 @@ fn print_summary(s: &Summary, results: &[TrialResult]) {
         "time to dock: mean {:.2} s (min {:.2}, max {:.2}); wall time {:.1} s",
         s.time_to_dock_s.mean, s.time_to_dock_s.min, s.time_to_dock_s.max, s.wall_time_s
     );
-    let _ = Outcome::Docked;
+    let total: usize = s.tau_sources.values().sum();
+    let shares: Vec<String> = s
+        .tau_sources
+        .iter()
+        .map(|(k, n)| format!("{k} {:.1} %", 100.0 * *n as f64 / total.max(1) as f64))
+        .collect();
+    println!(
+        "approaching frames by the source of τ the law acted on: {}",
+        shares.join(", ")
+    );
 }
 
 /// The docking world of the trials: an upright, heavily textured ("mottled") wall at x = 0,
@@ -267,10 +327,27 @@ impl RenderedWall {
         supersample: u32,
         slant: f64,
     ) -> anyhow::Result<Self> {
-        use crate::sim::texture::{ProceduralKind, ProceduralSpec, Texture};
+        Self::with(
+            k,
+            texture_seed,
+            supersample,
+            slant,
+            crate::sim::texture::ProceduralKind::Mottled,
+        )
+    }
+
+    /// The same world with a slanted wall of another procedural texture (2 m tile, 4096²).
+    pub fn with(
+        k: &crate::camera::Intrinsics,
+        texture_seed: u64,
+        supersample: u32,
+        slant: f64,
+        kind: crate::sim::texture::ProceduralKind,
+    ) -> anyhow::Result<Self> {
+        use crate::sim::texture::{ProceduralSpec, Texture};
         use std::sync::Arc;
         let wall = Arc::new(Texture::procedural(&ProceduralSpec::new(
-            ProceduralKind::Mottled,
+            kind,
             2.0,
             4096,
             texture_seed,
@@ -305,6 +382,23 @@ impl WallRenderer for RenderedWall {
         }
         self.renderer.render_clean(pose, out);
     }
+}
+
+/// The procedural texture kind of a `--texture` name (the parameters of `ProceduralSpec`'s
+/// presets).
+fn texture_kind(name: &str) -> anyhow::Result<crate::sim::texture::ProceduralKind> {
+    use crate::sim::texture::{ProceduralKind, ProceduralSpec};
+    Ok(match name {
+        "mottled" => ProceduralKind::Mottled,
+        "bricks" => ProceduralSpec::bricks(0).kind,
+        "grass" => ProceduralKind::Grass,
+        "bush" => ProceduralKind::Bush,
+        "gravel" => ProceduralSpec::gravel(0).kind,
+        "fine_noise" => ProceduralKind::FineNoise,
+        other => anyhow::bail!(
+            "unknown --texture {other:?} (mottled, bricks, grass, bush, gravel, fine_noise)"
+        ),
+    })
 }
 
 /// The renderer `flow_docking simulate` uses (320×240, f = 188 px, no supersampling: the wall

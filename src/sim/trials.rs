@@ -138,6 +138,9 @@ pub struct TrialResult {
     /// From start to the supervisor's stop (s).
     pub time_to_dock: f64,
     pub frames: usize,
+    /// Approaching frames by where the τ the law acted on came from (`TauSource::as_str`,
+    /// "none" for frames without one: braking, open loop).
+    pub tau_sources: std::collections::BTreeMap<&'static str, usize>,
     pub profile: Vec<Sample>,
 }
 
@@ -228,6 +231,7 @@ pub fn run_from(
     let mut cmd = start_speed; // the previous controller's command before start
     let mut profile = Vec::new();
     let mut frames = 0usize;
+    let mut tau_sources = std::collections::BTreeMap::new();
     let mut started = false;
     let mut t_start = stamp;
     let mut stop_estimate = None;
@@ -263,6 +267,13 @@ pub fn run_from(
         };
         let prev_cmd = cmd;
         cmd = command.speed;
+        if command.state == DockState::Approaching {
+            let src = match command.tau_source.as_str() {
+                "" => "none",
+                s => s,
+            };
+            *tau_sources.entry(src).or_insert(0) += 1;
+        }
         if cfg.record_profile {
             let (divergence, tau) = match &out.estimate {
                 Some(e) if e.is_valid() => (e.divergence(), e.tau()),
@@ -356,6 +367,7 @@ pub fn run_from(
         stop_estimate,
         time_to_dock,
         frames,
+        tau_sources,
         profile,
     })
 }
@@ -418,6 +430,8 @@ pub struct Summary {
     pub stop_range_m: Stats,
     pub within_1cm_range: usize,
     pub time_to_dock_s: Stats,
+    /// Approaching frames of all trials by the source of the τ the law acted on.
+    pub tau_sources: std::collections::BTreeMap<String, usize>,
     pub wall_time_s: f64,
     pub per_trial: Vec<TrialBrief>,
 }
@@ -468,7 +482,14 @@ impl Summary {
             }
         }
         let count = |o: Outcome| results.iter().filter(|r| r.outcome == o).count();
+        let mut tau_sources = std::collections::BTreeMap::new();
+        for r in results {
+            for (k, n) in &r.tau_sources {
+                *tau_sources.entry(k.to_string()).or_insert(0) += n;
+            }
+        }
         Self {
+            tau_sources,
             estimator: params.estimator.clone(),
             trials: results.len(),
             docked: count(Outcome::Docked),
