@@ -361,8 +361,9 @@ params! {
     // ───────────────────────────── estimator ─────────────────────────────
     /// Which estimate the controller acts on: "field" (the rigid motion of a plane fitted to the
     /// whole grid flow; needs no FOE in the image), "foe" (eq. 20/21 about the FOE) or "centre"
-    /// (eq. 2). When it has nothing, the law falls back to foe, then centre.
-    estimator: String = "foe".into(), name = "estimator", unit = "",
+    /// (eq. 2). When it has nothing, the law falls back to foe, then centre. "field" is the
+    /// default: better than both on every rendered sequence and in closed loop (README).
+    estimator: String = "field".into(), name = "estimator", unit = "",
         range = (None, None), choices = ["field", "foe", "centre"], runtime = true;
     /// Divergence patch layout: "onboard" (two 40×40 at ±45° above the FOE, 25 px), "four_45"
     /// (four at 45°, 12 px), "single_51" (one 51×51 on the FOE) or "custom" (patch.* below).

@@ -412,7 +412,12 @@ fn fault_table() {
     );
     let mut failures = Vec::new();
     let watchdog = base_params().watchdog_timeout;
+    // FLOW_DOCKING_FAULT=text runs only the faults whose name contains it (for a look).
+    let only = std::env::var("FLOW_DOCKING_FAULT").ok();
     for (name, trials) in &cases {
+        if only.as_deref().is_some_and(|o| !name.contains(o)) {
+            continue;
+        }
         let mut collisions = 0;
         let mut max_ttz: Option<f64> = None;
         let mut outcomes = std::collections::BTreeMap::<String, usize>::new();

@@ -431,7 +431,7 @@ fn scenarios_have_paper_motion_frames_and_stamps() {
             "{name}"
         );
     }
-    assert_eq!(NAMES.len(), 6);
+    assert_eq!(NAMES.len(), 10);
 }
 
 #[test]

@@ -80,6 +80,8 @@
 //! the grid positions once per grid and camera, the end point of each vector per frame by
 //! Newton's method started from the local Jacobian (one or two steps).
 
+use std::ops::AddAssign;
+
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
@@ -117,6 +119,9 @@ pub struct FieldConfig {
     /// The local inverse depth ahead replaces the plane's when they differ by more than this
     /// many standard errors (0: always the local one).
     pub local_threshold: f64,
+    /// Vectors within this many grid steps of an untracked one are left out: their LK window
+    /// straddles the edge of the texture (⌈window radius / grid step⌉; 0: none left out).
+    pub edge_radius: usize,
 }
 
 impl Default for FieldConfig {
@@ -132,6 +137,7 @@ impl Default for FieldConfig {
             correlation: 1.5,
             local_fraction: 0.1,
             local_threshold: 3.0,
+            edge_radius: 2,
         }
     }
 }
@@ -242,7 +248,8 @@ impl Points {
 #[derive(Clone, Copy, Debug)]
 struct PlaneFit {
     a: [f64; 8],
-    /// Inverse of the weighted normal matrix (for the covariance).
+    /// The weighted normal matrix and its inverse (for the covariance).
+    normal: Mat8,
     n_inv: Mat8,
     /// Per-component residual variance (px²).
     var: f64,
@@ -482,6 +489,158 @@ fn decompose(a: &[f64; 8], prior: [f64; 3], mean_p: [f64; 3]) -> Option<Motion> 
     })
 }
 
+/// The 8 planar-flow parameters of H = t nᵀ + [ω]× (module docs) as `A(t)·n + B·ω`: the
+/// columns of A(t) (n_x, n_y, n_z) and of B (ω_x, ω_y, ω_z).
+fn a_of_n(t: [f64; 3]) -> SMatrix<f64, 8, 3> {
+    let [tx, ty, tz] = t;
+    SMatrix::<f64, 8, 3>::from_row_slice(&[
+        0.0, 0.0, -tx, //
+        -tx, 0.0, tz, //
+        0.0, -tx, 0.0, //
+        0.0, 0.0, -ty, //
+        -ty, 0.0, 0.0, //
+        0.0, -ty, tz, //
+        tz, 0.0, 0.0, //
+        0.0, tz, 0.0,
+    ])
+}
+
+fn b_of_omega() -> SMatrix<f64, 8, 3> {
+    SMatrix::<f64, 8, 3>::from_row_slice(&[
+        0.0, -1.0, 0.0, //
+        0.0, 0.0, 0.0, //
+        0.0, 0.0, 1.0, //
+        1.0, 0.0, 0.0, //
+        0.0, 0.0, -1.0, //
+        0.0, 0.0, 0.0, //
+        0.0, -1.0, 0.0, //
+        1.0, 0.0, 0.0,
+    ])
+}
+
+/// The same parameters as `C(n)·t + B·ω` (columns t_x, t_y, t_z).
+fn a_of_t(n: [f64; 3]) -> SMatrix<f64, 8, 3> {
+    let [nx, ny, nz] = n;
+    SMatrix::<f64, 8, 3>::from_row_slice(&[
+        -nz, 0.0, 0.0, //
+        -nx, 0.0, nz, //
+        -ny, 0.0, 0.0, //
+        0.0, -nz, 0.0, //
+        0.0, -nx, 0.0, //
+        0.0, -ny, nz, //
+        0.0, 0.0, nx, //
+        0.0, 0.0, ny,
+    ])
+}
+
+/// One rigid motion (t, ω) shared by every fitted plane, each with its own n: minimises
+/// Σᵢ (a(t, ω, nᵢ) − âᵢ)ᵀ Nᵢ (a(t, ω, nᵢ) − âᵢ)/varᵢ — exactly the planes' weighted least squares
+/// over their vectors, since each plane's objective is that quadratic form about its own fit
+/// âᵢ — by alternating two linear problems (given t: ω and every nᵢ; given the nᵢ: t and ω),
+/// from the target's own decomposition. A visible floor, with its strong parallax, then pins
+/// the rotation and the heading the wall's narrower view leaves loose. Returns the target's
+/// motion (1/τ = n·t, |t| = 1) or `None` when a step is singular.
+fn joint_motion(
+    planes: &[Option<Plane>; MAX_PLANES],
+    target: usize,
+    init: &Motion,
+) -> Option<Motion> {
+    let b = b_of_omega();
+    let mut t = init.t;
+    if !t.iter().all(|c| c.is_finite()) {
+        return None;
+    }
+    // Fixed sizes (no allocation): the planes present, packed; unused blocks are identity.
+    let mut idx = [0usize; MAX_PLANES];
+    let mut np = 0;
+    for (i, p) in planes.iter().enumerate() {
+        if p.is_some() {
+            idx[np] = i;
+            np += 1;
+        }
+    }
+    let idx = &idx[..np];
+    let mut ns = [[0.0f64; 3]; MAX_PLANES];
+    let mut omega = init.omega;
+    const DIM: usize = 3 + 3 * MAX_PLANES;
+    for _ in 0..6 {
+        // Given t: unknowns ω (3) and nᵢ (3 each).
+        let a = a_of_n(t);
+        let mut m = SMatrix::<f64, DIM, DIM>::identity();
+        m.fixed_view_mut::<3, 3>(0, 0).fill(0.0);
+        for q in 0..np {
+            m.fixed_view_mut::<3, 3>(3 + 3 * q, 3 + 3 * q).fill(0.0);
+        }
+        let mut r = SVector::<f64, DIM>::zeros();
+        for (q, &i) in idx.iter().enumerate() {
+            let f = planes[i].as_ref()?.fit;
+            let w = f.normal / f.var.max(1e-12);
+            let ahat = Vec8::from_row_slice(&f.a);
+            // Blocks of [B | A] for this plane's unknowns (ω, nᵢ).
+            let bw = b.transpose() * w;
+            let aw = a.transpose() * w;
+            let o = 3 + 3 * q;
+            m.fixed_view_mut::<3, 3>(0, 0).add_assign(&(bw * b));
+            m.fixed_view_mut::<3, 3>(0, o).add_assign(&(bw * a));
+            m.fixed_view_mut::<3, 3>(o, 0).add_assign(&(aw * b));
+            m.fixed_view_mut::<3, 3>(o, o).add_assign(&(aw * a));
+            r.fixed_rows_mut::<3>(0).add_assign(&(bw * ahat));
+            r.fixed_rows_mut::<3>(o).add_assign(&(aw * ahat));
+        }
+        let x = m.cholesky()?.solve(&r);
+        for (q, _) in idx.iter().enumerate() {
+            ns[q] = [x[3 + 3 * q], x[4 + 3 * q], x[5 + 3 * q]];
+        }
+        // Given the nᵢ: unknowns t (3) and ω (3).
+        let mut m6 = SMatrix::<f64, 6, 6>::zeros();
+        let mut r6 = SVector::<f64, 6>::zeros();
+        for (q, &i) in idx.iter().enumerate() {
+            let f = planes[i].as_ref()?.fit;
+            let w = f.normal / f.var.max(1e-12);
+            let ahat = Vec8::from_row_slice(&f.a);
+            let mut j = SMatrix::<f64, 8, 6>::zeros();
+            j.fixed_view_mut::<8, 3>(0, 0).copy_from(&a_of_t(ns[q]));
+            j.fixed_view_mut::<8, 3>(0, 3).copy_from(&b);
+            let jw = j.transpose() * w;
+            m6 += jw * j;
+            r6 += jw * ahat;
+        }
+        let y = m6.cholesky()?.solve(&r6);
+        let tn = (y[0] * y[0] + y[1] * y[1] + y[2] * y[2]).sqrt();
+        if !(tn.is_finite() && tn > 1e-12) {
+            return None;
+        }
+        // The scale sits in n: t unit, n scaled up by |t|.
+        t = [y[0] / tn, y[1] / tn, y[2] / tn];
+        omega = [y[3], y[4], y[5]];
+        for n in ns.iter_mut().take(np) {
+            *n = n.map(|c| c * tn);
+        }
+    }
+    let qt = idx.iter().position(|&i| i == target)?;
+    let n = ns[qt];
+    let inv_tau = n[0] * t[0] + n[1] * t[1] + n[2] * t[2];
+    if log::log_enabled!(log::Level::Trace) {
+        for (q, &i) in idx.iter().enumerate() {
+            let f = planes[i].as_ref()?.fit;
+            let a = a_of_n(t) * SVector::<f64, 3>::from(ns[q]) + b * SVector::<f64, 3>::from(omega);
+            let d = a - Vec8::from_row_slice(&f.a);
+            let chi = (d.transpose() * f.normal * d)[(0, 0)] / f.var;
+            log::trace!(
+                "field joint: plane #{i} ({} vectors) misfit {chi:.1}",
+                f.inliers
+            );
+        }
+    }
+    (inv_tau.is_finite() && omega.iter().all(|w| w.is_finite())).then_some(Motion {
+        inv_tau,
+        grad: init.grad,
+        t,
+        n,
+        omega,
+    })
+}
+
 /// A small deterministic generator (SplitMix64): the fit of a frame depends on its flow only.
 struct Rng(u64);
 
@@ -580,11 +739,15 @@ impl PositionCache {
 
 /// Smallest relative difference between the inverse depth measured ahead and the target
 /// plane's there that counts as a surface standing proud of it (see `estimate`).
-const MIN_DEPTH_STEP: f64 = 0.05;
+const MIN_DEPTH_STEP: f64 = 0.10;
 
 /// A later plane whose vectors an earlier one fits with a median residual below this many times
 /// their own is the same surface (see `merge_alike`).
 const MERGE_RATIO: f64 = 1.5;
+
+/// A plane joins the joint rigid-motion fit when its normal is turned at least ~25° from the
+/// target's (cos below this).
+const JOINT_MAX_COS: f64 = 0.9;
 
 /// Most planes fitted per frame (the target, a floor, and a wall behind a box, say).
 pub const MAX_PLANES: usize = 3;
@@ -844,6 +1007,35 @@ impl FieldEstimator {
         let var_inv_tau = (g.transpose() * fit.n_inv * g)[(0, 0)] * fit.var;
         let mut se_inv_tau = var_inv_tau.max(0.0).sqrt() * self.cfg.correlation.max(1.0);
         let mut inv_tau = motion.inv_tau;
+        // Several planes move with one (t, ω): refit them jointly (module docs).
+        // Only planes turned well away from the target (a floor under a wall) pin the motion
+        // down; fragments of one uneven surface (a hedge) would only bend it.
+        let mut others: [Option<Plane>; MAX_PLANES] = [None; MAX_PLANES];
+        let unit = |n: [f64; 3]| {
+            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            n.map(|c| c / l)
+        };
+        let nt = unit(motion.n);
+        for (i, p) in planes.iter().enumerate() {
+            if let Some(p) = p {
+                let cos: f64 = unit(p.motion.n).iter().zip(&nt).map(|(a, b)| a * b).sum();
+                if i == target || cos.abs() < JOINT_MAX_COS {
+                    others[i] = Some(*p);
+                }
+            }
+        }
+        if others.iter().flatten().count() >= 2
+            && let Some(j) = joint_motion(&others, target, &motion)
+        {
+            log::trace!(
+                "field joint: 1/τ {:.4e} (plane alone {:.4e}), t {:?}",
+                j.inv_tau,
+                inv_tau,
+                j.t
+            );
+            inv_tau = j.inv_tau;
+            motion = j;
+        }
         // Not flat ahead: the local inverse depth at the heading, when it differs from the
         // plane's beyond `local_threshold` standard errors (a box proud of the wall behind it).
         est.local = false;
@@ -1240,8 +1432,21 @@ impl FieldEstimator {
     fn collect(&mut self, grid: &FlowField, k: &Intrinsics) {
         self.all.clear();
         let undistorted = k.distortion.is_none();
+        let (cols, rows) = (grid.cols, grid.rows);
+        // A vector near an untracked one (no texture, a black or saturated area) has a window
+        // that straddles the edge of the texture: LK measures the motion of the textured part,
+        // off its centre (measured: v biased by 0.05 px, τ by +20 %, on a half-black image).
+        let r = self.cfg.edge_radius;
+        let at_edge = |g: usize| {
+            let (i, j) = (g % cols, g / cols);
+            r > 0
+                && (j.saturating_sub(r)..(j + r + 1).min(rows)).any(|jj| {
+                    (i.saturating_sub(r)..(i + r + 1).min(cols))
+                        .any(|ii| !grid.valid[jj * cols + ii])
+                })
+        };
         for g in 0..grid.len() {
-            if !grid.valid[g] || !self.cache.ok[g] {
+            if !grid.valid[g] || !self.cache.ok[g] || at_edge(g) {
                 continue;
             }
             let (du, dv) = (grid.u[g] as f64, grid.v[g] as f64);
@@ -1419,6 +1624,7 @@ impl FieldEstimator {
                 let n_inv = chol.inverse();
                 last = Some(PlaneFit {
                     a,
+                    normal: nm,
                     n_inv,
                     var: swr2 / dof,
                     sigma,
@@ -1497,8 +1703,9 @@ mod tests {
         let hx = k.cx + k.fx * m.t[0] / m.t[2];
         let hy = k.cy + k.fy * m.t[1] / m.t[2];
         assert!((e.heading_x - hx).abs() < 1e-3 && (e.heading_y - hy).abs() < 1e-3);
+        // Exact data: only the floor 2σ/r of the standard error is left (σ ≥ 0.005 px).
         assert!(
-            e.divergence_se.is_finite() && e.divergence_se < 1e-4,
+            e.divergence_se.is_finite() && e.divergence_se < 0.005 * e.divergence,
             "{}",
             e.divergence_se
         );

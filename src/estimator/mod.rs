@@ -72,6 +72,7 @@ impl EstimatorConfig {
             correlation: (lk.window as f64 / (2.0 * lk.grid_step as f64)).max(1.0),
             local_fraction: p.field_local_fraction,
             local_threshold: p.field_local_threshold,
+            edge_radius: (lk.window / 2).div_ceil(lk.grid_step),
         };
         Self {
             lk,
@@ -261,6 +262,11 @@ impl Estimator {
     /// Per-stage timings of the last [`Estimator::process`].
     pub fn stage_times(&self) -> StageTimes {
         self.core.times
+    }
+
+    /// The Lucas–Kanade tracker (its per-vector status and residuals of the last grid flow).
+    pub fn tracker(&self) -> &LucasKanade {
+        &self.lk
     }
 
     /// The last grid flow (for debug images and benchmarks).
