@@ -1039,7 +1039,8 @@ impl FieldEstimator {
         // Not flat ahead: the local inverse depth at the heading, when it differs from the
         // plane's beyond `local_threshold` standard errors (a box proud of the wall behind it).
         est.local = false;
-        if let Some((d0, se_d0)) =
+        let mut local_floor = 0.0;
+        if let Some((d0, se_d0, floor)) =
             self.local_inverse_depth(grid, k, prior, &fit.a, target as u8 + 1, fit.sigma)
         {
             // The plane's own inverse depth in that direction.
@@ -1059,6 +1060,7 @@ impl FieldEstimator {
             {
                 inv_tau = loc * prior[2];
                 se_inv_tau = se_d0 * prior[2];
+                local_floor = floor;
                 est.local = true;
             }
         }
@@ -1119,7 +1121,7 @@ impl FieldEstimator {
                 / c;
             r2.sqrt().max(1e-3) * 0.5 * (k.fx + k.fy)
         };
-        let se_floor = 2.0 * fit.sigma / aperture;
+        let se_floor = (2.0 * fit.sigma / aperture).max(local_floor);
         est.divergence_se = (2.0 * se_inv_tau).hypot(se_floor) / dt;
         if motion.t[2] > 1e-9 {
             let (hx, hy) = k.project(motion.t[0] / motion.t[2], motion.t[1] / motion.t[2]);
@@ -1291,8 +1293,8 @@ impl FieldEstimator {
     /// δρ(p)·(X t_z − t_x, Y t_z − t_y) (eq. 7–8) for a surface at ρ_plane + δρ; δρ is fitted
     /// as d₀ + d₁(X − X_h) + d₂(Y − Y_h), plus a constant flow (which takes up, to first order,
     /// an error of the plane's own rotation or heading over the neighbourhood), robustly; d₀ and
-    /// its standard error are returned. A flat target leaves nothing (d₀ = 0) whatever the
-    /// heading. `None` when the heading is not ahead or too few vectors are near it.
+    /// its standard error are returned, with the floor 2σ/r of a divergence's error over this
+    /// smaller aperture. A flat target leaves nothing (d₀ = 0) whatever the heading. `None` when the heading is not ahead or too few vectors are near it.
     fn local_inverse_depth(
         &mut self,
         grid: &FlowField,
@@ -1301,7 +1303,7 @@ impl FieldEstimator {
         plane: &[f64; 8],
         label: u8,
         sigma: f64,
-    ) -> Option<(f64, f64)> {
+    ) -> Option<(f64, f64, f64)> {
         if !(t[2] > 0.2) {
             return None;
         }
@@ -1374,7 +1376,23 @@ impl FieldEstimator {
             }
         }
         let se = (cov[(0, 0)] * var).max(0.0).sqrt() * self.cfg.correlation.max(1.0);
-        (c[0].is_finite() && se.is_finite()).then_some((c[0], se))
+        // The floor of the divergence's error over this smaller aperture (see `estimate`).
+        let (mut cx, mut cy) = (0.0, 0.0);
+        for &(_, i) in &self.near[..kn] {
+            cx += self.all.x[i as usize];
+            cy += self.all.y[i as usize];
+        }
+        let (cx, cy) = (cx / kn as f64, cy / kn as f64);
+        let r2 = self.near[..kn]
+            .iter()
+            .map(|&(_, i)| {
+                (self.all.x[i as usize] - cx).powi(2) + (self.all.y[i as usize] - cy).powi(2)
+            })
+            .sum::<f64>()
+            / kn as f64;
+        let aperture = r2.sqrt().max(1e-3) * 0.5 * (fx + fy);
+        let floor = 2.0 * var.max(0.0).sqrt().max(sigma) / aperture;
+        (c[0].is_finite() && se.is_finite()).then_some((c[0], se, floor))
     }
 
     /// The share of each plane among the valid vectors nearest the image of the direction of

@@ -263,7 +263,8 @@ def main():
                                  "divergence_ref": s.divergence_ref, "foe_x": s.foe_x, "foe_y": s.foe_y,
                                  "commanded_speed": s.commanded_speed, "n_patches": len(s.patch_divergence),
                                  "total_vectors": s.total_vectors, "tau_source": s.tau_source,
-                                 "tau_field": s.tau_field})
+                                 "tau_field": s.tau_field, "standoff_estimate": s.standoff_estimate,
+                                 "measured_speed": s.measured_speed})
             if not got:
                 time.sleep(0.001)
 
