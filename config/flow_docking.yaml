@@ -51,13 +51,14 @@
     max_frame_interval: 0.5   # [s] Largest frame interval that still forms a usable pair (a longer gap resets the pair)
     min_geometric_gain: 0.3   # Minimum geometric gain G of eq. 20 at a patch (small G: FOE too far off-axis)
     field:
-      irls_passes: 4   # Whole-field estimator: reweighting passes of each plane's robust fit
+      irls_passes: 2   # Whole-field estimator: reweighting passes of each plane's robust fit
       tukey_c: 4.685   # Whole-field estimator: Tukey cut-off of the residual length, in robust σ
       min_vectors: 40   # Whole-field estimator: least grid vectors a plane must explain to be used
       second_plane: true   # Whole-field estimator: fit a second plane to the vectors the first leaves out (a visible floor, a box proud of the wall); the target is the plane in the path of travel
       min_support: 0.2   # Whole-field estimator: least fraction of the vectors near the translational FOE a plane must explain to count as being in the path
       local_fraction: 0.1   # Whole-field estimator: fraction of the valid vectors, those nearest the translational FOE, over which the inverse depth of the surface ahead is measured locally
       local_threshold: 3.0   # Whole-field estimator: the local inverse depth ahead replaces the target plane's when they differ by more than this many standard errors (a box proud of a wall; 0: always the local one, which is noisier on a flat wall)
+      max_vectors: 2000   # Whole-field estimator: most grid vectors fitted; beyond it every s-th vector in each direction (their LK windows overlap; at 640×480 every 3rd in each direction: 1,300 of 12,288, τ median error 0.4 → 0.5 %, at a third of the cost)
       smoothing: 0.0   # Whole-field estimator: exponential smoothing of the motion parameters between frames (0 = off: the raw per-frame fit; 0.5 halves the noise at ~1 frame of lag)
     camera:
       fx: 0.0   # [px] Fallback focal length fx when no camera_info arrives (0: from camera.hfov)

@@ -426,6 +426,8 @@ pub struct StageMedians {
     pub foe_ms: f64,
     pub patches_foe_ms: f64,
     pub patches_centre_ms: f64,
+    /// The whole-field rigid-motion fit.
+    pub field_ms: f64,
 }
 
 /// CPU time of the calling thread in ms (`CLOCK_THREAD_CPUTIME_ID`): unlike wall time it does
@@ -598,7 +600,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         let rgb_a = to_rgb8(&a);
         let mut pipe = crate::pipeline::Pipeline::new(params)?;
         let (mut wall, mut cpu) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
-        let mut st: [Vec<f64>; 6] = Default::default();
+        let mut st: [Vec<f64>; 7] = Default::default();
         for k in 0..2 * runs + 2 {
             let data = if k % 2 == 0 { &rgb_a } else { &rgb };
             let frame = crate::pipeline::Frame {
@@ -628,6 +630,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
                     s.foe_ms,
                     s.patches_foe_ms,
                     s.patches_centre_ms,
+                    s.field_ms,
                 ];
                 let est: f64 = parts.iter().filter(|v| v.is_finite()).sum();
                 st[0].push(total - est);
@@ -638,7 +641,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
                 }
             }
         }
-        let [s0, s1, s2, s3, s4, s5] = st;
+        let [s0, s1, s2, s3, s4, s5, s6] = st;
         let stages = StageMedians {
             decode_and_control_ms: median(s0),
             pyramid_ms: median(s1),
@@ -646,6 +649,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
             foe_ms: median(s3),
             patches_foe_ms: median(s4),
             patches_centre_ms: median(s5),
+            field_ms: median(s6),
         };
         (median(wall), median(cpu), stages)
     };
@@ -716,13 +720,14 @@ impl BenchReport {
         );
         let st = &self.stages;
         s += &format!(
-            "pipeline stages (wall ms): decode+control {:.3}  pyramid {:.3}  grid {:.3}  foe {:.3}  patches_foe {:.3}  patches_centre {:.3}  (kernel {})\n",
+            "pipeline stages (wall ms): decode+control {:.3}  pyramid {:.3}  grid {:.3}  foe {:.3}  patches_foe {:.3}  patches_centre {:.3}  field {:.3}  (kernel {})\n",
             st.decode_and_control_ms,
             st.pyramid_ms,
             st.grid_ms,
             st.foe_ms,
             st.patches_foe_ms,
             st.patches_centre_ms,
+            st.field_ms,
             self.kernel
         );
         if let Some(e) = &self.errors {

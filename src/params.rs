@@ -428,7 +428,7 @@ params! {
     min_geometric_gain: f64 = 0.3, name = "min_geometric_gain", unit = "",
         range = (Some(0.01), Some(3.0)), choices = [], runtime = true;
     /// Whole-field estimator: reweighting passes of each plane's robust fit.
-    field_irls_passes: i64 = 4, name = "field.irls_passes", unit = "",
+    field_irls_passes: i64 = 2, name = "field.irls_passes", unit = "",
         range = (Some(1.0), Some(20.0)), choices = [], runtime = true;
     /// Whole-field estimator: Tukey cut-off of the residual length, in robust σ.
     field_tukey_c: f64 = 4.685, name = "field.tukey_c", unit = "",
@@ -453,6 +453,11 @@ params! {
     /// the local one, which is noisier on a flat wall).
     field_local_threshold: f64 = 3.0, name = "field.local_threshold", unit = "",
         range = (Some(0.0), Some(1000.0)), choices = [], runtime = true;
+    /// Whole-field estimator: most grid vectors fitted; beyond it every s-th vector in each
+    /// direction (their LK windows overlap; at 640×480 every 3rd in each direction: 1,300 of
+    /// 12,288, τ median error 0.4 → 0.5 %, at a third of the cost).
+    field_max_vectors: i64 = 2000, name = "field.max_vectors", unit = "",
+        range = (Some(100.0), Some(10000000.0)), choices = [], runtime = true;
     /// Whole-field estimator: exponential smoothing of the motion parameters between frames
     /// (0 = off: the raw per-frame fit; 0.5 halves the noise at ~1 frame of lag).
     field_smoothing: f64 = 0.0, name = "field.smoothing", unit = "",

@@ -36,35 +36,76 @@ fn batch(params: &Params, cfg: &TrialConfig, n: usize, seed: u64) -> Summary {
     Summary::of(params, &results, t0.elapsed().as_secs_f64())
 }
 
+fn std_of(v: &[f64]) -> f64 {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0)).sqrt()
+}
+
+/// The first 20 trials of `flow_docking simulate --seed 1` with the defaults (the README's
+/// 100-trial batch: 100/100 docked, stop range 4.76 ± 0.15 cm along the heading, the nearer
+/// bumper corner 4.32 ± 0.36 cm, for the 5 cm stand-off; the whole-field estimator).
 #[test]
-fn rendered_trials_dock_without_collision_at_the_standoff() {
+fn twenty_rendered_trials_dock_at_the_standoff() {
     let params = Params::default();
-    let cfg = TrialConfig {
-        start_distance: (1.5, 2.0),
-        max_time: 40.0,
-        ..TrialConfig::default()
-    };
-    let s = batch(&params, &cfg, 3, 11);
+    let cfg = TrialConfig::default();
+    let s = batch(&params, &cfg, 20, 1);
     assert_eq!(s.collisions, 0, "{:?}", s.per_trial);
     assert_eq!(s.docked, s.trials, "{:?}", s.per_trial);
-    // Achieved (seed 11): stops 4.13, 6.64 and 4.82 cm for a 5 cm stand-off (100 trials of
-    // `simulate`: σ ≈ 0.7 cm, see the README). Asserted: every stop within ±2 cm of the
-    // stand-off (about 3σ), and their mean within ±1 cm.
-    let tol = 0.02;
+    let ranges: Vec<f64> = s.per_trial.iter().map(|t| t.stop_range_m).collect();
+    let corners: Vec<f64> = s.per_trial.iter().map(|t| t.stop_distance_m).collect();
+    assert!(ranges.iter().chain(&corners).all(|z| z.is_finite()));
+    let mean = ranges.iter().sum::<f64>() / ranges.len() as f64;
+    let (sd, sdc) = (std_of(&ranges), std_of(&corners));
+    eprintln!(
+        "20 trials: stop range mean {:.4} m, σ {:.4} m; corner σ {sdc:.4} m",
+        mean, sd
+    );
+    // Every stop along the heading within ±1 cm of the stand-off (achieved 100/100), the mean
+    // within ±0.5 cm (achieved −0.24 cm), the spread at most ~2× the achieved (0.15 cm); the
+    // nearer corner (closer by half the bumper × tan heading) within ±2 cm and σ ≤ 0.7 cm
+    // (achieved 0.36 cm; the FOE estimator's 0.69 cm).
     for t in &s.per_trial {
         assert!(
-            (t.stop_distance_m - params.standoff_distance).abs() <= tol,
-            "trial {} stopped at {:.4} m, requested {:.3} m ± {tol}",
+            (t.stop_range_m - params.standoff_distance).abs() <= 0.01,
+            "trial {} stopped {:.4} m along the heading",
             t.index,
-            t.stop_distance_m,
-            params.standoff_distance
+            t.stop_range_m
+        );
+        assert!(
+            (t.stop_distance_m - params.standoff_distance).abs() <= 0.02,
+            "trial {} corner {:.4} m",
+            t.index,
+            t.stop_distance_m
         );
     }
-    let mean =
-        s.per_trial.iter().map(|t| t.stop_distance_m).sum::<f64>() / s.per_trial.len() as f64;
     assert!(
-        (mean - params.standoff_distance).abs() <= 0.01,
-        "mean stop {mean:.4} m, requested {:.3} m",
-        params.standoff_distance
+        (mean - params.standoff_distance).abs() <= 0.005,
+        "mean {mean}"
     );
+    assert!(sd <= 0.0035 && sdc <= 0.007, "spread {sd} / {sdc}");
+}
+
+/// `simulate --harsh` (wall slanted 10°, heading up to 5°, rotation disturbances ×5, a grass
+/// wall, image noise 3, stand-off 0.15 m), a few trials: docked without collision. (README:
+/// 30 trials, field 30/30, FOE 28/30 with 2 foe_lost aborts, centre 30/30.)
+#[test]
+fn harsh_world_trials_dock() {
+    let args = flow_docking::sim::simulate_cmd::SimulateArgs::harsh_for_tests(6, 2);
+    let s = flow_docking::sim::simulate_cmd::run(
+        &args,
+        &|| -> anyhow::Result<Box<dyn WallRenderer>> {
+            unreachable!("the harsh world builds its own renderer")
+        },
+    )
+    .unwrap();
+    assert_eq!(s.collisions, 0, "{:?}", s.per_trial);
+    assert_eq!(s.docked, s.trials, "{:?}", s.per_trial);
+    for t in &s.per_trial {
+        assert!(
+            (t.stop_range_m - 0.15).abs() <= 0.015,
+            "trial {} stopped {:.4} m along the heading for 0.15 m",
+            t.index,
+            t.stop_range_m
+        );
+    }
 }

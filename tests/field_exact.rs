@@ -186,9 +186,13 @@ fn exact_fields_with_gaussian_flow_noise() {
         100.0 * med,
         100.0 * worst
     );
-    // Achieved: median 0.09 %, max 0.62 % (τ 0.8–15 s: per-frame flows of 0.05–3 px).
-    assert!(med < 0.0015, "median {med}");
-    assert!(worst < 0.01, "max {worst}");
+    // Achieved: median 0.25 %, max 3.4 % (τ 0.8–15 s: per-frame flows of 0.05–3 px, so the
+    // noise is up to twice the slowest flow). Independent noise is the worst case for the
+    // lattice of every 3rd vector the fit uses at 640×480 (`field.max_vectors` 2000): with
+    // all 12,288 it was median 0.09 %, max 0.6 %; LK's own errors are correlated over its
+    // windows, where the lattice loses little (README).
+    assert!(med < 0.004, "median {med}");
+    assert!(worst < 0.05, "max {worst}");
     assert!(
         zmed < 1.0,
         "the standard error must cover the error: {zmed}"

@@ -698,3 +698,101 @@ fn start_at_a_non_finite_time_is_refused() {
         assert!(c.stamp == 2.0 && c.speed > 0.0, "{c:?}");
     }
 }
+
+/// A field-selected estimate: the whole-field fit measured `field` (None: it found no plane),
+/// the FOE estimate `foe`, the centre estimate `centre` (divergences in 1/s, None: invalid).
+fn field_est(t: f64, field: Option<f64>, foe: Option<f64>, centre: Option<f64>) -> Estimate {
+    let mut e = invalid(t, Validity::Valid);
+    e.selected = EstimatorKind::Field;
+    match field {
+        Some(d) => {
+            e.field.validity = Validity::Valid;
+            e.field.divergence = d;
+            e.field.tau = 2.0 / d;
+            e.field.divergence_se = 0.01;
+        }
+        None => e.field.validity = Validity::NoDivergence,
+    }
+    match foe {
+        Some(d) => {
+            e.validity_foe = Validity::Valid;
+            e.divergence_foe = d;
+            e.tau_foe = 2.0 / d;
+            e.divergence_se_foe = 0.01;
+        }
+        None => {
+            e.validity_foe = Validity::FoeInvalid;
+            e.foe.valid = false;
+        }
+    }
+    match centre {
+        Some(d) => {
+            e.validity_centre = Validity::Valid;
+            e.divergence_centre = d;
+            e.tau_centre = 2.0 / d;
+            e.divergence_se_centre = 0.01;
+        }
+        None => e.validity_centre = Validity::NoDivergence,
+    }
+    e
+}
+
+#[test]
+fn field_estimator_falls_back_to_foe_then_centre_and_says_which_tau_it_acted_on() {
+    use flow_docking::control::TauSource;
+    let p = Params {
+        implausible_frames: 1000,
+        ..Params::default()
+    };
+    let (mut s, mut t) = moving(&p, 30);
+    let d = p.divergence_ref;
+    // Field valid: tracking on it, even when the others disagree.
+    t += DT;
+    let c = s.on_estimate(&field_est(t, Some(d), Some(2.0 * d), Some(3.0 * d)), None);
+    assert_eq!(
+        (c.reason, c.tau_source),
+        (Reason::Tracking, TauSource::Field)
+    );
+    assert_eq!(c.tau, 2.0 / d, "the τ acted on is the field's");
+    // No plane: the FOE estimate stands in.
+    t += DT;
+    let c = s.on_estimate(&field_est(t, None, Some(1.1 * d), Some(3.0 * d)), None);
+    assert_eq!(
+        (c.reason, c.tau_source),
+        (Reason::FoeFallback, TauSource::Foe)
+    );
+    assert_eq!(c.tau, 2.0 / (1.1 * d));
+    // Neither: the centre.
+    t += DT;
+    let c = s.on_estimate(&field_est(t, None, None, Some(1.2 * d)), None);
+    assert_eq!(
+        (c.reason, c.tau_source),
+        (Reason::CentreFallback, TauSource::Centre)
+    );
+    assert_eq!(c.tau, 2.0 / (1.2 * d));
+    // None of the three: braking, no τ, and after the budget an abort (estimation lost).
+    let mut last = c;
+    for _ in 0..=p.max_invalid_frames {
+        t += DT;
+        last = s.on_estimate(&field_est(t, None, None, None), None);
+        if last.state != DockState::Approaching {
+            break;
+        }
+        assert_eq!(last.tau_source, TauSource::None);
+        assert!(last.tau.is_nan());
+    }
+    assert_zero(&last, DockState::Aborted, Reason::InvalidEstimate);
+    // A lost field counts against the same budget as a lost FOE (foe_lost_frames).
+    let (mut s, mut t) = moving(&p, 30);
+    for i in 1..p.foe_lost_frames {
+        t += DT;
+        let c = s.on_estimate(&field_est(t, None, Some(d), None), None);
+        assert_eq!(c.reason, Reason::FoeFallback, "frame {i}");
+    }
+    t += DT;
+    assert_zero(
+        &s.on_estimate(&field_est(t, None, Some(d), None), None),
+        DockState::Aborted,
+        Reason::InvalidEstimate,
+    );
+}

@@ -2,7 +2,7 @@
 
 pub mod command;
 
-pub use command::{Command, DockState, Reason};
+pub use command::{Command, DockState, Reason, TauSource};
 pub mod law;
 pub mod supervisor;
 

@@ -122,12 +122,15 @@ pub struct FieldConfig {
     /// Vectors within this many grid steps of an untracked one are left out: their LK window
     /// straddles the edge of the texture (⌈window radius / grid step⌉; 0: none left out).
     pub edge_radius: usize,
+    /// Most vectors fitted: beyond it every s-th grid vector in each direction (their LK
+    /// windows overlap; `field.max_vectors`).
+    pub max_vectors: usize,
 }
 
 impl Default for FieldConfig {
     fn default() -> Self {
         Self {
-            irls_passes: 4,
+            irls_passes: 2,
             tukey_c: 4.685,
             min_vectors: 40,
             second_plane: true,
@@ -138,6 +141,7 @@ impl Default for FieldConfig {
             local_fraction: 0.1,
             local_threshold: 3.0,
             edge_radius: 2,
+            max_vectors: 2000,
         }
     }
 }
@@ -304,64 +308,48 @@ struct Moments {
 }
 
 impl Moments {
+    /// Adds one vector (position, flow) with weight `w`.
+    #[inline(always)]
+    fn add(&mut self, x: f64, y: f64, u: f64, v: f64, w: f64) {
+        let (wu, wv) = (w * u, w * v);
+        let (x2, xy, y2) = (x * x, x * y, y * y);
+        let (wx, wy, wx2, wxy, wy2) = (w * x, w * y, w * x2, w * xy, w * y2);
+        let m = &mut self.m;
+        m[0] += w;
+        m[1] += wx;
+        m[2] += wy;
+        m[3] += wx2;
+        m[4] += wxy;
+        m[5] += wy2;
+        m[6] += wx2 * x;
+        m[7] += wx2 * y;
+        m[8] += wxy * y;
+        m[9] += wy2 * y;
+        m[10] += wx2 * x2;
+        m[11] += wx2 * xy;
+        m[12] += wx2 * y2;
+        m[13] += wxy * y2;
+        m[14] += wy2 * y2;
+        let (bu, bv) = (&mut self.bu, &mut self.bv);
+        bu[0] += wu;
+        bu[1] += wu * x;
+        bu[2] += wu * y;
+        bu[3] += wu * x2;
+        bu[4] += wu * xy;
+        bv[0] += wv;
+        bv[1] += wv * x;
+        bv[2] += wv * y;
+        bv[3] += wv * xy;
+        bv[4] += wv * y2;
+    }
+
     fn accumulate(p: &Points, w: &[f64]) -> Self {
-        // Four independent lanes so the compiler can vectorise the reduction.
-        let mut acc = [[0.0f64; 25]; 4];
-        let n = p.len();
-        let chunks = n / 4;
-        let one = |acc: &mut [f64; 25], i: usize| {
-            let (x, y, wi) = (p.x[i], p.y[i], w[i]);
-            let (wu, wv) = (wi * p.u[i], wi * p.v[i]);
-            let (x2, xy, y2) = (x * x, x * y, y * y);
-            let wx = wi * x;
-            let wy = wi * y;
-            let wx2 = wi * x2;
-            let wxy = wi * xy;
-            let wy2 = wi * y2;
-            acc[0] += wi;
-            acc[1] += wx;
-            acc[2] += wy;
-            acc[3] += wx2;
-            acc[4] += wxy;
-            acc[5] += wy2;
-            acc[6] += wx2 * x;
-            acc[7] += wx2 * y;
-            acc[8] += wxy * y;
-            acc[9] += wy2 * y;
-            acc[10] += wx2 * x2;
-            acc[11] += wx2 * xy;
-            acc[12] += wx2 * y2;
-            acc[13] += wxy * y2;
-            acc[14] += wy2 * y2;
-            acc[15] += wu;
-            acc[16] += wu * x;
-            acc[17] += wu * y;
-            acc[18] += wu * x2;
-            acc[19] += wu * xy;
-            acc[20] += wv;
-            acc[21] += wv * x;
-            acc[22] += wv * y;
-            acc[23] += wv * xy;
-            acc[24] += wv * y2;
-        };
-        for c in 0..chunks {
-            for (l, a) in acc.iter_mut().enumerate() {
-                one(a, 4 * c + l);
-            }
-        }
-        for i in 4 * chunks..n {
-            one(&mut acc[0], i);
-        }
-        let mut s = [0.0f64; 25];
-        for a in &acc {
-            for (t, v) in s.iter_mut().zip(a) {
-                *t += v;
-            }
-        }
         let mut out = Moments::default();
-        out.m.copy_from_slice(&s[..15]);
-        out.bu.copy_from_slice(&s[15..20]);
-        out.bv.copy_from_slice(&s[20..25]);
+        for i in 0..p.len() {
+            if w[i] != 0.0 {
+                out.add(p.x[i], p.y[i], p.u[i], p.v[i], w[i]);
+            }
+        }
         out
     }
 
@@ -749,6 +737,9 @@ const MERGE_RATIO: f64 = 1.5;
 /// target's (cos below this).
 const JOINT_MAX_COS: f64 = 0.9;
 
+/// Least share of the vectors left over that is fitted as a further plane.
+const MIN_PLANE_SHARE: f64 = 0.03;
+
 /// Most planes fitted per frame (the target, a floor, and a wall behind a box, say).
 pub const MAX_PLANES: usize = 3;
 
@@ -789,6 +780,51 @@ pub struct FieldEstimator {
     labels_key: (usize, usize),
     /// Smoothed parameters (per second) when `smoothing` > 0.
     smoothed: Option<[f64; 8]>,
+    /// Pixel position (previous frame) of each vector of `all`.
+    all_px: Vec<(f32, f32)>,
+    /// Grid points next to an untracked one (`collect`), and its scratch.
+    edge: Vec<u8>,
+    edge_tmp: Vec<u8>,
+    /// Lattice stride of the vectors used (`collect`).
+    stride: usize,
+}
+
+/// Marks (1) every cell within `r` cells (Chebyshev) of a marked cell of the `cols`×`rows`
+/// mask, separably (a row pass then a column pass of running counts).
+fn dilate(mask: &mut [u8], tmp: &mut Vec<u8>, cols: usize, rows: usize, r: usize) {
+    tmp.clear();
+    tmp.resize(mask.len(), 0);
+    for j in 0..rows {
+        let row = &mask[j * cols..(j + 1) * cols];
+        let mut count = 0usize;
+        for i in 0..(r.min(cols)) {
+            count += row[i] as usize;
+        }
+        for i in 0..cols {
+            if i + r < cols {
+                count += row[i + r] as usize;
+            }
+            if i > r {
+                count -= row[i - r - 1] as usize;
+            }
+            tmp[j * cols + i] = (count > 0) as u8;
+        }
+    }
+    for i in 0..cols {
+        let mut count = 0usize;
+        for j in 0..(r.min(rows)) {
+            count += tmp[j * cols + i] as usize;
+        }
+        for j in 0..rows {
+            if j + r < rows {
+                count += tmp[(j + r) * cols + i] as usize;
+            }
+            if j > r {
+                count -= tmp[(j - r - 1) * cols + i] as usize;
+            }
+            mask[j * cols + i] = (count > 0) as u8;
+        }
+    }
 }
 
 impl FieldEstimator {
@@ -810,6 +846,12 @@ impl FieldEstimator {
         &self.cfg
     }
 
+    /// The standard-error inflation for the vectors used: the LK windows' overlap shrinks with
+    /// the lattice stride.
+    fn correlation(&self) -> f64 {
+        (self.cfg.correlation / self.stride.max(1) as f64).max(1.0)
+    }
+
     /// Grows every per-vector buffer to `n` at once, so that no later frame allocates.
     fn reserve(&mut self, n: usize) {
         for p in [&mut self.all, &mut self.sub] {
@@ -828,6 +870,9 @@ impl FieldEstimator {
             b.reserve(n);
         }
         self.assign.reserve(n);
+        self.edge.reserve(n);
+        self.edge_tmp.reserve(n);
+        self.all_px.reserve(n);
         self.near.reserve(n);
         self.w.reserve(n);
         self.r.reserve(n);
@@ -876,8 +921,11 @@ impl FieldEstimator {
         self.members.clear();
         self.assign.clear();
         self.assign.resize(n, 0);
+        // A further plane must be a real part of the view (MIN_PLANE_SHARE of the vectors), not
+        // the scattered outliers of the first (a fit each frame that keeps nothing).
+        let further = min_vectors.max((MIN_PLANE_SHARE * n as f64) as usize);
         for (pi, slot) in planes.iter_mut().enumerate().take(max_planes) {
-            if self.remaining.len() < min_vectors {
+            if self.remaining.len() < if pi == 0 { min_vectors } else { further } {
                 break;
             }
             self.sub.clear();
@@ -960,7 +1008,7 @@ impl FieldEstimator {
         let first = planes[first_index].expect("position found it");
         // The target: among the planes owning at least `min_support` of the vectors nearest
         // the translational FOE, the shortest positive τ (module docs).
-        let shares = self.shares_near_heading(grid, k, prior);
+        let shares = self.shares_near_heading(k, prior);
         let mut target = first_index;
         let mut best: Option<(bool, f64)> = None;
         for (pi, p) in planes.iter().enumerate() {
@@ -1005,7 +1053,7 @@ impl FieldEstimator {
         // Standard error of 1/τ, then per second.
         let g = Vec8::from_row_slice(&motion.grad);
         let var_inv_tau = (g.transpose() * fit.n_inv * g)[(0, 0)] * fit.var;
-        let mut se_inv_tau = var_inv_tau.max(0.0).sqrt() * self.cfg.correlation.max(1.0);
+        let mut se_inv_tau = var_inv_tau.max(0.0).sqrt() * self.correlation();
         let mut inv_tau = motion.inv_tau;
         // Several planes move with one (t, ω): refit them jointly (module docs).
         // Only planes turned well away from the target (a floor under a wall) pin the motion
@@ -1041,7 +1089,7 @@ impl FieldEstimator {
         est.local = false;
         let mut local_floor = 0.0;
         if let Some((d0, se_d0, floor)) =
-            self.local_inverse_depth(grid, k, prior, &fit.a, target as u8 + 1, fit.sigma)
+            self.local_inverse_depth(k, prior, &fit.a, target as u8 + 1, fit.sigma)
         {
             // The plane's own inverse depth in that direction.
             let ph = [prior[0] / prior[2], prior[1] / prior[2], 1.0];
@@ -1297,7 +1345,6 @@ impl FieldEstimator {
     /// smaller aperture. A flat target leaves nothing (d₀ = 0) whatever the heading. `None` when the heading is not ahead or too few vectors are near it.
     fn local_inverse_depth(
         &mut self,
-        grid: &FlowField,
         k: &Intrinsics,
         t: [f64; 3],
         plane: &[f64; 8],
@@ -1320,8 +1367,7 @@ impl FieldEstimator {
             if self.assign[i] != label {
                 continue;
             }
-            let g = self.all.grid[i] as usize;
-            let (gx, gy) = grid.position(g % grid.cols, g / grid.cols);
+            let (gx, gy) = self.all_px[i];
             let (dx, dy) = (gx as f64 - hx, gy as f64 - hy);
             self.near.push((dx * dx + dy * dy, i as u32));
         }
@@ -1375,7 +1421,7 @@ impl FieldEstimator {
                 var = swr2 / (2.0 * sw - 5.0).max(1.0);
             }
         }
-        let se = (cov[(0, 0)] * var).max(0.0).sqrt() * self.cfg.correlation.max(1.0);
+        let se = (cov[(0, 0)] * var).max(0.0).sqrt() * self.correlation();
         // The floor of the divergence's error over this smaller aperture (see `estimate`).
         let (mut cx, mut cy) = (0.0, 0.0);
         for &(_, i) in &self.near[..kn] {
@@ -1398,12 +1444,7 @@ impl FieldEstimator {
     /// The share of each plane among the valid vectors nearest the image of the direction of
     /// travel `t` (clamped to the image when it lies outside): the nearest `max(16, n/20)`
     /// vectors, i.e. the surface the robot drives into as far as the segmentation tells.
-    fn shares_near_heading(
-        &mut self,
-        grid: &FlowField,
-        k: &Intrinsics,
-        t: [f64; 3],
-    ) -> [f64; MAX_PLANES] {
+    fn shares_near_heading(&mut self, k: &Intrinsics, t: [f64; 3]) -> [f64; MAX_PLANES] {
         let (w, h) = (k.width as f64, k.height as f64);
         let (hx, hy) = if t[2] > 1e-9 {
             k.project(t[0] / t[2], t[1] / t[2])
@@ -1423,8 +1464,7 @@ impl FieldEstimator {
         };
         self.near.clear();
         for i in 0..self.all.len() {
-            let g = self.all.grid[i] as usize;
-            let (gx, gy) = grid.position(g % grid.cols, g / grid.cols);
+            let (gx, gy) = self.all_px[i];
             let (dx, dy) = (gx as f64 - hx, gy as f64 - hy);
             self.near.push((dx * dx + dy * dy, i as u32));
         }
@@ -1454,17 +1494,32 @@ impl FieldEstimator {
         // A vector near an untracked one (no texture, a black or saturated area) has a window
         // that straddles the edge of the texture: LK measures the motion of the textured part,
         // off its centre (measured: v biased by 0.05 px, τ by +20 %, on a half-black image).
+        // `edge` marks them: the untracked mask dilated by `edge_radius`, separably.
         let r = self.cfg.edge_radius;
-        let at_edge = |g: usize| {
-            let (i, j) = (g % cols, g / cols);
-            r > 0
-                && (j.saturating_sub(r)..(j + r + 1).min(rows)).any(|jj| {
-                    (i.saturating_sub(r)..(i + r + 1).min(cols))
-                        .any(|ii| !grid.valid[jj * cols + ii])
-                })
+        self.edge.clear();
+        self.edge.extend(grid.valid.iter().map(|&v| !v as u8));
+        if r > 0 {
+            dilate(&mut self.edge, &mut self.edge_tmp, cols, rows, r);
+        }
+        // Neighbouring vectors share most of their LK window: beyond `max_vectors` a lattice
+        // of every s-th one in each direction carries the same information at 1/s² the cost.
+        let valid = grid.valid.iter().filter(|&&v| v).count();
+        let s = if valid > self.cfg.max_vectors.max(64) * 3 / 2 {
+            ((valid as f64 / self.cfg.max_vectors.max(64) as f64)
+                .sqrt()
+                .ceil() as usize)
+                .max(1)
+        } else {
+            1
         };
-        for g in 0..grid.len() {
-            if !grid.valid[g] || !self.cache.ok[g] || at_edge(g) {
+        self.stride = s;
+        self.all_px.clear();
+        for (j, i) in (0..rows)
+            .step_by(s)
+            .flat_map(|j| (0..cols).step_by(s).map(move |i| (j, i)))
+        {
+            let g = j * cols + i;
+            if !grid.valid[g] || !self.cache.ok[g] || self.edge[g] != 0 {
                 continue;
             }
             let (du, dv) = (grid.u[g] as f64, grid.v[g] as f64);
@@ -1476,9 +1531,9 @@ impl FieldEstimator {
                 (du / k.fx, dv / k.fy)
             } else {
                 let (ex, ey) = (du / k.fx, dv / k.fy);
-                let j = self.cache.jac[g];
-                let guess = (x0 + j[0] * ex + j[1] * ey, y0 + j[2] * ex + j[3] * ey);
-                let (px, py) = grid.position(g % grid.cols, g / grid.cols);
+                let jm = self.cache.jac[g];
+                let guess = (x0 + jm[0] * ex + jm[1] * ey, y0 + jm[2] * ex + jm[3] * ey);
+                let (px, py) = grid.position(i, j);
                 let (xd, yd) = k.normalise(px as f64 + du, py as f64 + dv);
                 match k.distortion.undistort_from(xd, yd, Some(guess)) {
                     Some((x1, y1)) => (x1 - x0, y1 - y0),
@@ -1486,6 +1541,7 @@ impl FieldEstimator {
                 }
             };
             self.all.push(x0, y0, u, v, g as u32);
+            self.all_px.push(grid.position(i, j));
         }
     }
 
@@ -1595,31 +1651,26 @@ impl FieldEstimator {
 
     fn irls_passes(&mut self, fx: f64, fy: f64, passes: usize) -> Option<PlaneFit> {
         let c = self.cfg.tukey_c.max(1.0);
-        let mut last = None;
+        let mut mom = Moments::accumulate(&self.sub, &self.w);
+        let n = self.sub.len();
         for pass in 0..=passes {
-            let pts = &self.sub;
-            let n = pts.len();
-            let mom = Moments::accumulate(pts, &self.w);
             let (nm, b) = mom.normal_equations(fx, fy);
             let chol = nm.cholesky()?;
-            let sol = chol.solve(&b);
-            let a: [f64; 8] = sol.into();
+            let a: [f64; 8] = chol.solve(&b).into();
             if a.iter().any(|v| !v.is_finite()) {
                 return None;
             }
             // Residual lengths (px); σ from the median over the current inliers.
+            let pts = &self.sub;
             self.r.clear();
-            self.r.reserve(n);
-            for i in 0..n {
-                let (mu, mv) = model(&a, pts.x[i], pts.y[i]);
-                let r2 = ((pts.u[i] - mu) * fx).powi(2) + ((pts.v[i] - mv) * fy).powi(2);
-                self.r.push(r2.sqrt());
-            }
             self.scratch.clear();
             let stride = (n / 4096).max(1);
-            for i in (0..n).step_by(stride) {
-                if self.w[i] > 0.0 {
-                    self.scratch.push(self.r[i]);
+            for i in 0..n {
+                let (mu, mv) = model(&a, pts.x[i], pts.y[i]);
+                let r = (((pts.u[i] - mu) * fx).powi(2) + ((pts.v[i] - mv) * fy).powi(2)).sqrt();
+                self.r.push(r);
+                if self.w[i] > 0.0 && i % stride == 0 {
+                    self.scratch.push(r);
                 }
             }
             if self.scratch.len() < 8 {
@@ -1639,29 +1690,33 @@ impl FieldEstimator {
                     inl += (w > 0.0) as usize;
                 }
                 let dof = (2.0 * sw - 8.0).max(1.0);
-                let n_inv = chol.inverse();
-                last = Some(PlaneFit {
+                return Some(PlaneFit {
                     a,
                     normal: nm,
-                    n_inv,
+                    n_inv: chol.inverse(),
                     var: swr2 / dof,
                     sigma,
                     inliers: inl,
                 });
-                break;
             }
+            // Tukey weights, and the next pass's sums with them, in one sweep.
             let cut = c * sigma;
+            mom = Moments::default();
             for i in 0..n {
                 let q = self.r[i] / cut;
-                self.w[i] = if q < 1.0 {
+                let w = if q < 1.0 {
                     let t = 1.0 - q * q;
                     t * t
                 } else {
                     0.0
                 };
+                self.w[i] = w;
+                if w != 0.0 {
+                    mom.add(pts.x[i], pts.y[i], pts.u[i], pts.v[i], w);
+                }
             }
         }
-        last
+        None
     }
 }
 
@@ -1683,6 +1738,23 @@ mod tests {
         });
         let _ = k;
         g
+    }
+
+    #[test]
+    fn dilation_marks_every_cell_within_the_radius() {
+        let (cols, rows) = (9, 7);
+        for (r, seed) in [(1usize, (4usize, 3usize)), (2, (0, 0)), (3, (8, 6))] {
+            let mut m = vec![0u8; cols * rows];
+            m[seed.1 * cols + seed.0] = 1;
+            let mut tmp = Vec::new();
+            dilate(&mut m, &mut tmp, cols, rows, r);
+            for j in 0..rows {
+                for i in 0..cols {
+                    let near = i.abs_diff(seed.0) <= r && j.abs_diff(seed.1) <= r;
+                    assert_eq!(m[j * cols + i] == 1, near, "r {r} cell ({i}, {j})");
+                }
+            }
+        }
     }
 
     #[test]

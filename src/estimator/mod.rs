@@ -73,6 +73,7 @@ impl EstimatorConfig {
             local_fraction: p.field_local_fraction,
             local_threshold: p.field_local_threshold,
             edge_radius: (lk.window / 2).div_ceil(lk.grid_step),
+            max_vectors: p.field_max_vectors.max(100) as usize,
         };
         Self {
             lk,

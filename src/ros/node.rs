@@ -660,10 +660,11 @@ impl Core {
             self.throttle.warn(&key, w);
             self.last_warning = Some((w.clone(), Instant::now()));
         }
-        if let Some(e) = &out.estimate
-            && e.is_valid()
-        {
-            let _ = self.tau.publish(msgs::Float64 { data: e.tau() });
+        // ~/tau: the τ the law acted on, whichever estimate supplied it.
+        if out.command.tau.is_finite() {
+            let _ = self.tau.publish(msgs::Float64 {
+                data: out.command.tau,
+            });
         }
         let st = self.status_msg(&header, &out, measured_speed);
         if let Err(e) = self.status.publish(st) {

@@ -72,6 +72,29 @@ pub struct SimulateArgs {
 }
 
 impl SimulateArgs {
+    /// `simulate --harsh --trials n --jobs j` with every other option at its default (tests).
+    pub fn harsh_for_tests(trials: usize, jobs: usize) -> Self {
+        Self {
+            trials,
+            seed: 2,
+            json: None,
+            plot: None,
+            estimator: None,
+            params_file: None,
+            param: Vec::new(),
+            odometry: false,
+            image_noise: None,
+            fps: 30.0,
+            jobs,
+            profiles: false,
+            wall_slant: None,
+            texture: None,
+            heading: None,
+            jitter: None,
+            harsh: true,
+        }
+    }
+
     fn or_harsh<T: Copy>(&self, v: Option<T>, default: T, harsh: T) -> T {
         v.unwrap_or(if self.harsh { harsh } else { default })
     }
