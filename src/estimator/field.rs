@@ -1801,6 +1801,64 @@ mod tests {
         );
     }
 
+    #[test]
+    fn smoothing_keeps_an_unchanging_field_exact_and_narrows_the_noise() {
+        let k = cam();
+        let dt = 1.0 / 30.0;
+        let m = CameraMotion {
+            t: [0.02, 0.0, 0.4],
+            omega: [0.05, -0.1, 0.0],
+        };
+        let plane = Plane {
+            z0: 2.0,
+            a: 0.1,
+            b: 0.0,
+        };
+        let n = [-plane.a / plane.z0, -plane.b / plane.z0, 1.0 / plane.z0];
+        let truth = 1.0 / (n[0] * m.t[0] + n[1] * m.t[1] + n[2] * m.t[2]);
+        // Deterministic uniform noise of ±`amp` px on every component.
+        let frame = |seed: u64, amp: f64| {
+            let state = std::cell::Cell::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+            let next = || {
+                let mut x = state.get();
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                state.set(x);
+                (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            };
+            grid(&k, |x, y| {
+                let (u, v) = motion_field::flow(&k, &m, &plane, x, y);
+                Some((u * dt + amp * next(), v * dt + amp * next()))
+            })
+        };
+        let run = |smoothing: f64, amp: f64| -> Vec<f64> {
+            let mut f = FieldEstimator::new(FieldConfig {
+                smoothing,
+                ..FieldConfig::default()
+            });
+            (0..40)
+                .map(|i| {
+                    let e = f.estimate(&frame(i + 1, amp), &k, dt);
+                    assert_eq!(e.validity, Validity::Valid, "frame {i}");
+                    e.tau / truth - 1.0
+                })
+                .collect()
+        };
+        // The filter's fixed point is the field itself: exact data stay exact.
+        for err in run(0.8, 0.0) {
+            assert!(err.abs() < 1e-6, "smoothed exact field: {err}");
+        }
+        // With noise the smoothed τ scatters less about the truth than the raw one.
+        let rms = |e: &[f64]| (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+        let raw = run(0.0, 0.3);
+        let smooth = run(0.8, 0.3);
+        // Skip the filter's start-up (it begins from the first raw fit).
+        let (r, s) = (rms(&raw[10..]), rms(&smooth[10..]));
+        println!("τ rms error, 0.3 px noise: raw {r:.4}, smoothing 0.8 {s:.4}");
+        assert!(r > 0.0 && s < 0.6 * r, "raw {r} smoothed {s}");
+    }
+
     /// Exact displacement (px per frame) of the plane ρ = n·p under (t, ω), per frame units.
     fn plane_flow(
         k: &Intrinsics,

@@ -905,6 +905,7 @@ impl Core {
         };
         let (med, p99) = median_p99(tail(&self.summary.latencies_ms, 300));
         let est = self.last_output.as_ref().and_then(|o| o.estimate.as_ref());
+        let cmd = self.last_output.as_ref().map(|o| &o.command);
         let kv = |k: &str, v: String| msgs::KeyValue {
             key: k.into(),
             value: v,
@@ -944,13 +945,36 @@ impl Core {
                         }
                         .into(),
                     ),
+                    kv("tau_s", cmd.map_or("nan".into(), |c| format!("{:.3}", c.tau))),
                     kv(
-                        "tau_s",
-                        est.map_or("nan".into(), |e| format!("{:.3}", e.tau())),
+                        "tau_source",
+                        cmd.map_or("", |c| c.tau_source.as_str()).into(),
                     ),
                     kv(
                         "divergence",
                         est.map_or("nan".into(), |e| format!("{:.4}", e.divergence())),
+                    ),
+                    kv(
+                        "tau_field_s",
+                        est.map_or("nan".into(), |e| format!("{:.3}", e.field.tau)),
+                    ),
+                    kv(
+                        "field",
+                        est.map_or("none".into(), |e| {
+                            let f = &e.field;
+                            format!(
+                                "{:?}: {} of {} vectors on the target, residual {:.3} px{}",
+                                f.validity,
+                                f.inliers,
+                                f.vectors,
+                                f.residual,
+                                if f.local { ", local depth ahead" } else { "" }
+                            )
+                        }),
+                    ),
+                    kv(
+                        "tau_foe_s",
+                        est.map_or("nan".into(), |e| format!("{:.3}", e.tau_foe)),
                     ),
                     kv("divergence_ref", format!("{}", p.divergence_ref)),
                     kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
