@@ -9,6 +9,7 @@
     max_decel: 1.0   # [m/s^2] Largest decrease of the commanded speed per second (braking)
     allow_reverse: false   # Allow negative (reversing) commands; off: the command is clamped at zero
     min_speed: 0.005   # [m/s] Speed floor: once moving, the law braking below it ends the approach (docked, "stalled": the fallback stop when v is too small to resolve Z = τ·v, about Z ≈ 2·min_speed/D_ref)
+    min_drive_speed: 0.0   # [m/s] Least non-zero forward command while approaching (0 = off): a base with a motor deadband (often 0.05-0.13 m/s) does not move below it, so the law's slow final approach would stall short of the stand-off
     standoff_distance: 0.05   # [m] Stand-off distance Z = τ·v at which the robot stops (beyond the paper)
     watchdog_timeout: 0.5   # [s] Watchdog: no image (or, with use_odometry, no odometry) for this long while moving → zero velocity, abort
     foe_lost_frames: 30   # [frames] Consecutive frames without a valid FOE (after acquisition; the speed is held meanwhile) before the approach is aborted

@@ -286,6 +286,12 @@ params! {
     /// the fallback stop when v is too small to resolve Z = τ·v, about Z ≈ 2·min_speed/D_ref).
     min_speed: f64 = 0.005, name = "min_speed", unit = "m/s",
         range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
+    /// Least non-zero forward command while approaching (0 = off): a base with a motor
+    /// deadband (often 0.05-0.13 m/s) does not move below it, so the law's slow final
+    /// approach would stall short of the stand-off. The law's state is raised to it; the
+    /// stand-off rule still decides when to stop, and braking below it commands zero.
+    min_drive_speed: f64 = 0.0, name = "min_drive_speed", unit = "m/s",
+        range = (Some(0.0), Some(1.0)), choices = [], runtime = true;
     /// Stand-off distance Z = τ·v at which the robot stops (beyond the paper).
     standoff_distance: f64 = 0.05, name = "standoff_distance", unit = "m",
         range = (Some(0.0), Some(10.0)), choices = [], runtime = true;
@@ -606,6 +612,12 @@ impl Params {
                 "patch.count = {} but patch.angles has {} entries",
                 self.patch_count,
                 self.patch_angles.len()
+            )));
+        }
+        if self.min_drive_speed > self.max_speed {
+            return Err(ParamError::Inconsistent(format!(
+                "min_drive_speed {} exceeds max_speed {}",
+                self.min_drive_speed, self.max_speed
             )));
         }
         if self.min_speed > self.max_speed {

@@ -272,14 +272,25 @@ fn docks_over_dds_with_runtime_parameters() {
     println!("node-internal image arrival -> cmd_vel published (last diagnostics): {internal:?}");
     assert!(!diags.is_empty(), "no /diagnostics");
     // The diagnostics say which estimate the law acted on and what the field fit saw.
-    let last = diags.last().and_then(|d| d.status.first()).expect("a status");
-    let value = |k: &str| last.values.iter().find(|kv| kv.key == k).map(|kv| kv.value.clone());
+    let last = diags
+        .last()
+        .and_then(|d| d.status.first())
+        .expect("a status");
+    let value = |k: &str| {
+        last.values
+            .iter()
+            .find(|kv| kv.key == k)
+            .map(|kv| kv.value.clone())
+    };
     println!(
         "diagnostics: tau_source {:?}, field {:?}",
         value("tau_source"),
         value("field")
     );
-    assert!(value("tau_source").is_some(), "/diagnostics without tau_source");
+    assert!(
+        value("tau_source").is_some(),
+        "/diagnostics without tau_source"
+    );
     assert!(
         value("field").is_some_and(|f| f.contains("vectors on the target")),
         "/diagnostics without the field fit: {:?}",

@@ -157,6 +157,9 @@ pub struct Command {
     /// The τ the law acted on for this command (s; NaN when none) and where it came from.
     pub tau: f64,
     pub tau_source: TauSource,
+    /// The speed or rate limits (or `min_drive_speed`) changed the law's value (eq. 30).
+    #[serde(default)]
+    pub limited: bool,
 }
 
 impl Command {
@@ -170,6 +173,7 @@ impl Command {
             standoff_estimate: None,
             tau: f64::NAN,
             tau_source: TauSource::None,
+            limited: false,
         }
     }
 }

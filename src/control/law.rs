@@ -57,6 +57,10 @@ pub struct Limits {
     pub max_decel: f64,
     /// Allow negative (reversing) speeds.
     pub allow_reverse: bool,
+    /// Least non-zero forward speed of [`Law::step`] (m/s, 0 = off): a positive value below
+    /// it is raised to it, and braking below it ([`Law::brake`]) goes to zero (a base with a
+    /// motor deadband does not move below it).
+    pub min_drive: f64,
 }
 
 impl Limits {
@@ -66,6 +70,7 @@ impl Limits {
         max_accel: f64::INFINITY,
         max_decel: f64::INFINITY,
         allow_reverse: true,
+        min_drive: 0.0,
     };
 
     pub fn from_params(p: &Params) -> Self {
@@ -74,6 +79,7 @@ impl Limits {
             max_accel: p.max_accel,
             max_decel: p.max_decel,
             allow_reverse: p.allow_reverse,
+            min_drive: p.min_drive_speed.min(p.max_speed),
         }
     }
 
@@ -129,13 +135,28 @@ impl Law {
 
     /// Eq. 30 with the rate and speed limits: the next virtual state (= speed command).
     pub fn step(&self, v_prev: f64, dt: f64, divergence: f64) -> f64 {
-        self.limits
-            .apply(v_prev, self.raw_step(v_prev, dt, divergence), dt)
+        self.step_limited(v_prev, dt, divergence).0
     }
 
-    /// Braking without a measurement: toward zero at `max_decel`.
+    /// [`Law::step`], and whether the limits (or the `min_drive` floor) changed eq. 30's value.
+    pub fn step_limited(&self, v_prev: f64, dt: f64, divergence: f64) -> (f64, bool) {
+        let raw = self.raw_step(v_prev, dt, divergence);
+        let mut v = self.limits.apply(v_prev, raw, dt);
+        if v > 0.0 && v < self.limits.min_drive {
+            v = self.limits.min_drive;
+        }
+        (v, (v - raw).abs() > 1e-12 * raw.abs().max(1.0))
+    }
+
+    /// Braking without a measurement: toward zero at `max_decel` (straight to zero below
+    /// `min_drive`).
     pub fn brake(&self, v_prev: f64, dt: f64) -> f64 {
-        self.limits.apply(v_prev, 0.0, dt)
+        let v = self.limits.apply(v_prev, 0.0, dt);
+        if v.abs() < self.limits.min_drive {
+            0.0
+        } else {
+            v
+        }
     }
 }
 
@@ -379,6 +400,7 @@ mod tests {
             max_accel: 0.5,
             max_decel: 1.0,
             allow_reverse: false,
+            min_drive: 0.0,
         };
         assert!(
             (lim.apply(0.0, 10.0, 0.1) - 0.05).abs() < 1e-12,
@@ -403,5 +425,46 @@ mod tests {
             "reverse speeding up uses max_accel"
         );
         assert_eq!(rev.apply(-0.45, -1.0, 1.0), -0.5);
+    }
+
+    #[test]
+    fn min_drive_floors_the_forward_command_and_braking_goes_to_zero() {
+        let law = Law {
+            gain: 0.3,
+            divergence_ref: 0.66,
+            limits: Limits {
+                max_speed: 0.5,
+                max_accel: 0.5,
+                max_decel: 1.0,
+                allow_reverse: false,
+                min_drive: 0.08,
+            },
+        };
+        let dt = 1.0 / 30.0;
+        // From rest the open-loop start jumps to the floor (a deadband base needs it).
+        let (v, limited) = law.step_limited(0.0, dt, 0.0);
+        assert_eq!(v, 0.08);
+        assert!(limited);
+        // Slowing near the wall: eq. 30 wants 0.03 m/s, the command stays at the floor.
+        let (v, limited) = law.step_limited(0.0301, dt, 0.66 + 0.0001 / (dt * 0.3));
+        assert_eq!(v, 0.08);
+        assert!(limited);
+        // Above the floor eq. 30 is untouched.
+        let (v, limited) = law.step_limited(0.2, dt, 0.5);
+        assert!((v - law.raw_step(0.2, dt, 0.5)).abs() < 1e-15 && !limited);
+        // However hard the law brakes, the command stays at the floor: stopping is the
+        // stand-off rule's (and the supervisor's) decision; braking below it commands zero.
+        assert_eq!(law.step(0.08, dt, 100.0), 0.08);
+        assert_eq!(law.brake(0.1, dt), 0.0);
+        assert!((law.brake(0.3, dt) - (0.3 - dt)).abs() < 1e-12);
+        // Off (0): the law's small speeds pass.
+        let free = Law {
+            limits: Limits {
+                min_drive: 0.0,
+                ..law.limits
+            },
+            ..law
+        };
+        assert!((free.step(0.0301, dt, 0.66 + 0.0001 / (dt * 0.3)) - 0.03).abs() < 1e-9);
     }
 }

@@ -78,7 +78,11 @@
 //! `1/(Ẑ_t·r_t)²`, Ẑ_t the prediction at the time and r_t = se(D)/D̂ the relative τ error
 //! about the divergence D̂ the prediction implies (floored at 1 %; not about the measured D,
 //! which would favour overestimated divergences); a measurement is accepted only when both
-//! se(D)/D̂ and se(D)/D are within `standoff_max_rel_error`; and `Ẑ_t = Ŵ − s_t`: no lag
+//! se(D)/D̂ and se(D)/D are within `standoff_max_rel_error`; there is no estimate until
+//! [`MIN_OBSERVER_MEASUREMENTS`] have been accepted (no single frame decides where the wall
+//! is: in a harsh rendered trial one early τ just under the gate, 0.95 m for 2.5 m, was the
+//! only accepted one, and its prediction stopped the robot 1.8 m from the wall); and
+//! `Ẑ_t = Ŵ − s_t`: no lag
 //! bias, robust to outliers, and with a long window (1.5 s by default) little of the
 //! first-passage bias a noisy estimate has when it is compared with a threshold every frame
 //! (it would fire on the first low fluctuation, i.e. early). The distance of the robot's front
@@ -101,6 +105,8 @@ use crate::params::Params;
 /// Floor of a measurement's relative τ error in the observer's weights (no single frame is
 /// trusted beyond 1 %).
 const MIN_REL_ERROR: f64 = 0.01;
+/// Accepted measurements before the stand-off observer gives a distance.
+pub const MIN_OBSERVER_MEASUREMENTS: usize = 3;
 /// Relative τ error assumed for an estimate that reports none (NaN standard error).
 const DEFAULT_REL_ERROR: f64 = 0.05;
 
@@ -158,7 +164,7 @@ impl StandoffObserver {
     /// median, then the weighted mean of the values within 2.5 robust σ of it, σ = 1.4826 ×
     /// the weighted median absolute deviation), minus the odometer.
     fn z(&self) -> Option<f64> {
-        if self.walls.is_empty() {
+        if self.walls.len() < MIN_OBSERVER_MEASUREMENTS.min(self.window) {
             return None;
         }
         let mut scratch = self.scratch.borrow_mut();
@@ -226,6 +232,8 @@ pub struct Supervisor {
     v: f64,
     /// Speed acting over the current frame interval (the previous command).
     v_acting: f64,
+    /// The limits (or `min_drive_speed`) changed the law's value for the command being built.
+    limited: bool,
     last: Command,
     last_stamp: Option<f64>,
     /// Watchdog reference: the latest of start time and last frame stamp.
@@ -269,6 +277,7 @@ impl Supervisor {
             receding_count: 0,
             implausible_count: 0,
             stall_count: 0,
+            limited: false,
             last_measured: None,
             observer: StandoffObserver::new(p.standoff_window.max(1) as usize),
             last_dt: 0.0,
@@ -383,6 +392,7 @@ impl Supervisor {
         self.acquire_start = now;
         self.acquire_reason = Reason::Started;
         self.contrast_ref = f64::NAN;
+        self.limited = false;
         self.last = Command {
             stamp: now,
             speed: v0,
@@ -391,6 +401,7 @@ impl Supervisor {
             standoff_estimate: None,
             tau: f64::NAN,
             tau_source: TauSource::None,
+            limited: false,
         };
         self.last
     }
@@ -530,6 +541,7 @@ impl Supervisor {
             standoff_estimate: self.standoff_estimate(),
             tau: f64::NAN,
             tau_source: TauSource::None,
+            limited: std::mem::take(&mut self.limited),
         };
         self.last
     }
@@ -631,7 +643,7 @@ impl Supervisor {
                 return self.abort(stamp, lost_reason);
             } else if measurement == Measurement::NotYet {
                 // No frame pair yet: open loop (a gentle acceleration k·D_ref).
-                let v_new = self.law.step(self.v, dt, 0.0);
+                let v_new = self.law_step(self.v, dt, 0.0);
                 let reason = self.acquire_reason;
                 return self.blind_frame(stamp, dt, v_interval, v_new, reason);
             }
@@ -700,6 +712,7 @@ impl Supervisor {
                 if self.invalid_count > self.params.max_invalid_frames as u32 {
                     return self.abort(stamp, why);
                 }
+                self.limited = false;
                 let v_new = self.law.brake(self.v, dt);
                 return self.blind_frame(stamp, dt, v_interval, v_new, why);
             }
@@ -766,11 +779,23 @@ impl Supervisor {
                     }
                 }
                 self.observer.push(z_meas, rel, z_pred);
+                log::trace!(
+                    "observer: τ·v {z_meas:.3} m (rel {rel:.3}, {rel_meas:.3}), predicted {z_pred:?}, {} in window",
+                    self.observer.walls.len()
+                );
+            } else {
+                log::trace!(
+                    "observer: τ·v {z_meas:.3} m not used (rel {rel:.3}, {rel_meas:.3} > {max_rel})"
+                );
             }
+        } else if measured && self.armed {
+            log::trace!(
+                "observer: no measurement (speed known {speed_known}, d {d:.4}, τ {tau:.3}, v {v_interval:.3})"
+            );
         }
         // The law (eq. 30).
         let v_before = self.v;
-        self.v = self.law.step(self.v, dt, d);
+        self.v = self.law_step(self.v, dt, d);
         if self.v >= self.params.min_speed && self.v > 0.0 {
             self.armed = true;
         }
@@ -816,8 +841,16 @@ impl Supervisor {
                 tau_acted
             },
             tau_source: source,
+            limited: std::mem::take(&mut self.limited),
         };
         self.last
+    }
+
+    /// Eq. 30 through the limits ([`Law::step_limited`]), noting whether they changed it.
+    fn law_step(&mut self, v_prev: f64, dt: f64, divergence: f64) -> f64 {
+        let (v, limited) = self.law.step_limited(v_prev, dt, divergence);
+        self.limited = limited;
+        v
     }
 
     /// What this frame measured (module docs, "Informative estimates"). `lost`: the selected
@@ -887,7 +920,7 @@ impl Supervisor {
         if self.acquiring && z.is_none_or(|zf| zf > self.params.standoff_distance) {
             // Already restarting: keep accelerating open loop (the timeout keeps running).
             self.stall_count = 0;
-            let v_new = self.law.step(self.v.max(0.0), dt, 0.0);
+            let v_new = self.law_step(self.v.max(0.0), dt, 0.0);
             let reason = self.acquire_reason;
             return self.blind_frame(stamp, dt, v_interval, v_new, reason);
         }
@@ -904,7 +937,7 @@ impl Supervisor {
                 self.foe_lost_count = 0;
                 self.invalid_count = 0;
                 self.acquire_reason = Reason::Reacquiring;
-                let v_new = self.law.step(self.v.max(0.0), dt, 0.0);
+                let v_new = self.law_step(self.v.max(0.0), dt, 0.0);
                 self.blind_frame(stamp, dt, v_interval, v_new, Reason::Reacquiring)
             }
             _ => self.dock(stamp, Reason::Stalled, z),

@@ -1,9 +1,11 @@
-//! Figures (plotters): the paper's Fig. 6 look for replays, Fig. 7 for simulated docking.
+//! Figures (plotters): the paper's Fig. 6 look for replays, Fig. 7 for simulated docking,
+//! heat maps of parameter sweeps.
 //!
 //! Text uses the bundled DejaVu Sans (src/plot/DejaVuSans.ttf, Bitstream Vera/DejaVu licence),
 //! so plotting needs no system font libraries. Call [`init_fonts`] before drawing.
 
 pub mod fig7;
+pub mod heatmap;
 
 use std::sync::Once;
 

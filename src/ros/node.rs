@@ -945,7 +945,10 @@ impl Core {
                         }
                         .into(),
                     ),
-                    kv("tau_s", cmd.map_or("nan".into(), |c| format!("{:.3}", c.tau))),
+                    kv(
+                        "tau_s",
+                        cmd.map_or("nan".into(), |c| format!("{:.3}", c.tau)),
+                    ),
                     kv(
                         "tau_source",
                         cmd.map_or("", |c| c.tau_source.as_str()).into(),

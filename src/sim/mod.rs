@@ -8,6 +8,7 @@ pub mod render_cmd;
 pub mod scenario;
 pub mod scene;
 pub mod simulate_cmd;
+pub mod sweep;
 pub mod texture;
 pub mod trials;
 pub mod vehicle;

@@ -141,6 +141,13 @@ pub struct TrialResult {
     /// Approaching frames by where the τ the law acted on came from (`TauSource::as_str`,
     /// "none" for frames without one: braking, open loop).
     pub tau_sources: std::collections::BTreeMap<&'static str, usize>,
+    /// Highest true speed of the base (m/s) and its largest deceleration over one frame
+    /// interval (m/s², the stop included).
+    pub peak_speed: f64,
+    pub peak_decel: f64,
+    /// Approaching commands whose value the speed/rate limits (or `min_drive_speed`) changed.
+    pub limited_commands: usize,
+    pub approaching_commands: usize,
     pub profile: Vec<Sample>,
 }
 
@@ -209,6 +216,23 @@ impl NoiseTable {
     }
 }
 
+/// Highest speed and deceleration of the base over a trial.
+struct Peaks {
+    speed: f64,
+    decel: f64,
+}
+
+impl Peaks {
+    /// After an interval of `dt` s that began at speed `before` (a collision's stop at the
+    /// wall is not a deceleration of the drive).
+    fn note(&mut self, vehicle: &Vehicle, before: f64, dt: f64) {
+        self.speed = self.speed.max(vehicle.speed.abs());
+        if dt > 0.0 && !vehicle.collided {
+            self.decel = self.decel.max((before.abs() - vehicle.speed.abs()) / dt);
+        }
+    }
+}
+
 /// Runs one trial from a given vehicle state.
 pub fn run_from(
     params: &Params,
@@ -238,6 +262,12 @@ pub fn run_from(
     let final_reason: Reason;
     let mut outcome = Outcome::Timeout;
     let mut time_to_dock = f64::NAN;
+    let mut peaks = Peaks {
+        speed: vehicle.speed.abs(),
+        decel: 0.0,
+    };
+    let mut limited_commands = 0usize;
+    let mut approaching_commands = 0usize;
     loop {
         // 1. The frame.
         renderer.render(&vehicle.camera_pose(), &k, &mut img);
@@ -273,6 +303,8 @@ pub fn run_from(
                 s => s,
             };
             *tau_sources.entry(src).or_insert(0) += 1;
+            approaching_commands += 1;
+            limited_commands += command.limited as usize;
         }
         if cfg.record_profile {
             let (divergence, tau) = match &out.estimate {
@@ -309,10 +341,14 @@ pub fn run_from(
                 stop_estimate = command.standoff_estimate;
                 time_to_dock = stamp - t_start;
                 // Latency, then the zero command; let the base come to rest.
+                let before = vehicle.speed;
                 vehicle.step(prev_cmd, cfg.command_latency);
                 let n = (cfg.settle_time / dt_nominal).ceil() as usize;
-                for _ in 0..n {
+                for i in 0..n {
+                    let b = if i == 0 { before } else { vehicle.speed };
                     vehicle.step(0.0, dt_nominal);
+                    let dt = dt_nominal + if i == 0 { cfg.command_latency } else { 0.0 };
+                    peaks.note(&vehicle, b, dt);
                 }
                 if vehicle.collided {
                     outcome = Outcome::Collided;
@@ -329,10 +365,12 @@ pub fn run_from(
         };
         let dt = (dt_nominal + jitter).max(1e-3);
         let lat = cfg.command_latency.clamp(0.0, dt);
+        let before = vehicle.speed;
         if lat > 0.0 {
             vehicle.step(prev_cmd, lat);
         }
         vehicle.step(cmd, dt - lat);
+        peaks.note(&vehicle, before, dt);
         stamp += dt;
         if vehicle.collided {
             outcome = Outcome::Collided;
@@ -368,6 +406,10 @@ pub fn run_from(
         time_to_dock,
         frames,
         tau_sources,
+        peak_speed: peaks.speed,
+        peak_decel: peaks.decel,
+        limited_commands,
+        approaching_commands,
         profile,
     })
 }
@@ -430,6 +472,15 @@ pub struct Summary {
     pub stop_range_m: Stats,
     pub within_1cm_range: usize,
     pub time_to_dock_s: Stats,
+    /// Signed stop error of the range (bumper centre along the heading − stand-off) over
+    /// docked trials: what the stand-off rule controls.
+    pub stop_range_error_m: Stats,
+    /// Highest true speed (m/s) and deceleration (m/s²) of each trial, over all trials.
+    pub peak_speed_mps: Stats,
+    pub peak_decel_mps2: Stats,
+    /// Approaching commands of all trials, and those the limits (or min_drive_speed) changed.
+    pub approaching_commands: usize,
+    pub limited_commands: usize,
     /// Approaching frames of all trials by the source of the τ the law acted on.
     pub tau_sources: std::collections::BTreeMap<String, usize>,
     pub wall_time_s: f64,
@@ -508,6 +559,16 @@ impl Summary {
                 .count(),
             stop_range_m: Stats::of(&ranges),
             time_to_dock_s: Stats::of(&times),
+            stop_range_error_m: Stats::of(
+                &ranges
+                    .iter()
+                    .map(|z| z - params.standoff_distance)
+                    .collect::<Vec<_>>(),
+            ),
+            peak_speed_mps: Stats::of(&results.iter().map(|r| r.peak_speed).collect::<Vec<_>>()),
+            peak_decel_mps2: Stats::of(&results.iter().map(|r| r.peak_decel).collect::<Vec<_>>()),
+            approaching_commands: results.iter().map(|r| r.approaching_commands).sum(),
+            limited_commands: results.iter().map(|r| r.limited_commands).sum(),
             wall_time_s,
             per_trial: results
                 .iter()

@@ -56,6 +56,12 @@ pub struct VehicleConfig {
     /// the vertical plane through (`wall_x`, 0) with normal (cos, sin, 0).
     pub wall_slant: f64,
     pub substeps: usize,
+    /// Motor deadband (m/s): a command of smaller magnitude drives the wheels with no effort
+    /// at all (PWM firmware), so the base coasts down to rest under it. 0: none.
+    pub deadband: f64,
+    /// Static friction as the breakaway command (m/s): a base at rest starts only under a
+    /// command at least this large (≥ `deadband` in effect). 0: none.
+    pub static_friction: f64,
 }
 
 impl Default for VehicleConfig {
@@ -78,6 +84,8 @@ impl Default for VehicleConfig {
             odometry: None,
             wall_slant: 0.0,
             substeps: 8,
+            deadband: 0.0,
+            static_friction: 0.0,
         }
     }
 }
@@ -232,11 +240,24 @@ impl Vehicle {
         Some(self.speed * (1.0 + rel * e1) + abs * e2)
     }
 
+    /// The speed the drive tracks under command `v_cmd`: 0 inside the deadband, and from
+    /// rest 0 below the breakaway command.
+    fn driven(&self, v_cmd: f64) -> f64 {
+        let at_rest = self.speed.abs() < 1e-6;
+        let breakaway = self.cfg.static_friction.max(self.cfg.deadband);
+        if v_cmd.abs() < self.cfg.deadband || (at_rest && v_cmd.abs() < breakaway) {
+            0.0
+        } else {
+            v_cmd
+        }
+    }
+
     /// Advances `dt` seconds under the speed command `v_cmd`.
     pub fn step(&mut self, v_cmd: f64, dt: f64) {
         let n = self.cfg.substeps.max(1);
         let h = dt / n as f64;
         for _ in 0..n {
+            let v_cmd = self.driven(v_cmd);
             let want = if self.cfg.lag > 0.0 {
                 (v_cmd - self.speed) / self.cfg.lag
             } else {
@@ -290,6 +311,44 @@ mod tests {
             bump_rate: 0.0,
             ..VehicleConfig::default()
         }
+    }
+
+    #[test]
+    fn deadband_and_static_friction() {
+        let cfg = VehicleConfig {
+            deadband: 0.08,
+            static_friction: 0.1,
+            ..calm()
+        };
+        // From rest: below the breakaway command nothing moves, not even at 0.09 m/s.
+        let mut v = Vehicle::new(cfg.clone(), 2.0, 0.0, 0.0, 0.0, 1);
+        for _ in 0..30 {
+            v.step(0.09, 1.0 / 30.0);
+        }
+        assert_eq!(v.speed, 0.0);
+        // At the breakaway command it starts, and once moving 0.09 m/s is followed.
+        for _ in 0..30 {
+            v.step(0.1, 1.0 / 30.0);
+        }
+        assert!((v.speed - 0.1).abs() < 1e-3, "{}", v.speed);
+        for _ in 0..30 {
+            v.step(0.09, 1.0 / 30.0);
+        }
+        assert!((v.speed - 0.09).abs() < 1e-3, "{}", v.speed);
+        // Inside the deadband the base stops, and stays stopped.
+        for _ in 0..60 {
+            v.step(0.05, 1.0 / 30.0);
+        }
+        assert!(v.speed.abs() < 1e-6, "{}", v.speed);
+        let x = v.x;
+        v.step(0.05, 1.0);
+        assert!((v.x - x).abs() < 1e-9, "moved {}", v.x - x);
+        // Without a deadband 0.05 m/s moves.
+        let mut free = Vehicle::new(calm(), 2.0, 0.0, 0.0, 0.0, 1);
+        for _ in 0..30 {
+            free.step(0.05, 1.0 / 30.0);
+        }
+        assert!((free.speed - 0.05).abs() < 1e-3);
     }
 
     #[test]
