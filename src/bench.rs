@@ -401,8 +401,14 @@ pub struct BenchReport {
     /// Medians of the pipeline's stages (wall ms, from `Estimator::stage_times`, the same runs
     /// as `pipeline_ms`): what the pipeline spends where.
     pub stages: StageMedians,
-    /// The LK point kernel that ran (`avx512`, `avx2`, `portable`).
+    /// The LK point kernel that ran (`avx512`, `avx2`, `portable`); the decoder and the pyramid
+    /// ran the same tier (AVX2 for `avx512`).
     pub kernel: String,
+    /// Why: `calibrated` (measured fastest, `Kernel::Auto`) or `forced` (`--kernel`).
+    pub kernel_source: String,
+    /// The start-up measurement behind `Kernel::Auto` (run here even when `--kernel` forces
+    /// a kernel, for comparison): per-kernel medians and samples, ms.
+    pub kernel_calibration: crate::vision::simd::Calibration,
     /// Median ms of the reference per-point tracker on the same grid, if requested.
     pub reference_ms: Option<f64>,
     pub points: usize,
@@ -511,6 +517,9 @@ pub fn write_flow_csv(field: &FlowField, path: &Path) -> anyhow::Result<()> {
 
 /// Runs the benchmark.
 pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
+    // The kernel calibration first (reported even when `--kernel` forces one), so that no timed
+    // run below includes it.
+    let _ = crate::vision::simd::calibration();
     let (a, b, truth) = match &opts.frames {
         Some((pa, pb)) => {
             let (a, b) = (load_grey(pa)?, load_grey(pb)?);
@@ -684,7 +693,11 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         pipeline_ms,
         pipeline_cpu_ms,
         stages,
-        kernel: format!("{:?}", lk.kernel()).to_lowercase(),
+        kernel: lk.kernel().name().to_string(),
+        kernel_source: crate::vision::simd::kernel_report(crate::vision::simd::Kernel::Auto)
+            .source
+            .to_string(),
+        kernel_calibration: crate::vision::simd::calibration().clone(),
         reference_ms,
         points: field.len(),
         valid: field.valid_count(),
@@ -729,6 +742,17 @@ impl BenchReport {
             st.patches_centre_ms,
             st.field_ms,
             self.kernel
+        );
+        let c = &self.kernel_calibration;
+        s += &format!(
+            "kernel {} ({}); calibration picks {}: {} [{}; {:.1} ms, {:.1} ms CPU]\n",
+            self.kernel,
+            self.kernel_source,
+            c.chosen.name(),
+            c.summary(),
+            c.workload,
+            c.total_ms,
+            c.total_cpu_ms
         );
         if let Some(e) = &self.errors {
             s += &format!(

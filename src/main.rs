@@ -83,7 +83,8 @@ enum Cmd {
         /// Save the synthetic pair (a.png, b.png, truth.json) into this directory.
         #[arg(long)]
         save_pair: Option<std::path::PathBuf>,
-        /// LK point kernel: auto (widest the CPU has), avx512, avx2 or portable.
+        /// SIMD tier of the LK kernel, pyramid and decoder: auto (measured fastest on this CPU),
+        /// avx512, avx2 or portable.
         #[arg(long, default_value = "auto")]
         kernel: String,
     },

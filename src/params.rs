@@ -528,6 +528,12 @@ params! {
     /// Largest mean absolute residual of a valid flow vector (grey levels on 0..255), over the window's central block |x − x_k|, |y − y_k| ≤ ⌊r/2⌋ (7 × 7 pixels of the default window).
     lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",
         range = (Some(0.1), Some(255.0)), choices = [], runtime = true;
+    /// Instruction-set tier of the LK solver, the pyramid and the image decoder: "auto" (the
+    /// kernel measured fastest on this CPU at start-up, a few ms; the widest is not always the
+    /// fastest), or force "portable" (no SIMD), "avx2" or "avx512" (AVX-512 LK, AVX2 pyramid and
+    /// decoder). A tier the CPU lacks falls back to the next narrower one.
+    lk_kernel: String = "auto".into(), name = "lk.kernel", unit = "",
+        range = (None, None), choices = ["auto", "portable", "avx2", "avx512"], runtime = true;
 
     // ───────────────────────────── node: ROS interface (src/ros/) ─────────────────────────────
     /// Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped).

@@ -178,7 +178,8 @@ impl Pipeline {
                 step,
                 data,
             } => {
-                match decode::decode_into(
+                match decode::decode_into_for(
+                    crate::vision::simd::Kernel::from_param(&self.params.lk_kernel),
                     width,
                     height,
                     encoding,

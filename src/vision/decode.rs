@@ -13,6 +13,7 @@
 //! never a panic or a huge allocation (images above [`MAX_PIXELS`] are refused).
 
 use super::image::GreyImage;
+use super::simd::Kernel;
 
 /// Largest accepted image (64 Mpixel).
 pub const MAX_PIXELS: u64 = 64 * 1024 * 1024;
@@ -146,8 +147,33 @@ fn check(
 }
 
 /// Decodes a sensor_msgs/Image into `out`, reusing its allocation. On error `out` is left
-/// unchanged.
+/// unchanged. The code path is the process-wide tier's ([`crate::vision::simd::tier`]).
 pub fn decode_into(
+    width: u32,
+    height: u32,
+    encoding: &str,
+    is_bigendian: bool,
+    step: u32,
+    data: &[u8],
+    out: &mut GreyImage,
+) -> Result<(), DecodeError> {
+    decode_into_for(
+        Kernel::Auto,
+        width,
+        height,
+        encoding,
+        is_bigendian,
+        step,
+        data,
+        out,
+    )
+}
+
+/// [`decode_into`] on the tier `k`: AVX2 for `Avx2` and `Avx512` where the CPU has it, else
+/// portable (the same bits either way).
+#[allow(clippy::too_many_arguments)]
+pub fn decode_into_for(
+    k: Kernel,
     width: u32,
     height: u32,
     encoding: &str,
@@ -160,8 +186,8 @@ pub fn decode_into(
     out.resize(w, h);
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above).
+        if crate::vision::simd::use_avx2(k) {
+            // SAFETY: `use_avx2` holds only when the CPU supports AVX2.
             unsafe { convert_rows_avx2(layout, w, h, step, row_bytes, is_bigendian, data, out) };
             return Ok(());
         }
@@ -371,17 +397,26 @@ mod tests {
 
     #[test]
     fn vector_colour_rows_match_the_scalar_loop() {
+        if !Kernel::Avx2.available() {
+            eprintln!("SKIPPED: avx2 not available on this CPU");
+        }
         // Widths around the 8-pixel blocks and the end-of-row guard, padded and unpadded rows.
         for (enc, bpp) in [("rgb8", 3), ("bgr8", 3), ("rgba8", 4), ("bgra8", 4)] {
             for w in [1usize, 7, 8, 9, 15, 16, 17, 33] {
                 for pad in [0usize, 5] {
                     let (h, step) = (3, w * bpp + pad);
                     let data: Vec<u8> = (0..h * step).map(|k| (k * 37 % 256) as u8).collect();
-                    let fast = decode(w as u32, h as u32, enc, false, step as u32, &data).unwrap();
                     let layout = Layout::from_encoding(enc).unwrap();
                     let mut slow = GreyImage::new(w, h);
                     convert_rows(layout, w, h, step, w * bpp, false, &data, &mut slow);
-                    assert_eq!(fast.data, slow.data, "{enc} {w} {pad}");
+                    // Every tier (portable: the scalar loop itself; avx2 and avx512: the AVX2
+                    // rows where the CPU has them) gives the scalar loop's bits.
+                    for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512] {
+                        let mut out = GreyImage::default();
+                        let (w32, h32, s32) = (w as u32, h as u32, step as u32);
+                        decode_into_for(k, w32, h32, enc, false, s32, &data, &mut out).unwrap();
+                        assert_eq!(out.data, slow.data, "{enc} {w} {pad} {k:?}");
+                    }
                 }
             }
         }

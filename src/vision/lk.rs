@@ -91,6 +91,9 @@ pub struct LkParams {
     /// Largest mean absolute residual of a valid vector over the window's central block
     /// ([`super::lk_grid::residual_span`]), grey levels.
     pub max_residual: f32,
+    /// Instruction-set tier of the grid solver and of this tracker's pyramids (`lk.kernel`;
+    /// `Auto`: the process-wide choice, see [`super::simd`]).
+    pub kernel: Kernel,
 }
 
 impl Default for LkParams {
@@ -104,6 +107,7 @@ impl Default for LkParams {
             min_eigenvalue: 1e-3,
             patch_step: 2,
             max_residual: 20.0,
+            kernel: Kernel::Auto,
         }
     }
 }
@@ -120,6 +124,7 @@ impl LkParams {
             min_eigenvalue: p.lk_min_eigenvalue as f32,
             patch_step: p.lk_patch_step.max(1) as usize,
             max_residual: p.lk_max_residual as f32,
+            kernel: Kernel::from_param(&p.lk_kernel),
         }
         .sanitised()
     }
@@ -200,6 +205,7 @@ pub struct LucasKanade {
 impl LucasKanade {
     pub fn new(p: LkParams) -> Self {
         Self {
+            solver: GridSolver::with_kernel(p.kernel),
             params: p.sanitised(),
             prev: Pyramid::new(),
             cur: Pyramid::new(),
@@ -210,18 +216,20 @@ impl LucasKanade {
             residual: Vec::new(),
             region_status: Vec::new(),
             region_residual: Vec::new(),
-            solver: GridSolver::default(),
             scratch: RefScratch::default(),
         }
     }
 
-    /// Chooses the grid solver's point kernel (default [`Kernel::Auto`]: the widest the CPU
-    /// supports); for benchmarks and for testing every kernel on one machine.
+    /// Chooses the tier of the grid solver's point kernel and of the pyramids (default
+    /// [`Kernel::Auto`]: the process-wide choice, measured fastest unless forced; see
+    /// [`super::simd`]); for benchmarks and for testing every kernel on one machine.
     pub fn set_kernel(&mut self, k: Kernel) {
+        self.params.kernel = k;
         self.solver.kernel = k;
     }
 
-    /// The point kernel that runs on this CPU.
+    /// The point kernel that runs on this CPU (the pyramids take the AVX2 path for `Avx2` and
+    /// `Avx512`).
     pub fn kernel(&self) -> Kernel {
         self.solver.kernel.resolve()
     }
@@ -237,6 +245,7 @@ impl LucasKanade {
             self.reset();
         }
         self.have_grid = false;
+        self.solver.kernel = p.kernel;
         self.params = p;
     }
 
@@ -256,7 +265,9 @@ impl LucasKanade {
             .first()
             .is_some_and(|l| l.img.width == img.width && l.img.height == img.height);
         let p = &self.params;
-        self.cur.build(img, p.levels, p.border(), p.window.max(8));
+        let k = self.solver.kernel;
+        self.cur
+            .build_for(k, img, p.levels, p.border(), p.window.max(8));
         self.frames = if same_size && self.frames >= 1 { 2 } else { 1 };
         self.have_grid = false;
     }

@@ -1068,72 +1068,140 @@ mod vx {
     }
 }
 
-/// The point kernel of the grid solver: the widest the CPU supports by default (`Auto`), or a
-/// narrower one for comparisons and tests. A kernel the CPU lacks falls back to the next
-/// narrower one, so no choice can fault.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Kernel {
-    #[default]
-    Auto,
-    /// Portable Rust, 8 lanes (no target features).
-    Portable,
-    /// AVX2 + FMA, 8 lanes, hand-written.
-    Avx2,
-    /// AVX-512F, 16 lanes, hand-written.
-    Avx512,
-}
+pub use super::simd::{
+    Calibration, Kernel, KernelReport, KernelTiming, calibration, kernel_report,
+};
 
-/// What `Kernel::Auto` means process-wide (0 = the widest available); see [`set_auto_kernel`].
-static AUTO_KERNEL: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
-
-/// Makes `Kernel::Auto` mean `k` in this process (for `flow_docking bench --kernel`, which
-/// times the pipeline's own solver); `Kernel::Auto` restores the default.
+/// Makes `Kernel::Auto` mean `k` in this process, for the decoder and the pyramid too (for
+/// `flow_docking bench --kernel`, which times the pipeline's own solver); `Kernel::Auto`
+/// restores the measured choice. See [`super::simd::set_forced`].
 pub fn set_auto_kernel(k: Kernel) {
-    let v = match k {
-        Kernel::Auto => 0,
-        Kernel::Portable => 1,
-        Kernel::Avx2 => 2,
-        Kernel::Avx512 => 3,
-    };
-    AUTO_KERNEL.store(v, std::sync::atomic::Ordering::Relaxed);
+    super::simd::set_forced(k);
 }
 
-impl Kernel {
-    /// The kernel that will actually run on this CPU.
-    pub fn resolve(self) -> Kernel {
-        let k = match (self, AUTO_KERNEL.load(std::sync::atomic::Ordering::Relaxed)) {
-            (Kernel::Auto, 1) => Kernel::Portable,
-            (Kernel::Auto, 2) => Kernel::Avx2,
-            (Kernel::Auto, 3) => Kernel::Avx512,
-            (k, _) => k,
-        };
-        k.resolve_cpu()
-    }
+/// Side of the calibration pair (see [`calibrate`]).
+const CALIBRATION_SIZE: (usize, usize) = (128, 96);
+/// Timed repetitions per kernel in [`calibrate`] (after one untimed warm-up each).
+const CALIBRATION_REPS: usize = 5;
+/// The known motion of the calibration pair, px.
+const CALIBRATION_SHIFT: (f32, f32) = (1.37, -0.62);
 
-    fn resolve_cpu(self) -> Kernel {
-        #[cfg(target_arch = "x86_64")]
-        {
-            let avx2 = std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma");
-            let avx512 = avx2 && std::arch::is_x86_feature_detected!("avx512f");
-            match self {
-                Kernel::Auto | Kernel::Avx512 if avx512 => return Kernel::Avx512,
-                Kernel::Auto | Kernel::Avx512 | Kernel::Avx2 if avx2 => return Kernel::Avx2,
-                _ => {}
+/// The calibration pair: a smooth, textured, non-periodic grey pattern on 0..255 (a sum of
+/// plane waves in six directions) and the same shifted, `b(x, y) = a(x − dx, y − dy)`: the
+/// content moves by [`CALIBRATION_SHIFT`]. Each wave `sin(fx·x + fy·y + φ)` is
+/// `sin(fx·x)·cos(fy·y + φ) + cos(fx·x)·sin(fy·y + φ)` from per-column and per-row tables.
+pub(crate) fn calibration_pair() -> (super::GreyImage, super::GreyImage) {
+    const WAVES: [(f32, f32, f32, f32); 6] = [
+        (0.21, 0.07, 30.0, 0.0),
+        (-0.11, 0.29, 25.0, 1.3),
+        (0.47, 0.38, 18.0, 2.1),
+        (-0.52, 0.23, 14.0, 0.4),
+        (0.13, -0.71, 10.0, 3.0),
+        (0.83, 0.19, 8.0, 1.7),
+    ];
+    let (w, h) = CALIBRATION_SIZE;
+    let (dx, dy) = CALIBRATION_SHIFT;
+    let img = |sx: f32, sy: f32| {
+        let mut data = vec![128.0f32; w * h];
+        for &(fx, fy, amp, ph) in &WAVES {
+            let cols: Vec<(f32, f32)> = (0..w)
+                .map(|x| (fx * (x as f32 - sx)).sin_cos())
+                .collect();
+            for (y, row) in data.chunks_exact_mut(w).enumerate() {
+                let (s, c) = (fy * (y as f32 - sy) + ph).sin_cos();
+                for (v, &(cs, cc)) in row.iter_mut().zip(&cols) {
+                    *v += amp * (cs * c + cc * s);
+                }
             }
         }
-        Kernel::Portable
-    }
+        super::GreyImage::from_vec(w, h, data).expect("calibration image size")
+    };
+    (img(0.0, 0.0), img(dx, dy))
+}
 
-    pub fn parse(s: &str) -> Option<Kernel> {
-        Some(match s {
-            "auto" => Kernel::Auto,
-            "portable" => Kernel::Portable,
-            "avx2" => Kernel::Avx2,
-            "avx512" => Kernel::Avx512,
-            _ => return None,
-        })
+/// Times every available kernel on the real pipeline step (the new frame's pyramid and the grid
+/// flow with the default `lk.*` parameters) on [`calibration_pair`]: one untimed warm-up per
+/// kernel, then [`CALIBRATION_REPS`] rounds, each running every kernel once in an order rotated
+/// by the round (so drifting noise affects all kernels alike); per kernel the median thread CPU
+/// time (wall time where the platform has no thread clock). A few ms in all. Each kernel is
+/// requested explicitly, so this never consults `Kernel::Auto` (it runs inside its
+/// initialisation).
+pub fn calibrate() -> Calibration {
+    use super::{FlowField, LkParams, LucasKanade};
+    let t0 = std::time::Instant::now();
+    let c0 = crate::bench::thread_cpu_ms();
+    let kernels: Vec<Kernel> = super::simd::KERNELS
+        .into_iter()
+        .filter(|k| k.available())
+        .collect();
+    let (w, h) = CALIBRATION_SIZE;
+    if kernels.len() < 2 {
+        return Calibration::from_timings(
+            Vec::new(),
+            format!("{w}x{h}: only {} available, not timed", Kernel::Portable.name()),
+            0.0,
+            0.0,
+        );
     }
+    let (a, b) = calibration_pair();
+    let cpu_clock = crate::bench::thread_cpu_ms().is_finite();
+    let now = || {
+        if cpu_clock {
+            crate::bench::thread_cpu_ms()
+        } else {
+            t0.elapsed().as_secs_f64() * 1e3
+        }
+    };
+    let mut lks: Vec<(LucasKanade, FlowField)> = kernels
+        .iter()
+        .map(|&k| {
+            let mut lk = LucasKanade::new(LkParams::default());
+            lk.set_kernel(k);
+            let mut f = FlowField::default();
+            // Warm-up: buffers allocated, code and data in the caches.
+            lk.push(&a);
+            lk.push(&b);
+            lk.grid_flow(&mut f);
+            (lk, f)
+        })
+        .collect();
+    let mut samples = vec![Vec::with_capacity(CALIBRATION_REPS); kernels.len()];
+    for rep in 0..CALIBRATION_REPS {
+        for i in 0..kernels.len() {
+            let q = (i + rep) % kernels.len();
+            let (lk, f) = &mut lks[q];
+            lk.push(&a);
+            let c = now();
+            lk.push(&b);
+            lk.grid_flow(f);
+            samples[q].push(now() - c);
+        }
+    }
+    let timings = kernels
+        .iter()
+        .zip(samples)
+        .map(|(&kernel, s)| {
+            let mut v = s.clone();
+            v.sort_by(f64::total_cmp);
+            KernelTiming {
+                kernel,
+                median_ms: v[v.len() / 2],
+                samples_ms: s,
+            }
+        })
+        .collect();
+    let workload = format!(
+        "{w}x{h} pyramid + grid flow, default lk.*, shift ({}, {}) px, {CALIBRATION_REPS} interleaved reps, {}",
+        CALIBRATION_SHIFT.0,
+        CALIBRATION_SHIFT.1,
+        if cpu_clock { "thread CPU time" } else { "wall time" }
+    );
+    Calibration::from_timings(
+        timings,
+        workload,
+        t0.elapsed().as_secs_f64() * 1e3,
+        crate::bench::thread_cpu_ms() - c0,
+    )
 }
 
 /// Column sums over `rows` image rows from `y0` of the five gradient products
@@ -1293,6 +1361,14 @@ pub struct GridSolver {
 }
 
 impl GridSolver {
+    /// A solver running kernel `k` (see [`Kernel::resolve`]).
+    pub fn with_kernel(k: Kernel) -> Self {
+        Self {
+            kernel: k,
+            ..Self::default()
+        }
+    }
+
     /// Grid flow over the whole image through all pyramid levels.
     pub fn grid_flow(
         &mut self,
@@ -1945,8 +2021,16 @@ mod tests {
         let (g0, p0, k0) = run(Kernel::Portable);
         assert_eq!(k0, Kernel::Portable);
         assert!(g0.valid_count() > g0.len() * 8 / 10);
+        let mut ran = 0;
         for k in [Kernel::Avx2, Kernel::Avx512] {
-            let (g, p, _) = run(k);
+            if !k.available() {
+                eprintln!("SKIPPED: {} not available on this CPU", k.name());
+                continue;
+            }
+            let (g, p, kr) = run(k);
+            // The requested kernel really ran (no silent fallback to a narrower one).
+            assert_eq!(kr, k);
+            ran += 1;
             for (a, b) in [(&g0, &g), (&p0, &p)] {
                 assert_eq!(a.len(), b.len());
                 let mut differ = 0;
@@ -1961,6 +2045,40 @@ mod tests {
                 // Only rounding separates the kernels: a status may flip at a threshold.
                 assert!(differ <= a.len() / 200, "{k:?}: {differ} validity flips");
             }
+            eprintln!("{}: compared with portable, grid and region flow agree", k.name());
+        }
+        eprintln!("every_kernel_gives_the_same_flow: {ran} SIMD kernel(s) compared with portable");
+    }
+
+    /// The calibration pair really moves by the known shift (every kernel tracks it), so the
+    /// calibration times the solver on a representative, converging workload.
+    #[test]
+    fn calibration_pair_moves_by_the_known_shift() {
+        use crate::vision::{FlowField, LkParams, LucasKanade};
+        let (a, b) = calibration_pair();
+        for k in super::super::simd::KERNELS {
+            if !k.available() {
+                eprintln!("SKIPPED: {} not available on this CPU", k.name());
+                continue;
+            }
+            let mut lk = LucasKanade::new(LkParams::default());
+            lk.set_kernel(k);
+            assert_eq!(lk.kernel(), k);
+            lk.push(&a);
+            lk.push(&b);
+            let mut f = FlowField::default();
+            lk.grid_flow(&mut f);
+            assert!(f.valid_count() > f.len() * 7 / 10, "{k:?}: {}", f.valid_count());
+            let mut e: Vec<f32> = (0..f.len())
+                .filter(|&i| f.valid[i])
+                .map(|i| {
+                    (f.u[i] - CALIBRATION_SHIFT.0)
+                        .abs()
+                        .max((f.v[i] - CALIBRATION_SHIFT.1).abs())
+                })
+                .collect();
+            e.sort_by(f32::total_cmp);
+            assert!(e[e.len() / 2] < 0.02, "{k:?}: median error {}", e[e.len() / 2]);
         }
     }
 
@@ -2039,6 +2157,8 @@ mod tests {
                 assert_eq!(yf.map(f32::to_bits), f.map(f32::to_bits));
                 assert_eq!((yle, ylt, yeq), (le, lt, eq));
                 assert_eq!(ysel.map(f32::to_bits), sel.map(f32::to_bits));
+            } else if shift == 0 {
+                eprintln!("SKIPPED: avx2 not available on this CPU");
             }
         }
     }

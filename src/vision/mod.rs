@@ -10,6 +10,7 @@ pub mod lk;
 pub mod lk_grid;
 pub mod lk_ref;
 pub mod pyramid;
+pub mod simd;
 
 pub use flow::FlowField;
 pub use image::GreyImage;

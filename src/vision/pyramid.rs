@@ -22,6 +22,7 @@
 //! All buffers are reused: rebuilding a pyramid of the same size does not allocate.
 
 use super::image::GreyImage;
+use super::simd::Kernel;
 
 /// Reflect-101 index into `0..n` (`n ≥ 1`), valid for any `i`.
 #[inline]
@@ -237,13 +238,25 @@ impl Pyramid {
 
     /// Builds up to `max_levels` levels (see [`Pyramid::usable_levels`]) with `border` pixels of
     /// reflect padding (at least 2), and their gradients. Reuses all buffers.
+    /// The code path is the process-wide tier's ([`super::simd::tier`]).
     pub fn build(&mut self, img: &GreyImage, max_levels: usize, border: usize, min_size: usize) {
+        self.build_for(Kernel::Auto, img, max_levels, border, min_size);
+    }
+
+    /// [`Pyramid::build`] on the tier `k` (AVX2 for `Avx2` and `Avx512` where the CPU has it,
+    /// else portable; the same bits either way).
+    pub fn build_for(
+        &mut self,
+        k: Kernel,
+        img: &GreyImage,
+        max_levels: usize,
+        border: usize,
+        min_size: usize,
+    ) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            if super::simd::use_avx2(k) {
+                // SAFETY: `use_avx2` holds only when the CPU supports AVX2 and FMA.
                 unsafe { self.build_avx2(img, max_levels, border, min_size) };
                 return;
             }
@@ -471,6 +484,10 @@ mod tests {
 
     #[test]
     fn vector_and_portable_builds_agree_bit_for_bit() {
+        if !Kernel::Avx2.available() {
+            eprintln!("SKIPPED: avx2 not available on this CPU");
+            return;
+        }
         // Odd sizes leave tails in every row loop; the values are arbitrary but fixed.
         for (w, h) in [(77, 53), (64, 48), (33, 20)] {
             let data = (0..w * h)
@@ -478,15 +495,24 @@ mod tests {
                 .collect();
             let img = GreyImage::from_vec(w, h, data).unwrap();
             let mut a = Pyramid::new();
-            a.build(&img, 3, 9, 4);
+            a.build_for(Kernel::Avx2, &img, 3, 9, 4);
             let mut b = Pyramid::new();
             // SAFETY: the portable instantiation uses no CPU features.
             unsafe { b.build_impl::<false>(&img, 3, 9, 4) };
+            // The portable tier takes the portable path, with the same bits.
+            let mut c = Pyramid::new();
+            assert!(!super::super::simd::use_avx2(Kernel::Portable));
+            c.build_for(Kernel::Portable, &img, 3, 9, 4);
             assert_eq!(a.len(), b.len());
             for (la, lb) in a.levels().iter().zip(b.levels()) {
                 assert_eq!(la.img.data, lb.img.data);
                 assert_eq!(la.gx.data, lb.gx.data);
                 assert_eq!(la.gy.data, lb.gy.data);
+            }
+            for (la, lc) in b.levels().iter().zip(c.levels()) {
+                assert_eq!(la.img.data, lc.img.data);
+                assert_eq!(la.gx.data, lc.gx.data);
+                assert_eq!(la.gy.data, lc.gy.data);
             }
         }
     }

@@ -1,0 +1,327 @@
+//! The one SIMD dispatch of the vision code: which instruction-set tier the image decoder
+//! ([`super::decode`]), the pyramid ([`super::pyramid`]) and the LK grid solver
+//! ([`super::lk_grid`]) run.
+//!
+//! A tier is requested as a [`Kernel`]: `Portable`, `Avx2`, `Avx512` or `Auto`. An explicit
+//! request the CPU lacks falls back to the next narrower tier, so no choice can fault. `Auto`
+//! means, in this order:
+//!
+//! 1. the process-wide choice of [`set_forced`] (`flow_docking bench --kernel`), if any;
+//! 2. else the tier **measured** fastest on this CPU: once per process, lazily (on first use,
+//!    thread-safe), every available kernel runs the real grid solver on a small synthetic
+//!    textured pair with a known sub-pixel shift (see [`super::lk_grid::calibrate`]), a few
+//!    interleaved repetitions, and the lowest median thread CPU time wins. The widest kernel is
+//!    not assumed to be the fastest: on a 2-vCPU AMD EPYC (Zen 4) VM the AVX-512 kernel took
+//!    2–3× the AVX2 one's time.
+//!
+//! The decoder and the pyramid have AVX2 paths but no AVX-512 ones: they run AVX2 for the
+//! `Avx2` and `Avx512` tiers and the portable code for `Portable` ([`use_avx2`]). Every path of
+//! each of the three gives the same bits as its portable one (the kernels of the grid solver
+//! differ only in rounding; see the kernel-equality tests).
+
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// An instruction-set tier (the point kernel of the grid solver, and the paths of the decoder
+/// and the pyramid); see the module docs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernel {
+    /// The process-wide choice: forced by [`set_forced`], else measured (module docs).
+    #[default]
+    Auto,
+    /// Portable Rust, 8 lanes (no target features).
+    Portable,
+    /// AVX2 + FMA, 8 lanes, hand-written.
+    Avx2,
+    /// AVX-512F, 16 lanes, hand-written (the decoder and the pyramid run AVX2).
+    Avx512,
+}
+
+/// The concrete kernels, narrowest first.
+pub const KERNELS: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2, Kernel::Avx512];
+
+impl Kernel {
+    pub fn parse(s: &str) -> Option<Kernel> {
+        Some(match s {
+            "auto" => Kernel::Auto,
+            "portable" => Kernel::Portable,
+            "avx2" => Kernel::Avx2,
+            "avx512" => Kernel::Avx512,
+            _ => return None,
+        })
+    }
+
+    /// The value of the `lk.kernel` parameter (an unknown name, which validation rejects,
+    /// means `Auto`).
+    pub fn from_param(s: &str) -> Kernel {
+        Kernel::parse(s).unwrap_or_default()
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Auto => "auto",
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2",
+            Kernel::Avx512 => "avx512",
+        }
+    }
+
+    /// Whether this CPU can run the kernel (`Auto` and `Portable` always).
+    pub fn available(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let avx2 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
+            match self {
+                Kernel::Auto | Kernel::Portable => true,
+                Kernel::Avx2 => avx2,
+                Kernel::Avx512 => avx2 && std::arch::is_x86_feature_detected!("avx512f"),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        matches!(self, Kernel::Auto | Kernel::Portable)
+    }
+
+    /// The kernel that will actually run on this CPU (never `Auto`): an explicit request, or
+    /// the next narrower available one; `Auto` as in the module docs (the first call of `Auto`
+    /// without a forced choice runs the calibration).
+    pub fn resolve(self) -> Kernel {
+        match self {
+            Kernel::Auto => match forced() {
+                Kernel::Auto => calibration().chosen,
+                k => k.fallback(),
+            },
+            k => k.fallback(),
+        }
+    }
+
+    /// The widest available kernel not wider than `self` (`Auto`: the widest available).
+    fn fallback(self) -> Kernel {
+        let want = match self {
+            Kernel::Auto => Kernel::Avx512,
+            k => k,
+        };
+        KERNELS
+            .into_iter()
+            .rev()
+            .filter(|k| *k as u8 <= want as u8)
+            .find(|k| k.available())
+            .unwrap_or(Kernel::Portable)
+    }
+}
+
+/// Whether the decoder and the pyramid take their AVX2 paths for the request `k` (they have
+/// no AVX-512 paths: the `Avx512` tier runs AVX2 there).
+pub fn use_avx2(k: Kernel) -> bool {
+    matches!(k.resolve(), Kernel::Avx2 | Kernel::Avx512)
+}
+
+/// The process-wide tier (`Kernel::Auto` resolved).
+pub fn tier() -> Kernel {
+    Kernel::Auto.resolve()
+}
+
+/// Process-wide meaning of `Kernel::Auto` forced by [`set_forced`] (0: none).
+static FORCED: AtomicU8 = AtomicU8::new(0);
+
+/// Makes `Kernel::Auto` mean `k` in this process, for the decoder, the pyramid and the grid
+/// solver alike (`flow_docking bench --kernel`); `Kernel::Auto` restores the measured choice.
+pub fn set_forced(k: Kernel) {
+    FORCED.store(k as u8, Ordering::Relaxed);
+}
+
+/// The kernel forced by [`set_forced`] (`Auto`: none).
+pub fn forced() -> Kernel {
+    match FORCED.load(Ordering::Relaxed) {
+        1 => Kernel::Portable,
+        2 => Kernel::Avx2,
+        3 => Kernel::Avx512,
+        _ => Kernel::Auto,
+    }
+}
+
+/// One kernel's calibration times.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct KernelTiming {
+    pub kernel: Kernel,
+    /// Median over the repetitions, ms.
+    pub median_ms: f64,
+    /// Every repetition, ms, in order.
+    pub samples_ms: Vec<f64>,
+}
+
+/// The result of the start-up measurement behind `Kernel::Auto`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Calibration {
+    /// The kernel with the lowest median (the only available one when there is one).
+    pub chosen: Kernel,
+    /// Every available kernel, narrowest first (empty when only one is available).
+    pub timings: Vec<KernelTiming>,
+    /// What was timed: image size, repetitions, clock.
+    pub workload: String,
+    /// Wall time of the whole calibration, ms.
+    pub total_ms: f64,
+    /// Thread CPU time of the whole calibration (pair rendering and warm-ups included), ms.
+    pub total_cpu_ms: f64,
+}
+
+impl Calibration {
+    /// Picks the kernel of the lowest median (ties: the narrower one).
+    pub fn from_timings(
+        timings: Vec<KernelTiming>,
+        workload: String,
+        total_ms: f64,
+        total_cpu_ms: f64,
+    ) -> Self {
+        let chosen = timings
+            .iter()
+            .filter(|t| t.median_ms.is_finite())
+            .min_by(|a, b| a.median_ms.total_cmp(&b.median_ms))
+            .map_or(Kernel::Portable, |t| t.kernel);
+        Self {
+            chosen,
+            timings,
+            workload,
+            total_ms,
+            total_cpu_ms,
+        }
+    }
+
+    /// `avx2 0.412 ms, avx512 0.981 ms, portable 1.020 ms`-style summary, narrowest first.
+    pub fn summary(&self) -> String {
+        self.timings
+            .iter()
+            .map(|t| format!("{} {:.3} ms", t.kernel.name(), t.median_ms))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+static CALIBRATION: OnceLock<Calibration> = OnceLock::new();
+
+/// The measured choice of `Kernel::Auto` (measured on the first call, then cached; logged at
+/// info level once).
+pub fn calibration() -> &'static Calibration {
+    CALIBRATION.get_or_init(|| {
+        let c = super::lk_grid::calibrate();
+        log::info!(
+            "LK kernel: {} (measured fastest; medians {}; {}; calibration took {:.1} ms, {:.1} ms CPU)",
+            c.chosen.name(),
+            c.summary(),
+            c.workload,
+            c.total_ms,
+            c.total_cpu_ms
+        );
+        c
+    })
+}
+
+/// The calibration if it has run (no measurement is started).
+pub fn calibration_if_done() -> Option<&'static Calibration> {
+    CALIBRATION.get()
+}
+
+/// Which kernel runs for a request, and why (for /diagnostics and the bench report).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct KernelReport {
+    /// The request (`lk.kernel`, or `Auto`).
+    pub requested: Kernel,
+    /// What runs (`None`: `Auto`, not yet calibrated).
+    pub kernel: Option<Kernel>,
+    /// `requested` (an explicit request), `forced` (`Auto` forced process-wide), `calibrated`,
+    /// or `pending` (`Auto`, calibration not run yet).
+    pub source: &'static str,
+    /// The calibration, if it has run.
+    pub calibration: Option<Calibration>,
+}
+
+/// The kernel report for `requested` without starting the calibration (a pending `Auto`
+/// says so; the first frame runs it).
+pub fn kernel_report(requested: Kernel) -> KernelReport {
+    let cal = calibration_if_done();
+    let (kernel, source) = match (requested, forced()) {
+        (Kernel::Auto, Kernel::Auto) => (cal.map(|c| c.chosen), "calibrated"),
+        (Kernel::Auto, f) => (Some(f.fallback()), "forced"),
+        (k, _) => (Some(k.fallback()), "requested"),
+    };
+    KernelReport {
+        requested,
+        kernel,
+        source: if kernel.is_none() { "pending" } else { source },
+        calibration: cal.cloned(),
+    }
+}
+
+impl std::fmt::Display for KernelReport {
+    /// `avx2 (calibrated: avx2 0.41 ms, avx512 0.98 ms, portable 1.02 ms)`,
+    /// `portable (requested portable)`, …
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.kernel {
+            None => write!(f, "auto (not yet calibrated)")?,
+            Some(k) if self.source == "calibrated" => write!(f, "{} (calibrated", k.name())?,
+            Some(k) => write!(f, "{} ({} {}", k.name(), self.source, self.requested.name())?,
+        }
+        if self.kernel.is_some() {
+            match &self.calibration {
+                Some(c) if !c.timings.is_empty() => write!(f, ": {})", c.summary())?,
+                _ => write!(f, ")")?,
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn calibration_resolves_to_an_available_kernel_and_is_stable() {
+        let a = calibration();
+        assert!(a.chosen != Kernel::Auto && a.chosen.available(), "{a:?}");
+        let b = calibration();
+        assert!(std::ptr::eq(a, b));
+        assert_eq!(a.chosen, b.chosen);
+        // Every available kernel was timed (when there is a choice at all).
+        let avail: Vec<Kernel> = KERNELS.into_iter().filter(|k| k.available()).collect();
+        if avail.len() > 1 {
+            let timed: Vec<Kernel> = a.timings.iter().map(|t| t.kernel).collect();
+            assert_eq!(timed, avail);
+            assert!(a.timings.iter().all(|t| t.median_ms > 0.0 && t.median_ms.is_finite()));
+            let best = a
+                .timings
+                .iter()
+                .map(|t| t.median_ms)
+                .fold(f64::INFINITY, f64::min);
+            assert!(a.timings.iter().any(|t| t.kernel == a.chosen && t.median_ms == best));
+        }
+        // Explicit requests never need it and never fault.
+        for k in KERNELS {
+            assert!(k.resolve().available());
+            assert!(k.resolve() as u8 <= k as u8);
+        }
+        eprintln!("calibration: {} ({})", a.chosen.name(), a.summary());
+    }
+
+    #[test]
+    fn portable_means_no_avx2_in_decoder_and_pyramid() {
+        assert_eq!(Kernel::Portable.resolve(), Kernel::Portable);
+        assert!(!use_avx2(Kernel::Portable));
+        for k in [Kernel::Avx2, Kernel::Avx512] {
+            if k.available() {
+                assert!(use_avx2(k));
+                assert_eq!(k.resolve(), k);
+            } else {
+                eprintln!("SKIPPED: {} not available on this CPU", k.name());
+            }
+        }
+    }
+
+    #[test]
+    fn report_text() {
+        let r = kernel_report(Kernel::Portable);
+        assert_eq!(r.kernel, Some(Kernel::Portable));
+        assert!(r.to_string().starts_with("portable (requested portable"), "{r}");
+    }
+}

@@ -1,0 +1,79 @@
+//! The one SIMD dispatch (`vision::simd`): a process-wide forced kernel (`flow_docking bench
+//! --kernel`) reaches the decoder, the pyramid and the grid solver alike, and forcing skips the
+//! calibration. One test function: the forced choice is process-wide state.
+
+use flow_docking::vision::decode::decode_into;
+use flow_docking::vision::lk::Kernel;
+use flow_docking::vision::pyramid::Pyramid;
+use flow_docking::vision::simd::{self, KERNELS};
+use flow_docking::vision::{FlowField, GreyImage, LkParams, LucasKanade};
+
+fn rgb(w: usize, h: usize) -> Vec<u8> {
+    (0..w * h * 3).map(|k| (k * 37 % 251) as u8).collect()
+}
+
+#[test]
+fn forced_kernel_reaches_decoder_pyramid_and_solver() {
+    let (w, h) = (77, 53);
+    let data = rgb(w, h);
+    let decode = || {
+        let mut g = GreyImage::default();
+        decode_into(w as u32, h as u32, "rgb8", false, 3 * w as u32, &data, &mut g).unwrap();
+        g
+    };
+    let pyramid = |g: &GreyImage| {
+        let mut p = Pyramid::new();
+        p.build(g, 3, 9, 4);
+        p.levels()
+            .iter()
+            .map(|l| (l.img.data.clone(), l.gx.data.clone(), l.gy.data.clone()))
+            .collect::<Vec<_>>()
+    };
+    let flow = |g: &GreyImage| {
+        let mut shifted = g.clone();
+        shifted.data.rotate_right(1);
+        let mut lk = LucasKanade::new(LkParams::default());
+        lk.push(g);
+        lk.push(&shifted);
+        let mut f = FlowField::default();
+        lk.grid_flow(&mut f);
+        (lk.kernel(), f.u, f.v, f.valid)
+    };
+
+    simd::set_forced(Kernel::Portable);
+    assert_eq!(simd::tier(), Kernel::Portable);
+    assert!(!simd::use_avx2(Kernel::Auto), "portable forced: no AVX2 in decoder/pyramid");
+    let g0 = decode();
+    let p0 = pyramid(&g0);
+    let f0 = flow(&g0);
+    assert_eq!(f0.0, Kernel::Portable);
+    // A forced choice never needs the measurement.
+    assert!(simd::calibration_if_done().is_none());
+    let r = simd::kernel_report(Kernel::Auto);
+    assert_eq!((r.kernel, r.source), (Some(Kernel::Portable), "forced"));
+
+    for k in [Kernel::Avx2, Kernel::Avx512] {
+        if !k.available() {
+            eprintln!("SKIPPED: {} not available on this CPU", k.name());
+            continue;
+        }
+        simd::set_forced(k);
+        assert_eq!(simd::tier(), k);
+        assert!(simd::use_avx2(Kernel::Auto));
+        let g = decode();
+        assert_eq!(g.data, g0.data, "{k:?}: decoder bits");
+        assert_eq!(pyramid(&g), p0, "{k:?}: pyramid bits");
+        assert_eq!(flow(&g).0, k);
+        eprintln!("{}: forced; decoder and pyramid bit-identical to portable", k.name());
+    }
+
+    // Back to the measured choice.
+    simd::set_forced(Kernel::Auto);
+    let chosen = simd::tier();
+    assert!(KERNELS.contains(&chosen) && chosen.available());
+    assert_eq!(simd::calibration().chosen, chosen);
+    assert_eq!(simd::tier(), chosen, "stable");
+    let r = simd::kernel_report(Kernel::Auto);
+    assert_eq!((r.kernel, r.source), (Some(chosen), "calibrated"));
+    eprintln!("calibrated: {r}");
+}
