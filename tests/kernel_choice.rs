@@ -77,3 +77,37 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
     assert_eq!((r.kernel, r.source), (Some(chosen), "calibrated"));
     eprintln!("calibrated: {r}");
 }
+
+/// Every SIMD intrinsic of the kernels is inlined into its target-feature function: an
+/// intrinsic compiled out of line (as happened to a closure in the AVX-512 lane sums: LLVM
+/// does not always inline a closure, and a closure does not get the caller's target features)
+/// is a call per operation with the vector passed through memory, which made the AVX-512
+/// kernel 2x slower than AVX2. Checked on the optimised binary's symbols (`nm`): no float
+/// AVX/AVX-512/FMA intrinsic may appear as a function of its own. (Integer AVX2 loads are left
+/// out: a dependency, aho-corasick, has them out of line.)
+#[test]
+fn no_simd_intrinsic_left_out_of_line() {
+    if cfg!(debug_assertions) {
+        eprintln!("SKIPPED: unoptimised build (intrinsics are never inlined there)");
+        return;
+    }
+    let bin = env!("CARGO_BIN_EXE_flow_docking");
+    let out = match std::process::Command::new("nm").arg("-C").arg(bin).output() {
+        Ok(o) if o.status.success() => o,
+        _ => {
+            eprintln!("SKIPPED: nm not available");
+            return;
+        }
+    };
+    let syms = String::from_utf8_lossy(&out.stdout);
+    let bad: Vec<&str> = syms
+        .lines()
+        .filter(|l| {
+            l.contains("core::core_arch::x86::avx512")
+                || l.contains("core::core_arch::x86::fma::")
+                || (l.contains("core::core_arch::x86::avx::_mm256_") && l.ends_with("_ps"))
+                || (l.contains("core::core_arch::x86::avx2::_mm256_") && l.ends_with("_ps"))
+        })
+        .collect();
+    assert!(bad.is_empty(), "intrinsics compiled out of line:\n{}", bad.join("\n"));
+}

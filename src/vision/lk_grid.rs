@@ -1055,15 +1055,35 @@ mod vx {
         }
         #[inline(always)]
         unsafe fn hsum8(v: [Self; 8]) -> [f32; 8] {
+            // No closure and no `array::map` here: a closure is compiled without the
+            // caller's target features, and when LLVM chose not to inline it (as in some
+            // builds) every intrinsic in it became an out-of-line call passing __m512 through
+            // memory, which made this kernel ~2x slower than AVX2 (flow 8.9 vs 4.1 ms at
+            // 640x480; the symbols `core_arch::x86::avx512f::_mm512_castps_pd` etc. in the
+            // binary give it away).
             unsafe {
-                let half = |a: __m512| {
-                    _mm256_add_ps(
-                        _mm512_castps512_ps256(a),
-                        _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(a), 1)),
-                    )
-                };
-                sums8(v.map(|x| half(x.0)))
+                sums8([
+                    half(v[0].0),
+                    half(v[1].0),
+                    half(v[2].0),
+                    half(v[3].0),
+                    half(v[4].0),
+                    half(v[5].0),
+                    half(v[6].0),
+                    half(v[7].0),
+                ])
             }
+        }
+    }
+
+    /// The sum of the two 256-bit halves of `a`.
+    #[inline(always)]
+    unsafe fn half(a: __m512) -> __m256 {
+        unsafe {
+            _mm256_add_ps(
+                _mm512_castps512_ps256(a),
+                _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(a), 1)),
+            )
         }
     }
 }

@@ -10,9 +10,12 @@
 //! 2. else the tier **measured** fastest on this CPU: once per process, lazily (on first use,
 //!    thread-safe), every available kernel runs the real grid solver on a small synthetic
 //!    textured pair with a known sub-pixel shift (see [`super::lk_grid::calibrate`]), a few
-//!    interleaved repetitions, and the lowest median thread CPU time wins. The widest kernel is
+//!    interleaved repetitions, and the lowest median thread CPU time wins (a kernel within
+//!    [`TIE_MARGIN`] of it counts as tied; ties go to the narrower kernel). The widest kernel is
 //!    not assumed to be the fastest: on a 2-vCPU AMD EPYC (Zen 4) VM the AVX-512 kernel took
-//!    2–3× the AVX2 one's time.
+//!    twice the AVX2 one's time in builds where LLVM left a closure of its lane sums out of
+//!    line (since fixed), and with 512-bit operations split in two it is no faster there
+//!    anyway.
 //!
 //! The decoder and the pyramid have AVX2 paths but no AVX-512 ones: they run AVX2 for the
 //! `Avx2` and `Avx512` tiers and the portable code for `Portable` ([`use_avx2`]). Every path of
@@ -166,18 +169,29 @@ pub struct Calibration {
     pub total_cpu_ms: f64,
 }
 
+/// A kernel within this fraction of the fastest median counts as tied with it, and of tied
+/// kernels the narrowest is chosen: two kernels equally fast within the noise (AVX2 and
+/// AVX-512 on Zen 4, which splits 512-bit operations in two) then give the same choice in
+/// every process, and the narrower one risks no AVX-512 clock reduction (older Intel CPUs).
+pub const TIE_MARGIN: f64 = 0.05;
+
 impl Calibration {
-    /// Picks the kernel of the lowest median (ties: the narrower one).
+    /// Picks the narrowest kernel whose median is within [`TIE_MARGIN`] of the lowest.
     pub fn from_timings(
         timings: Vec<KernelTiming>,
         workload: String,
         total_ms: f64,
         total_cpu_ms: f64,
     ) -> Self {
+        let best = timings
+            .iter()
+            .map(|t| t.median_ms)
+            .filter(|m| m.is_finite())
+            .fold(f64::INFINITY, f64::min);
         let chosen = timings
             .iter()
-            .filter(|t| t.median_ms.is_finite())
-            .min_by(|a, b| a.median_ms.total_cmp(&b.median_ms))
+            .filter(|t| t.median_ms <= best * (1.0 + TIE_MARGIN))
+            .min_by_key(|t| t.kernel as u8)
             .map_or(Kernel::Portable, |t| t.kernel);
         Self {
             chosen,
@@ -206,9 +220,10 @@ pub fn calibration() -> &'static Calibration {
     CALIBRATION.get_or_init(|| {
         let c = super::lk_grid::calibrate();
         log::info!(
-            "LK kernel: {} (measured fastest; medians {}; {}; calibration took {:.1} ms, {:.1} ms CPU)",
+            "LK kernel: {} (measured; medians {}, ties within {:.0} % to the narrower; {}; calibration took {:.1} ms, {:.1} ms CPU)",
             c.chosen.name(),
             c.summary(),
+            100.0 * TIE_MARGIN,
             c.workload,
             c.total_ms,
             c.total_cpu_ms
@@ -294,7 +309,8 @@ mod tests {
                 .iter()
                 .map(|t| t.median_ms)
                 .fold(f64::INFINITY, f64::min);
-            assert!(a.timings.iter().any(|t| t.kernel == a.chosen && t.median_ms == best));
+            let chosen = a.timings.iter().find(|t| t.kernel == a.chosen).unwrap();
+            assert!(chosen.median_ms <= best * (1.0 + TIE_MARGIN));
         }
         // Explicit requests never need it and never fault.
         for k in KERNELS {
@@ -316,6 +332,25 @@ mod tests {
                 eprintln!("SKIPPED: {} not available on this CPU", k.name());
             }
         }
+    }
+
+    #[test]
+    fn the_fastest_wins_and_ties_go_to_the_narrower() {
+        let t = |kernel, median_ms| KernelTiming {
+            kernel,
+            median_ms,
+            samples_ms: vec![median_ms],
+        };
+        let pick = |v: Vec<KernelTiming>| Calibration::from_timings(v, String::new(), 0.0, 0.0).chosen;
+        use Kernel::*;
+        // This VM before the hsum8 fix: AVX-512 twice the AVX2 time.
+        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.33)]), Avx2);
+        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.12)]), Avx512);
+        // Within 5 %: the narrower.
+        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, 0.168), t(Avx512, 0.162)]), Avx2);
+        assert_eq!(pick(vec![t(Portable, 0.10), t(Avx2, 0.16), t(Avx512, 0.33)]), Portable);
+        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, f64::NAN), t(Avx512, 0.33)]), Avx512);
+        assert_eq!(pick(vec![]), Portable);
     }
 
     #[test]
