@@ -18,7 +18,16 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
     let data = rgb(w, h);
     let decode = || {
         let mut g = GreyImage::default();
-        decode_into(w as u32, h as u32, "rgb8", false, 3 * w as u32, &data, &mut g).unwrap();
+        decode_into(
+            w as u32,
+            h as u32,
+            "rgb8",
+            false,
+            3 * w as u32,
+            &data,
+            &mut g,
+        )
+        .unwrap();
         g
     };
     let pyramid = |g: &GreyImage| {
@@ -42,7 +51,10 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
 
     simd::set_forced(Kernel::Portable);
     assert_eq!(simd::tier(), Kernel::Portable);
-    assert!(!simd::use_avx2(Kernel::Auto), "portable forced: no AVX2 in decoder/pyramid");
+    assert!(
+        !simd::use_avx2(Kernel::Auto),
+        "portable forced: no AVX2 in decoder/pyramid"
+    );
     let g0 = decode();
     let p0 = pyramid(&g0);
     let f0 = flow(&g0);
@@ -64,7 +76,10 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
         assert_eq!(g.data, g0.data, "{k:?}: decoder bits");
         assert_eq!(pyramid(&g), p0, "{k:?}: pyramid bits");
         assert_eq!(flow(&g).0, k);
-        eprintln!("{}: forced; decoder and pyramid bit-identical to portable", k.name());
+        eprintln!(
+            "{}: forced; decoder and pyramid bit-identical to portable",
+            k.name()
+        );
     }
 
     // Back to the measured choice.
@@ -109,5 +124,9 @@ fn no_simd_intrinsic_left_out_of_line() {
                 || (l.contains("core::core_arch::x86::avx2::_mm256_") && l.ends_with("_ps"))
         })
         .collect();
-    assert!(bad.is_empty(), "intrinsics compiled out of line:\n{}", bad.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "intrinsics compiled out of line:\n{}",
+        bad.join("\n")
+    );
 }

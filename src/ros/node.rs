@@ -978,7 +978,13 @@ impl Core {
                     ),
                     kv("divergence_ref", format!("{}", p.divergence_ref)),
                     kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
-                    kv("lk_kernel", crate::vision::lk_grid::kernel_report(crate::vision::lk::Kernel::from_param(&p.lk_kernel)).to_string()),
+                    kv(
+                        "lk_kernel",
+                        crate::vision::lk_grid::kernel_report(
+                            crate::vision::lk::Kernel::from_param(&p.lk_kernel),
+                        )
+                        .to_string(),
+                    ),
                     kv("latency_median_ms", format!("{med:.2}")),
                     kv("latency_p99_ms", format!("{p99:.2}")),
                 ],

@@ -1124,9 +1124,7 @@ pub(crate) fn calibration_pair() -> (super::GreyImage, super::GreyImage) {
     let img = |sx: f32, sy: f32| {
         let mut data = vec![128.0f32; w * h];
         for &(fx, fy, amp, ph) in &WAVES {
-            let cols: Vec<(f32, f32)> = (0..w)
-                .map(|x| (fx * (x as f32 - sx)).sin_cos())
-                .collect();
+            let cols: Vec<(f32, f32)> = (0..w).map(|x| (fx * (x as f32 - sx)).sin_cos()).collect();
             for (y, row) in data.chunks_exact_mut(w).enumerate() {
                 let (s, c) = (fy * (y as f32 - sy) + ph).sin_cos();
                 for (v, &(cs, cc)) in row.iter_mut().zip(&cols) {
@@ -1158,7 +1156,10 @@ pub fn calibrate() -> Calibration {
     if kernels.len() < 2 {
         return Calibration::from_timings(
             Vec::new(),
-            format!("{w}x{h}: only {} available, not timed", Kernel::Portable.name()),
+            format!(
+                "{w}x{h}: only {} available, not timed",
+                Kernel::Portable.name()
+            ),
             0.0,
             0.0,
         );
@@ -1214,7 +1215,11 @@ pub fn calibrate() -> Calibration {
         "{w}x{h} pyramid + grid flow, default lk.*, shift ({}, {}) px, {CALIBRATION_REPS} interleaved reps, {}",
         CALIBRATION_SHIFT.0,
         CALIBRATION_SHIFT.1,
-        if cpu_clock { "thread CPU time" } else { "wall time" }
+        if cpu_clock {
+            "thread CPU time"
+        } else {
+            "wall time"
+        }
     );
     Calibration::from_timings(
         timings,
@@ -2065,7 +2070,10 @@ mod tests {
                 // Only rounding separates the kernels: a status may flip at a threshold.
                 assert!(differ <= a.len() / 200, "{k:?}: {differ} validity flips");
             }
-            eprintln!("{}: compared with portable, grid and region flow agree", k.name());
+            eprintln!(
+                "{}: compared with portable, grid and region flow agree",
+                k.name()
+            );
         }
         eprintln!("every_kernel_gives_the_same_flow: {ran} SIMD kernel(s) compared with portable");
     }
@@ -2088,7 +2096,11 @@ mod tests {
             lk.push(&b);
             let mut f = FlowField::default();
             lk.grid_flow(&mut f);
-            assert!(f.valid_count() > f.len() * 7 / 10, "{k:?}: {}", f.valid_count());
+            assert!(
+                f.valid_count() > f.len() * 7 / 10,
+                "{k:?}: {}",
+                f.valid_count()
+            );
             let mut e: Vec<f32> = (0..f.len())
                 .filter(|&i| f.valid[i])
                 .map(|i| {
@@ -2098,7 +2110,11 @@ mod tests {
                 })
                 .collect();
             e.sort_by(f32::total_cmp);
-            assert!(e[e.len() / 2] < 0.02, "{k:?}: median error {}", e[e.len() / 2]);
+            assert!(
+                e[e.len() / 2] < 0.02,
+                "{k:?}: median error {}",
+                e[e.len() / 2]
+            );
         }
     }
 

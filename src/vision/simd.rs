@@ -303,7 +303,11 @@ mod tests {
         if avail.len() > 1 {
             let timed: Vec<Kernel> = a.timings.iter().map(|t| t.kernel).collect();
             assert_eq!(timed, avail);
-            assert!(a.timings.iter().all(|t| t.median_ms > 0.0 && t.median_ms.is_finite()));
+            assert!(
+                a.timings
+                    .iter()
+                    .all(|t| t.median_ms > 0.0 && t.median_ms.is_finite())
+            );
             let best = a
                 .timings
                 .iter()
@@ -341,15 +345,31 @@ mod tests {
             median_ms,
             samples_ms: vec![median_ms],
         };
-        let pick = |v: Vec<KernelTiming>| Calibration::from_timings(v, String::new(), 0.0, 0.0).chosen;
+        let pick =
+            |v: Vec<KernelTiming>| Calibration::from_timings(v, String::new(), 0.0, 0.0).chosen;
         use Kernel::*;
         // This VM before the hsum8 fix: AVX-512 twice the AVX2 time.
-        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.33)]), Avx2);
-        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.12)]), Avx512);
+        assert_eq!(
+            pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.33)]),
+            Avx2
+        );
+        assert_eq!(
+            pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.12)]),
+            Avx512
+        );
         // Within 5 %: the narrower.
-        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, 0.168), t(Avx512, 0.162)]), Avx2);
-        assert_eq!(pick(vec![t(Portable, 0.10), t(Avx2, 0.16), t(Avx512, 0.33)]), Portable);
-        assert_eq!(pick(vec![t(Portable, 0.40), t(Avx2, f64::NAN), t(Avx512, 0.33)]), Avx512);
+        assert_eq!(
+            pick(vec![t(Portable, 0.40), t(Avx2, 0.168), t(Avx512, 0.162)]),
+            Avx2
+        );
+        assert_eq!(
+            pick(vec![t(Portable, 0.10), t(Avx2, 0.16), t(Avx512, 0.33)]),
+            Portable
+        );
+        assert_eq!(
+            pick(vec![t(Portable, 0.40), t(Avx2, f64::NAN), t(Avx512, 0.33)]),
+            Avx512
+        );
         assert_eq!(pick(vec![]), Portable);
     }
 
@@ -357,6 +377,9 @@ mod tests {
     fn report_text() {
         let r = kernel_report(Kernel::Portable);
         assert_eq!(r.kernel, Some(Kernel::Portable));
-        assert!(r.to_string().starts_with("portable (requested portable"), "{r}");
+        assert!(
+            r.to_string().starts_with("portable (requested portable"),
+            "{r}"
+        );
     }
 }
