@@ -84,6 +84,7 @@
       min_eigenvalue: 0.001   # [(1/px)^2] Least λ_min of the window's gradient tensor / window area, (grey level/px)² on 0..255
       patch_step: 2   # [px] Spacing of the dense flow in divergence patches at patch.reference_width, scaled with the image like the patches (rounded; 4 px at 640 wide): every patch gets the same ~21×21 vectors at any resolution. 2 measured as accurate as 1 at 320×240 (replayed looming_wall/floor_wall: same τ errors); 4 at 320×240 aborted 1 of 100 closed-loop trials
       max_residual: 20.0   # Largest mean absolute residual of a valid flow vector (grey levels on 0..255), over the window's central block |x − x_k|, |y − y_k| ≤ ⌊r/2⌋ (7 × 7 pixels of the default window)
+      kernel: "auto"   # Instruction-set tier of the LK solver, the pyramid and the image decoder: "auto" (the kernel measured fastest on this CPU at start-up, ~10 ms once; within 5 % the narrower; the widest is not assumed fastest), or force "portable" (no SIMD), "avx2" or "avx512" (AVX-512 LK, AVX2 pyramid and decoder)
     enable_stamped_cmd_vel: false   # Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped)
     cmd_vel_frame_id: "base_link"   # header.frame_id of a stamped cmd_vel
     use_compressed: false   # Subscribe the image's /compressed topic (sensor_msgs/CompressedImage, JPEG or PNG) instead of the raw image

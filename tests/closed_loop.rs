@@ -42,8 +42,9 @@ fn std_of(v: &[f64]) -> f64 {
 }
 
 /// The first 20 trials of `flow_docking simulate --seed 1` with the defaults (the README's
-/// 100-trial batch: 100/100 docked, stop range 4.76 ± 0.15 cm along the heading, the nearer
-/// bumper corner 4.32 ± 0.36 cm, for the 5 cm stand-off; the whole-field estimator).
+/// 100-trial batch: 100/100 docked, stop range 4.75 ± 0.16 cm along the heading, 99/100 within
+/// ±1 cm, the nearer bumper corner 4.28 ± 0.37 cm, for the 5 cm stand-off; the whole-field
+/// estimator).
 #[test]
 fn twenty_rendered_trials_dock_at_the_standoff() {
     let params = Params::default();
@@ -60,10 +61,10 @@ fn twenty_rendered_trials_dock_at_the_standoff() {
         "20 trials: stop range mean {:.4} m, σ {:.4} m; corner σ {sdc:.4} m",
         mean, sd
     );
-    // Every stop along the heading within ±1 cm of the stand-off (achieved 100/100), the mean
-    // within ±0.5 cm (achieved −0.24 cm), the spread at most ~2× the achieved (0.15 cm); the
-    // nearer corner (closer by half the bumper × tan heading) within ±2 cm and σ ≤ 0.7 cm
-    // (achieved 0.36 cm; the FOE estimator's 0.69 cm).
+    // Every stop along the heading within ±1 cm of the stand-off (achieved 20/20; 99/100 in
+    // the batch), the mean within ±0.5 cm (achieved −0.25 cm), the spread at most ~2× the
+    // achieved (0.16 cm); the nearer corner (closer by half the bumper × tan heading) within
+    // ±2 cm and σ ≤ 0.7 cm (achieved 0.37 cm; the FOE estimator's 0.69 cm).
     for t in &s.per_trial {
         assert!(
             (t.stop_range_m - params.standoff_distance).abs() <= 0.01,
@@ -86,11 +87,13 @@ fn twenty_rendered_trials_dock_at_the_standoff() {
 }
 
 /// `simulate --harsh` (wall slanted 10°, heading up to 5°, rotation disturbances ×5, a grass
-/// wall, image noise 3, stand-off 0.15 m), a few trials: docked without collision. (README:
-/// 30 trials, field 30/30, FOE 28/30 with 2 foe_lost aborts, centre 30/30.)
+/// wall, image noise 3, stand-off 0.15 m), the first 12 trials (trial 10 once stopped 1.8 m
+/// from the wall on a single early τ: the observer now needs 3): docked without collision
+/// within ±1.5 cm along the heading. (README: 30 trials, field 30/30, 14.99 ± 0.34 cm, all
+/// within ±1 cm; FOE 28/30 with 2 foe_lost aborts; centre 30/30.)
 #[test]
 fn harsh_world_trials_dock() {
-    let args = flow_docking::sim::simulate_cmd::SimulateArgs::harsh_for_tests(6, 2);
+    let args = flow_docking::sim::simulate_cmd::SimulateArgs::harsh_for_tests(12, 2);
     let s = flow_docking::sim::simulate_cmd::run(
         &args,
         &|| -> anyhow::Result<Box<dyn WallRenderer>> {
@@ -108,4 +111,55 @@ fn harsh_world_trials_dock() {
             t.stop_range_m
         );
     }
+}
+
+/// A base with a 0.08 m/s motor deadband (README "Tuning"): without `min_drive_speed` the law's
+/// slow final approach stalls the base, the odometer (no odometry) counts travel that never
+/// happens and the approaches end far off the stand-off or at the wall; with
+/// `min_drive_speed` 0.1 every trial docks within ±1 cm along the heading.
+#[test]
+fn deadband_base_docks_with_min_drive_speed() {
+    let run = |extra: &str| {
+        let mut args = flow_docking::sim::simulate_cmd::SimulateArgs::harsh_for_tests(6, 2);
+        args.harsh = false;
+        args.seed = 11;
+        args.deadband = 0.08;
+        if !extra.is_empty() {
+            args.param.push(extra.to_string());
+        }
+        flow_docking::sim::simulate_cmd::run(
+            &args,
+            &flow_docking::sim::simulate_cmd::default_renderer,
+        )
+        .unwrap()
+    };
+    let with = run("min_drive_speed:=0.1");
+    eprintln!("deadband 0.08, min_drive_speed 0.1: {:?}", with.stop_range_m);
+    assert_eq!(with.collisions, 0, "{:?}", with.per_trial);
+    assert_eq!(with.docked, with.trials, "{:?}", with.per_trial);
+    for t in &with.per_trial {
+        assert!(
+            (t.stop_range_m - 0.05).abs() <= 0.01,
+            "trial {} stopped {:.4} m along the heading",
+            t.index,
+            t.stop_range_m
+        );
+    }
+    let without = run("");
+    let good = without
+        .per_trial
+        .iter()
+        .filter(|t| {
+            t.outcome == flow_docking::sim::trials::Outcome::Docked
+                && (t.stop_range_m - 0.05).abs() <= 0.01
+        })
+        .count();
+    eprintln!(
+        "deadband 0.08 without min_drive_speed: {} collisions, {good} of {} within 1 cm",
+        without.collisions, without.trials
+    );
+    assert!(
+        good < without.trials,
+        "the deadband no longer hurts without min_drive_speed: the README's claim is stale"
+    );
 }
