@@ -18,10 +18,10 @@ BIN="$(flow_docking_bin)"
 args=(--ros-args)
 while [ $# -gt 0 ]; do
   case "$1" in
-    --image) args+=(-r "/camera/image_raw:=$2"); shift 2 ;;
-    --camera-info) args+=(-r "/camera/camera_info:=$2"); shift 2 ;;
-    --cmd-vel) args+=(-r "/cmd_vel:=$2"); shift 2 ;;
-    --odom) args+=(-r "/odom:=$2" -p use_odometry:=true); shift 2 ;;
+    --image) args+=(-r "camera/image_raw:=$2"); shift 2 ;;
+    --camera-info) args+=(-r "camera/camera_info:=$2"); shift 2 ;;
+    --cmd-vel) args+=(-r "cmd_vel:=$2"); shift 2 ;;
+    --odom) args+=(-r "odom:=$2" -p use_odometry:=true); shift 2 ;;
     --stamped) args+=(-p enable_stamped_cmd_vel:=true); shift ;;
     --compressed) args+=(-p use_compressed:=true); shift ;;
     --autostart) args+=(-p autostart:=true); shift ;;

@@ -35,9 +35,9 @@ def _node(context):
     ros_args = [
         "--ros-args",
         "-r", f"__ns:={c('namespace')}",
-        "-r", f"/camera/image_raw:={c('image')}",
-        "-r", f"/camera/camera_info:={c('camera_info')}",
-        "-r", f"/cmd_vel:={c('cmd_vel')}",
+        "-r", f"camera/image_raw:={c('image')}",
+        "-r", f"camera/camera_info:={c('camera_info')}",
+        "-r", f"cmd_vel:={c('cmd_vel')}",
         "-p", f"enable_stamped_cmd_vel:={c('stamped')}",
         "-p", f"use_compressed:={c('compressed')}",
         "-p", f"autostart:={c('autostart')}",
@@ -51,9 +51,9 @@ def _node(context):
 def generate_launch_description():
     args = [
         ("namespace", "/", "namespace of the node"),
-        ("image", "/camera/image_raw", "sensor_msgs/Image topic"),
-        ("camera_info", "/camera/camera_info", "sensor_msgs/CameraInfo topic"),
-        ("cmd_vel", "/cmd_vel", "velocity command topic of the base"),
+        ("image", "camera/image_raw", "sensor_msgs/Image topic (relative: under the namespace)"),
+        ("camera_info", "camera/camera_info", "sensor_msgs/CameraInfo topic"),
+        ("cmd_vel", "cmd_vel", "velocity command topic of the base"),
         ("stamped", "false", "publish TwistStamped (Jazzy diff_drive_controller)"),
         ("compressed", "false", "subscribe <image>/compressed"),
         ("autostart", "false", "dock at once instead of waiting for ~/start"),

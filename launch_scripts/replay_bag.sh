@@ -17,8 +17,8 @@ node_args=(--ros-args -p autostart:=true)
 play_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
-    --image) node_args+=(-r "/camera/image_raw:=$2"); shift 2 ;;
-    --camera-info) node_args+=(-r "/camera/camera_info:=$2"); shift 2 ;;
+    --image) node_args+=(-r "camera/image_raw:=$2"); shift 2 ;;
+    --camera-info) node_args+=(-r "camera/camera_info:=$2"); shift 2 ;;
     --stamped) node_args+=(-p enable_stamped_cmd_vel:=true); shift ;;
     --compressed) node_args+=(-p use_compressed:=true); shift ;;
     --domain) export ROS_DOMAIN_ID="$2"; shift 2 ;;

@@ -210,10 +210,12 @@ fn main() -> anyhow::Result<()> {
         Some(Ok(a)) => a.log_level.unwrap_or(log::LevelFilter::Info),
         _ => log::LevelFilter::Info,
     };
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(
-        flow_docking::ros::log_filter(&level.as_str().to_ascii_lowercase()),
-    ))
-    .init();
+    // The console log; while a node runs, the same records also go to /rosout.
+    flow_docking::ros::rosout::init(env_logger::Builder::from_env(
+        env_logger::Env::default().default_filter_or(flow_docking::ros::log_filter(
+            &level.as_str().to_ascii_lowercase(),
+        )),
+    ));
     match cli.command {
         Cmd::Run { .. } => {
             let args = run_args.expect("parsed above")?;

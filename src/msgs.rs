@@ -322,6 +322,18 @@ pub struct Clock {
     pub clock: Time,
 }
 
+/// rcl_interfaces/msg/Log (`/rosout`; levels DEBUG 10, INFO 20, WARN 30, ERROR 40, FATAL 50)
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Log {
+    pub stamp: Time,
+    pub level: u8,
+    pub name: String,
+    pub msg: String,
+    pub file: String,
+    pub function: String,
+    pub line: u32,
+}
+
 /// diagnostic_msgs/msg/KeyValue
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct KeyValue {

@@ -134,7 +134,10 @@ fn deadband_base_docks_with_min_drive_speed() {
         .unwrap()
     };
     let with = run("min_drive_speed:=0.1");
-    eprintln!("deadband 0.08, min_drive_speed 0.1: {:?}", with.stop_range_m);
+    eprintln!(
+        "deadband 0.08, min_drive_speed 0.1: {:?}",
+        with.stop_range_m
+    );
     assert_eq!(with.collisions, 0, "{:?}", with.per_trial);
     assert_eq!(with.docked, with.trials, "{:?}", with.per_trial);
     for t in &with.per_trial {

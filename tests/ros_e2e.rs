@@ -303,7 +303,8 @@ fn docks_over_dds_with_runtime_parameters() {
 fn zero_velocity_on_stop_watchdog_and_shutdown() {
     note_dds_isolation();
     let d = domain(1);
-    // Also exercises remapping over DDS: namespace, node name and a remapped cmd_vel.
+    // Also exercises remapping over DDS: namespace, node name, and the relative default names
+    // (which the namespace moves to /robot1/...) remapped to the simulator's absolute ones.
     let mut node = NodeProcess::spawn(
         d,
         &[
@@ -316,7 +317,11 @@ fn zero_velocity_on_stop_watchdog_and_shutdown() {
             "-r",
             "__node:=dock",
             "-r",
-            "/cmd_vel:=/base/cmd_vel",
+            "cmd_vel:=/base/cmd_vel",
+            "-r",
+            "camera/image_raw:=/camera/image_raw",
+            "-r",
+            "camera/camera_info:=/camera/camera_info",
         ],
     );
     let probe = Probe::new(d, "/robot1/dock");

@@ -88,16 +88,24 @@ fn sweep_equals_separate_runs_and_recommends_by_the_criterion() {
             s.time_to_dock_mean_s
         );
     }
-    // The recommendation follows the criterion: it qualifies, and no qualifying setting ranks
-    // before it.
+    // The recommendation follows the criterion: it qualifies, its worst stop error is within
+    // 1 mm of the smallest among the qualifying, and none of those within it is faster.
     if let Some(r) = report.recommended {
         let best = &report.settings[r];
         assert!(best.qualifies());
-        for s in report.settings.iter().filter(|s| s.qualifies()) {
-            assert_ne!(
-                sweep::compare(s, best),
-                std::cmp::Ordering::Less,
-                "{} ranks before the recommended {}",
+        let q: Vec<&SettingResult> = report.settings.iter().filter(|s| s.qualifies()).collect();
+        let e_min = q
+            .iter()
+            .map(|s| s.stop_error_worst_m)
+            .fold(f64::INFINITY, f64::min);
+        assert!(best.stop_error_worst_m <= e_min + sweep::TIE_M);
+        for s in q
+            .iter()
+            .filter(|s| s.stop_error_worst_m <= e_min + sweep::TIE_M)
+        {
+            assert!(
+                s.time_to_dock_mean_s >= best.time_to_dock_mean_s,
+                "{} is as precise and faster than the recommended {}",
                 s.label(),
                 best.label()
             );

@@ -21,6 +21,8 @@ pub struct RosArgs {
     /// Remap rules `(from, to)` as given (already filtered to this node).
     pub remaps: Vec<(String, String)>,
     pub log_level: Option<log::LevelFilter>,
+    /// Publish the log on /rosout (`--disable-rosout-logs` turns it off, as in rcl).
+    pub rosout_logs: bool,
     pub domain_id: u16,
     /// Discovery and traffic restricted to 127.0.0.1.
     pub localhost_only: bool,
@@ -73,6 +75,7 @@ impl RosArgs {
         let mut files: Vec<String> = Vec::new();
         let mut raw_remaps: Vec<String> = Vec::new();
         let mut log_level = None;
+        let mut rosout_logs = true;
 
         let mut in_ros = false;
         let mut i = 0;
@@ -121,9 +124,15 @@ impl RosArgs {
                     notes.push(format!("ignored ROS argument {a} {}", value(i, a)?));
                     i += 2;
                 }
-                "--enable-rosout-logs"
-                | "--disable-rosout-logs"
-                | "--enable-stdout-logs"
+                "--enable-rosout-logs" => {
+                    rosout_logs = true;
+                    i += 1;
+                }
+                "--disable-rosout-logs" => {
+                    rosout_logs = false;
+                    i += 1;
+                }
+                "--enable-stdout-logs"
                 | "--disable-stdout-logs"
                 | "--enable-external-lib-logs"
                 | "--disable-external-lib-logs" => {
@@ -244,6 +253,7 @@ impl RosArgs {
             namespace,
             remaps,
             log_level,
+            rosout_logs,
             domain_id,
             localhost_only,
             notes,

@@ -133,14 +133,14 @@ impl Default for SimConfig {
             fps: 30.0,
             stamped: false,
             cmd_timeout: 0.5,
-            image_topic: topics::IMAGE.into(),
-            info_topic: topics::CAMERA_INFO.into(),
-            cmd_topic: topics::CMD_VEL.into(),
+            image_topic: format!("/{}", topics::IMAGE),
+            info_topic: format!("/{}", topics::CAMERA_INFO),
+            cmd_topic: format!("/{}", topics::CMD_VEL),
             frame_id: "camera_optical_frame".into(),
             max_duration: 120.0,
             subscribe_cmd_vel: true,
             publish_odometry: false,
-            odom_topic: topics::ODOM.into(),
+            odom_topic: format!("/{}", topics::ODOM),
             camera_own_participant: None,
         }
     }

@@ -20,10 +20,15 @@ pub mod demo;
 pub mod node;
 pub mod params_service;
 pub mod qos;
+pub mod rosout;
 pub mod types;
 
 /// env_logger filter for the node at `level`: RustDDS and ros2-client are quietened (RustDDS
 /// warns on every fragmented datagram, i.e. on every camera frame).
 pub fn log_filter(level: &str) -> String {
-    format!("{level},rustdds=warn,rustdds::network::udp_sender=error,ros2_client=warn")
+    // ros2-client's own ROS_DISTRO check warns on every start without a ROS install; the
+    // node checks ROS_DISTRO itself (`node::check_ros_distro`).
+    format!(
+        "{level},rustdds=warn,rustdds::network::udp_sender=error,ros2_client=warn,ros2_client::distributions=error"
+    )
 }

@@ -52,12 +52,15 @@ use crate::msgs;
 use crate::params::Params;
 use crate::pipeline::{Frame, FrameImage, Output, Pipeline};
 
-/// Default topic names (all remappable with `-r`).
+/// Default topic names (all remappable with `-r`). The robot's own topics are relative, so a
+/// namespace (`-r __ns:=/robot1`, a launch file's `namespace=`) moves them with the node
+/// (`/robot1/camera/image_raw`, `/robot1/cmd_vel`); `/clock` and `/diagnostics` stay absolute as
+/// in ROS 2.
 pub mod topics {
-    pub const IMAGE: &str = "/camera/image_raw";
-    pub const CAMERA_INFO: &str = "/camera/camera_info";
-    pub const ODOM: &str = "/odom";
-    pub const CMD_VEL: &str = "/cmd_vel";
+    pub const IMAGE: &str = "camera/image_raw";
+    pub const CAMERA_INFO: &str = "camera/camera_info";
+    pub const ODOM: &str = "odom";
+    pub const CMD_VEL: &str = "cmd_vel";
     pub const CLOCK: &str = "/clock";
     pub const DIAGNOSTICS: &str = "/diagnostics";
     pub const TAU: &str = "~/tau";
@@ -170,6 +173,7 @@ struct Core {
     start_srv: Server<msgs::TriggerRequest, msgs::TriggerResponse>,
     stop_srv: Server<msgs::TriggerRequest, msgs::TriggerResponse>,
     param_srv: ParamServers,
+    rosout: Option<RosoutOut>,
     image_topic: String,
     info_topic: String,
 
@@ -194,6 +198,48 @@ struct Core {
     summary: NodeSummary,
 }
 
+/// The node's `/rosout` publisher and the records queued for it ([`super::rosout`]).
+struct RosoutOut {
+    publisher: Publisher<msgs::Log>,
+    records: std::sync::mpsc::Receiver<super::rosout::Record>,
+    /// rcl's logger name of the node (`robot1.flow_docking`).
+    name: String,
+}
+
+impl RosoutOut {
+    /// Publishes every queued record.
+    fn flush(&self) {
+        while let Ok(r) = self.records.try_recv() {
+            if let Err(e) = self.publisher.publish(super::rosout::to_msg(r, &self.name)) {
+                // Not through `log`: that would queue another record.
+                eprintln!("/rosout publish failed: {e:?}");
+                break;
+            }
+        }
+    }
+}
+
+impl Drop for RosoutOut {
+    fn drop(&mut self) {
+        self.flush();
+        super::rosout::detach();
+    }
+}
+
+/// Checks ROS_DISTRO the way an integrator needs it: unset is normal (no ROS install is
+/// needed), another distribution than the messages' is worth a warning.
+fn check_ros_distro() {
+    match std::env::var("ROS_DISTRO") {
+        Err(_) => {
+            log::debug!("ROS_DISTRO is not set (no ROS 2 install needed; messages are Jazzy's)")
+        }
+        Ok(d) if d == "jazzy" || d == "rolling" => {}
+        Ok(d) => log::warn!(
+            "ROS_DISTRO={d}: the node speaks ROS 2 Jazzy's messages and graph conventions; peers of other distributions may not match"
+        ),
+    }
+}
+
 /// Runs the node until `shutdown` becomes true (Ctrl-C / SIGTERM in `flow_docking run`).
 pub fn run(args: RosArgs, shutdown: Arc<AtomicBool>) -> anyhow::Result<NodeSummary> {
     let ctx = make_context(args.domain_id, args.localhost_only)?;
@@ -206,6 +252,9 @@ pub async fn run_on(
     args: RosArgs,
     shutdown: Arc<AtomicBool>,
 ) -> anyhow::Result<NodeSummary> {
+    // Records from here on reach /rosout once its publisher exists.
+    let rosout_records = args.rosout_logs.then(super::rosout::attach);
+    check_ros_distro();
     for n in &args.notes {
         log::warn!("{n}");
     }
@@ -308,6 +357,18 @@ pub async fn run_on(
         srv_qos,
     )?;
     let param_srv = ParamServers::new(&mut node, &fqn)?;
+    let rosout = match rosout_records {
+        Some(records) => {
+            let q = qos::rosout();
+            let t = topic::<msgs::Log>(&node, "/rosout", &q)?;
+            Some(RosoutOut {
+                publisher: node.create_publisher(&t, Some(q))?,
+                records,
+                name: super::rosout::logger_name(&args.namespace, &args.node_name),
+            })
+        }
+        None => None,
+    };
 
     let pipeline = Pipeline::new(p.clone()).map_err(|e| anyhow::anyhow!("parameters: {e}"))?;
     log::info!(
@@ -348,6 +409,7 @@ pub async fn run_on(
         start_srv,
         stop_srv,
         param_srv,
+        rosout,
         image_topic,
         info_topic,
         sim_now: None,
@@ -372,6 +434,9 @@ pub async fn run_on(
     // autostart: begin the approach with the first frame (when the camera is live and the
     // stamp base known), not at launch, so a slow camera cannot trip the watchdog at once.
     core.autostart_pending = core.state.params.autostart;
+    // The declarations on /parameter_events, as rclcpp announces them.
+    core.param_srv
+        .announce(&core.state, msgs::Time::from_secs(core.node_now()));
 
     // The frame stream: exactly one of the two subscriptions exists.
     let mut frames: futures::stream::LocalBoxStream<'_, Incoming> = match (&raw_sub, &comp_sub) {
@@ -837,7 +902,15 @@ impl Core {
         }
         let pipeline = &mut self.pipeline;
         let mut apply = |p: &Params| pipeline.set_params(p.clone()).map_err(|e| e.to_string());
-        let outcome = self.param_srv.poll(&mut self.state, &mut apply);
+        let stamp = msgs::Time::from_secs(if self.args.use_sim_time {
+            self.sim_now.unwrap_or(0.0)
+        } else {
+            wall_now()
+        });
+        let outcome = self.param_srv.poll(&mut self.state, &mut apply, stamp);
+        if let Some(r) = &self.rosout {
+            r.flush();
+        }
         if !outcome.changed.is_empty() {
             log::info!(
                 "parameters changed at run time: {}",

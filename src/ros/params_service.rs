@@ -9,6 +9,12 @@
 //! Run-time changes are validated with [`Params::set_at_runtime`]; a refused value keeps the old
 //! one and the reply carries the reason. Accepted values go to the pipeline through the caller's
 //! `apply` (→ `Pipeline::set_params`, effective from the next frame).
+//!
+//! `/parameter_events` (`rcl_interfaces/msg/ParameterEvent`, QoS as rclcpp: reliable, volatile,
+//! keep last 1,000) hears of every parameter as rclcpp tells it: one event per declaration at
+//! start-up (`new_parameters`), one per parameter accepted by `set_parameters` and one per
+//! accepted `set_parameters_atomically` call (`changed_parameters`); `node` is the fully
+//! qualified name.
 
 use ros2_client::parameters::raw;
 use ros2_client::rcl_interfaces::{
@@ -20,6 +26,16 @@ use ros2_client::rcl_interfaces::{
 use ros2_client::{Name, Node, Server, ServiceMapping, ServiceTypeName};
 
 use crate::params::{ParamError, ParamKind, ParamSpec, ParamValue, Params};
+
+/// rcl_interfaces/msg/ParameterEvent (fields in .msg order).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct ParameterEvent {
+    pub stamp: crate::msgs::Time,
+    pub node: String,
+    pub new_parameters: Vec<raw::Parameter>,
+    pub changed_parameters: Vec<raw::Parameter>,
+    pub deleted_parameters: Vec<raw::Parameter>,
+}
 
 /// Name of the built-in parameter every ROS node has.
 pub const USE_SIM_TIME: &str = "use_sim_time";
@@ -336,6 +352,8 @@ pub struct ParamServers {
     set_atomic: Server<SetParametersRequest, SetParametersAtomicallyResponse>,
     list: Server<ListParametersRequest, ListParametersResponse>,
     describe: Server<DescribeParametersRequest, DescribeParametersResponse>,
+    events: ros2_client::Publisher<ParameterEvent>,
+    fqn: String,
 }
 
 /// What one poll of the services did.
@@ -398,14 +416,66 @@ impl ParamServers {
                 qos.clone(),
                 qos,
             )?,
+            events: {
+                let q = super::qos::parameter_events();
+                let topic = super::node::topic::<ParameterEvent>(node, "/parameter_events", &q)?;
+                node.create_publisher(&topic, Some(q))?
+            },
+            fqn: fqn.to_string(),
         })
     }
 
-    /// Answers every pending request (non-blocking).
+    fn publish_event(
+        &self,
+        stamp: crate::msgs::Time,
+        new: Vec<raw::Parameter>,
+        changed: Vec<raw::Parameter>,
+    ) {
+        let e = ParameterEvent {
+            stamp,
+            node: self.fqn.clone(),
+            new_parameters: new,
+            changed_parameters: changed,
+            deleted_parameters: Vec::new(),
+        };
+        if let Err(err) = self.events.publish(e) {
+            log::debug!("/parameter_events publish: {err:?}");
+        }
+    }
+
+    /// The declarations, as rclcpp announces them at start-up: one event per parameter.
+    pub fn announce(&self, state: &ParamState, stamp: crate::msgs::Time) {
+        for name in ParamState::names() {
+            if let Some(v) = state.get(name) {
+                let p = raw::Parameter {
+                    name: name.to_string(),
+                    value: to_ros(&v),
+                };
+                self.publish_event(stamp, vec![p], Vec::new());
+            }
+        }
+    }
+
+    /// The current values of `names` as Parameter messages.
+    fn values(state: &ParamState, names: &[String]) -> Vec<raw::Parameter> {
+        names
+            .iter()
+            .filter_map(|n| {
+                state.get(n).map(|v| raw::Parameter {
+                    name: n.clone(),
+                    value: to_ros(&v),
+                })
+            })
+            .collect()
+    }
+
+    /// Answers every pending request (non-blocking); accepted changes are published on
+    /// `/parameter_events` stamped `stamp`.
     pub fn poll(
         &self,
         state: &mut ParamState,
         apply: &mut dyn FnMut(&Params) -> Result<(), String>,
+        stamp: crate::msgs::Time,
     ) -> PollOutcome {
         let mut out = PollOutcome::default();
         while let Some((id, req)) = take(self.get.receive_request(), "get_parameters") {
@@ -449,6 +519,13 @@ impl ParamServers {
                     log::warn!("parameter {} not set: {}", p.name, r.reason);
                 }
             }
+            for name in &changed {
+                self.publish_event(
+                    stamp,
+                    Vec::new(),
+                    Self::values(state, std::slice::from_ref(name)),
+                );
+            }
             out.changed.extend(changed);
             reply(
                 self.set
@@ -461,8 +538,9 @@ impl ParamServers {
         ) {
             let result = state.set_atomically(&req.parameter, apply);
             if result.successful {
-                out.changed
-                    .extend(req.parameter.iter().map(|p| p.name.clone()));
+                let names: Vec<String> = req.parameter.iter().map(|p| p.name.clone()).collect();
+                self.publish_event(stamp, Vec::new(), Self::values(state, &names));
+                out.changed.extend(names);
             } else {
                 log::warn!("parameters not set: {}", result.reason);
             }

@@ -75,3 +75,25 @@ pub fn service() -> QosProfile {
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
 }
+
+/// `/parameter_events`, as rmw's parameter-events profile: reliable, volatile, keep last 1,000.
+pub fn parameter_events() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(20)),
+        })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 1000 })
+}
+
+/// `/rosout`, as rcl's rosout profile: reliable, transient local (a late rqt_console gets the
+/// recent records), keep last 1,000, lifespan 10 s.
+pub fn rosout() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(20)),
+        })
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1000 })
+        .lifespan(Some(Duration::from_secs(10)))
+}

@@ -49,6 +49,8 @@ ros_message! {
     msgs::Clock => "rosgraph_msgs" / "Clock",
     msgs::DiagnosticArray => "diagnostic_msgs" / "DiagnosticArray",
     msgs::DockingStatus => "flow_docking_msgs" / "DockingStatus",
+    msgs::Log => "rcl_interfaces" / "Log",
+    super::params_service::ParameterEvent => "rcl_interfaces" / "ParameterEvent",
 }
 
 impl Message for msgs::TriggerRequest {}

@@ -188,39 +188,46 @@ impl SettingResult {
     }
 }
 
-/// Orders settings from best to worst: fewer failures, then a smaller worst stop error (ties
-/// within [`TIE_M`]), then a shorter time to dock; a missing figure ranks last.
+/// Orders settings from best to worst without ties: fewer failures, then a smaller worst stop
+/// error, then a shorter time to dock; a missing figure ranks last.
 pub fn compare(a: &SettingResult, b: &SettingResult) -> std::cmp::Ordering {
     let nan_last = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
-    a.failures().cmp(&b.failures()).then_with(|| {
-        let (ea, eb) = (
-            nan_last(a.stop_error_worst_m),
-            nan_last(b.stop_error_worst_m),
-        );
-        if (ea - eb).abs() >= TIE_M || !(ea.is_finite() && eb.is_finite()) {
-            ea.total_cmp(&eb)
-        } else {
-            nan_last(a.time_to_dock_mean_s).total_cmp(&nan_last(b.time_to_dock_mean_s))
-        }
-    })
+    a.failures()
+        .cmp(&b.failures())
+        .then_with(|| nan_last(a.stop_error_worst_m).total_cmp(&nan_last(b.stop_error_worst_m)))
+        .then_with(|| nan_last(a.time_to_dock_mean_s).total_cmp(&nan_last(b.time_to_dock_mean_s)))
 }
 
-/// The recommended setting (module docs), by index.
+/// The recommended setting (module docs), by index: among the qualifying settings, those
+/// whose worst stop error is within [`TIE_M`] of the smallest one, the shortest mean time to
+/// dock (then the earliest in grid order).
 pub fn recommend(results: &[SettingResult]) -> Option<usize> {
-    (0..results.len())
+    let q: Vec<usize> = (0..results.len())
         .filter(|&i| results[i].qualifies())
-        .min_by(|&i, &j| compare(&results[i], &results[j]).then(i.cmp(&j)))
+        .collect();
+    let best = q
+        .iter()
+        .map(|&i| results[i].stop_error_worst_m)
+        .fold(f64::INFINITY, f64::min);
+    q.into_iter()
+        .filter(|&i| results[i].stop_error_worst_m <= best + TIE_M)
+        .min_by(|&i, &j| {
+            results[i]
+                .time_to_dock_mean_s
+                .total_cmp(&results[j].time_to_dock_mean_s)
+                .then(i.cmp(&j))
+        })
 }
 
-/// The worst setting by the same order, by index.
+/// The worst setting by [`compare`], by index.
 pub fn worst(results: &[SettingResult]) -> Option<usize> {
     (0..results.len()).max_by(|&i, &j| compare(&results[i], &results[j]).then(j.cmp(&i)))
 }
 
 /// The criterion, as printed beside the recommendation.
-pub const CRITERION: &str = "0 collisions, 0 aborts and 0 timeouts; then the smallest worst \
-     |stop error| (bumper centre along the heading − stand-off); ties within 1 mm broken by \
-     the shorter mean time to dock";
+pub const CRITERION: &str = "0 collisions, 0 aborts and 0 timeouts; of those, the settings whose \
+     worst |stop error| (bumper centre along the heading − stand-off) is within 1 mm of the \
+     smallest; of those, the shortest mean time to dock";
 
 #[cfg(test)]
 mod tests {
@@ -300,5 +307,15 @@ mod tests {
         // Outside the tie the smaller worst error wins regardless of time.
         let r = vec![result(0, 0.004, 20.0), result(0, 0.006, 5.0)];
         assert_eq!(recommend(&r), Some(0));
+        // The tie is measured from the smallest worst error, not pairwise: all three are
+        // within 1 mm of 3.7 mm, so the fastest wins (pairwise, 3.7 ~ 4.3 and 4.3 ~ 4.5 but
+        // 3.7 !~ 4.8 would depend on the order).
+        let r = vec![
+            result(0, 0.0037, 9.96),
+            result(0, 0.0043, 8.11),
+            result(0, 0.0046, 7.0),
+            result(0, 0.0048, 1.0),
+        ];
+        assert_eq!(recommend(&r), Some(2));
     }
 }

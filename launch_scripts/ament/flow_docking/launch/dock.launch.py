@@ -25,11 +25,9 @@ from launch_ros.substitutions import FindPackageShare
 
 # The node's own (unremapped) names of the topics it subscribes and publishes, and the launch
 # argument each is remapped to; the defaults are the same names, relative, so that they follow
-# the namespace. Each gets two rules, `name:=X` and `/name:=X`: the first matches a node that
-# declares the relative name, the second one that declares it absolute (the node of today:
-# /camera/image_raw, /camera/camera_info, /cmd_vel, /odom, see src/ros/node.rs `topics`). rcl
-# applies the first rule that matches; both have the same target. Drop the absolute rules once
-# the node's names are relative.
+# the namespace. Each gets two rules, `name:=X` and `/name:=X`: the first matches the node's
+# relative names (src/ros/node.rs `topics`), the second an older node that declared them
+# absolute. rcl applies the first rule that matches; both have the same target.
 REMAPS = [
     ("image", "camera/image_raw", "sensor_msgs/Image in (the node subscribes <image>/compressed with use_compressed)"),
     ("camera_info", "camera/camera_info", "sensor_msgs/CameraInfo in"),
