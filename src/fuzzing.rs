@@ -328,7 +328,7 @@ pub fn params_yaml(data: &[u8]) {
     };
     let mut p = Params::default();
     match p.apply_yaml(text, "flow_docking", "/") {
-        Ok(()) => {
+        Ok(_) => {
             assert!(
                 p.validate().is_ok(),
                 "accepted params file gives invalid parameters"

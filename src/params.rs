@@ -647,14 +647,17 @@ impl Params {
     }
 
     /// Applies a ROS 2 parameters file (`node: ros__parameters: {...}`; keys `/**`, the node's
-    /// name or its fully qualified name, `/**/name`). Nested maps become dotted names. Unknown
-    /// parameters are an error (a typo in a params file must not pass silently).
+    /// name or its fully qualified name, `/**/name`). Nested maps become dotted names. As in
+    /// rclcpp, a key this node does not declare is ignored (a robot-wide `/**` section holds
+    /// other nodes' parameters); it is returned as a warning, with a "did you mean" for a near
+    /// miss of a known name, so a typo does not pass silently. Type and range errors refuse the
+    /// whole file (all or nothing).
     pub fn apply_yaml(
         &mut self,
         text: &str,
         node_name: &str,
         namespace: &str,
-    ) -> Result<(), ParamError> {
+    ) -> Result<Vec<String>, ParamError> {
         let doc: serde_yaml::Value =
             serde_yaml::from_str(text).map_err(|e| ParamError::File(e.to_string()))?;
         let map = doc
@@ -679,11 +682,44 @@ impl Params {
             flatten("", inner, &mut values)?;
         }
         let mut typed = Vec::with_capacity(values.len());
+        let mut warnings = Vec::new();
         for (n, y) in values {
+            if Self::spec(&n).is_none() && n != "use_sim_time" {
+                warnings.push(Self::unknown_note(&n));
+                continue;
+            }
+            if n == "use_sim_time" {
+                continue;
+            }
             let v = yaml_to_value(&n, &y)?;
             typed.push((n.clone(), coerce(&n, v)));
         }
-        self.set_all(&typed)
+        self.set_all(&typed)?;
+        Ok(warnings)
+    }
+
+    /// "unknown parameter 'x' ignored", with "did you mean 'y'?" for a near miss.
+    pub fn unknown_note(name: &str) -> String {
+        match Self::suggest(name) {
+            Some(s) => format!("unknown parameter '{name}' ignored (did you mean '{s}'?)"),
+            None => format!("unknown parameter '{name}' ignored (not a parameter of this node)"),
+        }
+    }
+
+    /// The known parameter `name` most likely meant: the same last component in another
+    /// group (`grid_step` → `lk.grid_step`), or within 2 edits (`gian` → `gain`).
+    pub fn suggest(name: &str) -> Option<&'static str> {
+        let leaf = |n: &str| n.rsplit('.').next().unwrap_or(n).to_string();
+        let specs = Self::specs();
+        if let Some(s) = specs.iter().find(|s| leaf(s.name) == leaf(name)) {
+            return Some(s.name);
+        }
+        specs
+            .iter()
+            .map(|s| (edit_distance(s.name, name), s.name))
+            .filter(|(d, _)| *d <= 2)
+            .min_by_key(|(d, _)| *d)
+            .map(|(_, n)| n)
     }
 
     /// All parameters as a ROS 2 parameters file (the content of config/flow_docking.yaml).
@@ -946,13 +982,33 @@ mod tests {
         p.apply_yaml(text, "flow_docking", "/").unwrap();
         assert_eq!(p.gain, 2.5);
         assert_eq!(p.patch_size, 30.0);
-        let typo = "/**:\n  ros__parameters:\n    gian: 1.0\n";
-        assert!(matches!(
-            p.apply_yaml(typo, "flow_docking", "/"),
-            Err(ParamError::Unknown(_))
-        ));
+        // A key this node does not know is ignored with a warning (a near miss named).
+        let typo =
+            "/**:\n  ros__parameters:\n    gian: 1.0\n    other_node_key: 3\n    grid_step: 4\n";
+        let w = p.apply_yaml(typo, "flow_docking", "/").unwrap();
+        assert_eq!(w.len(), 3, "{w:?}");
+        assert!(w[0].contains("did you mean 'gain'"), "{w:?}");
+        assert!(w[1].contains("not a parameter of this node"), "{w:?}");
+        assert!(w[2].contains("did you mean 'lk.grid_step'"), "{w:?}");
+        assert_eq!(p.gain, 2.5, "ignored keys change nothing");
         let bad = "/**:\n  ros__parameters:\n    gain: -4.0\n    max_speed: 0.2\n";
         assert!(p.apply_yaml(bad, "flow_docking", "/").is_err());
         assert_eq!(p.max_speed, Params::default().max_speed, "all-or-nothing");
     }
+}
+
+/// Levenshtein distance (for "did you mean").
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
 }

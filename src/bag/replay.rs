@@ -545,15 +545,22 @@ pub fn apply_ros_args(params: &mut Params, args: &[String]) -> Result<(), ParamE
                 let (name, value) = kv.split_once(":=").ok_or_else(|| {
                     ParamError::File(format!("-p expects name:=value, got {kv:?}"))
                 })?;
-                let v = Params::parse_value(name, value)?;
-                params.set(name, &v)?;
+                if Params::spec(name).is_none() {
+                    // As the node: a parameter it does not declare is ignored, with a warning.
+                    log::warn!("-p {}", Params::unknown_note(name));
+                } else {
+                    let v = Params::parse_value(name, value)?;
+                    params.set(name, &v)?;
+                }
                 i += 1;
             }
             "--params-file" => {
                 let f = arg(i + 1, "--params-file")?;
                 let text = std::fs::read_to_string(&f)
                     .map_err(|e| ParamError::File(format!("{f}: {e}")))?;
-                params.apply_yaml(&text, NODE_NAME, "/")?;
+                for w in params.apply_yaml(&text, NODE_NAME, "/")? {
+                    log::warn!("{f}: {w}");
+                }
                 i += 1;
             }
             "-r" | "--remap" | "--log-level" | "-e" | "--enclave" => {

@@ -56,6 +56,13 @@ pub enum ArgsError {
 /// Default base name of the node.
 pub const DEFAULT_NODE_NAME: &str = "flow_docking";
 
+/// A parameter source of the command line.
+#[derive(Clone, Debug)]
+enum Source {
+    File(String),
+    Param(String, String),
+}
+
 impl RosArgs {
     /// Parses the arguments after the subcommand (`flow_docking run <args>`) with the process
     /// environment.
@@ -71,8 +78,8 @@ impl RosArgs {
         base: Params,
     ) -> Result<Self, ArgsError> {
         let mut notes = Vec::new();
-        let mut overrides: Vec<(String, String)> = Vec::new();
-        let mut files: Vec<String> = Vec::new();
+        // Parameter files and `-p` in command-line order: rcl applies them so, the later wins.
+        let mut sources: Vec<Source> = Vec::new();
         let mut raw_remaps: Vec<String> = Vec::new();
         let mut log_level = None;
         let mut rosout_logs = true;
@@ -102,11 +109,12 @@ impl RosArgs {
             match a {
                 "-p" | "--param" => {
                     let v = value(i, a)?;
-                    overrides.push(split_assign(a, &v)?);
+                    let (n, t) = split_assign(a, &v)?;
+                    sources.push(Source::Param(n, t));
                     i += 2;
                 }
                 "--params-file" => {
-                    files.push(value(i, a)?);
+                    sources.push(Source::File(value(i, a)?));
                     i += 2;
                 }
                 "-r" | "--remap" => {
@@ -171,44 +179,54 @@ impl RosArgs {
 
         let mut params = base;
         let mut use_sim_time = false;
-        for path in &files {
-            let text = std::fs::read_to_string(path).map_err(|e| ArgsError::ParamsFile {
-                path: path.clone(),
-                err: e.to_string(),
-            })?;
-            let (text, sim) = take_use_sim_time(&text, &node_name, &namespace).map_err(|err| {
-                ArgsError::ParamsFile {
-                    path: path.clone(),
-                    err,
-                }
-            })?;
-            if let Some(s) = sim {
-                use_sim_time = s;
-            }
-            params
-                .apply_yaml(&text, &node_name, &namespace)
-                .map_err(|e| ArgsError::ParamsFile {
-                    path: path.clone(),
-                    err: e.to_string(),
-                })?;
-        }
-        for (name, text) in &overrides {
-            if name == "use_sim_time" {
-                use_sim_time = match Params::parse_value(name, text)? {
-                    ParamValue::Bool(b) => b,
-                    other => {
-                        return Err(ParamError::Type {
-                            name: name.clone(),
-                            expected: "bool",
-                            got: other.to_string(),
-                        }
-                        .into());
+        for source in &sources {
+            match source {
+                Source::File(path) => {
+                    let text =
+                        std::fs::read_to_string(path).map_err(|e| ArgsError::ParamsFile {
+                            path: path.clone(),
+                            err: e.to_string(),
+                        })?;
+                    let (text, sim) =
+                        take_use_sim_time(&text, &node_name, &namespace).map_err(|err| {
+                            ArgsError::ParamsFile {
+                                path: path.clone(),
+                                err,
+                            }
+                        })?;
+                    if let Some(s) = sim {
+                        use_sim_time = s;
                     }
-                };
-                continue;
+                    let warnings =
+                        params
+                            .apply_yaml(&text, &node_name, &namespace)
+                            .map_err(|e| ArgsError::ParamsFile {
+                                path: path.clone(),
+                                err: e.to_string(),
+                            })?;
+                    notes.extend(warnings.into_iter().map(|w| format!("{path}: {w}")));
+                }
+                Source::Param(name, text) if name == "use_sim_time" => {
+                    use_sim_time = match Params::parse_value(name, text)? {
+                        ParamValue::Bool(b) => b,
+                        other => {
+                            return Err(ParamError::Type {
+                                name: name.clone(),
+                                expected: "bool",
+                                got: other.to_string(),
+                            }
+                            .into());
+                        }
+                    };
+                }
+                Source::Param(name, _) if Params::spec(name).is_none() => {
+                    notes.push(format!("-p {}", Params::unknown_note(name)));
+                }
+                Source::Param(name, text) => {
+                    let v = Params::parse_value(name, text)?;
+                    params.set(name, &v)?;
+                }
             }
-            let v = Params::parse_value(name, text)?;
-            params.set(name, &v)?;
         }
 
         let domain_id = match env("ROS_DOMAIN_ID")
@@ -489,10 +507,32 @@ mod tests {
         )
         .unwrap();
         let fs = f.to_str().unwrap();
+        // Command-line order, as rcl: the later source wins.
         let a = parse(&["--ros-args", "-p", "gain:=1.5", "--params-file", fs], &[]).unwrap();
-        assert_eq!(a.params.gain, 1.5, "-p wins over a file whatever the order");
+        assert_eq!(a.params.gain, 3.0, "the file after -p wins");
         assert_eq!(a.params.max_speed, 0.3);
         assert!(a.use_sim_time);
+        let a = parse(&["--ros-args", "--params-file", fs, "-p", "gain:=1.5"], &[]).unwrap();
+        assert_eq!(a.params.gain, 1.5, "-p after the file wins");
+        // A robot-wide file with other nodes' keys: ignored with a note, not an error.
+        let g = dir.path().join("robot.yaml");
+        std::fs::write(
+            &g,
+            "/**:\n  ros__parameters:\n    wheel_radius: 0.05\n    gian: 2.0\n    gain: 0.7\n",
+        )
+        .unwrap();
+        let a = parse(&["--ros-args", "--params-file", g.to_str().unwrap()], &[]).unwrap();
+        assert_eq!(a.params.gain, 0.7);
+        assert!(
+            a.notes.iter().any(|n| n.contains("'wheel_radius' ignored")),
+            "{:?}",
+            a.notes
+        );
+        assert!(
+            a.notes.iter().any(|n| n.contains("did you mean 'gain'")),
+            "{:?}",
+            a.notes
+        );
     }
 
     #[test]
@@ -509,10 +549,11 @@ mod tests {
             parse(&["--ros-args", "-p", "gain:=-1"], &[]),
             Err(ArgsError::Param(ParamError::Range { .. }))
         ));
-        assert!(matches!(
-            parse(&["--ros-args", "-p", "nope:=1"], &[]),
-            Err(ArgsError::Param(ParamError::Unknown(_)))
-        ));
+        // An unknown -p is ignored with a note (rclcpp ignores overrides it never declares).
+        let a = parse(&["--ros-args", "-p", "nope:=1", "-p", "gian:=1.0"], &[]).unwrap();
+        assert_eq!(a.notes.len(), 2, "{:?}", a.notes);
+        assert!(a.notes[1].contains("did you mean 'gain'"), "{:?}", a.notes);
+        assert_eq!(a.params, Params::default());
         assert!(matches!(
             parse(&["--bogus"], &[]),
             Err(ArgsError::Unknown(_))

@@ -134,12 +134,19 @@ pub fn build_params(args: &SimulateArgs) -> anyhow::Result<Params> {
     }
     if let Some(f) = &args.params_file {
         let text = std::fs::read_to_string(f)?;
-        p.apply_yaml(&text, "flow_docking", "/")?;
+        for w in p.apply_yaml(&text, "flow_docking", "/")? {
+            log::warn!("{}: {w}", f.display());
+        }
     }
     for kv in &args.param {
         let (name, value) = kv
             .split_once(":=")
             .ok_or_else(|| anyhow::anyhow!("-p expects name:=value, got '{kv}'"))?;
+        if Params::spec(name).is_none() {
+            // As the node: ignored with a warning (a near miss named).
+            log::warn!("-p {}", Params::unknown_note(name));
+            continue;
+        }
         let v = Params::parse_value(name, value)?;
         p.set(name, &v)?;
     }
