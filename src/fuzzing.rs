@@ -38,6 +38,21 @@ pub const ENCODINGS: &[&str] = &[
     "",
     "MONO8",
     "jpeg",
+    // Appended (the seeds' first bytes above keep their encodings).
+    "bayer_bggr8",
+    "bayer_gbrg8",
+    "bayer_grbg8",
+    "bayer_rggb16",
+    "bayer_bggr16",
+    "bayer_gbrg16",
+    "bayer_grbg16",
+    "rgb16",
+    "bgr16",
+    "rgba16",
+    "bgra16",
+    "nv12",
+    "nv21",
+    "nv24",
 ];
 
 /// Little byte reader; past the end it yields zeros (so every input is a valid program).

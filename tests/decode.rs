@@ -79,6 +79,8 @@ fn padded_rows_every_layout() {
         ("bgra8", 4, [10, 20, 30, 40]),
         ("uyvy", 2, [10, 20, 30, 40]),
         ("yuyv", 2, [10, 20, 30, 40]),
+        ("rgb16", 6, [10, 20, 30, 40]),
+        ("bgra16", 8, [10, 20, 30, 40]),
     ];
     for &(enc, bpp, vals) in cases {
         let step = 2 * bpp + 3;
@@ -93,6 +95,12 @@ fn padded_rows_every_layout() {
                     data[o..o + 2].copy_from_slice(&w.to_le_bytes());
                 }
                 "rgb8" | "bgra8" => data[o..o + 3].fill(v),
+                "rgb16" | "bgra16" => {
+                    for c in 0..3 {
+                        let w = v as u16 * 257;
+                        data[o + 2 * c..o + 2 * c + 2].copy_from_slice(&w.to_le_bytes());
+                    }
+                }
                 "uyvy" => data[o + 1] = v,
                 "yuyv" => data[o] = v,
                 _ => unreachable!(),
@@ -148,6 +156,41 @@ fn malformed_inputs() {
         decode(3, 1, "yuv422", false, 6, &[0; 6]),
         Err(DecodeError::OddWidthForYuv)
     );
+    // The encodings real drivers add: Bayer needs a whole 2×2 quad, 16-bit rows twice the
+    // bytes, NV12/NV21 their chroma plane (⌈height/2⌉ rows of 2·⌈width/2⌉ bytes).
+    assert_eq!(
+        decode(1, 8, "bayer_grbg8", false, 1, &[0; 8]),
+        Err(DecodeError::BayerTooSmall {
+            width: 1,
+            height: 8
+        })
+    );
+    assert_eq!(
+        decode(4, 2, "bayer_rggb16", false, 7, &[0; 16]),
+        Err(DecodeError::StepTooSmall { step: 7, min: 8 })
+    );
+    assert_eq!(
+        decode(4, 2, "rgba16", true, 32, &[0; 63]),
+        Err(DecodeError::DataTooShort {
+            len: 63,
+            needed: 64
+        })
+    );
+    assert_eq!(
+        decode(4, 4, "nv12", false, 4, &[0; 16]),
+        Err(DecodeError::DataTooShort {
+            len: 16,
+            needed: 24
+        })
+    );
+    assert_eq!(
+        decode(5, 3, "nv21", false, 5, &[0; 100]),
+        Err(DecodeError::StepTooSmallForChroma { step: 5, min: 6 })
+    );
+    assert_eq!(
+        decode(2, 2, "nv24", false, 2, &[0; 12]),
+        Err(DecodeError::UnknownEncoding("nv24".into()))
+    );
     // A wide row (width·bpp beyond u16, computed in u64) with a short step.
     assert_eq!(
         decode(16_000_000, 4, "rgba8", false, 1000, &[]),
@@ -173,6 +216,14 @@ fn malformed_inputs() {
         decode(2, 1000, "mono8", false, u32::MAX, &[0; 100]),
         Err(DecodeError::DataTooShort { .. })
     ));
+    assert!(matches!(
+        decode(2, 1000, "nv12", false, u32::MAX, &[0; 100]),
+        Err(DecodeError::DataTooShort { .. })
+    ));
+    assert!(matches!(
+        decode(3, 1, "bayer_bggr16", false, u32::MAX, &[]),
+        Err(DecodeError::BayerTooSmall { .. })
+    ));
 }
 
 proptest! {
@@ -187,6 +238,10 @@ proptest! {
             Just("mono8"), Just("mono16"), Just("rgb8"), Just("bgr8"), Just("rgba8"), Just("bgra8"),
             Just("yuv422"), Just("uyvy"), Just("yuv422_yuy2"), Just("yuyv"), Just("8UC1"),
             Just("16UC1"), Just("bayer_rggb8"), Just(""),
+            Just("bayer_bggr8"), Just("bayer_gbrg8"), Just("bayer_grbg8"), Just("bayer_rggb16"),
+            Just("bayer_bggr16"), Just("bayer_gbrg16"), Just("bayer_grbg16"), Just("rgb16"),
+            Just("bgr16"), Just("rgba16"), Just("bgra16"), Just("nv12"), Just("nv21"),
+            Just("nv24"),
         ],
         big in any::<bool>(),
     ) {

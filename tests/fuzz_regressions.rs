@@ -234,6 +234,13 @@ fn write_seeds() {
         d.extend((0..8 * 4 * 4).map(|k| (k * 37 % 251) as u8));
         put("image_decode", &format!("{enc}"), &d);
     }
+    // The encodings appended later (Bayer, 16-bit colour, NV12/NV21): 8 bytes/px is the most
+    // any of them needs, NV12/NV21 take 1.5 rows per row.
+    for (i, enc) in fuzzing::ENCODINGS.iter().enumerate().skip(18) {
+        let mut d = vec![i as u8, 1, 8, 0, 4, 0];
+        d.extend((0..8 * 4 * 8).map(|k| (k * 37 % 251) as u8));
+        put("image_decode", &format!("{enc}"), &d);
+    }
     // cdr_messages: selector + a valid message of each type.
     let hdr = Header {
         stamp: Time { sec: 1, nanosec: 5 },
