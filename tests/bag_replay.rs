@@ -574,3 +574,258 @@ fn rendered_looming_wall_replay() {
         .unwrap();
     }
 }
+
+/// Every encoding the decoder knows, written to a bag as a real driver would send it (padded
+/// rows, both byte orders, Bayer mosaics, NV12/NV21 with their chroma plane), replayed: no
+/// frame is rejected, and each frame read back from the bag decodes to the scene's grey
+/// (BT.601 luma of its colour).
+#[test]
+fn every_supported_encoding_replays_and_decodes() {
+    use flow_docking::bag::frames::{FrameReader, select_topics};
+    use flow_docking::vision::GreyImage;
+    use flow_docking::vision::decode::decode_into;
+    const W: usize = 64;
+    const H: usize = 48;
+    let k = Intrinsics {
+        width: W as u32,
+        height: H as u32,
+        fx: 55.0,
+        fy: 55.0,
+        cx: 31.5,
+        cy: 23.5,
+        distortion: flow_docking::camera::Distortion::None,
+    };
+    // The scene: the wall texture with a colour cast.
+    let rgb = |x: usize, y: usize| -> [u8; 3] {
+        let g = texture(x as f64 * 0.004, y as f64 * 0.004);
+        [
+            (g * 0.9 + 10.0).round() as u8,
+            g.round() as u8,
+            (g * 0.8).round() as u8,
+        ]
+    };
+    let luma = |c: [u8; 3]| 0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32;
+    let y8 = move |x: usize, y: usize| luma(rgb(x, y)).round() as u8;
+    let put16 = |d: &mut Vec<u8>, v: u16, big: bool| {
+        d.extend_from_slice(&if big {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        })
+    };
+    // (encoding, is_bigendian, step, data, max |error| against the scene's luma inside and on
+    // the border)
+    let mut frames: Vec<(&str, bool, usize, Vec<u8>, (f32, f32))> = Vec::new();
+    let pad = 5;
+    // Packed formats: one pixel → bytes; rows padded with junk.
+    type Px = Box<dyn Fn(usize, usize, &mut Vec<u8>)>;
+    let packed: Vec<(&str, bool, usize, Px, f32)> = vec![
+        (
+            "mono8",
+            false,
+            1,
+            Box::new(move |x, y, d| d.push(y8(x, y))),
+            0.5,
+        ),
+        (
+            "mono16",
+            true,
+            2,
+            Box::new(move |x, y, d| put16(d, y8(x, y) as u16 * 257, true)),
+            0.5,
+        ),
+        (
+            "rgb8",
+            false,
+            3,
+            Box::new(move |x, y, d| d.extend(rgb(x, y))),
+            1e-3,
+        ),
+        (
+            "bgra8",
+            false,
+            4,
+            Box::new(move |x, y, d| {
+                let [r, g, b] = rgb(x, y);
+                d.extend([b, g, r, 255]);
+            }),
+            1e-3,
+        ),
+        (
+            "rgb16",
+            false,
+            6,
+            Box::new(move |x, y, d| {
+                for c in rgb(x, y) {
+                    put16(d, c as u16 * 257, false);
+                }
+            }),
+            1e-3,
+        ),
+        (
+            "bgra16",
+            true,
+            8,
+            Box::new(move |x, y, d| {
+                let [r, g, b] = rgb(x, y);
+                for c in [b, g, r, 255] {
+                    put16(d, c as u16 * 257, true);
+                }
+            }),
+            1e-3,
+        ),
+    ];
+    for (enc, big, bpp, px, tol) in packed {
+        let step = W * bpp + pad;
+        let mut d = Vec::with_capacity(step * H);
+        for y in 0..H {
+            for x in 0..W {
+                px(x, y, &mut d);
+            }
+            d.resize((y + 1) * step, 0xEE);
+        }
+        frames.push((enc, big, step, d, (tol, tol)));
+    }
+    // YUYV (Y0 U Y1 V), neutral chroma.
+    let mut d = Vec::new();
+    for y in 0..H {
+        for x in 0..W {
+            d.push(y8(x, y));
+            d.push(128);
+        }
+    }
+    frames.push(("yuyv", false, 2 * W, d, (0.5, 0.5)));
+    // NV12 / NV21: the Y plane, then ⌈H/2⌉ interleaved chroma rows of the same step.
+    for enc in ["nv12", "nv21"] {
+        let step = W + pad;
+        let mut d = vec![0xEEu8; step * (H + H.div_ceil(2))];
+        for y in 0..H {
+            for x in 0..W {
+                d[y * step + x] = y8(x, y);
+            }
+        }
+        d[step * H..].fill(128);
+        frames.push((enc, false, step, d, (0.5, 0.5)));
+    }
+    // Bayer: each pixel samples its quad position's channel. The grey is a luma-weighted 3×3
+    // average of the mosaic (see vision::decode::bayer_into), so inside it differs from the
+    // pixel's own luma by the texture's local curvature (a few grey levels here), on the
+    // border by up to one pixel's change of each channel.
+    for (enc, big) in [
+        ("bayer_rggb8", false),
+        ("bayer_bggr8", false),
+        ("bayer_gbrg8", false),
+        ("bayer_grbg8", false),
+        ("bayer_rggb16", true),
+        ("bayer_gbrg16", false),
+    ] {
+        let pattern = &enc[6..10];
+        let bits16 = enc.ends_with("16");
+        let bps = if bits16 { 2 } else { 1 };
+        let step = W * bps + pad;
+        let mut d = Vec::with_capacity(step * H);
+        for y in 0..H {
+            for x in 0..W {
+                let colour = pattern.as_bytes()[2 * (y & 1) + (x & 1)];
+                let c = rgb(x, y);
+                let v = match colour {
+                    b'r' => c[0],
+                    b'g' => c[1],
+                    _ => c[2],
+                };
+                if bits16 {
+                    put16(&mut d, v as u16 * 257, big);
+                } else {
+                    d.push(v);
+                }
+            }
+            d.resize((y + 1) * step, 0xEE);
+        }
+        // Measured when written: inside 2.8–3.1, on the border 9.3–10.1 (the reflection takes
+        // a colour from the inner neighbour, and the texture changes up to ~10 levels/px).
+        frames.push((enc, big, step, d, (4.0, 12.0)));
+    }
+
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("encodings");
+    let mut w = RosbagWriter::create(&dir, WriteOptions::default()).unwrap();
+    w.add_topic("/cam/image_raw", msgdefs::IMAGE, &[]).unwrap();
+    w.add_topic("/cam/camera_info", msgdefs::CAMERA_INFO, &[])
+        .unwrap();
+    for (i, (enc, big, step, data, _)) in frames.iter().enumerate() {
+        let t = 5_000_000_000 + i as i64 * 50_000_000;
+        let header = Header {
+            stamp: Time::from_nanos(t),
+            frame_id: "c".into(),
+        };
+        let img = Image {
+            header: header.clone(),
+            height: H as u32,
+            width: W as u32,
+            encoding: enc.to_string(),
+            is_bigendian: *big as u8,
+            step: *step as u32,
+            data: data.clone(),
+        };
+        w.write_msg("/cam/image_raw", t, &img).unwrap();
+        w.write_msg(
+            "/cam/camera_info",
+            t + 1,
+            &CameraInfo::from_intrinsics(header, &k),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+
+    let bag = Bag::open(&dir).unwrap();
+    let r = replay(&bag, Params::default(), &ReplayOptions::default()).unwrap();
+    assert_eq!(r.frames.decode_errors, 0);
+    assert_eq!(r.rows.len(), frames.len());
+    for (row, f) in r.rows.iter().zip(&frames) {
+        let warning = row.warning.as_deref().unwrap_or("");
+        assert!(!warning.contains("image rejected"), "{}: {warning}", f.0);
+    }
+
+    let sel = select_topics(&bag, None, None, None).unwrap();
+    let reader = FrameReader::new(&bag, sel).unwrap();
+    let mut grey = GreyImage::default();
+    let mut n = 0;
+    for (bf, (enc, big, step, data, tol)) in reader.zip(&frames) {
+        n += 1;
+        let im = &bf.image;
+        assert_eq!(
+            (&*im.encoding, im.is_bigendian, im.step as usize, &im.data),
+            (*enc, *big, *step, data),
+            "the bag carries the frame unchanged"
+        );
+        decode_into(
+            im.width,
+            im.height,
+            &im.encoding,
+            im.is_bigendian,
+            im.step,
+            &im.data,
+            &mut grey,
+        )
+        .unwrap_or_else(|e| panic!("{enc}: {e}"));
+        assert_eq!((grey.width, grey.height), (W, H));
+        // Largest error inside and on the first/last row and column.
+        let (mut inner, mut border) = (0.0f32, 0.0f32);
+        for y in 0..H {
+            for x in 0..W {
+                let e = (grey.get(x, y) - luma(rgb(x, y))).abs();
+                if x == 0 || y == 0 || x == W - 1 || y == H - 1 {
+                    border = border.max(e);
+                } else {
+                    inner = inner.max(e);
+                }
+            }
+        }
+        println!("{enc:>13}: largest |grey − luma| inside {inner:.3}, on the border {border:.3}");
+        assert!(
+            inner <= tol.0 && border <= tol.1,
+            "{enc}: {inner}, {border} > {tol:?}"
+        );
+    }
+    assert_eq!(n, frames.len());
+}
