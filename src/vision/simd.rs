@@ -11,7 +11,7 @@
 //!    thread-safe), every available kernel runs the real grid solver on a small synthetic
 //!    textured pair with a known sub-pixel shift (see [`super::lk_grid::calibrate`]), a few
 //!    interleaved repetitions, and the lowest median thread CPU time wins (a kernel within
-//!    [`TIE_MARGIN`] of it counts as tied; ties go to the narrower kernel). The widest kernel is
+//!    [`TIE_MARGIN`] (25 %) of it counts as tied; ties go to the narrower kernel). The widest kernel is
 //!    not assumed to be the fastest: on a 2-vCPU AMD EPYC (Zen 4) VM the AVX-512 kernel took
 //!    twice the AVX2 one's time in builds where LLVM left a closure of its lane sums out of
 //!    line (since fixed), and with 512-bit operations split in two it is no faster there
@@ -173,7 +173,12 @@ pub struct Calibration {
 /// kernels the narrowest is chosen: two kernels equally fast within the noise (AVX2 and
 /// AVX-512 on Zen 4, which splits 512-bit operations in two) then give the same choice in
 /// every process, and the narrower one risks no AVX-512 clock reduction (older Intel CPUs).
-pub const TIE_MARGIN: f64 = 0.05;
+/// The kernels' flows agree to the last bits on the test pairs but not always in a closed
+/// loop (the sub-pixel iterations' exits can differ), so a choice that flips between processes
+/// makes `simulate --seed` irreproducible: with 5 % it flipped in 6 of 20 processes on that
+/// VM (calibration medians 0.14 vs 0.15 ms, noise larger than the margin), hence 25 %, well
+/// inside what a genuinely wider kernel gains where it pays (1.3-2x).
+pub const TIE_MARGIN: f64 = 0.25;
 
 impl Calibration {
     /// Picks the narrowest kernel whose median is within [`TIE_MARGIN`] of the lowest.
@@ -357,7 +362,7 @@ mod tests {
             pick(vec![t(Portable, 0.40), t(Avx2, 0.16), t(Avx512, 0.12)]),
             Avx512
         );
-        // Within 5 %: the narrower.
+        // Within 25 %: the narrower.
         assert_eq!(
             pick(vec![t(Portable, 0.40), t(Avx2, 0.168), t(Avx512, 0.162)]),
             Avx2
@@ -367,7 +372,7 @@ mod tests {
             Portable
         );
         assert_eq!(
-            pick(vec![t(Portable, 0.40), t(Avx2, f64::NAN), t(Avx512, 0.33)]),
+            pick(vec![t(Portable, 0.45), t(Avx2, f64::NAN), t(Avx512, 0.33)]),
             Avx512
         );
         assert_eq!(pick(vec![]), Portable);
