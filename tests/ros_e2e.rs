@@ -455,3 +455,73 @@ fn use_sim_time_follows_clock_topic() {
     );
     assert!(sim.iter().all(|s| *s <= sim_t + 1e-6) && sim.windows(2).all(|w| w[1] >= w[0]));
 }
+
+/// Malformed frames arriving at 30 Hz: /diagnostics says that frames arrive and are
+/// rejected, with the count and the last reason — not that no image arrives.
+#[test]
+fn diagnostics_say_frames_are_rejected() {
+    note_dds_isolation();
+    let d = domain(9);
+    let mut node = NodeProcess::spawn(d, &["-p", "diagnostics_period:=0.2"]);
+    let mut probe = Probe::new(d, "/flow_docking");
+    let q = flow_docking::ros::qos::camera_output(5);
+    let t = flow_docking::ros::node::topic::<msgs::Image>(&probe.node, "/camera/image_raw", &q)
+        .unwrap();
+    let publisher = probe
+        .node
+        .create_publisher::<msgs::Image>(&t, Some(q))
+        .unwrap();
+    let bad = |i: u32| msgs::Image {
+        header: msgs::Header {
+            stamp: msgs::Time {
+                sec: 100 + (i / 30) as i32,
+                nanosec: (i % 30) * 33_333_333,
+            },
+            frame_id: "camera".into(),
+        },
+        height: 48,
+        width: 64,
+        encoding: "rgb8".into(),
+        is_bigendian: 0,
+        step: 100, // < 64 × 3
+        data: vec![128; 100 * 48],
+    };
+    let mut found = None;
+    let t0 = Instant::now();
+    let mut i = 0;
+    while t0.elapsed() < Duration::from_secs(15) && found.is_none() {
+        let _ = publisher.publish(bad(i));
+        i += 1;
+        std::thread::sleep(Duration::from_millis(33));
+        for a in probe.diagnostics() {
+            for s in a.status {
+                let get = |k: &str| {
+                    s.values
+                        .iter()
+                        .find(|kv| kv.key == k)
+                        .map(|kv| kv.value.clone())
+                        .unwrap_or_default()
+                };
+                if s.message.contains("rejected") {
+                    found = Some((
+                        s.level,
+                        s.message.clone(),
+                        get("frames_rejected"),
+                        get("last_rejection"),
+                    ));
+                }
+            }
+        }
+    }
+    println!("{found:?} after {i} malformed frames");
+    let (level, message, count, last) = found.expect("no /diagnostics saying frames are rejected");
+    assert!(!message.contains("no image"), "{message}");
+    assert!(message.contains("/camera/image_raw"), "{message}");
+    assert!(level >= 1, "level {level}");
+    assert!(
+        count.parse::<u64>().is_ok_and(|n| n > 0),
+        "frames_rejected {count:?}"
+    );
+    assert!(last.contains("step"), "last_rejection {last:?}");
+    drop(node.terminate());
+}

@@ -106,6 +106,9 @@ pub struct NodeSummary {
     pub frames_processed: u64,
     /// Frames skipped because a newer one was already queued.
     pub frames_dropped: u64,
+    /// Processed frames the pipeline could not use at all (malformed, unknown encoding, no
+    /// intrinsics, a bad stamp).
+    pub frames_rejected: u64,
     /// Image arrival → cmd_vel published (ms), per processed frame that published.
     pub latencies_ms: Vec<f64>,
     pub final_state: Option<DockState>,
@@ -190,6 +193,10 @@ struct Core {
     last_output: Option<Output>,
     last_processing_ms: f64,
     last_warning: Option<(String, Instant)>,
+    /// The last rejected frame's reason and when.
+    last_rejection: Option<(String, Instant)>,
+    /// Frames processed and rejected since the last /diagnostics.
+    diag_window: (u64, u64),
     throttle: Throttle,
     autostart_pending: bool,
     last_diag: Instant,
@@ -424,6 +431,8 @@ pub async fn run_on(
         last_output: None,
         last_processing_ms: f64::NAN,
         last_warning: None,
+        last_rejection: None,
+        diag_window: (0, 0),
         throttle: Throttle::default(),
         last_diag: Instant::now(),
         rate_window: (0, Instant::now()),
@@ -725,6 +734,14 @@ impl Core {
             self.throttle.warn(&key, w);
             self.last_warning = Some((w.clone(), Instant::now()));
         }
+        self.diag_window.0 += 1;
+        if out.estimate.is_none() {
+            if let Some(w) = &out.warning {
+                self.summary.frames_rejected += 1;
+                self.diag_window.1 += 1;
+                self.last_rejection = Some((w.clone(), Instant::now()));
+            }
+        }
         // ~/tau: the τ the law acted on, whichever estimate supplied it.
         if out.command.tau.is_finite() {
             let _ = self.tau.publish(msgs::Float64 {
@@ -939,6 +956,7 @@ impl Core {
         if self.last_diag.elapsed().as_secs_f64() >= self.state.params.diagnostics_period {
             self.last_diag = Instant::now();
             let d = self.diagnostics();
+            self.diag_window = (0, 0);
             if let Err(e) = self.diag.publish(d) {
                 log::debug!("diagnostics publish: {e:?}");
             }
@@ -959,8 +977,28 @@ impl Core {
             Some(Err(e)) => format!("parameters (bad camera_info: {e})"),
             None => "parameters (no camera_info)".to_string(),
         };
+        // Frames that arrive and are rejected: say so, with the count and the last reason
+        // (not "no image").
+        let (seen, rejected) = self.diag_window;
+        let rejecting = rejected > 0;
+        let rejection = self.last_rejection.as_ref().map(|(r, _)| r.as_str());
+        let rejection_msg = format!(
+            "{rejected} of {seen} frames on {} rejected since the last report: {}",
+            self.image_topic,
+            rejection.unwrap_or("")
+        );
         let (level, message) = if self.last_state == DockState::Aborted {
-            (2u8, "aborted".to_string())
+            let why = self
+                .last_output
+                .as_ref()
+                .map_or("", |o| o.command.reason.as_str());
+            if rejecting {
+                (2u8, format!("aborted ({why}); {rejection_msg}"))
+            } else {
+                (2u8, format!("aborted ({why})"))
+            }
+        } else if rejecting && !stale {
+            (if rejected == seen { 2u8 } else { 1u8 }, rejection_msg)
         } else if stale {
             (
                 3u8,
@@ -1006,6 +1044,8 @@ impl Core {
                     kv("frames_received", s.frames_received.to_string()),
                     kv("frames_processed", s.frames_processed.to_string()),
                     kv("frames_dropped", s.frames_dropped.to_string()),
+                    kv("frames_rejected", s.frames_rejected.to_string()),
+                    kv("last_rejection", rejection.unwrap_or("").to_string()),
                     kv("intrinsics", intrinsics_src),
                     kv(
                         "odometry",
