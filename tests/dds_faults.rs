@@ -866,6 +866,15 @@ fn odometry_goes_stale_mid_approach() {
     let z = sim.first_zero_since(t_stale).unwrap();
     let why = wait_state(&probe, t_stale, 3.0, &["aborted", "idle", "docked"]);
     sim.wait_at_rest(t_stale, 3.0, "odometry stopped");
+    // /diagnostics say why (issue 15: "say what is wrong").
+    let said = wait_until(Duration::from_secs(4), || {
+        probe
+            .diagnostics()
+            .iter()
+            .flat_map(|a| a.status.iter())
+            .any(|s| s.message.contains("stale_odometry") || s.message.contains("no odometry"))
+    });
+    assert!(said, "/diagnostics do not say that the odometry stopped");
 
     // While stale, ~/start is refused: no motion.
     let r = probe.start();

@@ -999,6 +999,15 @@ impl Core {
             }
         } else if rejecting && !stale {
             (if rejected == seen { 2u8 } else { 1u8 }, rejection_msg)
+        } else if self.odom_sub.is_some() && !stale && !self.odometry_fresh() {
+            (
+                1u8,
+                format!(
+                    "no odometry on {} for more than {} s (use_odometry: an approach cannot start or continue)",
+                    self.args.resolve(topics::ODOM),
+                    p.watchdog_timeout
+                ),
+            )
         } else if stale {
             (
                 3u8,
