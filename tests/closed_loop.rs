@@ -42,7 +42,7 @@ fn std_of(v: &[f64]) -> f64 {
 }
 
 /// The first 20 trials of `flow_docking simulate --seed 1` with the defaults (the README's
-/// 100-trial batch: 100/100 docked, stop range 4.75 ± 0.16 cm along the heading, 99/100 within
+/// 100-trial batch: 100/100 docked, stop range 4.75 ± 0.17 cm along the heading, 99/100 within
 /// ±1 cm, the nearer bumper corner 4.28 ± 0.37 cm, for the 5 cm stand-off; the whole-field
 /// estimator).
 #[test]
@@ -63,7 +63,7 @@ fn twenty_rendered_trials_dock_at_the_standoff() {
     );
     // Every stop along the heading within ±1 cm of the stand-off (achieved 20/20; 99/100 in
     // the batch), the mean within ±0.5 cm (achieved −0.25 cm), the spread at most ~2× the
-    // achieved (0.16 cm); the nearer corner (closer by half the bumper × tan heading) within
+    // achieved (0.17 cm); the nearer corner (closer by half the bumper × tan heading) within
     // ±2 cm and σ ≤ 0.7 cm (achieved 0.37 cm; the FOE estimator's 0.69 cm).
     for t in &s.per_trial {
         assert!(
