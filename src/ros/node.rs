@@ -735,12 +735,10 @@ impl Core {
             self.last_warning = Some((w.clone(), Instant::now()));
         }
         self.diag_window.0 += 1;
-        if out.estimate.is_none() {
-            if let Some(w) = &out.warning {
-                self.summary.frames_rejected += 1;
-                self.diag_window.1 += 1;
-                self.last_rejection = Some((w.clone(), Instant::now()));
-            }
+        if let (None, Some(w)) = (&out.estimate, &out.warning) {
+            self.summary.frames_rejected += 1;
+            self.diag_window.1 += 1;
+            self.last_rejection = Some((w.clone(), Instant::now()));
         }
         // ~/tau: the τ the law acted on, whichever estimate supplied it.
         if out.command.tau.is_finite() {
