@@ -799,3 +799,180 @@ mod tests {
         assert!(r.flow(320.0, 240.0).0 < -4.0);
     }
 }
+
+/// What `flow_docking bench --sequence BAG` measured: the whole pipeline over consecutive
+/// frames of a recording, every stage running as in life (the FOE valid or not, the patches,
+/// the field fit, the supervisor approaching).
+#[derive(Clone, Debug, Serialize)]
+pub struct SequenceReport {
+    pub bag: String,
+    pub image_topic: String,
+    pub width: u32,
+    pub height: u32,
+    pub encoding: String,
+    /// Frames timed (the first, which has no pair yet, is not counted).
+    pub frames: usize,
+    /// Passes over the sequence (`--runs`, each from a fresh pipeline).
+    pub passes: usize,
+    /// Per-frame `Pipeline::on_frame` (decode → command), wall and thread CPU ms.
+    pub frame_ms_median: f64,
+    pub frame_ms_p90: f64,
+    pub frame_cpu_ms_median: f64,
+    pub frame_cpu_ms_p90: f64,
+    pub stages: StageMedians,
+    /// Frames on which the FOE patches ran (the FOE was valid), of `frames`.
+    pub frames_with_foe: usize,
+    pub kernel: String,
+    pub kernel_source: String,
+    pub cpu: String,
+}
+
+fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// The CPU model and the SIMD features that matter here (for the report beside each figure).
+pub fn cpu_description() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
+                .and_then(|l| l.split_once(':').map(|(_, v)| v.trim().to_string()))
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    #[allow(unused_mut)]
+    let mut features: Vec<&str> = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        for (f, on) in [
+            ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+            ("fma", std::arch::is_x86_feature_detected!("fma")),
+            ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+        ] {
+            if on {
+                features.push(f);
+            }
+        }
+    }
+    format!(
+        "{model} ({} threads; {})",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        features.join(", ")
+    )
+}
+
+/// Times the pipeline frame after frame over `bag`'s images (read into memory first, so bag
+/// I/O is not timed), `passes` times from a fresh pipeline each, at most `max_frames` frames.
+pub fn run_sequence(
+    bag_path: &Path,
+    params: crate::params::Params,
+    passes: usize,
+    max_frames: usize,
+) -> anyhow::Result<SequenceReport> {
+    use crate::bag::frames::{FrameReader, select_topics};
+    let _ = crate::vision::simd::calibration();
+    let bag = crate::bag::Bag::open(bag_path)?;
+    let sel = select_topics(&bag, None, None, None)?;
+    let image_topic = sel.image.clone();
+    let frames: Vec<_> = FrameReader::new(&bag, sel)?
+        .take(max_frames.max(2))
+        .collect();
+    anyhow::ensure!(
+        frames.len() >= 2,
+        "{}: fewer than two frames",
+        bag_path.display()
+    );
+    let first = &frames[0].image;
+    let (mut wall, mut cpu) = (Vec::new(), Vec::new());
+    let mut st: [Vec<f64>; 7] = Default::default();
+    let mut with_foe = 0;
+    let mut timed = 0;
+    let mut kernel = String::new();
+    for _ in 0..passes.max(1) {
+        let mut pipe = crate::pipeline::Pipeline::new(params.clone())?;
+        for (k, f) in frames.iter().enumerate() {
+            if k == 0 {
+                pipe.start(f.stamp);
+            }
+            let frame = crate::pipeline::Frame {
+                stamp: f.stamp,
+                image: crate::pipeline::FrameImage::Raw {
+                    width: f.image.width,
+                    height: f.image.height,
+                    encoding: &f.image.encoding,
+                    is_bigendian: f.image.is_bigendian,
+                    step: f.image.step,
+                    data: &f.image.data,
+                },
+                intrinsics: f.intrinsics,
+                measured_speed: f.measured_speed,
+            };
+            let c = thread_cpu_ms();
+            let t = Instant::now();
+            let out = pipe.on_frame(&frame);
+            let total = t.elapsed().as_secs_f64() * 1e3;
+            let c = thread_cpu_ms() - c;
+            if k == 0 {
+                continue;
+            }
+            timed += 1;
+            wall.push(total);
+            cpu.push(c);
+            let s = pipe.estimator().stage_times();
+            let parts = [
+                s.pyramid_ms,
+                s.grid_ms,
+                s.foe_ms,
+                s.patches_foe_ms,
+                s.patches_centre_ms,
+                s.field_ms,
+            ];
+            if s.patches_foe_ms.is_finite() && out.estimate.as_ref().is_some_and(|e| e.foe.valid) {
+                with_foe += 1;
+            }
+            let est: f64 = parts.iter().filter(|v| v.is_finite()).sum();
+            st[0].push(total - est);
+            for (v, x) in st[1..].iter_mut().zip(parts) {
+                if x.is_finite() {
+                    v.push(x);
+                }
+            }
+        }
+        kernel = pipe.estimator().tracker().kernel().name().to_string();
+    }
+    let [s0, s1, s2, s3, s4, s5, s6] = st;
+    Ok(SequenceReport {
+        bag: bag_path.display().to_string(),
+        image_topic,
+        width: first.width,
+        height: first.height,
+        encoding: first.encoding.clone(),
+        frames: timed,
+        passes: passes.max(1),
+        frame_ms_median: percentile(wall.clone(), 0.5),
+        frame_ms_p90: percentile(wall, 0.9),
+        frame_cpu_ms_median: percentile(cpu.clone(), 0.5),
+        frame_cpu_ms_p90: percentile(cpu, 0.9),
+        stages: StageMedians {
+            decode_and_control_ms: median(s0),
+            pyramid_ms: median(s1),
+            grid_ms: median(s2),
+            foe_ms: median(s3),
+            patches_foe_ms: median(s4),
+            patches_centre_ms: median(s5),
+            field_ms: median(s6),
+        },
+        frames_with_foe: with_foe,
+        kernel,
+        kernel_source: crate::vision::simd::kernel_report(crate::vision::simd::Kernel::Auto)
+            .source
+            .to_string(),
+        cpu: cpu_description(),
+    })
+}

@@ -57,6 +57,14 @@ enum Cmd {
         /// Render a synthetic textured-wall pair with known motion instead.
         #[arg(long)]
         synthetic: bool,
+        /// Time the whole pipeline frame after frame over a recording (a rosbag2 directory or
+        /// file, or an MCAP): per-frame median and p90, per-stage medians (--runs passes over
+        /// at most --max-frames frames; the default parameters, `lk.kernel` as measured).
+        #[arg(long, conflicts_with_all = ["frames", "synthetic"])]
+        sequence: Option<std::path::PathBuf>,
+        /// Most frames of --sequence.
+        #[arg(long, default_value_t = 600)]
+        max_frames: usize,
         /// Size of the synthetic pair, WxH.
         #[arg(long, default_value = "640x480")]
         size: String,
@@ -275,6 +283,50 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Cmd::Bench {
+            sequence: Some(bag),
+            runs,
+            max_frames,
+            json,
+            kernel,
+            ..
+        } => {
+            let kernel = flow_docking::vision::lk::Kernel::parse(&kernel).ok_or_else(|| {
+                anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable")
+            })?;
+            flow_docking::vision::lk_grid::set_auto_kernel(kernel);
+            // --runs counts passes over the sequence here (default 50 is for pairs).
+            let passes = if runs == 50 { 3 } else { runs };
+            let r = flow_docking::bench::run_sequence(
+                &bag,
+                flow_docking::params::Params::default(),
+                passes,
+                max_frames,
+            )?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{} ({}, {}x{} {}): {} frames x {} passes; per frame median {:.2} ms, p90 {:.2} ms (CPU {:.2} / {:.2} ms); FOE patches on {} frames; stages {:?}; kernel {} ({}); {}",
+                    r.bag,
+                    r.image_topic,
+                    r.width,
+                    r.height,
+                    r.encoding,
+                    r.frames / r.passes,
+                    r.passes,
+                    r.frame_ms_median,
+                    r.frame_ms_p90,
+                    r.frame_cpu_ms_median,
+                    r.frame_cpu_ms_p90,
+                    r.frames_with_foe,
+                    r.stages,
+                    r.kernel,
+                    r.kernel_source,
+                    r.cpu
+                );
+            }
+        }
+        Cmd::Bench {
             frames,
             synthetic,
             size,
@@ -288,6 +340,7 @@ fn main() -> anyhow::Result<()> {
             flow_out,
             save_pair,
             kernel,
+            ..
         } => {
             let kernel = flow_docking::vision::lk::Kernel::parse(&kernel).ok_or_else(|| {
                 anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable")
