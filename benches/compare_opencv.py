@@ -6,6 +6,8 @@ preset, for reference), all on one core, interleaved round by round.
 Usage:
   python3 benches/compare_opencv.py [--sizes 320x240,640x480,1280x720] [--rounds 5] [--runs 20]
                                     [--frames A.png B.png] [--bin target/release/flow_docking]
+  python3 benches/compare_opencv.py --sequence RENDER_DIR [--rounds 5]   (whole pipeline vs DIS
+                                    over a `flow_docking render` sequence, thread CPU medians)
 
 Without --frames, each size's synthetic pair (textured wall, known homography) is rendered by
 `flow_docking bench --synthetic --save-pair`, so end-point errors (EPE) against ground truth
@@ -120,6 +122,39 @@ def time_dis(a, b, pts, args):
     return (float(np.median(times)), float(np.median(cpu))), fl, np.isfinite(fl).all(axis=1)
 
 
+def bench_sequence(binary, render_dir, args):
+    """`--sequence DIR` (a `flow_docking render` output: frame_%05d.png + bag/): our whole
+    pipeline frame after frame over the bag (`bench --sequence`), and DIS ultrafast (flow
+    only) over the same consecutive frames, interleaved round by round on one core."""
+    frames = sorted(f for f in os.listdir(render_dir) if f.startswith("frame_") and f.endswith(".png"))
+    imgs = [cv2.imread(os.path.join(render_dir, f), cv2.IMREAD_GRAYSCALE) for f in frames]
+    if len(imgs) < 2:
+        raise SystemExit(f"{render_dir}: fewer than two frame_*.png")
+    ours, dis_cpu = [], []
+    for _ in range(args.rounds):
+        out = subprocess.run(["taskset", "-c", "0", binary, "bench", "--sequence",
+                              os.path.join(render_dir, "bag"), "--runs", "1", "--json"],
+                             check=True, capture_output=True, text=True).stdout
+        ours.append(json.loads(out))
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        per = []
+        for a, b in zip(imgs, imgs[1:]):
+            c = time.thread_time()
+            dis.calc(a, b, None)
+            per.append((time.thread_time() - c) * 1e3)
+        dis_cpu.append(float(np.median(per)))
+    med = lambda k: float(np.median([r[k] for r in ours]))  # noqa: E731
+    h, w = imgs[0].shape
+    return {
+        "sequence": render_dir, "size": f"{w}x{h}", "frames": len(imgs) - 1, "rounds": args.rounds,
+        "ours_pipeline_cpu_ms_median": med("frame_cpu_ms_median"),
+        "ours_pipeline_cpu_ms_p90": med("frame_cpu_ms_p90"),
+        "ours_grid_ms": float(np.median([r["stages"]["grid_ms"] for r in ours])),
+        "dis_ultrafast_cpu_ms_median": float(np.median(dis_cpu)),
+        "kernel": ours[0]["kernel"], "cpu": ours[0]["cpu"],
+    }
+
+
 def bench_pair(binary, a_path, b_path, H, args, tmp):
     a = cv2.imread(a_path, cv2.IMREAD_GRAYSCALE)
     b = cv2.imread(b_path, cv2.IMREAD_GRAYSCALE)
@@ -184,7 +219,17 @@ def main():
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--epsilon", type=float, default=0.01)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--sequence", help="a `flow_docking render` directory: time our whole pipeline "
+                    "over its bag and DIS ultrafast over its frames")
     args = ap.parse_args()
+    if args.sequence:
+        r = bench_sequence(args.bin, args.sequence, args)
+        r["ratio_ours_to_dis"] = r["ours_pipeline_cpu_ms_median"] / r["dis_ultrafast_cpu_ms_median"]
+        print(json.dumps(r, indent=2) if args.json else
+              f"{r['sequence']} ({r['size']}, {r['frames']} pairs, {r['rounds']} rounds, {r['cpu']}, {r['kernel']}): "
+              f"our pipeline {r['ours_pipeline_cpu_ms_median']:.2f} ms/frame (p90 {r['ours_pipeline_cpu_ms_p90']:.2f}), "
+              f"DIS ultrafast flow only {r['dis_ultrafast_cpu_ms_median']:.2f} ms; ratio {r['ratio_ours_to_dis']:.2f}")
+        return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         if args.frames:
