@@ -398,6 +398,11 @@ pub async fn run_on(
         },
     );
 
+    if !p.use_odometry && p.min_drive_speed == 0.0 {
+        log::info!(
+            "no odometry and min_drive_speed 0: on a base with a motor deadband the slow final approach stalls and the speed model loses track (simulated: collisions); set min_drive_speed at or above the deadband, or use_odometry (README \"Tuning\")"
+        );
+    }
     let mut core = Core {
         state: ParamState {
             params: p,
