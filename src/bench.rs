@@ -477,9 +477,52 @@ fn load_grey(path: &Path) -> anyhow::Result<GreyImage> {
         .ok_or_else(|| anyhow::anyhow!("bad image {}", path.display()))
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+fn median(v: Vec<f64>) -> f64 {
+    percentile(v, 0.5)
+}
+
+fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    quantile(&v, 0.5)
+    quantile(&v, p)
+}
+
+/// Per-frame samples of the pipeline's stages (wall ms), whose medians are [`StageMedians`].
+#[derive(Default)]
+struct StageSamples([Vec<f64>; 7]);
+
+impl StageSamples {
+    /// One frame: its whole `on_frame` time and the estimator's stage times (a stage that did
+    /// not run is NaN and not sampled; decode and control are the rest of the total).
+    fn push(&mut self, total: f64, s: &crate::estimator::StageTimes) {
+        let parts = [
+            s.pyramid_ms,
+            s.grid_ms,
+            s.foe_ms,
+            s.patches_foe_ms,
+            s.patches_centre_ms,
+            s.field_ms,
+        ];
+        let est: f64 = parts.iter().filter(|v| v.is_finite()).sum();
+        self.0[0].push(total - est);
+        for (v, x) in self.0[1..].iter_mut().zip(parts) {
+            if x.is_finite() {
+                v.push(x);
+            }
+        }
+    }
+
+    fn medians(self) -> StageMedians {
+        let [s0, s1, s2, s3, s4, s5, s6] = self.0;
+        StageMedians {
+            decode_and_control_ms: median(s0),
+            pyramid_ms: median(s1),
+            grid_ms: median(s2),
+            foe_ms: median(s3),
+            patches_foe_ms: median(s4),
+            patches_centre_ms: median(s5),
+            field_ms: median(s6),
+        }
+    }
 }
 
 fn to_rgb8(img: &GreyImage) -> Vec<u8> {
@@ -609,7 +652,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         let rgb_a = to_rgb8(&a);
         let mut pipe = crate::pipeline::Pipeline::new(params)?;
         let (mut wall, mut cpu) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
-        let mut st: [Vec<f64>; 7] = Default::default();
+        let mut st = StageSamples::default();
         for k in 0..2 * runs + 2 {
             let data = if k % 2 == 0 { &rgb_a } else { &rgb };
             let frame = crate::pipeline::Frame {
@@ -632,35 +675,10 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
                 let total = t.elapsed().as_secs_f64() * 1e3;
                 wall.push(total);
                 cpu.push(thread_cpu_ms() - c);
-                let s = pipe.estimator().stage_times();
-                let parts = [
-                    s.pyramid_ms,
-                    s.grid_ms,
-                    s.foe_ms,
-                    s.patches_foe_ms,
-                    s.patches_centre_ms,
-                    s.field_ms,
-                ];
-                let est: f64 = parts.iter().filter(|v| v.is_finite()).sum();
-                st[0].push(total - est);
-                for (v, x) in st[1..].iter_mut().zip(parts) {
-                    if x.is_finite() {
-                        v.push(x);
-                    }
-                }
+                st.push(total, &pipe.estimator().stage_times());
             }
         }
-        let [s0, s1, s2, s3, s4, s5, s6] = st;
-        let stages = StageMedians {
-            decode_and_control_ms: median(s0),
-            pyramid_ms: median(s1),
-            grid_ms: median(s2),
-            foe_ms: median(s3),
-            patches_foe_ms: median(s4),
-            patches_centre_ms: median(s5),
-            field_ms: median(s6),
-        };
-        (median(wall), median(cpu), stages)
+        (median(wall), median(cpu), st.medians())
     };
 
     let (mut reference_ms, mut reference_errors) = (None, None);
@@ -827,15 +845,6 @@ pub struct SequenceReport {
     pub cpu: String,
 }
 
-fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
 /// The CPU model and the SIMD features that matter here (for the report beside each figure).
 pub fn cpu_description() -> String {
     let model = std::fs::read_to_string("/proc/cpuinfo")
@@ -890,7 +899,7 @@ pub fn run_sequence(
     );
     let first = &frames[0].image;
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
-    let mut st: [Vec<f64>; 7] = Default::default();
+    let mut st = StageSamples::default();
     let mut with_foe = 0;
     let mut timed = 0;
     let mut kernel = String::new();
@@ -900,19 +909,7 @@ pub fn run_sequence(
             if k == 0 {
                 pipe.start(f.stamp);
             }
-            let frame = crate::pipeline::Frame {
-                stamp: f.stamp,
-                image: crate::pipeline::FrameImage::Raw {
-                    width: f.image.width,
-                    height: f.image.height,
-                    encoding: &f.image.encoding,
-                    is_bigendian: f.image.is_bigendian,
-                    step: f.image.step,
-                    data: &f.image.data,
-                },
-                intrinsics: f.intrinsics,
-                measured_speed: f.measured_speed,
-            };
+            let frame = f.as_frame();
             let c = thread_cpu_ms();
             let t = Instant::now();
             let out = pipe.on_frame(&frame);
@@ -925,28 +922,13 @@ pub fn run_sequence(
             wall.push(total);
             cpu.push(c);
             let s = pipe.estimator().stage_times();
-            let parts = [
-                s.pyramid_ms,
-                s.grid_ms,
-                s.foe_ms,
-                s.patches_foe_ms,
-                s.patches_centre_ms,
-                s.field_ms,
-            ];
             if s.patches_foe_ms.is_finite() && out.estimate.as_ref().is_some_and(|e| e.foe.valid) {
                 with_foe += 1;
             }
-            let est: f64 = parts.iter().filter(|v| v.is_finite()).sum();
-            st[0].push(total - est);
-            for (v, x) in st[1..].iter_mut().zip(parts) {
-                if x.is_finite() {
-                    v.push(x);
-                }
-            }
+            st.push(total, &s);
         }
         kernel = pipe.estimator().tracker().kernel().name().to_string();
     }
-    let [s0, s1, s2, s3, s4, s5, s6] = st;
     Ok(SequenceReport {
         bag: bag_path.display().to_string(),
         image_topic,
@@ -959,15 +941,7 @@ pub fn run_sequence(
         frame_ms_p90: percentile(wall, 0.9),
         frame_cpu_ms_median: percentile(cpu.clone(), 0.5),
         frame_cpu_ms_p90: percentile(cpu, 0.9),
-        stages: StageMedians {
-            decode_and_control_ms: median(s0),
-            pyramid_ms: median(s1),
-            grid_ms: median(s2),
-            foe_ms: median(s3),
-            patches_foe_ms: median(s4),
-            patches_centre_ms: median(s5),
-            field_ms: median(s6),
-        },
+        stages: st.medians(),
         frames_with_foe: with_foe,
         kernel,
         kernel_source: crate::vision::simd::kernel_report(crate::vision::simd::Kernel::Auto)

@@ -205,6 +205,14 @@ struct ReplayArgs {
     ros_args: Vec<String>,
 }
 
+/// `bench --kernel`: what `Kernel::Auto` means in this process.
+fn set_kernel(name: &str) -> anyhow::Result<()> {
+    let kernel = flow_docking::vision::lk::Kernel::parse(name)
+        .ok_or_else(|| anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable"))?;
+    flow_docking::vision::lk_grid::set_auto_kernel(kernel);
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     // `run --ros-args --log-level L` sets the default level (RUST_LOG still wins).
@@ -290,10 +298,7 @@ fn main() -> anyhow::Result<()> {
             kernel,
             ..
         } => {
-            let kernel = flow_docking::vision::lk::Kernel::parse(&kernel).ok_or_else(|| {
-                anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable")
-            })?;
-            flow_docking::vision::lk_grid::set_auto_kernel(kernel);
+            set_kernel(&kernel)?;
             // --runs counts passes over the sequence here (default 50 is for pairs).
             let passes = if runs == 50 { 3 } else { runs };
             let r = flow_docking::bench::run_sequence(
@@ -342,10 +347,7 @@ fn main() -> anyhow::Result<()> {
             kernel,
             ..
         } => {
-            let kernel = flow_docking::vision::lk::Kernel::parse(&kernel).ok_or_else(|| {
-                anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable")
-            })?;
-            flow_docking::vision::lk_grid::set_auto_kernel(kernel);
+            set_kernel(&kernel)?;
             let frames = match frames {
                 Some(v) if v.len() == 2 => Some((v[0].clone(), v[1].clone())),
                 Some(_) => anyhow::bail!("--frames takes two files"),

@@ -243,6 +243,25 @@ pub struct BagFrame {
     pub measured_speed: Option<f64>,
 }
 
+impl BagFrame {
+    /// The pipeline's view of this frame (the one path every frame takes).
+    pub fn as_frame(&self) -> crate::pipeline::Frame<'_> {
+        crate::pipeline::Frame {
+            stamp: self.stamp,
+            image: crate::pipeline::FrameImage::Raw {
+                width: self.image.width,
+                height: self.image.height,
+                encoding: &self.image.encoding,
+                is_bigendian: self.image.is_bigendian,
+                step: self.image.step,
+                data: &self.image.data,
+            },
+            intrinsics: self.intrinsics,
+            measured_speed: self.measured_speed,
+        }
+    }
+}
+
 /// Per-run counts of what could not be used.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FrameStats {

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::params::{ParamError, Params};
-use crate::pipeline::{Frame, FrameImage, Pipeline};
+use crate::pipeline::Pipeline;
 
 use super::frames::{FrameError, FrameReader, FrameStats, TopicSelection, select_topics};
 use super::{Bag, BagError};
@@ -430,19 +430,7 @@ pub fn replay(
             pipeline.start(f.stamp);
             started = true;
         }
-        let frame = Frame {
-            stamp: f.stamp,
-            image: FrameImage::Raw {
-                width: f.image.width,
-                height: f.image.height,
-                encoding: &f.image.encoding,
-                is_bigendian: f.image.is_bigendian,
-                step: f.image.step,
-                data: &f.image.data,
-            },
-            intrinsics: f.intrinsics,
-            measured_speed: f.measured_speed,
-        };
+        let frame = f.as_frame();
         let t0 = Instant::now();
         let out = pipeline.on_frame(&frame);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
