@@ -303,13 +303,7 @@ impl FlowErrors {
     }
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
-}
+use crate::stats::nearest_rank as quantile;
 
 /// Compares `field` with the exact flow `truth(x, y)` over the interior (see [`FlowErrors`]).
 pub fn flow_errors(
@@ -478,12 +472,11 @@ fn load_grey(path: &Path) -> anyhow::Result<GreyImage> {
 }
 
 fn median(v: Vec<f64>) -> f64 {
-    percentile(v, 0.5)
+    crate::stats::median(&v)
 }
 
-fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    quantile(&v, p)
+fn percentile(v: Vec<f64>, p: f64) -> f64 {
+    crate::stats::percentile(&v, p)
 }
 
 /// Per-frame samples of the pipeline's stages (wall ms), whose medians are [`StageMedians`].

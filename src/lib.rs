@@ -28,4 +28,5 @@ pub mod pipeline;
 pub mod plot;
 pub mod ros;
 pub mod sim;
+pub mod stats;
 pub mod vision;

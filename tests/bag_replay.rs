@@ -815,9 +815,9 @@ fn every_supported_encoding_replays_and_decodes() {
             for x in 0..W {
                 let e = (grey.get(x, y) - luma(rgb(x, y))).abs();
                 if x == 0 || y == 0 || x == W - 1 || y == H - 1 {
-                    border = border.max(e);
+                    border = flow_docking::stats::max_or_nan([border as f64, e as f64]) as f32;
                 } else {
-                    inner = inner.max(e);
+                    inner = flow_docking::stats::max_or_nan([inner as f64, e as f64]) as f32;
                 }
             }
         }

@@ -134,8 +134,9 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// The largest value, NaN if any is (so a NaN estimate fails its bound).
 fn max(v: &[f64]) -> f64 {
-    v.iter().cloned().fold(0.0, f64::max)
+    flow_docking::stats::max_or_nan(v.iter().cloned())
 }
 
 /// τ_foe evaluated at the TRUE FOE, with D measured by the patch fit on the exact field, matches
@@ -175,7 +176,7 @@ fn tau_foe_at_true_foe_is_exact() {
             }
             let tau_est = eq.len() as f64 / eq.iter().map(|t| 1.0 / t).sum::<f64>();
             let rel = (tau_est / truth - 1.0).abs();
-            worst = worst.max(rel);
+            worst = flow_docking::stats::max_or_nan([worst, rel]);
             n += 1;
         }
     }
@@ -269,7 +270,7 @@ fn tau_centre_bias_by_condition() {
                 ef.push(e.tau_foe / z_foe_tau - 1.0);
             }
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-            let maxabs = |v: &[f64]| v.iter().map(|x| x.abs()).fold(0.0, f64::max);
+            let maxabs = |v: &[f64]| flow_docking::stats::max_or_nan(v.iter().map(|x| x.abs()));
             report.push((label, layout, mean(&ec), maxabs(&ec), maxabs(&ef)));
         }
     }

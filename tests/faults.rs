@@ -231,7 +231,10 @@ fn run(trial: &Trial, wall: &mut RenderedWall) -> TrialResult {
         final_state,
         final_reason: last.reason.as_str().to_string(),
         time_to_zero,
-        max_speed_seen: published.iter().map(|c| c.1.speed).fold(0.0, f64::max),
+        // NaN-propagating: a NaN speed must fail the speed-limit checks.
+        max_speed_seen: flow_docking::stats::max_or_nan(
+            published.iter().map(|c| c.1.speed).chain([0.0]),
+        ),
         limit_violations,
     }
 }

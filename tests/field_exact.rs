@@ -56,7 +56,7 @@ fn median(v: &mut [f64]) -> f64 {
 /// The largest value; NaN anywhere is a failure, not a small number.
 fn max_of(v: &[f64]) -> f64 {
     assert!(v.iter().all(|x| x.is_finite()), "non-finite error in {v:?}");
-    v.iter().cloned().fold(0.0, f64::max)
+    flow_docking::stats::max_or_nan(v.iter().cloned())
 }
 
 struct Case {

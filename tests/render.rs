@@ -316,7 +316,7 @@ fn rendered_motion_matches_ground_truth_displacement() {
             err < tol,
             "({x},{y}): block-matching error {err:.3} px > {tol}"
         );
-        worst = worst.max(err);
+        worst = flow_docking::stats::max_or_nan([worst, err]);
     }
     eprintln!("worst block-matching error {worst:.3} px");
 }
@@ -376,11 +376,8 @@ fn scenarios_have_paper_motion_frames_and_stamps() {
             last.distance_m
         );
         // Jitter is small but present (rotations of a few mrad per frame).
-        let max_dyaw = sc
-            .poses
-            .windows(2)
-            .map(|w| (w[1].yaw - w[0].yaw).abs())
-            .fold(0.0, f64::max);
+        let max_dyaw = sc.poses.windows(2).map(|w| (w[1].yaw - w[0].yaw).abs());
+        let max_dyaw = flow_docking::stats::max_or_nan(max_dyaw);
         assert!(
             max_dyaw > 1e-4 && max_dyaw < 0.03,
             "{name} jitter {max_dyaw}"
@@ -621,8 +618,8 @@ fn render_subcommand_writes_a_rosbag2_with_images_and_camera_info() {
                 .as_raw()
                 .iter()
                 .zip(&luma)
-                .map(|(&a, &b)| (a as f32 - b).abs())
-                .fold(0.0, f32::max);
+                .map(|(&a, &b)| (a as f32 - b).abs() as f64);
+            let err = flow_docking::stats::max_or_nan(err);
             assert!(err <= 1.0, "{enc} frame {i}: PNG vs bag luma {err}");
         }
     }

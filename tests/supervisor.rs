@@ -603,7 +603,7 @@ fn standoff_stop_accuracy_on_the_ideal_model() {
         for odo in [false, true] {
             let (zs, reason, _) = ideal_dock(&p, z0, v0, odo, 0.0, i as u64);
             assert_eq!(reason, Reason::StandoffReached);
-            worst = worst.max((zs - p.standoff_distance).abs());
+            worst = flow_docking::stats::max_or_nan([worst, (zs - p.standoff_distance).abs()]);
         }
     }
     assert!(
@@ -625,7 +625,7 @@ fn standoff_stop_accuracy_on_the_ideal_model() {
             seed % 2 == 0
         );
         assert_eq!(reason, Reason::StandoffReached);
-        worst = worst.max((zs - p2.standoff_distance).abs());
+        worst = flow_docking::stats::max_or_nan([worst, (zs - p2.standoff_distance).abs()]);
     }
     assert!(worst < 0.01, "noisy τ: within 1 cm (worst {worst})");
 }

@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use crate::params::{ParamError, Params};
 use crate::pipeline::Pipeline;
+use crate::stats::interpolated as percentile;
 
 use super::frames::{FrameError, FrameReader, FrameStats, TopicSelection, select_topics};
 use super::{Bag, BagError};
@@ -233,15 +234,6 @@ pub struct TauErrors {
     pub of: usize,
     pub median: f64,
     pub p90: f64,
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q * (sorted.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
 /// τ errors of each estimator over the last two thirds of the rows (the first third is the
