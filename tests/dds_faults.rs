@@ -55,6 +55,16 @@ const BASE_TIMEOUT: f64 = 0.5;
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
+/// Runs of each scenario: `FLOW_DOCKING_FAULT_RUNS` (default 1, what the suite runs; the
+/// README's table comes from `FLOW_DOCKING_FAULT_RUNS=6`). Every run must pass.
+fn fault_runs() -> u32 {
+    std::env::var("FLOW_DOCKING_FAULT_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|n| *n >= 1)
+        .unwrap_or(1)
+}
+
 fn serial() -> MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -271,6 +281,16 @@ fn wait_state(probe: &Probe, since: Instant, timeout: f64, states: &[&str]) -> O
 #[test]
 fn node_sigterm_mid_approach_then_restart() {
     let _g = serial();
+    for run in 1..=fault_runs() {
+        println!(
+            "node_sigterm_mid_approach_then_restart: run {run} of {}",
+            fault_runs()
+        );
+        node_sigterm_mid_approach_then_restart_once();
+    }
+}
+
+fn node_sigterm_mid_approach_then_restart_once() {
     note_dds_isolation();
     let d = domain(4);
     let (wd, off) = (wd_arg(), offset_arg());
@@ -363,6 +383,16 @@ fn node_sigterm_mid_approach_then_restart() {
 #[test]
 fn node_sigkill_mid_approach_then_restart() {
     let _g = serial();
+    for run in 1..=fault_runs() {
+        println!(
+            "node_sigkill_mid_approach_then_restart: run {run} of {}",
+            fault_runs()
+        );
+        node_sigkill_mid_approach_then_restart_once();
+    }
+}
+
+fn node_sigkill_mid_approach_then_restart_once() {
     note_dds_isolation();
     let d = domain(5);
     let (wd, off) = (wd_arg(), offset_arg());
@@ -580,6 +610,16 @@ fn probe_end_before(statuses: &[(Instant, msgs::DockingStatus)], wall: f64) -> O
 #[test]
 fn base_driver_killed_and_replaced() {
     let _g = serial();
+    for run in 1..=fault_runs() {
+        println!(
+            "base_driver_killed_and_replaced: run {run} of {}",
+            fault_runs()
+        );
+        base_driver_killed_and_replaced_once();
+    }
+}
+
+fn base_driver_killed_and_replaced_once() {
     note_dds_isolation();
     let d = domain(6);
     let (wd, off) = (wd_arg(), offset_arg());
@@ -725,6 +765,16 @@ fn base_driver_killed_and_replaced() {
 #[test]
 fn camera_peer_leaves_and_returns() {
     let _g = serial();
+    for run in 1..=fault_runs() {
+        println!(
+            "camera_peer_leaves_and_returns: run {run} of {}",
+            fault_runs()
+        );
+        camera_peer_leaves_and_returns_once();
+    }
+}
+
+fn camera_peer_leaves_and_returns_once() {
     note_dds_isolation();
     let d = domain(7);
     let (wd, off) = (wd_arg(), offset_arg());
@@ -825,6 +875,16 @@ fn camera_peer_leaves_and_returns() {
 #[test]
 fn odometry_goes_stale_mid_approach() {
     let _g = serial();
+    for run in 1..=fault_runs() {
+        println!(
+            "odometry_goes_stale_mid_approach: run {run} of {}",
+            fault_runs()
+        );
+        odometry_goes_stale_mid_approach_once();
+    }
+}
+
+fn odometry_goes_stale_mid_approach_once() {
     note_dds_isolation();
     let d = domain(8);
     let (wd, off) = (wd_arg(), offset_arg());
