@@ -10,6 +10,7 @@
 //! * [`types`] — DDS type names of the message structs of [`crate::msgs`] and the
 //!   `ros2_client::Message` impls (msgs.rs itself stays DDS-free).
 //! * [`qos`] — the QoS profiles of every endpoint.
+//! * [`service`] — the service server answering Fast DDS and Cyclone DDS clients alike.
 //! * [`params_service`] — the six `rcl_interfaces` parameter services.
 //! * [`node`] — the node itself.
 //! * [`demo`] — `flow_docking demo`: the node plus a simulated camera and base over loopback DDS.
@@ -21,6 +22,7 @@ pub mod node;
 pub mod params_service;
 pub mod qos;
 pub mod rosout;
+pub mod service;
 pub mod types;
 
 /// env_logger filter for the node at `level`: RustDDS and ros2-client are quietened (RustDDS
