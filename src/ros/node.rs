@@ -38,13 +38,14 @@ use std::time::{Duration, Instant};
 use futures::{FutureExt, StreamExt};
 use ros2_client::dds::rustdds;
 use ros2_client::{
-    Context, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Server, Subscription,
+    Context, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
 
 use super::args::RosArgs;
 use super::params_service::{ParamServers, ParamState};
 use super::qos;
-use super::types::{RosMessage, trigger_service_type};
+use super::service::{RequestId, Service};
+use super::types::RosMessage;
 use crate::camera::Intrinsics;
 use crate::control::command::{Command, DockState, Reason, TauSource};
 use crate::estimator::types::Estimate;
@@ -173,8 +174,8 @@ struct Core {
     info_sub: Subscription<msgs::CameraInfo>,
     odom_sub: Option<Subscription<msgs::Odometry>>,
     clock_sub: Option<Subscription<msgs::Clock>>,
-    start_srv: Server<msgs::TriggerRequest, msgs::TriggerResponse>,
-    stop_srv: Server<msgs::TriggerRequest, msgs::TriggerResponse>,
+    start_srv: Service<msgs::TriggerRequest, msgs::TriggerResponse>,
+    stop_srv: Service<msgs::TriggerRequest, msgs::TriggerResponse>,
     param_srv: ParamServers,
     rosout: Option<RosoutOut>,
     image_topic: String,
@@ -346,22 +347,17 @@ pub async fn run_on(
         Some(dbg_qos),
     )?;
 
-    let srv_qos = qos::service();
-    let srv_name =
-        |s: &str| Name::parse(&args.resolve(s)).map_err(|e| anyhow::anyhow!("service {s}: {e}"));
-    let start_srv = node.create_server(
-        ros2_client::ServiceMapping::Enhanced,
-        &srv_name(topics::START)?,
-        &trigger_service_type(),
-        srv_qos.clone(),
-        srv_qos.clone(),
+    let start_srv = Service::new_srv(
+        &mut node,
+        &args.resolve(topics::START),
+        "std_srvs",
+        "Trigger",
     )?;
-    let stop_srv = node.create_server(
-        ros2_client::ServiceMapping::Enhanced,
-        &srv_name(topics::STOP)?,
-        &trigger_service_type(),
-        srv_qos.clone(),
-        srv_qos,
+    let stop_srv = Service::new_srv(
+        &mut node,
+        &args.resolve(topics::STOP),
+        "std_srvs",
+        "Trigger",
     )?;
     let param_srv = ParamServers::new(&mut node, &fqn)?;
     let rosout = match rosout_records {
@@ -870,11 +866,11 @@ impl Core {
         self.poll_inputs();
         // Services.
         let now = self.now_stamp();
-        let mut start_stop: Vec<(bool, ros2_client::RmwRequestId)> = Vec::new();
-        while let Ok(Some((id, _))) = self.start_srv.receive_request() {
+        let mut start_stop: Vec<(bool, RequestId)> = Vec::new();
+        while let Some((id, _)) = self.start_srv.try_receive() {
             start_stop.push((true, id));
         }
-        while let Ok(Some((id, _))) = self.stop_srv.receive_request() {
+        while let Some((id, _)) = self.stop_srv.try_receive() {
             start_stop.push((false, id));
         }
         for (start, id) in start_stop {
@@ -912,14 +908,14 @@ impl Core {
                 message: format!("{} ({})", c.state.as_str(), c.reason.as_str()),
             };
             let srv = if start {
-                &self.start_srv
+                &mut self.start_srv
             } else {
-                &self.stop_srv
+                &mut self.stop_srv
             };
-            if let Err(e) = srv.send_response(id, resp) {
-                log::warn!("trigger reply failed: {e:?}");
-            }
+            srv.respond(id, resp);
         }
+        self.start_srv.poll();
+        self.stop_srv.poll();
         let pipeline = &mut self.pipeline;
         let mut apply = |p: &Params| pipeline.set_params(p.clone()).map_err(|e| e.to_string());
         let stamp = msgs::Time::from_secs(if self.args.use_sim_time {

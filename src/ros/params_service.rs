@@ -4,7 +4,8 @@
 //! ros2-client has its own parameter server (in its `Spinner`), but it describes parameters
 //! without types, ranges or read-only flags, refuses an integer for a double (`ros2 param set
 //! /flow_docking gain 1`) and subscribes `/clock` with the wrong type; the node therefore runs
-//! no `Spinner` and serves these itself, with the Enhanced (Fast DDS-style) service mapping.
+//! no `Spinner` and serves these itself, each a [`Service`] answering Fast DDS and Cyclone DDS
+//! clients in their own layout.
 //!
 //! Run-time changes are validated with [`Params::set_at_runtime`]; a refused value keeps the old
 //! one and the reply carries the reason. Accepted values go to the pipeline through the caller's
@@ -16,6 +17,7 @@
 //! accepted `set_parameters_atomically` call (`changed_parameters`); `node` is the fully
 //! qualified name.
 
+use ros2_client::Node;
 use ros2_client::parameters::raw;
 use ros2_client::rcl_interfaces::{
     DescribeParametersRequest, DescribeParametersResponse, GetParameterTypesRequest,
@@ -23,7 +25,8 @@ use ros2_client::rcl_interfaces::{
     ListParametersResponse, ListParametersResult, SetParametersAtomicallyResponse,
     SetParametersRequest, SetParametersResponse,
 };
-use ros2_client::{Name, Node, Server, ServiceMapping, ServiceTypeName};
+
+use super::service::Service;
 
 use crate::params::{ParamError, ParamKind, ParamSpec, ParamValue, Params};
 
@@ -344,14 +347,15 @@ fn result(r: Result<(), String>) -> raw::SetParametersResult {
     }
 }
 
-/// The six parameter service servers of a node.
+/// The six parameter service servers of a node (each answers Fast DDS and Cyclone DDS
+/// clients, [`super::service`]).
 pub struct ParamServers {
-    get: Server<GetParametersRequest, GetParametersResponse>,
-    types: Server<GetParameterTypesRequest, GetParameterTypesResponse>,
-    set: Server<SetParametersRequest, SetParametersResponse>,
-    set_atomic: Server<SetParametersRequest, SetParametersAtomicallyResponse>,
-    list: Server<ListParametersRequest, ListParametersResponse>,
-    describe: Server<DescribeParametersRequest, DescribeParametersResponse>,
+    get: Service<GetParametersRequest, GetParametersResponse>,
+    types: Service<GetParameterTypesRequest, GetParameterTypesResponse>,
+    set: Service<SetParametersRequest, SetParametersResponse>,
+    set_atomic: Service<SetParametersRequest, SetParametersAtomicallyResponse>,
+    list: Service<ListParametersRequest, ListParametersResponse>,
+    describe: Service<DescribeParametersRequest, DescribeParametersResponse>,
     events: ros2_client::Publisher<ParameterEvent>,
     fqn: String,
 }
@@ -366,55 +370,24 @@ pub struct PollOutcome {
 impl ParamServers {
     /// Creates the services under the node's fully qualified name `fqn` (e.g. `/flow_docking`).
     pub fn new(node: &mut Node, fqn: &str) -> anyhow::Result<Self> {
-        let qos = super::qos::service();
-        let m = ServiceMapping::Enhanced;
-        let name = |s: &str| {
-            Name::parse(&format!("{fqn}/{s}"))
-                .map_err(|e| anyhow::anyhow!("service name {fqn}/{s}: {e}"))
-        };
-        let t = |s: &str| ServiceTypeName::new("rcl_interfaces", s);
+        let name = |s: &str| format!("{fqn}/{s}");
+        let pkg = "rcl_interfaces";
         Ok(Self {
-            get: node.create_server(
-                m,
-                &name("get_parameters")?,
-                &t("GetParameters"),
-                qos.clone(),
-                qos.clone(),
+            get: Service::new_srv(node, &name("get_parameters"), pkg, "GetParameters")?,
+            types: Service::new_srv(node, &name("get_parameter_types"), pkg, "GetParameterTypes")?,
+            set: Service::new_srv(node, &name("set_parameters"), pkg, "SetParameters")?,
+            set_atomic: Service::new_srv(
+                node,
+                &name("set_parameters_atomically"),
+                pkg,
+                "SetParametersAtomically",
             )?,
-            types: node.create_server(
-                m,
-                &name("get_parameter_types")?,
-                &t("GetParameterTypes"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            set: node.create_server(
-                m,
-                &name("set_parameters")?,
-                &t("SetParameters"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            set_atomic: node.create_server(
-                m,
-                &name("set_parameters_atomically")?,
-                &t("SetParametersAtomically"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            list: node.create_server(
-                m,
-                &name("list_parameters")?,
-                &t("ListParameters"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            describe: node.create_server(
-                m,
-                &name("describe_parameters")?,
-                &t("DescribeParameters"),
-                qos.clone(),
-                qos,
+            list: Service::new_srv(node, &name("list_parameters"), pkg, "ListParameters")?,
+            describe: Service::new_srv(
+                node,
+                &name("describe_parameters"),
+                pkg,
+                "DescribeParameters",
             )?,
             events: {
                 let q = super::qos::parameter_events();
@@ -469,48 +442,48 @@ impl ParamServers {
             .collect()
     }
 
-    /// Answers every pending request (non-blocking); accepted changes are published on
-    /// `/parameter_events` stamped `stamp`.
+    /// Answers every pending request (non-blocking) and sends replies still waiting for
+    /// their client; accepted changes are published on `/parameter_events` stamped `stamp`.
     pub fn poll(
-        &self,
+        &mut self,
         state: &mut ParamState,
         apply: &mut dyn FnMut(&Params) -> Result<(), String>,
         stamp: crate::msgs::Time,
     ) -> PollOutcome {
         let mut out = PollOutcome::default();
-        while let Some((id, req)) = take(self.get.receive_request(), "get_parameters") {
-            reply(self.get.send_response(
+        while let Some((id, req)) = self.get.try_receive() {
+            self.get.respond(
                 id,
                 GetParametersResponse {
                     values: state.get_many(&req.names),
                 },
-            ));
+            );
         }
-        while let Some((id, req)) = take(self.types.receive_request(), "get_parameter_types") {
-            reply(self.types.send_response(
+        while let Some((id, req)) = self.types.try_receive() {
+            self.types.respond(
                 id,
                 GetParameterTypesResponse {
                     values: state.types(&req.names),
                 },
-            ));
+            );
         }
-        while let Some((id, req)) = take(self.list.receive_request(), "list_parameters") {
-            reply(self.list.send_response(
+        while let Some((id, req)) = self.list.try_receive() {
+            self.list.respond(
                 id,
                 ListParametersResponse {
                     result: state.list(&req.prefixes, req.depth),
                 },
-            ));
+            );
         }
-        while let Some((id, req)) = take(self.describe.receive_request(), "describe_parameters") {
-            reply(self.describe.send_response(
+        while let Some((id, req)) = self.describe.try_receive() {
+            self.describe.respond(
                 id,
                 DescribeParametersResponse {
                     values: state.describe(&req.names),
                 },
-            ));
+            );
         }
-        while let Some((id, req)) = take(self.set.receive_request(), "set_parameters") {
+        while let Some((id, req)) = self.set.try_receive() {
             let (results, changed) = state.set_each(&req.parameter, apply);
             for (p, r) in req.parameter.iter().zip(&results) {
                 if r.successful {
@@ -527,15 +500,9 @@ impl ParamServers {
                 );
             }
             out.changed.extend(changed);
-            reply(
-                self.set
-                    .send_response(id, SetParametersResponse { results }),
-            );
+            self.set.respond(id, SetParametersResponse { results });
         }
-        while let Some((id, req)) = take(
-            self.set_atomic.receive_request(),
-            "set_parameters_atomically",
-        ) {
+        while let Some((id, req)) = self.set_atomic.try_receive() {
             let result = state.set_atomically(&req.parameter, apply);
             if result.successful {
                 let names: Vec<String> = req.parameter.iter().map(|p| p.name.clone()).collect();
@@ -544,28 +511,16 @@ impl ParamServers {
             } else {
                 log::warn!("parameters not set: {}", result.reason);
             }
-            reply(
-                self.set_atomic
-                    .send_response(id, SetParametersAtomicallyResponse { result }),
-            );
+            self.set_atomic
+                .respond(id, SetParametersAtomicallyResponse { result });
         }
+        self.get.poll();
+        self.types.poll();
+        self.list.poll();
+        self.describe.poll();
+        self.set.poll();
+        self.set_atomic.poll();
         out
-    }
-}
-
-fn take<T, E: std::fmt::Debug>(r: Result<Option<T>, E>, what: &str) -> Option<T> {
-    match r {
-        Ok(v) => v,
-        Err(e) => {
-            log::warn!("{what}: bad request: {e:?}");
-            None
-        }
-    }
-}
-
-fn reply<E: std::fmt::Debug>(r: Result<(), E>) {
-    if let Err(e) = r {
-        log::warn!("parameter service reply failed: {e:?}");
     }
 }
 
