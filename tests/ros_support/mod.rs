@@ -51,6 +51,13 @@ pub struct NodeProcess {
 
 impl NodeProcess {
     pub fn spawn(domain: u16, ros_args: &[&str]) -> Self {
+        let rust_log =
+            std::env::var("RUST_LOG").unwrap_or_else(|_| flow_docking::ros::log_filter("info"));
+        Self::spawn_with_log(domain, ros_args, &rust_log)
+    }
+
+    /// As [`Self::spawn`], with the node's `RUST_LOG` filter given.
+    pub fn spawn_with_log(domain: u16, ros_args: &[&str], rust_log: &str) -> Self {
         let log = std::env::temp_dir().join(format!(
             "flow_docking_node_{}_{domain}.log",
             std::process::id()
@@ -60,10 +67,7 @@ impl NodeProcess {
         cmd.arg("run").arg("--ros-args").args(ros_args);
         cmd.env("ROS_DOMAIN_ID", domain.to_string())
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            .env(
-                "RUST_LOG",
-                std::env::var("RUST_LOG").unwrap_or_else(|_| flow_docking::ros::log_filter("info")),
-            )
+            .env("RUST_LOG", rust_log)
             .stdout(Stdio::null())
             .stderr(f);
         let child = cmd.spawn().expect("spawn flow_docking run");
