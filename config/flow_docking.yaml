@@ -29,6 +29,7 @@
     tau_jump_ratio: 3.0   # τ·v beyond this factor of the observer's prediction (either way) counts as a τ jump
     implausible_frames: 10   # [frames] Consecutive τ jumps before the approach is aborted as implausible
     autostart: false   # Start approaching as soon as the node runs (else wait for ~/start)
+    lifecycle: false   # A managed (lifecycle) node: starts unconfigured and waits for `configure` and `activate` on `~/change_state` (as Nav2's lifecycle_manager sends); inactive it processes frames and publishes diagnostics but never commands motion
     estimator: "field"   # Which estimate the controller acts on: "field" (the rigid motion of a plane fitted to the whole grid flow; needs no FOE in the image), "foe" (eq. 20/21 about the FOE) or "centre" (eq. 2)
     patch:
       layout: "onboard"   # Divergence patch layout: "onboard" (two 40×40 at ±45° above the FOE, 25 px), "four_45" (four at 45°, 12 px), "single_51" (one 51×51 on the FOE) or "custom" (patch.* below)

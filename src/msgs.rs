@@ -409,3 +409,235 @@ pub struct DockingStatus {
     /// Gain k of the law in force (m/s).
     pub gain: f64,
 }
+
+/// builtin_interfaces/msg/Duration
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Duration {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Duration {
+    /// From seconds (non-finite or negative input gives zero; saturates at i32::MAX s).
+    pub fn from_secs(s: f64) -> Self {
+        if !s.is_finite() || s <= 0.0 {
+            return Self::default();
+        }
+        let t = Time::from_secs(s);
+        Self {
+            sec: t.sec,
+            nanosec: t.nanosec,
+        }
+    }
+
+    pub fn as_secs(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+}
+
+/// An empty service request (`GetState`, `GetAvailableStates`, …): CDR carries one dummy byte,
+/// as rosidl generates for a structure without members.
+pub type EmptyRequest = TriggerRequest;
+
+// ---- Actions: unique_identifier_msgs, action_msgs and flow_docking_msgs/action/Dock --------
+
+/// unique_identifier_msgs/msg/UUID (16 raw bytes; a CDR fixed array has no length).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Uuid {
+    pub uuid: [u8; 16],
+}
+
+impl Uuid {
+    /// The all-zero id, which `CancelGoal` reads as "every goal".
+    pub fn is_zero(&self) -> bool {
+        self.uuid == [0; 16]
+    }
+}
+
+/// action_msgs/msg/GoalInfo
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalInfo {
+    pub goal_id: Uuid,
+    pub stamp: Time,
+}
+
+/// action_msgs/msg/GoalStatus (`status` is one of the `goal_status` constants).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatus {
+    pub goal_info: GoalInfo,
+    pub status: i8,
+}
+
+/// The constants of action_msgs/msg/GoalStatus.
+pub mod goal_status {
+    pub const UNKNOWN: i8 = 0;
+    pub const ACCEPTED: i8 = 1;
+    pub const EXECUTING: i8 = 2;
+    pub const CANCELING: i8 = 3;
+    pub const SUCCEEDED: i8 = 4;
+    pub const CANCELED: i8 = 5;
+    pub const ABORTED: i8 = 6;
+}
+
+/// action_msgs/msg/GoalStatusArray
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatusArray {
+    pub status_list: Vec<GoalStatus>,
+}
+
+/// action_msgs/srv/CancelGoal request
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CancelGoalRequest {
+    pub goal_info: GoalInfo,
+}
+
+/// action_msgs/srv/CancelGoal response (`return_code`: see [`cancel_code`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CancelGoalResponse {
+    pub return_code: i8,
+    pub goals_canceling: Vec<GoalInfo>,
+}
+
+/// The constants of action_msgs/srv/CancelGoal's response.
+pub mod cancel_code {
+    pub const ERROR_NONE: i8 = 0;
+    pub const ERROR_REJECTED: i8 = 1;
+    pub const ERROR_UNKNOWN_GOAL_ID: i8 = 2;
+    pub const ERROR_GOAL_TERMINATED: i8 = 3;
+}
+
+/// flow_docking_msgs/action/Dock goal (msgs/action/Dock.action; 0 = the node's parameter).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockGoal {
+    pub standoff_distance: f64,
+    pub divergence_ref: f64,
+    pub max_speed: f64,
+}
+
+/// flow_docking_msgs/action/Dock result (`error_code`: see [`dock_error`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockResult {
+    pub success: bool,
+    pub error_code: u16,
+    pub standoff_estimate: f64,
+    pub reason: String,
+}
+
+/// The error codes of flow_docking_msgs/action/Dock's result.
+pub mod dock_error {
+    pub const NONE: u16 = 0;
+    pub const ESTIMATION_LOST: u16 = 901;
+    pub const STALE_INPUT: u16 = 902;
+    pub const IMPLAUSIBLE_TAU: u16 = 903;
+    pub const TIMEOUT: u16 = 904;
+    pub const CANCELLED: u16 = 905;
+    pub const UNKNOWN: u16 = 999;
+}
+
+/// flow_docking_msgs/action/Dock feedback
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockFeedback {
+    pub state: String,
+    pub reason: String,
+    pub tau: f64,
+    pub distance: f64,
+    pub speed: f64,
+    pub elapsed: Duration,
+}
+
+/// Dock_SendGoal request
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockSendGoalRequest {
+    pub goal_id: Uuid,
+    pub goal: DockGoal,
+}
+
+/// Dock_SendGoal response
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockSendGoalResponse {
+    pub accepted: bool,
+    pub stamp: Time,
+}
+
+/// Dock_GetResult request
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockGetResultRequest {
+    pub goal_id: Uuid,
+}
+
+/// Dock_GetResult response (`status`: a [`goal_status`] constant).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockGetResultResponse {
+    pub status: i8,
+    pub result: DockResult,
+}
+
+/// Dock_FeedbackMessage (the feedback topic's message)
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DockFeedbackMessage {
+    pub goal_id: Uuid,
+    pub feedback: DockFeedback,
+}
+
+// ---- lifecycle_msgs ----------------------------------------------------------------------
+
+/// lifecycle_msgs/msg/State
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LifecycleState {
+    pub id: u8,
+    pub label: String,
+}
+
+/// lifecycle_msgs/msg/Transition
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LifecycleTransition {
+    pub id: u8,
+    pub label: String,
+}
+
+/// lifecycle_msgs/msg/TransitionDescription
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransitionDescription {
+    pub transition: LifecycleTransition,
+    pub start_state: LifecycleState,
+    pub goal_state: LifecycleState,
+}
+
+/// lifecycle_msgs/msg/TransitionEvent (`timestamp` in ns)
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransitionEvent {
+    pub timestamp: u64,
+    pub transition: LifecycleTransition,
+    pub start_state: LifecycleState,
+    pub goal_state: LifecycleState,
+}
+
+/// lifecycle_msgs/srv/ChangeState request
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChangeStateRequest {
+    pub transition: LifecycleTransition,
+}
+
+/// lifecycle_msgs/srv/ChangeState response
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChangeStateResponse {
+    pub success: bool,
+}
+
+/// lifecycle_msgs/srv/GetState response
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetStateResponse {
+    pub current_state: LifecycleState,
+}
+
+/// lifecycle_msgs/srv/GetAvailableStates response
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetAvailableStatesResponse {
+    pub available_states: Vec<LifecycleState>,
+}
+
+/// lifecycle_msgs/srv/GetAvailableTransitions response
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetAvailableTransitionsResponse {
+    pub available_transitions: Vec<TransitionDescription>,
+}

@@ -363,6 +363,11 @@ params! {
     /// Start approaching as soon as the node runs (else wait for ~/start).
     autostart: bool = false, name = "autostart", unit = "",
         range = (None, None), choices = [], runtime = false;
+    /// A managed (lifecycle) node: starts unconfigured and waits for `configure` and
+    /// `activate` on `~/change_state` (as Nav2's lifecycle_manager sends); inactive it
+    /// processes frames and publishes diagnostics but never commands motion.
+    lifecycle: bool = false, name = "lifecycle", unit = "",
+        range = (None, None), choices = [], runtime = false;
 
     // ───────────────────────────── estimator ─────────────────────────────
     /// Which estimate the controller acts on: "field" (the rigid motion of a plane fitted to the

@@ -92,6 +92,16 @@ impl Pipeline {
         self.supervisor.state()
     }
 
+    /// See [`Supervisor::acquiring`].
+    pub fn acquiring(&self) -> bool {
+        self.supervisor.acquiring()
+    }
+
+    /// The supervisor's stand-off estimate of the robot's front (m), when observable.
+    pub fn standoff_estimate(&self) -> Option<f64> {
+        self.supervisor.standoff_estimate()
+    }
+
     pub fn start(&mut self, now: f64) -> Command {
         self.supervisor.start(now)
     }

@@ -82,6 +82,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // the point: `!(NaN < bound)`
     fn folds_propagate_nan() {
         assert_eq!(max_or_nan([1.0, 3.0, 2.0]), 3.0);
         assert!(max_or_nan([1.0, f64::NAN, 2.0]).is_nan());

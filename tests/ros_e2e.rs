@@ -525,3 +525,96 @@ fn diagnostics_say_frames_are_rejected() {
     assert!(last.contains("step"), "last_rejection {last:?}");
     drop(node.terminate());
 }
+
+#[test]
+fn two_namespaced_robots_each_dock_their_own() {
+    // A multi-robot launch: one node in /robot1, one in /robot2, default (relative) topic
+    // names, one simulated robot each on its namespaced topics, at different distances. Each
+    // node must dock its own robot, and nothing may appear on the root namespace's cmd_vel.
+    note_dds_isolation();
+    // Domains 100..109 (domain() gives 110..209).
+    let d = 100 + (domain(0) - 110);
+    let offset = format!(
+        "camera_front_offset:={}",
+        flow_docking::ros::demo::demo_front_offset(&Params::default())
+    );
+    let nodes: Vec<NodeProcess> = ["/robot1", "/robot2"]
+        .iter()
+        .map(|ns| {
+            NodeProcess::spawn(
+                d,
+                &[
+                    "-r",
+                    &format!("__ns:={ns}"),
+                    "-p",
+                    "autostart:=true",
+                    "-p",
+                    "watchdog_timeout:=1.5",
+                    "-p",
+                    &offset,
+                ],
+            )
+        })
+        .collect();
+    // A base on the root namespace's cmd_vel, with no camera of its own: it must hear nothing.
+    let root = start_sim_with(
+        d,
+        3.0,
+        SimConfig {
+            image_topic: "/unused/image_raw".into(),
+            info_topic: "/unused/camera_info".into(),
+            fps: 2.0,
+            max_duration: 90.0,
+            ..SimConfig::default()
+        },
+    );
+    let robots: Vec<_> = [("/robot1", 1.2), ("/robot2", 1.8)]
+        .iter()
+        .map(|(ns, dist)| {
+            start_sim_with(
+                d,
+                *dist,
+                SimConfig {
+                    image_topic: format!("{ns}/camera/image_raw"),
+                    info_topic: format!("{ns}/camera/camera_info"),
+                    cmd_topic: format!("{ns}/cmd_vel"),
+                    max_duration: 90.0,
+                    ..SimConfig::default()
+                },
+            )
+        })
+        .collect();
+    let done = |s: &SimShared| {
+        let log = s.log.lock().unwrap();
+        let moved = log.frames.iter().any(|f| f.speed > 0.05);
+        let n = log.frames.len();
+        moved && n > 45 && log.frames[n - 45..].iter().all(|f| f.speed.abs() < 1e-4)
+    };
+    let ok = wait_until(Duration::from_secs(80), || {
+        robots.iter().all(|(s, _)| done(s))
+    });
+    for (i, (s, _)) in robots.iter().enumerate() {
+        let log = s.log.lock().unwrap();
+        let last = log.frames.last().copied();
+        let front = last.map_or(f64::NAN, |f| f.front_distance);
+        println!(
+            "robot{}: final front distance {front:.4} m, {} commands received",
+            i + 1,
+            log.cmds.len()
+        );
+        assert!(
+            ok && (front - 0.05).abs() <= 0.02,
+            "robot{} did not dock at the stand-off: front {front:.4} m (both done: {ok})\n{}",
+            i + 1,
+            nodes[i].log_text()
+        );
+    }
+    assert!(
+        root.0.log.lock().unwrap().cmds.is_empty(),
+        "a command reached /cmd_vel outside the namespaces"
+    );
+    for (s, h) in robots.into_iter().chain([root]) {
+        s.stop.store(true, Ordering::SeqCst);
+        h.join().unwrap();
+    }
+}

@@ -342,6 +342,12 @@ impl Supervisor {
         self.last
     }
 
+    /// Whether the current (or last) approach is still before its first usable estimate
+    /// (acquisition); an abort then means the estimate never came (a timeout).
+    pub fn acquiring(&self) -> bool {
+        self.acquiring
+    }
+
     /// Current stand-off estimate of the robot's front (m), when observable.
     pub fn standoff_estimate(&self) -> Option<f64> {
         self.observer

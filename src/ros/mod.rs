@@ -18,6 +18,9 @@
 pub mod args;
 pub mod debug_image;
 pub mod demo;
+pub mod dock_action;
+pub mod lifecycle;
+pub mod lifecycle_service;
 pub mod node;
 pub mod params_service;
 pub mod qos;

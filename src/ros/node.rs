@@ -20,6 +20,17 @@
 //! three outputs so a lost sample cannot leave the base moving. While idle nothing is
 //! published (the node does not fight teleop).
 //!
+//! # Goals and the lifecycle
+//! `~/dock` ([`super::dock_action`]) drives one approach per goal, as Nav2's docking server is
+//! driven: accepted goals start the approach with the goal's overrides, every processed frame
+//! sends feedback, the supervisor's end state ends the goal; a cancel or a new goal commands
+//! zero at once (the next 20 ms tick). `~/start`/`~/stop` stay and act on the same approach
+//! (`~/stop` ends a running goal ABORTED, code CANCELLED). With `lifecycle:=true`
+//! ([`super::lifecycle`]) the node starts unconfigured: frames are ignored until `configure`;
+//! inactive, frames are processed and diagnostics published but `~/start` and goals are
+//! refused; `activate` allows motion (and runs `autostart`); `deactivate`, `cleanup` and
+//! `shutdown` command zero first and end a running goal.
+//!
 //! # Odometry (`use_odometry`)
 //! The measured speed of a frame is the latest odometry twist if it arrived within
 //! `watchdog_timeout`; older odometry is stale and never used. Stale odometry while approaching
@@ -42,6 +53,9 @@ use ros2_client::{
 };
 
 use super::args::RosArgs;
+use super::dock_action::{DockActionServer, NewGoal, error_code, goal_params};
+use super::lifecycle::{Callback, CallbackResult, state as lc_state};
+use super::lifecycle_service::LifecycleServer;
 use super::params_service::{ParamServers, ParamState};
 use super::qos;
 use super::service::{RequestId, Service};
@@ -69,6 +83,7 @@ pub mod topics {
     pub const DEBUG_IMAGE: &str = "~/debug_image";
     pub const START: &str = "~/start";
     pub const STOP: &str = "~/stop";
+    pub const DOCK: &str = "~/dock";
 }
 
 /// Period of the service / watchdog tick.
@@ -115,16 +130,7 @@ pub struct NodeSummary {
     pub final_state: Option<DockState>,
 }
 
-/// Median and 99th percentile of a sample (NaN when empty).
-pub fn median_p99(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
-    (q(0.5), q(0.99))
-}
+pub use crate::stats::median_p99;
 
 fn wall_now() -> f64 {
     std::time::SystemTime::now()
@@ -177,6 +183,9 @@ struct Core {
     start_srv: Service<msgs::TriggerRequest, msgs::TriggerResponse>,
     stop_srv: Service<msgs::TriggerRequest, msgs::TriggerResponse>,
     param_srv: ParamServers,
+    action: DockActionServer,
+    /// The lifecycle services when `lifecycle:=true` (a managed node).
+    lifecycle: Option<LifecycleServer>,
     rosout: Option<RosoutOut>,
     image_topic: String,
     info_topic: String,
@@ -360,6 +369,12 @@ pub async fn run_on(
         "Trigger",
     )?;
     let param_srv = ParamServers::new(&mut node, &fqn)?;
+    let action = DockActionServer::new(ctx, &mut node, &args.resolve(topics::DOCK))?;
+    let lifecycle = if p.lifecycle {
+        Some(LifecycleServer::new(&mut node, &fqn)?)
+    } else {
+        None
+    };
     let rosout = match rosout_records {
         Some(records) => {
             let q = qos::rosout();
@@ -387,10 +402,10 @@ pub async fn run_on(
         } else {
             ""
         },
-        if p.autostart {
-            ", autostart"
-        } else {
-            "; call ~/start to dock"
+        match (p.lifecycle, p.autostart) {
+            (true, _) => "; managed node (lifecycle): unconfigured until configure",
+            (false, true) => ", autostart",
+            (false, false) => "; call ~/start or send a ~/dock goal to dock",
         },
     );
 
@@ -417,6 +432,8 @@ pub async fn run_on(
         start_srv,
         stop_srv,
         param_srv,
+        action,
+        lifecycle,
         rosout,
         image_topic,
         info_topic,
@@ -443,7 +460,8 @@ pub async fn run_on(
     };
     // autostart: begin the approach with the first frame (when the camera is live and the
     // stamp base known), not at launch, so a slow camera cannot trip the watchdog at once.
-    core.autostart_pending = core.state.params.autostart;
+    // A managed node runs autostart on activation.
+    core.autostart_pending = core.state.params.autostart && core.lifecycle.is_none();
     // The declarations on /parameter_events, as rclcpp announces them.
     core.param_srv
         .announce(&core.state, msgs::Time::from_secs(core.node_now()));
@@ -634,6 +652,10 @@ impl Core {
 
     fn on_image(&mut self, f: Incoming, arrival: Instant) {
         self.poll_inputs();
+        if !self.processing_enabled() {
+            // Unconfigured or finalized (lifecycle): frames are not looked at.
+            return;
+        }
         let node_now = self.node_now();
         let decoded;
         let (header, width, height, encoding, big, step, data): (
@@ -711,7 +733,7 @@ impl Core {
             measured_speed,
         };
         // With use_odometry, autostart waits for odometry (a start without it is refused).
-        if self.autostart_pending && self.odometry_fresh() {
+        if self.autostart_pending && self.motion_enabled() && self.odometry_fresh() {
             self.autostart_pending = false;
             let c = self.pipeline.start(stamp);
             log::info!("autostart: {} ({})", c.state.as_str(), c.reason.as_str());
@@ -751,6 +773,7 @@ impl Core {
         if let Err(e) = self.status.publish(st) {
             log::debug!("status publish: {e:?}");
         }
+        self.send_feedback(&out.command);
         if self.state.params.publish_debug_image
             && let Some(img) = super::debug_image::render(
                 &header,
@@ -768,6 +791,14 @@ impl Core {
 
     /// Publishes a command if the rules of the module docs say so; returns whether it did.
     fn publish_command(&mut self, c: &Command, force: bool) -> bool {
+        self.sync_goal(c);
+        let mut c = *c;
+        if c.state == DockState::Approaching && !self.motion_enabled() {
+            // Never reached (start and goals are refused unless active); kept as the last
+            // guard that an inactive managed node cannot command motion.
+            c = self.pipeline.stop(c.stamp);
+        }
+        let c = &c;
         let moving = c.state == DockState::Approaching;
         if c.state != self.last_state && !moving {
             self.zeros_left = ZERO_REPEATS;
@@ -826,7 +857,7 @@ impl Core {
             state: c.state.as_str().into(),
             reason: c.reason.as_str().into(),
             divergence: nan,
-            divergence_ref: self.state.params.divergence_ref,
+            divergence_ref: self.pipeline.params().divergence_ref,
             tau: nan,
             tau_foe: nan,
             tau_centre: nan,
@@ -851,7 +882,7 @@ impl Core {
             divergence_field: nan,
             heading_x: nan,
             heading_y: nan,
-            gain: self.state.params.gain,
+            gain: self.pipeline.params().gain,
         };
         if let Some(e) = &out.estimate {
             fill_estimate(&mut s, e, c.tau_source);
@@ -860,6 +891,212 @@ impl Core {
         s.tau = c.tau;
         s.tau_source = c.tau_source.as_str().into();
         s
+    }
+
+    /// Frames are processed (and diagnostics published): always, or when a managed node is
+    /// inactive or active.
+    fn processing_enabled(&self) -> bool {
+        self.lifecycle.as_ref().is_none_or(|l| {
+            !matches!(
+                l.machine().current_id(),
+                lc_state::UNCONFIGURED | lc_state::FINALIZED | lc_state::CONFIGURING
+            )
+        })
+    }
+
+    /// Motion may be commanded: always, or when a managed node is active.
+    fn motion_enabled(&self) -> bool {
+        self.lifecycle
+            .as_ref()
+            .is_none_or(|l| l.machine().is_active())
+    }
+
+    fn lifecycle_label(&self) -> String {
+        self.lifecycle
+            .as_ref()
+            .map_or("unmanaged".into(), |l| l.machine().current().label)
+    }
+
+    /// Ends the running goal with `status`; the parameters without the goal's overrides are
+    /// back in force.
+    fn end_goal(&mut self, status: i8, error_code: u16, reason: &str, standoff: Option<f64>) {
+        let Some(g) = self.action.active() else {
+            return;
+        };
+        let result = msgs::DockResult {
+            success: status == msgs::goal_status::SUCCEEDED,
+            error_code,
+            standoff_estimate: standoff
+                .or_else(|| self.pipeline.standoff_estimate())
+                .unwrap_or(f64::NAN),
+            reason: reason.to_string(),
+        };
+        self.action.finish(&g.goal_id, status, result);
+        if let Err(e) = self.pipeline.set_params(self.state.params.clone()) {
+            log::warn!("restoring the parameters after a goal: {e}");
+        }
+    }
+
+    /// A command's state ends the running goal: docked → SUCCEEDED; aborted → ABORTED with
+    /// the failure's code; idle (stop, shutdown) → ABORTED, CANCELLED.
+    fn sync_goal(&mut self, c: &Command) {
+        if self.action.active().is_none() {
+            return;
+        }
+        use msgs::{dock_error, goal_status};
+        let (status, code) = match c.state {
+            DockState::Approaching => return,
+            DockState::Docked => (goal_status::SUCCEEDED, dock_error::NONE),
+            DockState::Aborted => (
+                goal_status::ABORTED,
+                error_code(c.reason, self.pipeline.acquiring()),
+            ),
+            DockState::Idle => (goal_status::ABORTED, dock_error::CANCELLED),
+        };
+        self.end_goal(status, code, c.reason.as_str(), c.standoff_estimate);
+    }
+
+    /// Feedback for the running goal after a processed frame.
+    fn send_feedback(&mut self, c: &Command) {
+        if self.action.active().is_none() {
+            return;
+        }
+        let moving = c.state == DockState::Approaching;
+        self.action.send_feedback(msgs::DockFeedback {
+            state: c.state.as_str().into(),
+            reason: c.reason.as_str().into(),
+            tau: c.tau,
+            distance: c
+                .standoff_estimate
+                .or_else(|| self.pipeline.standoff_estimate())
+                .unwrap_or(f64::NAN),
+            speed: if moving { c.speed } else { 0.0 },
+            elapsed: msgs::Duration::from_secs(self.node_now() - self.action.accepted_at),
+        });
+    }
+
+    /// `~/dock`: cancels, new goals, results.
+    fn poll_action(&mut self, now: f64) {
+        use msgs::{dock_error, goal_status};
+        if self.action.take_cancels().is_some() {
+            log::info!("~/dock: goal cancelled: zero velocity");
+            self.end_goal(
+                goal_status::CANCELED,
+                dock_error::CANCELLED,
+                "cancel_requested",
+                None,
+            );
+            let c = self.pipeline.stop(now);
+            self.publish_command(&c, true);
+        }
+        for g in self.action.take_goals() {
+            self.on_goal(g, now);
+        }
+        self.action.poll();
+    }
+
+    fn on_goal(&mut self, g: NewGoal, now: f64) {
+        use msgs::{dock_error, goal_status};
+        let stamp = msgs::Time::from_secs(self.node_now());
+        if !self.motion_enabled() {
+            let why = format!("the node is {} (lifecycle)", self.lifecycle_label());
+            return self.action.reject(g, stamp, &why);
+        }
+        let params = match goal_params(&self.state.params, &g.goal) {
+            Ok(p) => p,
+            Err(e) => return self.action.reject(g, stamp, &e),
+        };
+        if self.action.active().is_some() {
+            log::info!("~/dock: a new goal preempts the running one: zero velocity");
+            self.end_goal(
+                goal_status::CANCELED,
+                dock_error::CANCELLED,
+                "preempted",
+                None,
+            );
+            let c = self.pipeline.stop(now);
+            self.publish_command(&c, true);
+        }
+        if let Err(e) = self.pipeline.set_params(params) {
+            return self.action.reject(g, stamp, &e.to_string());
+        }
+        let (id, goal) = (g.goal_id, g.goal);
+        self.action.accept(g, stamp, self.node_now());
+        log::info!(
+            "~/dock goal {} accepted (standoff {}, D_ref {}, max_speed {}; 0 = parameter)",
+            super::dock_action::short_id(&id),
+            goal.standoff_distance,
+            goal.divergence_ref,
+            goal.max_speed
+        );
+        self.autostart_pending = false;
+        let mut c = self.pipeline.start(now);
+        if !self.odometry_fresh() {
+            self.odom_stale = true;
+            if let Some(a) = self.pipeline.odometry_lost(now) {
+                log::warn!("~/dock goal: no odometry within the watchdog timeout");
+                c = a;
+            }
+        }
+        self.publish_command(&c, false);
+    }
+
+    /// Lifecycle requests (a managed node).
+    fn poll_lifecycle(&mut self, now: f64) {
+        let Some(mut lc) = self.lifecycle.take() else {
+            return;
+        };
+        let stamp_ns = (self.node_now().max(0.0) * 1e9) as u64;
+        for change in lc.take_changes() {
+            lc.run(change, stamp_ns, |cb| self.on_transition(cb, now));
+        }
+        lc.poll();
+        self.lifecycle = Some(lc);
+    }
+
+    /// The node's part of a lifecycle transition.
+    fn on_transition(&mut self, cb: Callback, now: f64) -> CallbackResult {
+        match cb {
+            Callback::Configure | Callback::Cleanup => {
+                // A fresh pipeline: no frame pair, intrinsics or measured speed from before.
+                match Pipeline::new(self.state.params.clone()) {
+                    Ok(p) => {
+                        self.pipeline = p;
+                        self.intrinsics = None;
+                        self.last_stamp = None;
+                        self.last_output = None;
+                        CallbackResult::Success
+                    }
+                    Err(e) => {
+                        log::warn!("lifecycle: parameters unusable: {e}");
+                        CallbackResult::Failure
+                    }
+                }
+            }
+            Callback::Activate => {
+                self.autostart_pending = self.state.params.autostart;
+                CallbackResult::Success
+            }
+            Callback::Deactivate | Callback::Shutdown => {
+                self.autostart_pending = false;
+                self.end_goal(
+                    msgs::goal_status::ABORTED,
+                    msgs::dock_error::CANCELLED,
+                    if cb == Callback::Shutdown {
+                        "shutdown"
+                    } else {
+                        "deactivated"
+                    },
+                    None,
+                );
+                if self.pipeline.state() == DockState::Approaching {
+                    log::info!("lifecycle: stopping the approach: zero velocity");
+                }
+                let c = self.pipeline.stop(now);
+                self.publish_command(&c, true);
+                CallbackResult::Success
+            }
+        }
     }
 
     fn on_tick(&mut self) {
@@ -874,6 +1111,18 @@ impl Core {
             start_stop.push((false, id));
         }
         for (start, id) in start_stop {
+            if start && !self.motion_enabled() {
+                let state = self.lifecycle_label();
+                log::warn!("~/start refused: the node is {state} (lifecycle); activate it first");
+                self.start_srv.respond(
+                    id,
+                    msgs::TriggerResponse {
+                        success: false,
+                        message: format!("node is {state}: activate it first"),
+                    },
+                );
+                continue;
+            }
             let mut c = if start {
                 self.pipeline.start(now)
             } else {
@@ -916,8 +1165,18 @@ impl Core {
         }
         self.start_srv.poll();
         self.stop_srv.poll();
+        self.poll_action(now);
+        self.poll_lifecycle(now);
         let pipeline = &mut self.pipeline;
-        let mut apply = |p: &Params| pipeline.set_params(p.clone()).map_err(|e| e.to_string());
+        let goal = self.action.goal;
+        let mut apply = |p: &Params| {
+            // A running goal's overrides stay in force over the new values.
+            let eff = match &goal {
+                Some(g) => goal_params(p, g)?,
+                None => p.clone(),
+            };
+            pipeline.set_params(eff).map_err(|e| e.to_string())
+        };
         let stamp = msgs::Time::from_secs(if self.args.use_sim_time {
             self.sim_now.unwrap_or(0.0)
         } else {
@@ -952,7 +1211,9 @@ impl Core {
             self.image_rate = self.rate_window.0 as f64 / el;
             self.rate_window = (0, Instant::now());
         }
-        if self.last_diag.elapsed().as_secs_f64() >= self.state.params.diagnostics_period {
+        if self.processing_enabled()
+            && self.last_diag.elapsed().as_secs_f64() >= self.state.params.diagnostics_period
+        {
             self.last_diag = Instant::now();
             let d = self.diagnostics();
             self.diag_window = (0, 0);

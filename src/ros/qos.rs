@@ -97,3 +97,14 @@ pub fn rosout() -> QosProfile {
         .history(History::KeepLast { depth: 1000 })
         .lifespan(Some(Duration::from_secs(10)))
 }
+
+/// An action's status topic, as rcl_action's status profile: reliable, transient local (a
+/// client that joins late hears the current goals), keep last 1.
+pub fn action_status() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(20)),
+        })
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 })
+}

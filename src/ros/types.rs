@@ -50,6 +50,7 @@ ros_message! {
     msgs::DiagnosticArray => "diagnostic_msgs" / "DiagnosticArray",
     msgs::DockingStatus => "flow_docking_msgs" / "DockingStatus",
     msgs::Log => "rcl_interfaces" / "Log",
+    msgs::TransitionEvent => "lifecycle_msgs" / "TransitionEvent",
     super::params_service::ParameterEvent => "rcl_interfaces" / "ParameterEvent",
 }
 
