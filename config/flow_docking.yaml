@@ -89,7 +89,8 @@
     cmd_vel_frame_id: "base_link"   # header.frame_id of a stamped cmd_vel
     use_compressed: false   # Subscribe the image's /compressed topic (sensor_msgs/CompressedImage, JPEG or PNG) instead of the raw image
     use_odometry: false   # Subscribe odometry (nav_msgs/Odometry) for the measured forward speed
-    publish_debug_image: false   # Publish ~/debug_image (rgb8: flow vectors, FOE cross, divergence patches)
+    publish_debug_image: false   # Publish ~/debug_image (rgb8: the frame with a subsampled flow arrow field coloured by validity, FOE and heading (an arrow at the border when off the image), divergence patches, τ, state and reason)
+    debug_image_rate: 5.0   # [Hz] Most ~/debug_image renders per second (0: every frame); frames in between are not drawn
     diagnostics_period: 1.0   # [s] Period of the /diagnostics status
     image_qos:
       depth: 5   # History depth of the image and camera_info subscriptions (keep last N)

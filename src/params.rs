@@ -555,9 +555,12 @@ params! {
     /// Subscribe odometry (nav_msgs/Odometry) for the measured forward speed.
     use_odometry: bool = false, name = "use_odometry", unit = "",
         range = (None, None), choices = [], runtime = false;
-    /// Publish ~/debug_image (rgb8: flow vectors, FOE cross, divergence patches).
+    /// Publish ~/debug_image (rgb8: the frame with a subsampled flow arrow field coloured by validity, FOE and heading (an arrow at the border when off the image), divergence patches, τ, state and reason). Drawn only while a subscriber is matched, at most debug_image_rate per second.
     publish_debug_image: bool = false, name = "publish_debug_image", unit = "",
         range = (None, None), choices = [], runtime = true;
+    /// Most ~/debug_image renders per second (0: every frame); frames in between are not drawn.
+    debug_image_rate: f64 = 5.0, name = "debug_image_rate", unit = "Hz",
+        range = (Some(0.0), Some(100.0)), choices = [], runtime = true;
     /// Period of the /diagnostics status.
     diagnostics_period: f64 = 1.0, name = "diagnostics_period", unit = "s",
         range = (Some(0.05), Some(60.0)), choices = [], runtime = true;

@@ -6,6 +6,10 @@
 
 pub mod fig7;
 pub mod heatmap;
+pub mod overlay;
+
+/// The bundled DejaVu Sans (plots through plotters, the debug overlay through ab_glyph).
+pub const DEJAVU_SANS: &[u8] = include_bytes!("DejaVuSans.ttf");
 
 use std::sync::Once;
 
@@ -14,7 +18,7 @@ static FONTS: Once = Once::new();
 /// Registers the bundled font as "sans-serif" (idempotent).
 pub fn init_fonts() {
     FONTS.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("DejaVuSans.ttf");
+        let bytes: &'static [u8] = DEJAVU_SANS;
         for style in [
             plotters::style::FontStyle::Normal,
             plotters::style::FontStyle::Bold,

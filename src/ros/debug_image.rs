@@ -1,190 +1,36 @@
-//! `~/debug_image`: the input frame (rgb8) with the estimate drawn on it, in the look of the
-//! paper's Fig. 3 — FOE cross (red, yellow when not valid), divergence patches (green when used,
-//! grey when rejected) and, when the pipeline exposes it, the flow field (cyan vectors ×4).
+//! `~/debug_image`: the input frame (rgb8) with the estimate drawn on it
+//! ([`crate::plot::overlay`]: a subsampled arrow field coloured by validity, FOE and heading,
+//! divergence patches, τ, state and reason), and [`DebugImageGate`], which decides per frame
+//! whether to draw at all: only with `publish_debug_image`, only while a subscriber is matched,
+//! and at most `debug_image_rate` times a second.
+//!
+//! # Who subscribes
+//! ros2-client 0.12's `Publisher` hides its DataWriter, so the writer's own
+//! `PublicationMatched` status is out of reach (and RustDDS 0.15.1's
+//! `no_key::DataWriter::get_matched_subscriptions` is a panicking placeholder);
+//! `Publisher::get_subscription_count` needs ros2-client's Spinner, which this node does not run.
+//! The gate therefore follows the participant's status events for the debug writer's GUID —
+//! `RemoteReaderMatched` (QoS-compatible matches only) adds a reader, `ReaderLost` and
+//! `ParticipantLost` remove it — the same events the writer's `PublicationMatched` counts are
+//! made from. It drains the participant's status channel (bounded; a Spinner would be the only
+//! other consumer), so the node polls it on every tick.
 
-use crate::estimator::types::Estimate;
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use ros2_client::dds::rustdds::{
+    DomainParticipant, DomainParticipantStatusEvent, DomainParticipantStatusListener, GUID,
+    StatusEvented,
+};
+
 use crate::msgs;
 use crate::pipeline::FrameImage;
-use crate::vision::flow::FlowField;
-
-/// An rgb8 canvas.
-pub struct Canvas {
-    pub width: u32,
-    pub height: u32,
-    pub data: Vec<u8>,
-}
-
-impl Canvas {
-    /// The frame as rgb8: colour encodings keep their colour, every other encoding the library
-    /// decodes ([`crate::vision::decode`]) shows as grey; undecodable frames give mid-grey.
-    pub fn from_frame(img: &FrameImage) -> Option<Self> {
-        match img {
-            FrameImage::Raw {
-                width,
-                height,
-                encoding,
-                is_bigendian,
-                step,
-                data,
-            } => {
-                let (w, h, step) = (*width as usize, *height as usize, *step as usize);
-                if w == 0 || h == 0 {
-                    return None;
-                }
-                let mut out = vec![128u8; w * h * 3];
-                let bpp = match *encoding {
-                    "rgb8" | "bgr8" => 3,
-                    "rgba8" | "bgra8" => 4,
-                    _ => 0,
-                };
-                if bpp > 0 {
-                    if step >= w * bpp && data.len() >= step * (h - 1) + w * bpp {
-                        let bgr = encoding.starts_with("bgr");
-                        for y in 0..h {
-                            let row = &data[y * step..y * step + w * bpp];
-                            for (x, p) in row.chunks_exact(bpp).enumerate() {
-                                let rgb = if bgr {
-                                    [p[2], p[1], p[0]]
-                                } else {
-                                    [p[0], p[1], p[2]]
-                                };
-                                out[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&rgb);
-                            }
-                        }
-                    }
-                } else if let Ok(g) = crate::vision::decode::decode(
-                    *width,
-                    *height,
-                    encoding,
-                    *is_bigendian,
-                    step as u32,
-                    data,
-                ) {
-                    for (o, v) in out.chunks_exact_mut(3).zip(&g.data) {
-                        o.fill(v.clamp(0.0, 255.0) as u8);
-                    }
-                }
-                Some(Self {
-                    width: *width,
-                    height: *height,
-                    data: out,
-                })
-            }
-            FrameImage::Grey(g) => {
-                if g.width == 0 || g.height == 0 {
-                    return None;
-                }
-                let data = g
-                    .data
-                    .iter()
-                    .flat_map(|v| [v.clamp(0.0, 255.0) as u8; 3])
-                    .collect();
-                Some(Self {
-                    width: g.width as u32,
-                    height: g.height as u32,
-                    data,
-                })
-            }
-        }
-    }
-
-    pub fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x >= 0 && y >= 0 && (x as u32) < self.width && (y as u32) < self.height {
-            let i = (y as usize * self.width as usize + x as usize) * 3;
-            self.data[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    /// A line (DDA), `t` pixels thick.
-    pub fn line(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, c: [u8; 3], t: i64) {
-        if ![x0, y0, x1, y1].iter().all(|v| v.is_finite()) {
-            return;
-        }
-        let n = (x1 - x0).abs().max((y1 - y0).abs()).ceil().min(10_000.0) as usize + 1;
-        for i in 0..=n {
-            let s = i as f64 / n as f64;
-            let (x, y) = (
-                (x0 + s * (x1 - x0)).round() as i64,
-                (y0 + s * (y1 - y0)).round() as i64,
-            );
-            for dy in -(t / 2)..=(t / 2) {
-                for dx in -(t / 2)..=(t / 2) {
-                    self.put(x + dx, y + dy, c);
-                }
-            }
-        }
-    }
-
-    pub fn rect(&mut self, cx: f64, cy: f64, half: f64, c: [u8; 3]) {
-        let (a, b, d, e) = (cx - half, cy - half, cx + half, cy + half);
-        self.line(a, b, d, b, c, 1);
-        self.line(d, b, d, e, c, 1);
-        self.line(d, e, a, e, c, 1);
-        self.line(a, e, a, b, c, 1);
-    }
-}
-
-/// Draws the estimate (and the flow field, when given) onto the canvas.
-pub fn draw(canvas: &mut Canvas, est: Option<&Estimate>, flow: Option<&FlowField>) {
-    if let Some(f) = flow {
-        draw_flow(canvas, f);
-    }
-    let Some(e) = est else { return };
-    for p in e.patches_foe.iter().chain(e.patches_centre.iter()) {
-        let c = if p.valid {
-            [0, 220, 0]
-        } else {
-            [150, 150, 150]
-        };
-        canvas.rect(p.x, p.y, p.half_size, c);
-    }
-    if e.foe.x.is_finite() && e.foe.y.is_finite() {
-        let c = if e.foe.valid {
-            [255, 0, 0]
-        } else {
-            [255, 220, 0]
-        };
-        let s = (canvas.width.min(canvas.height) as f64 / 30.0).max(4.0);
-        canvas.line(e.foe.x - s, e.foe.y, e.foe.x + s, e.foe.y, c, 3);
-        canvas.line(e.foe.x, e.foe.y - s, e.foe.x, e.foe.y + s, c, 3);
-    }
-}
-
-fn draw_flow(canvas: &mut Canvas, f: &FlowField) {
-    // FlowField: grid of displacements at known positions (see vision::flow).
-    for j in 0..f.rows {
-        for i in 0..f.cols {
-            let k = f.index(i, j);
-            if !f.valid.get(k).copied().unwrap_or(false) {
-                continue;
-            }
-            let (x, y) = f.position(i, j);
-            let (x, y) = (x as f64, y as f64);
-            canvas.line(
-                x,
-                y,
-                x + 4.0 * f.u[k] as f64,
-                y + 4.0 * f.v[k] as f64,
-                [0, 230, 230],
-                1,
-            );
-            canvas.put(x.round() as i64, y.round() as i64, [0, 90, 255]);
-        }
-    }
-}
+use crate::plot::overlay::{self, Canvas, Overlay};
 
 /// The debug image message for a frame, or `None` when the frame has no pixels.
-pub fn render(
-    header: &msgs::Header,
-    img: &FrameImage,
-    est: Option<&Estimate>,
-    flow: Option<&FlowField>,
-) -> Option<msgs::Image> {
+pub fn render(header: &msgs::Header, img: &FrameImage, o: &Overlay) -> Option<msgs::Image> {
     let mut c = Canvas::from_frame(img)?;
-    // The grid flow is in the estimator's image; draw it only when the sizes agree.
-    let flow = flow
-        .filter(|f| f.cols > 0 && f.x0 + (f.cols as f32 - 1.0) * f.step < c.width as f32 + f.step);
-    draw(&mut c, est, flow);
+    overlay::draw(&mut c, o);
     Some(msgs::Image {
         header: header.clone(),
         height: c.height,
@@ -196,10 +42,151 @@ pub fn render(
     })
 }
 
+/// Whether a frame's debug image is drawn: subscriber tracking plus the rate limit.
+pub struct DebugImageGate {
+    writer: GUID,
+    listener: Option<DomainParticipantStatusListener>,
+    readers: BTreeSet<GUID>,
+    /// The nominal time slot of the last render (keeps the rate's phase under jitter).
+    slot: Option<Instant>,
+    renders: u64,
+}
+
+impl DebugImageGate {
+    /// For the debug writer `writer`, following `participant`'s status events (`None`: only
+    /// what [`DebugImageGate::on_event`] is told).
+    pub fn new(writer: GUID, participant: Option<&DomainParticipant>) -> Self {
+        Self {
+            writer,
+            listener: participant.map(DomainParticipant::status_listener),
+            readers: BTreeSet::new(),
+            slot: None,
+            renders: 0,
+        }
+    }
+
+    /// Takes the participant's pending status events (cheap when there are none).
+    pub fn poll(&mut self) {
+        let Some(l) = self.listener.take() else {
+            return;
+        };
+        // Bounded: the channel holds at most a few thousand events.
+        for _ in 0..10_000 {
+            match l.try_recv_status() {
+                Some(e) => self.on_event(&e),
+                None => break,
+            }
+        }
+        self.listener = Some(l);
+    }
+
+    /// One participant status event.
+    pub fn on_event(&mut self, e: &DomainParticipantStatusEvent) {
+        let before = self.readers.len();
+        match e {
+            DomainParticipantStatusEvent::RemoteReaderMatched {
+                local_writer,
+                remote_reader,
+            } if *local_writer == self.writer => {
+                self.readers.insert(*remote_reader);
+            }
+            DomainParticipantStatusEvent::ReaderLost { guid, .. } => {
+                self.readers.remove(guid);
+            }
+            DomainParticipantStatusEvent::ParticipantLost { id, .. } => {
+                self.readers.retain(|g| g.prefix != *id);
+            }
+            _ => {}
+        }
+        let after = self.readers.len();
+        if before == 0 && after > 0 {
+            log::info!("~/debug_image: a subscriber matched");
+        } else if before > 0 && after == 0 {
+            log::info!("~/debug_image: no subscriber left, nothing drawn");
+            self.slot = None;
+        }
+    }
+
+    /// Matched subscribers of the debug image.
+    pub fn subscribers(&self) -> usize {
+        self.readers.len()
+    }
+
+    /// Frames let through so far (each drawn unless it had no pixels).
+    pub fn renders(&self) -> u64 {
+        self.renders
+    }
+
+    /// Whether to render the frame arriving at `now`: somebody subscribes and the rate allows
+    /// (`rate_hz` ≤ 0 or not finite: every frame). A `true` counts as a render.
+    pub fn should_render(&mut self, now: Instant, rate_hz: f64) -> bool {
+        self.poll();
+        if self.readers.is_empty() {
+            return false;
+        }
+        let fire = match (self.slot, period(rate_hz)) {
+            (_, None) | (None, _) => Some(now),
+            (Some(last), Some(p)) => {
+                // A frame up to a tenth of a period early still takes the slot (frame-period
+                // jitter would otherwise skip every other slot at rate = frame rate).
+                let due = last.checked_add(p);
+                match due {
+                    Some(due) if now + p / 10 >= due => Some(match due.checked_add(p) {
+                        // Keep the phase unless a whole period was missed.
+                        Some(next) if now < next => due,
+                        _ => now,
+                    }),
+                    _ => None,
+                }
+            }
+        };
+        match fire {
+            Some(slot) => {
+                self.slot = Some(slot);
+                self.renders += 1;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// One line for /diagnostics.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} subscriber{}, {} rendered",
+            self.subscribers(),
+            if self.subscribers() == 1 { "" } else { "s" },
+            self.renders
+        )
+    }
+}
+
+/// The render period at `rate_hz` (`None`: every frame).
+fn period(rate_hz: f64) -> Option<Duration> {
+    (rate_hz.is_finite() && rate_hz > 0.0)
+        .then(|| Duration::try_from_secs_f64(1.0 / rate_hz).ok())
+        .flatten()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimator::types::{EstimatorKind, Foe, FoeStatus, Validity};
+    use crate::estimator::types::{Estimate, EstimatorKind, Foe, FoeStatus, Validity};
+    use ros2_client::dds::rustdds::LostReason;
+
+    fn guid(participant: u8, entity: u8) -> GUID {
+        let mut b = [0u8; 16];
+        b[0] = participant;
+        b[15] = entity;
+        GUID::from_bytes(b)
+    }
+
+    fn matched(w: GUID, r: GUID) -> DomainParticipantStatusEvent {
+        DomainParticipantStatusEvent::RemoteReaderMatched {
+            local_writer: w,
+            remote_reader: r,
+        }
+    }
 
     #[test]
     fn draws_foe_and_patches_on_a_bgr_frame() {
@@ -219,14 +206,18 @@ mod tests {
             valid: true,
             status: FoeStatus::Ok,
         };
-        let m = render(&msgs::Header::default(), &img, Some(&e), None).unwrap();
+        let o = Overlay {
+            estimate: Some(&e),
+            ..Overlay::default()
+        };
+        let m = render(&msgs::Header::default(), &img, &o).unwrap();
         assert_eq!(
             (m.width, m.height, m.step, m.data.len()),
             (64, 48, 192, 64 * 48 * 3)
         );
         let px = |x: usize, y: usize| &m.data[(y * 64 + x) * 3..(y * 64 + x) * 3 + 3];
-        assert_eq!(px(32, 24), &[255, 0, 0]);
-        assert_eq!(px(2, 2), &[10, 10, 10]);
+        assert_eq!(px(32, 24), &overlay::colour::FOE);
+        assert_eq!(px(63, 47), &[10, 10, 10]);
         // mono16 goes through the library's decoder.
         let m16: Vec<u8> = (0..64 * 48).flat_map(|_| 1000u16.to_le_bytes()).collect();
         let img16 = FrameImage::Raw {
@@ -237,12 +228,8 @@ mod tests {
             step: 128,
             data: &m16,
         };
-        assert_eq!(
-            render(&msgs::Header::default(), &img16, None, None)
-                .unwrap()
-                .data[0],
-            (1000.0f32 / 257.0) as u8
-        );
+        let m = render(&msgs::Header::default(), &img16, &Overlay::default()).unwrap();
+        assert_eq!(m.data[(47 * 64 + 63) * 3], (1000.0f32 / 257.0) as u8);
         // A short buffer is not read out of bounds: the canvas stays grey.
         let short = vec![0u8; 10];
         let bad = FrameImage::Raw {
@@ -253,11 +240,111 @@ mod tests {
             step: 192,
             data: &short,
         };
-        assert_eq!(
-            render(&msgs::Header::default(), &bad, None, None)
-                .unwrap()
-                .data[0],
-            128
+        let m = render(&msgs::Header::default(), &bad, &Overlay::default()).unwrap();
+        assert_eq!(m.data[(47 * 64 + 63) * 3], 128);
+        // A bogus size on little data: no message (and no allocation of its size).
+        let huge = FrameImage::Raw {
+            width: 60_000,
+            height: 60_000,
+            encoding: "rgb8",
+            is_bigendian: false,
+            step: 180_000,
+            data: &short,
+        };
+        assert!(render(&msgs::Header::default(), &huge, &o).is_none());
+        // No pixels: no message.
+        let none = FrameImage::Raw {
+            width: 0,
+            height: 48,
+            encoding: "rgb8",
+            is_bigendian: false,
+            step: 0,
+            data: &[],
+        };
+        assert!(render(&msgs::Header::default(), &none, &o).is_none());
+    }
+
+    #[test]
+    fn nothing_is_rendered_without_a_matched_subscriber() {
+        let (w, other) = (guid(1, 3), guid(1, 4));
+        let mut g = DebugImageGate::new(w, None);
+        let t0 = Instant::now();
+        for k in 0..30 {
+            assert!(!g.should_render(t0 + Duration::from_millis(33 * k), 0.0));
+        }
+        // A reader matched to another writer of ours does not count.
+        g.on_event(&matched(other, guid(2, 7)));
+        assert!(!g.should_render(t0 + Duration::from_secs(2), 0.0));
+        assert_eq!(g.renders(), 0);
+        g.on_event(&matched(w, guid(2, 7)));
+        g.on_event(&matched(w, guid(3, 7)));
+        assert_eq!(g.subscribers(), 2);
+        assert!(g.should_render(t0 + Duration::from_secs(3), 0.0));
+        // The reader is disposed; the other one's participant goes away.
+        g.on_event(&DomainParticipantStatusEvent::ReaderLost {
+            guid: guid(2, 7),
+            reason: LostReason::Disposed,
+        });
+        assert_eq!(g.subscribers(), 1);
+        g.on_event(&DomainParticipantStatusEvent::ParticipantLost {
+            id: guid(3, 0).prefix,
+            reason: LostReason::Disposed,
+        });
+        assert_eq!(g.subscribers(), 0);
+        assert!(!g.should_render(t0 + Duration::from_secs(4), 0.0));
+        assert_eq!(g.renders(), 1);
+        assert_eq!(g.describe(), "0 subscribers, 1 rendered");
+    }
+
+    #[test]
+    fn the_rate_limit_holds_under_jitter() {
+        let w = guid(1, 3);
+        let mut g = DebugImageGate::new(w, None);
+        g.on_event(&matched(w, guid(2, 7)));
+        let t0 = Instant::now();
+        // 30 Hz frames with ±4 ms jitter for 10 s, rate 4 Hz: 40 renders (±1), at most 5 in
+        // any second, never two within half a period.
+        let mut fired = Vec::new();
+        for k in 0..300u64 {
+            let jitter = [4u64, 8, 1, 6, 0, 5][(k % 6) as usize];
+            let t = t0 + Duration::from_millis(1000 + 33 * k + jitter);
+            if g.should_render(t, 4.0) {
+                fired.push(t);
+            }
+        }
+        assert!((39..=41).contains(&fired.len()), "{} renders", fired.len());
+        for (i, t) in fired.iter().enumerate() {
+            let in_a_second = fired[i..]
+                .iter()
+                .take_while(|u| **u - *t < Duration::from_secs(1))
+                .count();
+            assert!(in_a_second <= 5, "{in_a_second} renders within 1 s");
+        }
+        assert!(
+            fired
+                .windows(2)
+                .all(|p| p[1] - p[0] >= Duration::from_millis(125)),
+            "{fired:?}"
         );
+        assert_eq!(g.renders(), fired.len() as u64);
+        // Rate 0: every frame; rate = frame rate: every frame despite the jitter.
+        let mut g0 = DebugImageGate::new(w, None);
+        g0.on_event(&matched(w, guid(2, 7)));
+        let mut g30 = DebugImageGate::new(w, None);
+        g30.on_event(&matched(w, guid(2, 7)));
+        let (mut n0, mut n30) = (0, 0);
+        for k in 0..90u64 {
+            let jitter = [0u64, 3, 1][(k % 3) as usize];
+            let t = t0 + Duration::from_millis(33 * k + jitter);
+            n0 += g0.should_render(t, 0.0) as u32;
+            n30 += g30.should_render(t, 1000.0 / 33.0) as u32;
+        }
+        assert_eq!((n0, n30), (90, 90));
+        // A tiny rate renders once; a late frame after a long gap renders at once.
+        let mut gs = DebugImageGate::new(w, None);
+        gs.on_event(&matched(w, guid(2, 7)));
+        assert!(gs.should_render(t0, 1e-12));
+        assert!(!gs.should_render(t0 + Duration::from_secs(3600), 1e-12));
+        assert!(gs.should_render(t0 + Duration::from_secs(3600), 1.0));
     }
 }

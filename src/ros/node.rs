@@ -170,6 +170,7 @@ struct Core {
     status: Publisher<msgs::DockingStatus>,
     diag: Publisher<msgs::DiagnosticArray>,
     debug: Publisher<msgs::Image>,
+    debug_gate: super::debug_image::DebugImageGate,
     info_sub: Subscription<msgs::CameraInfo>,
     odom_sub: Option<Subscription<msgs::Odometry>>,
     clock_sub: Option<Subscription<msgs::Clock>>,
@@ -345,6 +346,8 @@ pub async fn run_on(
         &topic::<msgs::Image>(&node, &args.resolve(topics::DEBUG_IMAGE), &dbg_qos)?,
         Some(dbg_qos),
     )?;
+    let debug_gate =
+        super::debug_image::DebugImageGate::new(debug.guid(), Some(&ctx.domain_participant()));
 
     let srv_qos = qos::service();
     let srv_name =
@@ -415,6 +418,7 @@ pub async fn run_on(
         status,
         diag,
         debug,
+        debug_gate,
         info_sub,
         odom_sub,
         clock_sub,
@@ -755,12 +759,24 @@ impl Core {
         if let Err(e) = self.status.publish(st) {
             log::debug!("status publish: {e:?}");
         }
+        // Drawn only while someone subscribes, at most debug_image_rate per second.
         if self.state.params.publish_debug_image
+            && self
+                .debug_gate
+                .should_render(arrival, self.state.params.debug_image_rate)
             && let Some(img) = super::debug_image::render(
                 &header,
                 &frame.image,
-                out.estimate.as_ref(),
-                Some(self.pipeline.estimator().grid_flow()),
+                &crate::plot::overlay::Overlay {
+                    estimate: out.estimate.as_ref(),
+                    // The grid flow is this frame's only when the frame gave an estimate.
+                    flow: out
+                        .estimate
+                        .as_ref()
+                        .map(|_| self.pipeline.estimator().grid_flow()),
+                    command: Some(&out.command),
+                    warning: out.warning.as_deref(),
+                },
             )
             && let Err(e) = self.debug.publish(img)
         {
@@ -868,6 +884,7 @@ impl Core {
 
     fn on_tick(&mut self) {
         self.poll_inputs();
+        self.debug_gate.poll();
         // Services.
         let now = self.now_stamp();
         let mut start_stop: Vec<(bool, ros2_client::RmwRequestId)> = Vec::new();
@@ -1059,6 +1076,7 @@ impl Core {
                     kv("frames_rejected", s.frames_rejected.to_string()),
                     kv("last_rejection", rejection.unwrap_or("").to_string()),
                     kv("intrinsics", intrinsics_src),
+                    kv("debug_image", self.debug_gate.describe()),
                     kv(
                         "odometry",
                         if self.odom_sub.is_none() {
