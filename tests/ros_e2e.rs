@@ -525,3 +525,134 @@ fn diagnostics_say_frames_are_rejected() {
     assert!(last.contains("step"), "last_rejection {last:?}");
     drop(node.terminate());
 }
+
+/// `~/debug_image` with `publish_debug_image`: nothing is drawn while nobody subscribes
+/// (/diagnostics `debug_image`: "0 subscribers, 0 rendered" while frames are processed); a
+/// subscriber gets 320×240 rgb8 images at no more than `debug_image_rate`; once it leaves,
+/// drawing stops again.
+#[test]
+fn debug_image_only_while_subscribed() {
+    note_dds_isolation();
+    let d = domain(10);
+    let _node = NodeProcess::spawn(
+        d,
+        &[
+            "-p",
+            "publish_debug_image:=true",
+            "-p",
+            "debug_image_rate:=4.0",
+            "-p",
+            "diagnostics_period:=0.2",
+        ],
+    );
+    let mut probe = Probe::new(d, "/flow_docking");
+    let (sim, sim_thread) = start_sim(d, 2.0, false);
+    // The node's `debug_image` diagnostics value and frames processed, as last reported.
+    let mut last = (String::new(), 0u64);
+    let poll = |probe: &Probe, last: &mut (String, u64)| {
+        for a in probe.diagnostics() {
+            for s in a.status {
+                let get = |k: &str| {
+                    s.values
+                        .iter()
+                        .find(|kv| kv.key == k)
+                        .map(|kv| kv.value.clone())
+                        .unwrap_or_default()
+                };
+                *last = (
+                    get("debug_image"),
+                    get("frames_processed").parse().unwrap_or(0),
+                );
+            }
+        }
+        last.clone()
+    };
+    let rendered = |v: &str| -> u64 {
+        v.split(", ")
+            .nth(1)
+            .and_then(|r| r.strip_suffix(" rendered"))
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("debug_image diagnostics {v:?}"))
+    };
+    // Frames flow, nobody subscribes: nothing rendered.
+    assert!(
+        wait_until(Duration::from_secs(30), || poll(&probe, &mut last).1 >= 30),
+        "node processed no frames: {last:?}"
+    );
+    let (v, frames) = poll(&probe, &mut last);
+    assert_eq!(v, "0 subscribers, 0 rendered", "after {frames} frames");
+
+    // A subscriber: images arrive, at most at the rate.
+    let q = flow_docking::ros::qos::camera_output(1);
+    let t =
+        flow_docking::ros::node::topic::<msgs::Image>(&probe.node, "/flow_docking/debug_image", &q)
+            .unwrap();
+    let sub = probe
+        .node
+        .create_subscription::<msgs::Image>(&t, Some(q))
+        .unwrap();
+    let mut got: Vec<(Instant, msgs::Image)> = Vec::new();
+    assert!(
+        wait_until(Duration::from_secs(20), || {
+            while let Ok(Some((m, _))) = sub.take() {
+                got.push((Instant::now(), m));
+            }
+            !got.is_empty()
+        }),
+        "no debug image with a subscriber: {last:?}"
+    );
+    let t0 = got[0].0;
+    std::thread::sleep(Duration::from_secs(3));
+    while let Ok(Some((m, _))) = sub.take() {
+        got.push((Instant::now(), m));
+    }
+    let span = got.last().unwrap().0 - t0;
+    println!(
+        "{} debug images over {:.2} s after the first",
+        got.len(),
+        span.as_secs_f64()
+    );
+    let m = &got[0].1;
+    assert_eq!(
+        (m.width, m.height, m.encoding.as_str(), m.step, m.data.len()),
+        (320, 240, "rgb8", 960, 320 * 240 * 3)
+    );
+    // Rate 4 Hz: over ~3 s at most 4 per second plus one; at least a few on a loaded machine.
+    assert!(got.len() >= 4, "{} images", got.len());
+    assert!(
+        got.len() as f64 <= 4.0 * (span.as_secs_f64() + 0.3) + 1.0,
+        "{} images in {span:?}",
+        got.len()
+    );
+    assert!(
+        wait_until(Duration::from_secs(5), || poll(&probe, &mut last)
+            .0
+            .starts_with("1 subscriber,")),
+        "{last:?}"
+    );
+
+    // The subscriber leaves: the node stops drawing.
+    drop(sub);
+    assert!(
+        wait_until(Duration::from_secs(10), || poll(&probe, &mut last)
+            .0
+            .starts_with("0 subscribers,")),
+        "{last:?}"
+    );
+    let (v, f0) = poll(&probe, &mut last);
+    let r0 = rendered(&v);
+    assert!(r0 as usize >= got.len(), "{v}");
+    assert!(
+        wait_until(Duration::from_secs(20), || poll(&probe, &mut last).1
+            >= f0 + 20),
+        "{last:?}"
+    );
+    let (v, f1) = poll(&probe, &mut last);
+    assert_eq!(
+        rendered(&v),
+        r0,
+        "rendered without a subscriber ({f0} → {f1} frames)"
+    );
+    sim.stop.store(true, Ordering::SeqCst);
+    sim_thread.join().unwrap();
+}

@@ -23,7 +23,7 @@ use ros2_client::{
     Subscription,
 };
 
-/// A domain id for test number `n` (0..=9): distinct per test, and per process outside a
+/// A domain id for test number `n` (0..=10; tests/ros_rclpy.rs takes 220…229): distinct per test, and per process outside a
 /// private namespace (lingering endpoints of an earlier run must not be heard).
 pub fn domain(n: u16) -> u16 {
     let in_netns = std::env::var("FLOW_DOCKING_NETNS").as_deref() == Ok("1");
