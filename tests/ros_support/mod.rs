@@ -23,7 +23,8 @@ use ros2_client::{
     Subscription,
 };
 
-/// A domain id for test number `n` (0..=9): distinct per test, and per process outside a
+/// A domain id for test number `n` (0..=9; the others: 90..109 in tests/ros_e2e.rs, 210..219
+/// tests/ros_drive.rs, 220..229 tests/ros_rclpy.rs, 230..232 tests/ros_services.rs): distinct per test, and per process outside a
 /// private namespace (lingering endpoints of an earlier run must not be heard).
 pub fn domain(n: u16) -> u16 {
     let in_netns = std::env::var("FLOW_DOCKING_NETNS").as_deref() == Ok("1");
