@@ -429,13 +429,23 @@ fn main() -> anyhow::Result<()> {
                     "unexpected argument {first:?} (ROS 2 arguments go after --ros-args)"
                 );
             }
-            let mut params = flow_docking::params::Params::default();
-            let mut ros = Vec::new();
+            // The node's parser and rules (files and -p in order, unknown keys warned): what
+            // `run` accepts, replay accepts. --params-file comes first. No environment: replay
+            // uses no DDS.
+            let mut ros = vec!["--ros-args".to_string()];
             if let Some(f) = &a.params_file {
                 ros.extend(["--params-file".to_string(), f.display().to_string()]);
             }
             ros.extend(a.ros_args.iter().cloned());
-            replay::apply_ros_args(&mut params, &ros)?;
+            let parsed = flow_docking::ros::args::RosArgs::parse(
+                &ros,
+                &|_| None,
+                flow_docking::params::Params::default(),
+            )?;
+            for n in &parsed.notes {
+                log::warn!("{n}");
+            }
+            let params = parsed.params;
             let bag = flow_docking::bag::Bag::open(&a.bag)?;
             let opts = replay::ReplayOptions {
                 image_topic: a.image_topic,
@@ -483,7 +493,14 @@ fn main() -> anyhow::Result<()> {
                 wait_for_subscribers: a.wait_for_subscribers,
                 ..Default::default()
             };
-            opts.apply_ros_env_and_args(&a.ros_args)?;
+            // The node's parser: ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE and `-r` remaps.
+            let ros = flow_docking::ros::args::RosArgs::from_env_and_args(&a.ros_args)?;
+            for n in &ros.notes {
+                log::warn!("{n}");
+            }
+            opts.domain_id = ros.domain_id;
+            opts.localhost_only = ros.localhost_only;
+            opts.remaps = ros.remaps;
             let stop = opts.stop.clone();
             ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed))?;
             let bag = flow_docking::bag::Bag::open(&a.bag)?;

@@ -77,62 +77,6 @@ impl Default for PlayOptions {
 }
 
 impl PlayOptions {
-    /// Domain id and localhost-only from the ROS 2 environment variables, and `-r from:=to`
-    /// remaps from ROS arguments (other ROS arguments are ignored with a note).
-    pub fn apply_ros_env_and_args(&mut self, args: &[String]) -> anyhow::Result<()> {
-        if let Ok(d) = std::env::var("ROS_DOMAIN_ID")
-            && !d.trim().is_empty()
-        {
-            self.domain_id = d
-                .trim()
-                .parse::<u16>()
-                .ok()
-                .filter(|d| *d <= 232)
-                .ok_or_else(|| {
-                    anyhow::anyhow!("ROS_DOMAIN_ID={d:?} is not an integer in 0..=232")
-                })?;
-        }
-        match std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
-            .as_deref()
-            .map(str::trim)
-        {
-            Ok("LOCALHOST") | Ok("OFF") => self.localhost_only = true,
-            Ok("SUBNET") | Ok("SYSTEM_DEFAULT") => {}
-            _ => {
-                self.localhost_only |= std::env::var("ROS_LOCALHOST_ONLY")
-                    .as_deref()
-                    .map(str::trim)
-                    == Ok("1")
-            }
-        }
-        let mut i = 0;
-        while i < args.len() {
-            match args[i].as_str() {
-                "--ros-args" | "--" => {}
-                "-r" | "--remap" => {
-                    let kv = args
-                        .get(i + 1)
-                        .ok_or_else(|| anyhow::anyhow!("-r needs from:=to"))?;
-                    let (a, b) = kv
-                        .split_once(":=")
-                        .ok_or_else(|| anyhow::anyhow!("-r expects from:=to, got {kv:?}"))?;
-                    self.remaps.push((a.to_string(), b.to_string()));
-                    i += 1;
-                }
-                "-p" | "--param" | "--params-file" | "--log-level" | "-e" | "--enclave" => {
-                    log::info!(
-                        "play ignores {} {}",
-                        args[i],
-                        args.get(i + 1).map_or("", |s| s.as_str())
-                    );
-                    i += 1;
-                }
-                other => anyhow::bail!("unexpected argument {other:?} in --ros-args"),
-            }
-            i += 1;
-        }
-        Ok(())
-    }
 
     fn remap(&self, topic: &str) -> String {
         self.remaps

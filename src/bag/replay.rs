@@ -506,61 +506,6 @@ pub fn replay(
 /// Node name whose section of a params file applies (`/**` applies too).
 pub const NODE_NAME: &str = "flow_docking";
 
-/// Applies `--params-file FILE` and the parameter parts of ROS 2 command-line arguments
-/// (`--ros-args -p name:=value --params-file FILE …`) to `params`, in order (later wins, as
-/// in rcl). Remapping and log-level arguments (`-r`, `--remap`, `--log-level`, `-e`,
-/// `--enclave`) are accepted and ignored: they mean nothing to an offline replay.
-pub fn apply_ros_args(params: &mut Params, args: &[String]) -> Result<(), ParamError> {
-    let mut i = 0;
-    let arg = |i: usize, what: &str| {
-        args.get(i)
-            .cloned()
-            .ok_or_else(|| ParamError::File(format!("{what} needs an argument")))
-    };
-    while i < args.len() {
-        match args[i].as_str() {
-            "--ros-args" | "--" => {}
-            "-p" | "--param" => {
-                let kv = arg(i + 1, &args[i])?;
-                let (name, value) = kv.split_once(":=").ok_or_else(|| {
-                    ParamError::File(format!("-p expects name:=value, got {kv:?}"))
-                })?;
-                if Params::spec(name).is_none() {
-                    // As the node: a parameter it does not declare is ignored, with a warning.
-                    log::warn!("-p {}", Params::unknown_note(name));
-                } else {
-                    let v = Params::parse_value(name, value)?;
-                    params.set(name, &v)?;
-                }
-                i += 1;
-            }
-            "--params-file" => {
-                let f = arg(i + 1, "--params-file")?;
-                let text = std::fs::read_to_string(&f)
-                    .map_err(|e| ParamError::File(format!("{f}: {e}")))?;
-                for w in params.apply_yaml(&text, NODE_NAME, "/")? {
-                    log::warn!("{f}: {w}");
-                }
-                i += 1;
-            }
-            "-r" | "--remap" | "--log-level" | "-e" | "--enclave" => {
-                log::debug!(
-                    "replay ignores {} {}",
-                    args[i],
-                    args.get(i + 1).map_or("", |s| s.as_str())
-                );
-                i += 1;
-            }
-            other => {
-                return Err(ParamError::File(format!(
-                    "unexpected argument {other:?} in --ros-args"
-                )));
-            }
-        }
-        i += 1;
-    }
-    Ok(())
-}
 
 /// Bag reading alone (read, decompress, CDR-decode, order the frames), for throughput.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -132,24 +132,20 @@ pub fn build_params(args: &SimulateArgs) -> anyhow::Result<Params> {
     if args.harsh {
         p.standoff_distance = 0.15;
     }
+    // The node's parser and rules (crate::ros::args): the file, then each -p in order;
+    // unknown keys warned (a near miss named) and ignored; bad values refused.
+    let mut ros = vec!["--ros-args".to_string()];
     if let Some(f) = &args.params_file {
-        let text = std::fs::read_to_string(f)?;
-        for w in p.apply_yaml(&text, "flow_docking", "/")? {
-            log::warn!("{}: {w}", f.display());
-        }
+        ros.extend(["--params-file".to_string(), f.display().to_string()]);
     }
     for kv in &args.param {
-        let (name, value) = kv
-            .split_once(":=")
-            .ok_or_else(|| anyhow::anyhow!("-p expects name:=value, got '{kv}'"))?;
-        if Params::spec(name).is_none() {
-            // As the node: ignored with a warning (a near miss named).
-            log::warn!("-p {}", Params::unknown_note(name));
-            continue;
-        }
-        let v = Params::parse_value(name, value)?;
-        p.set(name, &v)?;
+        ros.extend(["-p".to_string(), kv.clone()]);
     }
+    let parsed = crate::ros::args::RosArgs::parse(&ros, &|_| None, p)?;
+    for n in &parsed.notes {
+        log::warn!("{n}");
+    }
+    let mut p = parsed.params;
     if let Some(e) = &args.estimator {
         let e = if e == "center" { "centre" } else { e.as_str() };
         p.set("estimator", &ParamValue::Str(e.to_string()))?;
