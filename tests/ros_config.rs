@@ -81,3 +81,56 @@ fn docking_status_msg_matches_the_struct_field_by_field() {
         "msgs/msg/DockingStatus.msg and src/msgs.rs::DockingStatus differ"
     );
 }
+
+/// `run`, `replay` and `simulate` read parameters with one parser (ros::args): a robot-wide
+/// file's unknown keys are warned about with a near miss and ignored, files and `-p` apply in
+/// command-line order, a bad value is refused with its reason.
+#[test]
+fn replay_reads_parameters_by_the_nodes_rules() {
+    let dir = std::env::temp_dir().join(format!("flow_docking_rules_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robot = dir.join("robot.yaml");
+    std::fs::write(
+        &robot,
+        "/**:\n  ros__parameters:\n    gian: 0.3\n    wheel_radius: 0.1\n    gain: 0.4\n",
+    )
+    .unwrap();
+    let bag = repo("tests/fixtures/bags/mcap_rgb8");
+    let csv = dir.join("out.csv");
+    let replay = |extra: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_flow_docking"))
+            .arg("replay")
+            .arg(&bag)
+            .args(["--quiet", "--no-timing", "--max-frames", "3", "--csv"])
+            .arg(&csv)
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let r = robot.display().to_string();
+    // The file's gain, then -p: the later wins; unknown keys only warned about.
+    let (ok, err) = replay(&["--ros-args", "--params-file", &r, "-p", "gain:=0.2"]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("'gian'") && err.contains("did you mean 'gain'"),
+        "{err}"
+    );
+    assert!(err.contains("wheel_radius"), "{err}");
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(!rows.is_empty());
+    // -p before the file: the file wins (command-line order, as rcl).
+    let (ok, err) = replay(&["--ros-args", "-p", "gain:=-3", "--params-file", &r]);
+    assert!(
+        !ok,
+        "an out-of-range -p must be refused even if a later file sets it: {err}"
+    );
+    assert!(err.contains("out of range"), "{err}");
+    let (ok, err) = replay(&["--ros-args", "-p", "gain:=abc"]);
+    assert!(!ok && err.contains("gain"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
