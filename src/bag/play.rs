@@ -77,7 +77,6 @@ impl Default for PlayOptions {
 }
 
 impl PlayOptions {
-
     fn remap(&self, topic: &str) -> String {
         self.remaps
             .iter()

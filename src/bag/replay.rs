@@ -506,7 +506,6 @@ pub fn replay(
 /// Node name whose section of a params file applies (`/**` applies too).
 pub const NODE_NAME: &str = "flow_docking";
 
-
 /// Bag reading alone (read, decompress, CDR-decode, order the frames), for throughput.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReadThroughput {
