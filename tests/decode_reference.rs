@@ -36,9 +36,17 @@
 //!      [`OPENCV16_MEAN`] for both. The raw interior difference on edges and texture (where
 //!      the green term is large) is printed, not bounded.
 //!
+//!   Why both: the exact reference is written from our own documentation, so it cannot tell
+//!   a documented kernel that is itself wrong (say, a pattern table mirrored in the doc and
+//!   the code alike); OpenCV is an independent implementation that anchors each ROS pattern
+//!   name and the weights, but defines a different kernel, so against it alone only the
+//!   loose raw bound (or the green-term relation) would be available, and not at the borders.
+//!
 //! Run with `--nocapture` to see the table of errors. `every_kernel_gives_the_same_bits`
-//! decodes each fixture on every decoder tier the CPU has (`vision::simd::KERNELS`) and
-//! prints the ones it lacks as skipped; `the_bounds_catch_wrong_channels_patterns_and_byte_order`
+//! decodes each fixture on every decoder tier the CPU has (`vision::simd::KERNELS`; for these
+//! encodings the `avx2`/`avx512` tiers run the row converter compiled with AVX2 enabled, Bayer
+//! the portable code on every tier) and requires the portable result's bits, and prints the
+//! tiers the CPU lacks as skipped; `the_bounds_catch_wrong_channels_patterns_and_byte_order`
 //! checks that the fixtures can tell a swapped R/B, a wrong Bayer phase or the wrong byte
 //! order apart from the right decoding.
 
@@ -303,14 +311,15 @@ fn every_fixture_matches_opencv_and_the_exact_definition() {
     let idx = index();
     let mut failures = Vec::new();
     let mut seen = std::collections::BTreeSet::new();
-    println!(
+    // One table, printed at once (not interleaved with the other tests' output).
+    let mut table = vec![format!(
         "reference: OpenCV {} (errors max/mean on the 0..255 scale)",
         idx.opencv
-    );
-    println!(
+    )];
+    table.push(format!(
         "{:<36} {:>15} {:>15} {:>15} {:>15}  OpenCV code",
         "fixture", "opencv*", "exact", "inside-green", "inside raw"
-    );
+    ));
     for c in &idx.cases {
         seen.insert(c.encoding.clone());
         let img = decode(
@@ -327,7 +336,7 @@ fn every_fixture_matches_opencv_and_the_exact_definition() {
         };
         let opt = |e: Option<Stats>| e.map_or("-".to_string(), |e| e.to_string());
         match &r {
-            Ok(r) => println!(
+            Ok(r) => table.push(format!(
                 "{:<36} {:>15} {:>15} {:>15} {:>15}  {}",
                 label(c),
                 r.opencv.to_string(),
@@ -335,14 +344,15 @@ fn every_fixture_matches_opencv_and_the_exact_definition() {
                 opt(r.interior),
                 opt(r.interior_raw),
                 c.opencv.code.as_deref().unwrap_or("")
-            ),
+            )),
             Err(e) => {
-                println!("{:<36} FAILED: {e}", label(c));
+                table.push(format!("{:<36} FAILED: {e}", label(c)));
                 failures.push(format!("{}: {e}", label(c)));
             }
         }
     }
-    println!("opencv*: every pixel, except Bayer: the smooth rectangle");
+    table.push("opencv*: every pixel, except Bayer: the smooth rectangle".into());
+    println!("{}", table.join("\n"));
     // Every new encoding has fixtures, 16-bit ones in both byte orders.
     for enc in [
         "bayer_rggb8",
