@@ -245,10 +245,12 @@ def guid_hex(key):
 
 
 class Client:
-    def __init__(self, dp, qos, fqn, service, client_id):
+    """One service client; `types` = (request, response) IdlStructs, else SERVICES[service]."""
+
+    def __init__(self, dp, qos, fqn, service, client_id, types=None):
         self.service = service
         self.id = client_id
-        req_t, resp_t = SERVICES[service]
+        req_t, resp_t = types or SERVICES[service]
         self.req_t = req_t
         self.w = DataWriter(dp, Topic(dp, f"rq{fqn}/{service}Request", req_t, qos=qos), qos=qos)
         self.r = DataReader(dp, Topic(dp, f"rr{fqn}/{service}Reply", resp_t, qos=qos), qos=qos)
@@ -318,6 +320,30 @@ class Client:
         }
 
 
+def open_participant(domain, loopback):
+    """(domain handle to keep alive or None, participant); `loopback`: 127.0.0.1 only."""
+    dom = None
+    if loopback:
+        cfg = """<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
+        <AllowMulticast>spdp</AllowMulticast></General>
+        <Discovery><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>
+        <Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>"""
+        dom = Domain(domain, cfg)
+    return dom, DomainParticipant(domain)
+
+
+def service_qos():
+    """rmw_qos_profile_services_default, in XCDR1."""
+    return Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10),
+               Policy.Durability.Volatile, Policy.DataRepresentation(use_cdrv0_representation=True))
+
+
+def client_ids(rng, n):
+    """Client ids as rmw_cyclonedds' instance handles: arbitrary 64-bit values; the first has the
+    top bit set, so a signed/unsigned or byte-order slip in the echo would show."""
+    return [(1 << 63) | rng.getrandbits(62)] + [rng.getrandbits(64) for _ in range(n - 1)]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--domain", type=int, required=True)
@@ -328,19 +354,9 @@ def main():
                     help="then call get_parameters for this long (to overlap another client's calls)")
     a = ap.parse_args()
 
-    if a.loopback:
-        cfg = """<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
-        <AllowMulticast>spdp</AllowMulticast></General>
-        <Discovery><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>
-        <Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>"""
-        dom = Domain(a.domain, cfg)  # noqa: F841 (keeps the configured domain alive)
-    dp = DomainParticipant(a.domain)
-    qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10),
-              Policy.Durability.Volatile, Policy.DataRepresentation(use_cdrv0_representation=True))
-    rng = random.Random()
-    # Client ids as rmw_cyclonedds' instance handles: arbitrary 64-bit values; the first has the
-    # top bit set, so a signed/unsigned or byte-order slip in the echo would show.
-    ids = [(1 << 63) | rng.getrandbits(62)] + [rng.getrandbits(64) for _ in range(len(SERVICES) - 1)]
+    dom, dp = open_participant(a.domain, a.loopback)  # noqa: F841 (dom keeps the configured domain alive)
+    qos = service_qos()
+    ids = client_ids(random.Random(), len(SERVICES))
     clients = {name: Client(dp, qos, a.fqn, name, ids[i]) for i, name in enumerate(SERVICES)}
 
     end = time.monotonic() + a.match_timeout
