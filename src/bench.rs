@@ -869,6 +869,18 @@ pub fn cpu_description() -> String {
             }
         }
     }
+    #[cfg(target_arch = "aarch64")]
+    {
+        for (f, on) in [
+            ("neon", std::arch::is_aarch64_feature_detected!("neon")),
+            ("fp16", std::arch::is_aarch64_feature_detected!("fp16")),
+            ("sve", std::arch::is_aarch64_feature_detected!("sve")),
+        ] {
+            if on {
+                features.push(f);
+            }
+        }
+    }
     format!(
         "{model} ({} threads; {})",
         std::thread::available_parallelism().map_or(0, |n| n.get()),

@@ -92,7 +92,7 @@ enum Cmd {
         #[arg(long)]
         save_pair: Option<std::path::PathBuf>,
         /// SIMD tier of the LK kernel, pyramid and decoder: auto (measured fastest on this CPU),
-        /// avx512, avx2 or portable.
+        /// avx512, avx2 (x86-64), neon (AArch64) or portable.
         #[arg(long, default_value = "auto")]
         kernel: String,
     },
@@ -208,7 +208,7 @@ struct ReplayArgs {
 /// `bench --kernel`: what `Kernel::Auto` means in this process.
 fn set_kernel(name: &str) -> anyhow::Result<()> {
     let kernel = flow_docking::vision::lk::Kernel::parse(name)
-        .ok_or_else(|| anyhow::anyhow!("--kernel must be auto, avx512, avx2 or portable"))?;
+        .ok_or_else(|| anyhow::anyhow!("--kernel must be auto, avx512, avx2, neon or portable"))?;
     flow_docking::vision::lk_grid::set_auto_kernel(kernel);
     Ok(())
 }

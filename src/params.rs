@@ -537,10 +537,10 @@ params! {
     /// Instruction-set tier of the LK solver, the pyramid and the image decoder: "auto" (the
     /// kernel measured fastest on this CPU at start-up, ~10 ms once; within 25 % the narrower (kernels may differ in the last bits in a closed loop: a stable choice keeps runs reproducible);
     /// the widest is not assumed fastest), or force "portable" (no SIMD), "avx2" or "avx512"
-    /// (AVX-512 LK, AVX2 pyramid and decoder). A tier the CPU lacks falls back to the next
-    /// narrower one. The kernel in use and the timings: /diagnostics key lk_kernel.
+    /// (AVX-512 LK, AVX2 pyramid and decoder) on x86-64, "neon" on AArch64. A tier the CPU lacks falls back to the next
+    /// narrower one (a tier of the other architecture to portable). The kernel in use and the timings: /diagnostics key lk_kernel.
     lk_kernel: String = "auto".into(), name = "lk.kernel", unit = "",
-        range = (None, None), choices = ["auto", "portable", "avx2", "avx512"], runtime = true;
+        range = (None, None), choices = ["auto", "portable", "avx2", "avx512", "neon"], runtime = true;
 
     // ───────────────────────────── node: ROS interface (src/ros/) ─────────────────────────────
     /// Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped).

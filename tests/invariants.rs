@@ -196,13 +196,28 @@ proptest! {
     }
 }
 
+/// The binary under test; through `FLOW_DOCKING_EXE_RUNNER` (a command and its arguments,
+/// e.g. `qemu-aarch64 -L /usr/aarch64-linux-gnu`) when it is cross-built (tests/aarch64/run.sh).
+fn flow_docking() -> std::process::Command {
+    let exe = env!("CARGO_BIN_EXE_flow_docking");
+    let runner = std::env::var("FLOW_DOCKING_EXE_RUNNER").unwrap_or_default();
+    let mut words = runner.split_whitespace();
+    match words.next() {
+        Some(r) => {
+            let mut c = std::process::Command::new(r);
+            c.args(words).arg(exe);
+            c
+        }
+        None => std::process::Command::new(exe),
+    }
+}
+
 /// Invariant 4: `replay --no-timing` twice over the same bag gives byte-identical CSVs.
 #[test]
 fn replay_is_deterministic() {
     let dir = tempfile::tempdir().unwrap();
-    let exe = env!("CARGO_BIN_EXE_flow_docking");
     let bag = dir.path().join("render");
-    let st = std::process::Command::new(exe)
+    let st = flow_docking()
         .args([
             "render",
             "looming_wall",
@@ -219,7 +234,7 @@ fn replay_is_deterministic() {
     let mut csvs = Vec::new();
     for i in 0..2 {
         let csv = dir.path().join(format!("replay{i}.csv"));
-        let st = std::process::Command::new(exe)
+        let st = flow_docking()
             .arg("replay")
             .arg(bag.join("bag"))
             .args(["--no-timing", "-q", "--csv"])

@@ -52,8 +52,8 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
     simd::set_forced(Kernel::Portable);
     assert_eq!(simd::tier(), Kernel::Portable);
     assert!(
-        !simd::use_avx2(Kernel::Auto),
-        "portable forced: no AVX2 in decoder/pyramid"
+        !simd::use_avx2(Kernel::Auto) && !simd::use_neon(Kernel::Auto),
+        "portable forced: no AVX2 or NEON in decoder/pyramid"
     );
     let g0 = decode();
     let p0 = pyramid(&g0);
@@ -64,14 +64,15 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
     let r = simd::kernel_report(Kernel::Auto);
     assert_eq!((r.kernel, r.source), (Some(Kernel::Portable), "forced"));
 
-    for k in [Kernel::Avx2, Kernel::Avx512] {
+    for k in [Kernel::Avx2, Kernel::Avx512, Kernel::Neon] {
         if !k.available() {
             eprintln!("SKIPPED: {} not available on this CPU", k.name());
             continue;
         }
         simd::set_forced(k);
         assert_eq!(simd::tier(), k);
-        assert!(simd::use_avx2(Kernel::Auto));
+        assert_eq!(simd::use_avx2(Kernel::Auto), k != Kernel::Neon);
+        assert_eq!(simd::use_neon(Kernel::Auto), k == Kernel::Neon);
         let g = decode();
         assert_eq!(g.data, g0.data, "{k:?}: decoder bits");
         assert_eq!(pyramid(&g), p0, "{k:?}: pyramid bits");
@@ -98,8 +99,9 @@ fn forced_kernel_reaches_decoder_pyramid_and_solver() {
 /// does not always inline a closure, and a closure does not get the caller's target features)
 /// is a call per operation with the vector passed through memory, which made the AVX-512
 /// kernel 2x slower than AVX2. Checked on the optimised binary's symbols (`nm`): no float
-/// AVX/AVX-512/FMA intrinsic may appear as a function of its own. (Integer AVX2 loads are left
-/// out: a dependency, aho-corasick, has them out of line.)
+/// AVX/AVX-512/FMA intrinsic may appear as a function of its own, and on AArch64 no NEON
+/// intrinsic. (Integer AVX2 loads are left out: a dependency, aho-corasick, has them out of
+/// line.)
 #[test]
 fn no_simd_intrinsic_left_out_of_line() {
     if cfg!(debug_assertions) {
@@ -107,10 +109,12 @@ fn no_simd_intrinsic_left_out_of_line() {
         return;
     }
     let bin = env!("CARGO_BIN_EXE_flow_docking");
-    let out = match std::process::Command::new("nm").arg("-C").arg(bin).output() {
+    // `NM`: a cross nm for a cross-built binary (tests/aarch64/run.sh).
+    let nm = std::env::var("NM").unwrap_or_else(|_| "nm".into());
+    let out = match std::process::Command::new(&nm).arg("-C").arg(bin).output() {
         Ok(o) if o.status.success() => o,
         _ => {
-            eprintln!("SKIPPED: nm not available");
+            eprintln!("SKIPPED: {nm} not available (or cannot read {bin})");
             return;
         }
     };
@@ -122,6 +126,10 @@ fn no_simd_intrinsic_left_out_of_line() {
                 || l.contains("core::core_arch::x86::fma::")
                 || (l.contains("core::core_arch::x86::avx::_mm256_") && l.ends_with("_ps"))
                 || (l.contains("core::core_arch::x86::avx2::_mm256_") && l.ends_with("_ps"))
+                // NEON intrinsics (not the vector types' trait impls, e.g. their Debug).
+                || ((l.contains("core::core_arch::aarch64::neon::")
+                    || l.contains("core::core_arch::arm_shared::neon::"))
+                    && !l.contains(" as core::"))
         })
         .collect();
     assert!(

@@ -266,8 +266,8 @@ pub fn decode_into(
     )
 }
 
-/// [`decode_into`] on the tier `k`: AVX2 for `Avx2` and `Avx512` where the CPU has it, else
-/// portable (the same bits either way).
+/// [`decode_into`] on the tier `k`: AVX2 for `Avx2` and `Avx512` where the CPU has it, NEON
+/// for `Neon`, else portable (the same bits either way).
 #[allow(clippy::too_many_arguments)]
 pub fn decode_into_for(
     k: Kernel,
@@ -302,6 +302,14 @@ pub fn decode_into_for(
         if crate::vision::simd::use_avx2(k) {
             // SAFETY: `use_avx2` holds only when the CPU supports AVX2.
             unsafe { convert_rows_avx2(layout, w, h, step, row_bytes, is_bigendian, data, out) };
+            return Ok(());
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        if crate::vision::simd::use_neon(k) {
+            // SAFETY: `use_neon` holds only when the CPU has NEON.
+            unsafe { convert_rows_neon(layout, w, h, step, row_bytes, is_bigendian, data, out) };
             return Ok(());
         }
     }
@@ -412,6 +420,89 @@ unsafe fn luma_row_avx2(src: &[u8], dst: &mut [f32], bpp: usize, bgr: bool) {
             _mm256_storeu_ps(dst.as_mut_ptr().add(x), y);
         }
         x += 8;
+    }
+    luma_row(&src[x * bpp..], &mut dst[x..], bpp, bgr);
+}
+
+/// [`convert_rows`] with the colour layouts by [`luma_row_neon`] (same arithmetic, same
+/// results).
+///
+/// # Safety
+/// The CPU must have NEON.
+#[cfg(target_arch = "aarch64")]
+#[target_feature(enable = "neon")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn convert_rows_neon(
+    layout: Layout,
+    w: usize,
+    h: usize,
+    step: usize,
+    row_bytes: usize,
+    is_bigendian: bool,
+    data: &[u8],
+    out: &mut GreyImage,
+) {
+    let Some((bpp, bgr)) = layout.colour() else {
+        return convert_rows(layout, w, h, step, row_bytes, is_bigendian, data, out);
+    };
+    for y in 0..h {
+        let src = &data[y * step..y * step + row_bytes];
+        let dst = &mut out.data[y * w..(y + 1) * w];
+        // SAFETY: this function's own target feature.
+        unsafe { luma_row_neon(src, dst, bpp, bgr) };
+    }
+}
+
+/// One row of 3- or 4-byte colour pixels (`bgr`: blue first) into luma, sixteen pixels at a
+/// time: one de-interleaving load (LD3 or LD4) puts each channel of the sixteen pixels in a
+/// register, widened to 32 bits and converted to f32 four pixels at a time, then [`luma`]'s
+/// products and sums in its order (unfused, so the same bits); the last pixels one by one.
+///
+/// # Safety
+/// The CPU must have NEON.
+#[cfg(target_arch = "aarch64")]
+#[target_feature(enable = "neon")]
+unsafe fn luma_row_neon(src: &[u8], dst: &mut [f32], bpp: usize, bgr: bool) {
+    use std::arch::aarch64::*;
+    /// The sixteen bytes of `c` as four vectors of four f32.
+    #[inline(always)]
+    unsafe fn quarters(c: uint8x16_t) -> [float32x4_t; 4] {
+        unsafe {
+            let (lo, hi) = (vmovl_u8(vget_low_u8(c)), vmovl_high_u8(c));
+            [
+                vcvtq_f32_u32(vmovl_u16(vget_low_u16(lo))),
+                vcvtq_f32_u32(vmovl_high_u16(lo)),
+                vcvtq_f32_u32(vmovl_u16(vget_low_u16(hi))),
+                vcvtq_f32_u32(vmovl_high_u16(hi)),
+            ]
+        }
+    }
+    let w = dst.len();
+    assert!((bpp == 3 || bpp == 4) && src.len() >= w * bpp);
+    let mut x = 0;
+    while x + 16 <= w {
+        // SAFETY: reads src[x·bpp .. (x + 16)·bpp] (inside w·bpp), writes dst[x .. x + 16].
+        unsafe {
+            let p = src.as_ptr().add(x * bpp);
+            let (c0, c1, c2) = if bpp == 3 {
+                let v = vld3q_u8(p);
+                (v.0, v.1, v.2)
+            } else {
+                let v = vld4q_u8(p);
+                (v.0, v.1, v.2)
+            };
+            let (r, g, b) = if bgr { (c2, c1, c0) } else { (c0, c1, c2) };
+            let (r, g, b) = (quarters(r), quarters(g), quarters(b));
+            let (kr, kg, kb) = (vdupq_n_f32(0.299), vdupq_n_f32(0.587), vdupq_n_f32(0.114));
+            for q in 0..4 {
+                let y = vaddq_f32(
+                    vaddq_f32(vmulq_f32(kr, r[q]), vmulq_f32(kg, g[q])),
+                    vmulq_f32(kb, b[q]),
+                );
+                vst1q_f32(dst.as_mut_ptr().add(x + 4 * q), y);
+            }
+        }
+        x += 16;
     }
     luma_row(&src[x * bpp..], &mut dst[x..], bpp, bgr);
 }
@@ -645,12 +736,14 @@ mod tests {
 
     #[test]
     fn vector_colour_rows_match_the_scalar_loop() {
-        if !Kernel::Avx2.available() {
-            eprintln!("SKIPPED: avx2 not available on this CPU");
+        for k in [Kernel::Avx2, Kernel::Neon] {
+            if !k.available() {
+                eprintln!("SKIPPED: {} not available on this CPU", k.name());
+            }
         }
         // Widths around the 8-pixel blocks and the end-of-row guard, padded and unpadded rows.
         for (enc, bpp) in [("rgb8", 3), ("bgr8", 3), ("rgba8", 4), ("bgra8", 4)] {
-            for w in [1usize, 7, 8, 9, 15, 16, 17, 33] {
+            for w in [1usize, 7, 8, 9, 15, 16, 17, 32, 33, 47] {
                 for pad in [0usize, 5] {
                     let (h, step) = (3, w * bpp + pad);
                     let data: Vec<u8> = (0..h * step).map(|k| (k * 37 % 256) as u8).collect();
@@ -658,8 +751,9 @@ mod tests {
                     let mut slow = GreyImage::new(w, h);
                     convert_rows(layout, w, h, step, w * bpp, false, &data, &mut slow);
                     // Every tier (portable: the scalar loop itself; avx2 and avx512: the AVX2
-                    // rows where the CPU has them) gives the scalar loop's bits.
-                    for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512] {
+                    // rows where the CPU has them; neon: the NEON rows) gives the scalar loop's
+                    // bits.
+                    for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512, Kernel::Neon] {
                         let mut out = GreyImage::default();
                         let (w32, h32, s32) = (w as u32, h as u32, step as u32);
                         decode_into_for(k, w32, h32, enc, false, s32, &data, &mut out).unwrap();
@@ -1060,7 +1154,7 @@ mod tests {
         ] {
             for big in [false, true] {
                 let mut first = None;
-                for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512] {
+                for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512, Kernel::Neon] {
                     let mut out = GreyImage::default();
                     decode_into_for(k, w, h, enc, big, step, &d, &mut out).unwrap();
                     match &first {

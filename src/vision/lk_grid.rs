@@ -1088,6 +1088,172 @@ mod vx {
     }
 }
 
+/// Explicit AArch64 NEON vectors for [`correlate`], [`residual`] and the lanes of [`Batch`],
+/// in the style of [`vx`]: 8 lanes as two 128-bit registers (lanes 0–3 and 4–7), so that the
+/// window rows, the batches and the masks are laid out exactly as for AVX2. NEON is part of the
+/// AArch64 baseline, so these need no `#[target_feature]` of their own.
+///
+/// `FUSED` chooses what `fma` is: the kernel ([`Kernel::Neon`]) uses the fused `vfmaq_f32`
+/// (FMLA), as the AVX2 kernel does, and so differs from the portable kernel in rounding only;
+/// with `FUSED = false` it is an unfused multiply and add, and then every operation (the lane
+/// sums included, which follow the portable tree) gives the portable vector's bits, which the
+/// tests use to check the NEON lanes, masks and sums bit for bit.
+#[cfg(target_arch = "aarch64")]
+mod vn {
+    use super::{Lane8, Vf};
+    use std::arch::aarch64::*;
+
+    /// NEON, 8 lanes in two registers.
+    #[derive(Clone, Copy)]
+    pub(super) struct N<const FUSED: bool>(float32x4_t, float32x4_t);
+
+    /// The lanes' bits of two comparison masks (all ones / zero per lane): bit q for lane q.
+    #[inline(always)]
+    unsafe fn bits(lo: uint32x4_t, hi: uint32x4_t) -> u8 {
+        unsafe {
+            let w = vld1q_u32([1u32, 2, 4, 8].as_ptr());
+            (vaddvq_u32(vandq_u32(lo, w)) | (vaddvq_u32(vandq_u32(hi, w)) << 4)) as u8
+        }
+    }
+
+    /// `[a0 + a2, a1 + a3, b0 + b2, b1 + b3]`: the first two rounds of the portable lane-sum
+    /// tree of two 4-lane vectors.
+    #[inline(always)]
+    unsafe fn pair(a: float32x4_t, b: float32x4_t) -> float32x4_t {
+        unsafe {
+            vaddq_f32(
+                vcombine_f32(vget_low_f32(a), vget_low_f32(b)),
+                vcombine_f32(vget_high_f32(a), vget_high_f32(b)),
+            )
+        }
+    }
+
+    /// The sum of the two halves of `a` (lanes q and q + 4).
+    #[inline(always)]
+    unsafe fn halves<const FUSED: bool>(a: N<FUSED>) -> float32x4_t {
+        unsafe { vaddq_f32(a.0, a.1) }
+    }
+
+    impl<const FUSED: bool> Lane8 for N<FUSED> {
+        #[inline(always)]
+        unsafe fn st(self, out: &mut [f32; 8]) {
+            unsafe { self.stu(out.as_mut_ptr()) }
+        }
+        #[inline(always)]
+        unsafe fn floor(a: Self) -> Self {
+            // FRINTM: round towards −∞ (`f32::floor`, signed zeros and NaN included).
+            unsafe { N(vrndmq_f32(a.0), vrndmq_f32(a.1)) }
+        }
+        #[inline(always)]
+        unsafe fn le_bits(a: Self, b: Self) -> u8 {
+            // FCMGE and its kin are ordered: false where a lane is NaN.
+            unsafe { bits(vcleq_f32(a.0, b.0), vcleq_f32(a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn lt_bits(a: Self, b: Self) -> u8 {
+            unsafe { bits(vcltq_f32(a.0, b.0), vcltq_f32(a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn eq_bits(a: Self, b: Self) -> u8 {
+            unsafe { bits(vceqq_f32(a.0, b.0), vceqq_f32(a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn select(m: u8, a: Self, b: Self) -> Self {
+            unsafe {
+                let w = vld1q_u32([1u32, 2, 4, 8].as_ptr());
+                let lo = vtstq_u32(vdupq_n_u32((m & 15) as u32), w);
+                let hi = vtstq_u32(vdupq_n_u32((m >> 4) as u32), w);
+                N(vbslq_f32(lo, a.0, b.0), vbslq_f32(hi, a.1, b.1))
+            }
+        }
+    }
+
+    impl<const FUSED: bool> Vf for N<FUSED> {
+        const L: usize = 8;
+        type B = Self;
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { N(vdupq_n_f32(0.0), vdupq_n_f32(0.0)) }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            unsafe { N(vdupq_n_f32(x), vdupq_n_f32(x)) }
+        }
+        #[inline(always)]
+        unsafe fn ld(p: *const f32) -> Self {
+            unsafe { N(vld1q_f32(p), vld1q_f32(p.add(4))) }
+        }
+        #[inline(always)]
+        unsafe fn stu(self, p: *mut f32) {
+            unsafe {
+                vst1q_f32(p, self.0);
+                vst1q_f32(p.add(4), self.1);
+            }
+        }
+        #[inline(always)]
+        unsafe fn add(a: Self, b: Self) -> Self {
+            unsafe { N(vaddq_f32(a.0, b.0), vaddq_f32(a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn sub(a: Self, b: Self) -> Self {
+            unsafe { N(vsubq_f32(a.0, b.0), vsubq_f32(a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn mul(a: Self, b: Self) -> Self {
+            unsafe { N(vmulq_f32(a.0, b.0), vmulq_f32(a.1, b.1)) }
+        }
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            unsafe {
+                if FUSED {
+                    // vfmaq_f32(c, a, b) = c + a·b, one rounding.
+                    N(vfmaq_f32(c.0, a.0, b.0), vfmaq_f32(c.1, a.1, b.1))
+                } else {
+                    Self::add(Self::mul(a, b), c)
+                }
+            }
+        }
+        #[inline(always)]
+        unsafe fn abs(a: Self) -> Self {
+            unsafe { N(vabsq_f32(a.0), vabsq_f32(a.1)) }
+        }
+        #[inline(always)]
+        unsafe fn hsum(a: Self) -> f32 {
+            // The portable tree: lanes q + 4, then q + 2, then q + 1.
+            unsafe {
+                let s = vaddq_f32(a.0, a.1);
+                let t = vadd_f32(vget_low_f32(s), vget_high_f32(s));
+                vpadds_f32(t)
+            }
+        }
+        #[inline(always)]
+        unsafe fn hsum8(v: [Self; 8]) -> [f32; 8] {
+            // The portable tree for all eight at once: the halves (q + 4), then `pair`
+            // (q + 2), then a pairwise add (q + 1). Named functions, no closure (see
+            // `vx::Z::hsum8`).
+            unsafe {
+                let h = [v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]];
+                let [h0, h1, h2, h3, h4, h5, h6, h7] = [
+                    halves(h[0]),
+                    halves(h[1]),
+                    halves(h[2]),
+                    halves(h[3]),
+                    halves(h[4]),
+                    halves(h[5]),
+                    halves(h[6]),
+                    halves(h[7]),
+                ];
+                let lo = vpaddq_f32(pair(h0, h1), pair(h2, h3));
+                let hi = vpaddq_f32(pair(h4, h5), pair(h6, h7));
+                let mut out = [0.0f32; 8];
+                vst1q_f32(out.as_mut_ptr(), lo);
+                vst1q_f32(out.as_mut_ptr().add(4), hi);
+                out
+            }
+        }
+    }
+}
+
 pub use super::simd::{
     Calibration, Kernel, KernelReport, KernelTiming, calibration, kernel_report,
 };
@@ -1383,6 +1549,9 @@ pub struct GridSolver {
     cb: Vec<[f32; 5]>,
     // Lane mask of one edge window's residual block (`rn` rows × `rspan` padded columns).
     mask: Vec<f32>,
+    /// Tests only: the NEON kernel with unfused multiply-adds (see [`vn`]).
+    #[cfg(all(test, target_arch = "aarch64"))]
+    neon_unfused: bool,
 }
 
 impl GridSolver {
@@ -1923,6 +2092,17 @@ impl GridSolver {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `resolve` picks AVX2 only when the CPU supports AVX2 and FMA.
             Kernel::Avx2 => unsafe { self.solve_level_avx2(pl, ci, g, p, final_level) },
+            #[cfg(target_arch = "aarch64")]
+            Kernel::Neon => {
+                #[cfg(test)]
+                if self.neon_unfused {
+                    // SAFETY: as below.
+                    unsafe { self.solve_level_neon::<false>(pl, ci, g, p, final_level) };
+                    return;
+                }
+                // SAFETY: `resolve` picks NEON only when the CPU has it (the AArch64 baseline).
+                unsafe { self.solve_level_neon::<true>(pl, ci, g, p, final_level) }
+            }
             // SAFETY: the portable vector needs no CPU features.
             _ => unsafe { self.solve_level_impl::<P8>(pl, ci, g, p, final_level) },
         }
@@ -1952,6 +2132,24 @@ impl GridSolver {
         fl: bool,
     ) {
         unsafe { self.solve_level_impl::<vx::Y>(pl, ci, g, p, fl) };
+    }
+
+    /// The NEON kernel (`FUSED`: its multiply-adds fused, as it runs; unfused for the
+    /// bit-for-bit test against the portable kernel, see [`vn`]).
+    ///
+    /// # Safety
+    /// The CPU must have NEON.
+    #[cfg(target_arch = "aarch64")]
+    #[target_feature(enable = "neon")]
+    unsafe fn solve_level_neon<const FUSED: bool>(
+        &mut self,
+        pl: &PyramidLevel,
+        ci: &PaddedImage,
+        g: &Grid,
+        p: &LkParams,
+        fl: bool,
+    ) {
+        unsafe { self.solve_level_impl::<vn::N<FUSED>>(pl, ci, g, p, fl) };
     }
 }
 
@@ -2047,7 +2245,7 @@ mod tests {
         assert_eq!(k0, Kernel::Portable);
         assert!(g0.valid_count() > g0.len() * 8 / 10);
         let mut ran = 0;
-        for k in [Kernel::Avx2, Kernel::Avx512] {
+        for k in [Kernel::Avx2, Kernel::Avx512, Kernel::Neon] {
             if !k.available() {
                 eprintln!("SKIPPED: {} not available on this CPU", k.name());
                 continue;
@@ -2076,6 +2274,88 @@ mod tests {
             );
         }
         eprintln!("every_kernel_gives_the_same_flow: {ran} SIMD kernel(s) compared with portable");
+    }
+
+    /// The NEON kernel's lanes, masks, loads and lane sums give the portable kernel's bits: with
+    /// its multiply-adds unfused (the only operation the running kernel rounds differently) the
+    /// grid and region flow, statuses and residuals equal the portable ones to the bit, on the
+    /// pair of `every_kernel_gives_the_same_flow` and on the calibration pair. The fused kernel
+    /// is held to that test's tolerance there; here only how many vectors differ at all is
+    /// printed.
+    #[test]
+    fn neon_unfused_gives_the_portable_bits() {
+        if Kernel::Neon.available() {
+            #[cfg(target_arch = "aarch64")]
+            neon_unfused_check();
+        } else {
+            eprintln!("SKIPPED: neon not available on this CPU");
+        }
+    }
+
+    /// The body of `neon_unfused_gives_the_portable_bits` (NEON available).
+    #[cfg(target_arch = "aarch64")]
+    fn neon_unfused_check() {
+        use crate::bench::{Texture, render_pair, standard_motion};
+        use crate::vision::pyramid::Pyramid;
+        use crate::vision::{FlowField, LkParams};
+        let p = LkParams::default();
+        let (w, h) = (160, 120);
+        let pair = render_pair(&Texture::standard(3), w, h, standard_motion(w, h), 1.0, 5);
+        let (ca, cb) = calibration_pair();
+        for (name, a, b) in [("standard", &pair.a, &pair.b), ("calibration", &ca, &cb)] {
+            let pyr = |img| {
+                let mut y = Pyramid::new();
+                y.build_for(Kernel::Portable, img, p.levels, p.border(), p.window.max(8));
+                y
+            };
+            let (pa, pb) = (pyr(a), pyr(b));
+            let run = |k: Kernel, unfused: bool| {
+                let mut s = GridSolver::with_kernel(k);
+                s.neon_unfused = unfused;
+                let (mut f, mut st, mut res) = (FlowField::default(), Vec::new(), Vec::new());
+                s.grid_flow(&pa, &pb, &p, &mut f, &mut st, &mut res);
+                let region = Grid::in_rect(a.width, a.height, 20.0, 15.0, 90.0, 70.0, 2);
+                let (mut rf, mut rst, mut rres) = (FlowField::default(), Vec::new(), Vec::new());
+                s.region_flow(
+                    &pa,
+                    &pb,
+                    &p,
+                    &region.unwrap(),
+                    &f,
+                    &mut rf,
+                    &mut rst,
+                    &mut rres,
+                );
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (
+                    [bits(&f.u), bits(&f.v), bits(&res)],
+                    [bits(&rf.u), bits(&rf.v), bits(&rres)],
+                    (st, rst, f.valid, rf.valid),
+                )
+            };
+            let portable = run(Kernel::Portable, false);
+            assert!(portable.2.2.iter().filter(|&&v| v).count() > portable.2.2.len() * 7 / 10);
+            let unfused = run(Kernel::Neon, true);
+            assert!(unfused.0 == portable.0, "{name}: grid flow bits differ");
+            assert!(unfused.1 == portable.1, "{name}: region flow bits differ");
+            assert!(unfused.2 == portable.2, "{name}: statuses differ");
+            let fused = run(Kernel::Neon, false);
+            let differ = (0..portable.0[0].len())
+                .filter(|&i| (0..2).any(|c| fused.0[c][i] != portable.0[c][i]))
+                .count();
+            // Largest difference of a vector valid in both (px).
+            let max = (0..portable.0[0].len())
+                .filter(|&i| portable.2.2[i] && fused.2.2[i])
+                .flat_map(|i| (0..2).map(move |c| (c, i)))
+                .map(|(c, i)| {
+                    (f32::from_bits(fused.0[c][i]) - f32::from_bits(portable.0[c][i])).abs()
+                })
+                .fold(0.0f32, f32::max);
+            eprintln!(
+                "neon {name}: unfused bit-identical to portable; fused: {differ} of {} grid vectors differ in some bit, by at most {max:.2e} px",
+                portable.0[0].len()
+            );
+        }
     }
 
     /// The calibration pair really moves by the known shift (every kernel tracks it), so the
@@ -2195,6 +2475,53 @@ mod tests {
                 assert_eq!(ysel.map(f32::to_bits), sel.map(f32::to_bits));
             } else if shift == 0 {
                 eprintln!("SKIPPED: avx2 not available on this CPU");
+            }
+            #[cfg(target_arch = "aarch64")]
+            if Kernel::Neon.available() {
+                // SAFETY: NEON detected above.
+                let (nf, nle, nlt, neq, nsel) = unsafe {
+                    type N = vn::N<true>;
+                    let (va, vb) = (N::ld(a.as_ptr()), N::ld(b.as_ptr()));
+                    let (mut f, mut sel) = ([0.0; 8], [0.0; 8]);
+                    N::floor(va).st(&mut f);
+                    N::select(m, va, vb).st(&mut sel);
+                    let bits = (N::le_bits(va, vb), N::lt_bits(va, vb));
+                    (f, bits.0, bits.1, N::eq_bits(va, vb), sel)
+                };
+                assert_eq!(nf.map(f32::to_bits), f.map(f32::to_bits));
+                assert_eq!((nle, nlt, neq), (le, lt, eq));
+                assert_eq!(nsel.map(f32::to_bits), sel.map(f32::to_bits));
+                // The lane sums follow the portable tree (finite values only: a NaN's sum has
+                // no fixed bits).
+                let fin: [f32; 8] = std::array::from_fn(|q| {
+                    let v = b[q];
+                    if v.is_finite() {
+                        v * 1.37 + q as f32
+                    } else {
+                        0.1 * q as f32
+                    }
+                });
+                let vs: [[f32; 8]; 8] = std::array::from_fn(|r| {
+                    std::array::from_fn(|q| fin[(q + r) % 8] / (r + 1) as f32)
+                });
+                // SAFETY: NEON detected above; P8 needs no feature.
+                let (ns, ps, n1, p1) = unsafe {
+                    type N = vn::N<true>;
+                    (
+                        N::hsum8(vs.map(|v| N::ld(v.as_ptr()))),
+                        vs.map(|v| P8::hsum(P8(v))),
+                        N::hsum(N::ld(fin.as_ptr())),
+                        P8::hsum(P8(fin)),
+                    )
+                };
+                assert_eq!(ns.map(f32::to_bits), ps.map(f32::to_bits));
+                assert_eq!(n1.to_bits(), p1.to_bits());
+            } else if shift == 0 {
+                eprintln!("SKIPPED: neon not available on this CPU");
+            }
+            #[cfg(not(target_arch = "aarch64"))]
+            if shift == 0 {
+                eprintln!("SKIPPED: neon not available on this CPU");
             }
         }
     }

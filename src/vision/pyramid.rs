@@ -244,7 +244,7 @@ impl Pyramid {
     }
 
     /// [`Pyramid::build`] on the tier `k` (AVX2 for `Avx2` and `Avx512` where the CPU has it,
-    /// else portable; the same bits either way).
+    /// NEON for `Neon`, else portable; the same bits either way).
     pub fn build_for(
         &mut self,
         k: Kernel,
@@ -258,6 +258,14 @@ impl Pyramid {
             if super::simd::use_avx2(k) {
                 // SAFETY: `use_avx2` holds only when the CPU supports AVX2 and FMA.
                 unsafe { self.build_avx2(img, max_levels, border, min_size) };
+                return;
+            }
+        }
+        #[cfg(target_arch = "aarch64")]
+        {
+            if super::simd::use_neon(k) {
+                // SAFETY: `use_neon` holds only when the CPU has NEON.
+                unsafe { self.build_impl::<true>(img, max_levels, border, min_size) };
                 return;
             }
         }
@@ -278,12 +286,13 @@ impl Pyramid {
         unsafe { self.build_impl::<true>(img, max_levels, border, min_size) };
     }
 
-    /// The build; `AVX2` selects the AVX2 code paths (see [`decimate`]).
+    /// The build; `SIMD` selects the explicit vector code paths (see [`decimate`]): AVX2 on
+    /// x86-64, NEON on AArch64.
     ///
     /// # Safety
-    /// With `AVX2` the CPU must support AVX2.
+    /// With `SIMD` the CPU must support AVX2 (x86-64) or NEON (AArch64).
     #[inline(always)]
-    unsafe fn build_impl<const AVX2: bool>(
+    unsafe fn build_impl<const SIMD: bool>(
         &mut self,
         img: &GreyImage,
         max_levels: usize,
@@ -300,7 +309,7 @@ impl Pyramid {
         for l in 1..n {
             let (lo, hi) = self.levels.split_at_mut(l);
             // SAFETY: CPU features as promised by the caller.
-            unsafe { downsample::<AVX2>(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp) };
+            unsafe { downsample::<SIMD>(&lo[l - 1].img, &mut hi[0].img, border, &mut self.tmp) };
         }
         for lvl in &mut self.levels[..n] {
             scharr(&lvl.img, &mut lvl.gx, &mut lvl.gy, &mut self.tmp);
@@ -313,9 +322,9 @@ impl Pyramid {
 /// column is kept ([`decimate`]).
 ///
 /// # Safety
-/// With `AVX2` the CPU must support AVX2.
+/// With `SIMD` the CPU must support AVX2 (x86-64) or NEON (AArch64).
 #[inline(always)]
-unsafe fn downsample<const AVX2: bool>(
+unsafe fn downsample<const SIMD: bool>(
     src: &PaddedImage,
     dst: &mut PaddedImage,
     border: usize,
@@ -344,26 +353,27 @@ unsafe fn downsample<const AVX2: bool>(
         }
         let d = dst.index(0, j as isize);
         // SAFETY: CPU features as promised by the caller.
-        unsafe { decimate::<AVX2>(&hz[..m], &mut dst.data[d..d + w]) };
+        unsafe { decimate::<SIMD>(&hz[..m], &mut dst.data[d..d + w]) };
     }
     dst.fill_border();
 }
 
-/// `out[i] = hz[2i]` (source column 2i). With `AVX2` eight outputs at a time from two loads
-/// by one in-lane shuffle and one cross-lane permute (the scalar loop was a third of the
-/// pyramid's instructions); the values are copied, so both paths give the same bits.
+/// `out[i] = hz[2i]` (source column 2i). With `SIMD` on x86-64 eight outputs at a time from two
+/// loads by one in-lane shuffle and one cross-lane permute (the scalar loop was a third of the
+/// pyramid's instructions); on AArch64 four at a time by one de-interleaving load (LD2); the
+/// values are copied, so every path gives the same bits.
 ///
 /// # Safety
-/// With `AVX2` the CPU must support AVX2.
+/// With `SIMD` the CPU must support AVX2 (x86-64) or NEON (AArch64).
 ///
 /// # Panics
 /// If `hz` is shorter than `2·out.len() − 1` (a caller bug).
 #[inline(always)]
-unsafe fn decimate<const AVX2: bool>(hz: &[f32], out: &mut [f32]) {
+unsafe fn decimate<const SIMD: bool>(hz: &[f32], out: &mut [f32]) {
     assert!(out.is_empty() || hz.len() > 2 * (out.len() - 1));
     let mut i = 0;
     #[cfg(target_arch = "x86_64")]
-    if AVX2 {
+    if SIMD {
         use std::arch::x86_64::*;
         while i + 8 <= out.len() && 2 * i + 16 <= hz.len() {
             // SAFETY: the loads read hz[2i .. 2i + 16] and the store writes out[i .. i + 8],
@@ -377,6 +387,20 @@ unsafe fn decimate<const AVX2: bool>(hz: &[f32], out: &mut [f32]) {
                 _mm256_storeu_ps(out.as_mut_ptr().add(i), e);
             }
             i += 8;
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    if SIMD {
+        use std::arch::aarch64::*;
+        while i + 4 <= out.len() && 2 * i + 8 <= hz.len() {
+            // SAFETY: the load reads hz[2i .. 2i + 8] and the store writes out[i .. i + 4],
+            // both in bounds (loop condition); the caller promises the CPU feature.
+            unsafe {
+                // LD2: [h0 h1 … h7] → ([h0 h2 h4 h6], [h1 h3 h5 h7]).
+                let e = vld2q_f32(hz.as_ptr().add(2 * i));
+                vst1q_f32(out.as_mut_ptr().add(i), e.0);
+            }
+            i += 4;
         }
     }
     for (k, o) in out.iter_mut().enumerate().skip(i) {
@@ -484,10 +508,18 @@ mod tests {
 
     #[test]
     fn vector_and_portable_builds_agree_bit_for_bit() {
-        if !Kernel::Avx2.available() {
-            eprintln!("SKIPPED: avx2 not available on this CPU");
-            return;
+        for k in [Kernel::Avx2, Kernel::Neon] {
+            if k.available() {
+                vector_build_agrees(k);
+                eprintln!("{}: pyramid bit-identical to portable", k.name());
+            } else {
+                eprintln!("SKIPPED: {} not available on this CPU", k.name());
+            }
         }
+    }
+
+    /// The build on the vector tier `k` against the portable one, bit for bit.
+    fn vector_build_agrees(k: Kernel) {
         // Odd sizes leave tails in every row loop; the values are arbitrary but fixed.
         for (w, h) in [(77, 53), (64, 48), (33, 20)] {
             let data = (0..w * h)
@@ -495,13 +527,14 @@ mod tests {
                 .collect();
             let img = GreyImage::from_vec(w, h, data).unwrap();
             let mut a = Pyramid::new();
-            a.build_for(Kernel::Avx2, &img, 3, 9, 4);
+            a.build_for(k, &img, 3, 9, 4);
             let mut b = Pyramid::new();
             // SAFETY: the portable instantiation uses no CPU features.
             unsafe { b.build_impl::<false>(&img, 3, 9, 4) };
             // The portable tier takes the portable path, with the same bits.
             let mut c = Pyramid::new();
             assert!(!super::super::simd::use_avx2(Kernel::Portable));
+            assert!(!super::super::simd::use_neon(Kernel::Portable));
             c.build_for(Kernel::Portable, &img, 3, 9, 4);
             assert_eq!(a.len(), b.len());
             for (la, lb) in a.levels().iter().zip(b.levels()) {

@@ -2,9 +2,10 @@
 //! ([`super::decode`]), the pyramid ([`super::pyramid`]) and the LK grid solver
 //! ([`super::lk_grid`]) run.
 //!
-//! A tier is requested as a [`Kernel`]: `Portable`, `Avx2`, `Avx512` or `Auto`. An explicit
-//! request the CPU lacks falls back to the next narrower tier, so no choice can fault. `Auto`
-//! means, in this order:
+//! A tier is requested as a [`Kernel`]: `Portable`, `Avx2`, `Avx512` (x86-64), `Neon`
+//! (AArch64) or `Auto`. An explicit request the CPU lacks falls back to the next narrower tier
+//! of its architecture (`Avx512` → `Avx2` → `Portable`, `Neon` → `Portable`; a kernel of the
+//! other architecture is never available), so no choice can fault. `Auto` means, in this order:
 //!
 //! 1. the process-wide choice of [`set_forced`] (`flow_docking bench --kernel`), if any;
 //! 2. else the tier **measured** fastest on this CPU: once per process, lazily (on first use,
@@ -18,9 +19,10 @@
 //!    anyway.
 //!
 //! The decoder and the pyramid have AVX2 paths but no AVX-512 ones: they run AVX2 for the
-//! `Avx2` and `Avx512` tiers and the portable code for `Portable` ([`use_avx2`]). Every path of
-//! each of the three gives the same bits as its portable one (the kernels of the grid solver
-//! differ only in rounding; see the kernel-equality tests).
+//! `Avx2` and `Avx512` tiers ([`use_avx2`]), their NEON paths for `Neon` ([`use_neon`]) and the
+//! portable code for `Portable`. Every path of each of the three gives the same bits as its
+//! portable one (the kernels of the grid solver differ only in rounding, their fused
+//! multiply-adds; see the kernel-equality tests).
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -39,10 +41,14 @@ pub enum Kernel {
     Avx2,
     /// AVX-512F, 16 lanes, hand-written (the decoder and the pyramid run AVX2).
     Avx512,
+    /// AArch64 NEON (Advanced SIMD) with fused multiply-add, 8 lanes as two 128-bit
+    /// registers, hand-written.
+    Neon,
 }
 
-/// The concrete kernels, narrowest first.
-pub const KERNELS: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2, Kernel::Avx512];
+/// The concrete kernels: portable, the x86-64 ones narrowest first, the AArch64 one. The
+/// order (`as u8`) breaks calibration ties: portable first.
+pub const KERNELS: [Kernel; 4] = [Kernel::Portable, Kernel::Avx2, Kernel::Avx512, Kernel::Neon];
 
 impl Kernel {
     pub fn parse(s: &str) -> Option<Kernel> {
@@ -51,6 +57,7 @@ impl Kernel {
             "portable" => Kernel::Portable,
             "avx2" => Kernel::Avx2,
             "avx512" => Kernel::Avx512,
+            "neon" => Kernel::Neon,
             _ => return None,
         })
     }
@@ -67,6 +74,7 @@ impl Kernel {
             Kernel::Portable => "portable",
             Kernel::Avx2 => "avx2",
             Kernel::Avx512 => "avx512",
+            Kernel::Neon => "neon",
         }
     }
 
@@ -80,9 +88,20 @@ impl Kernel {
                 Kernel::Auto | Kernel::Portable => true,
                 Kernel::Avx2 => avx2,
                 Kernel::Avx512 => avx2 && std::arch::is_x86_feature_detected!("avx512f"),
+                Kernel::Neon => false,
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(target_arch = "aarch64")]
+        {
+            match self {
+                Kernel::Auto | Kernel::Portable => true,
+                Kernel::Avx2 | Kernel::Avx512 => false,
+                // Part of the AArch64 baseline (every aarch64 Linux CPU has it), detected all
+                // the same.
+                Kernel::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+            }
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         matches!(self, Kernel::Auto | Kernel::Portable)
     }
 
@@ -99,18 +118,22 @@ impl Kernel {
         }
     }
 
-    /// The widest available kernel not wider than `self` (`Auto`: the widest available).
+    /// The widest available kernel of `self`'s architecture not wider than `self` (`Auto`:
+    /// the widest available), else `Portable`.
     fn fallback(self) -> Kernel {
-        let want = match self {
-            Kernel::Auto => Kernel::Avx512,
-            k => k,
+        use Kernel::*;
+        let narrowing: &[Kernel] = match self {
+            Auto => &[Avx512, Avx2, Neon],
+            Avx512 => &[Avx512, Avx2],
+            Avx2 => &[Avx2],
+            Neon => &[Neon],
+            Portable => &[],
         };
-        KERNELS
-            .into_iter()
-            .rev()
-            .filter(|k| *k as u8 <= want as u8)
+        narrowing
+            .iter()
+            .copied()
             .find(|k| k.available())
-            .unwrap_or(Kernel::Portable)
+            .unwrap_or(Portable)
     }
 }
 
@@ -118,6 +141,11 @@ impl Kernel {
 /// no AVX-512 paths: the `Avx512` tier runs AVX2 there).
 pub fn use_avx2(k: Kernel) -> bool {
     matches!(k.resolve(), Kernel::Avx2 | Kernel::Avx512)
+}
+
+/// Whether the decoder and the pyramid take their NEON paths for the request `k`.
+pub fn use_neon(k: Kernel) -> bool {
+    k.resolve() == Kernel::Neon
 }
 
 /// The process-wide tier (`Kernel::Auto` resolved).
@@ -140,6 +168,7 @@ pub fn forced() -> Kernel {
         1 => Kernel::Portable,
         2 => Kernel::Avx2,
         3 => Kernel::Avx512,
+        4 => Kernel::Neon,
         _ => Kernel::Auto,
     }
 }
@@ -333,13 +362,40 @@ mod tests {
     fn portable_means_no_avx2_in_decoder_and_pyramid() {
         assert_eq!(Kernel::Portable.resolve(), Kernel::Portable);
         assert!(!use_avx2(Kernel::Portable));
-        for k in [Kernel::Avx2, Kernel::Avx512] {
+        assert!(!use_neon(Kernel::Portable));
+        for k in [Kernel::Avx2, Kernel::Avx512, Kernel::Neon] {
             if k.available() {
-                assert!(use_avx2(k));
+                assert_eq!(use_avx2(k), k != Kernel::Neon);
+                assert_eq!(use_neon(k), k == Kernel::Neon);
                 assert_eq!(k.resolve(), k);
             } else {
                 eprintln!("SKIPPED: {} not available on this CPU", k.name());
+                // A kernel the CPU lacks falls back within its architecture, never across.
+                assert!(!use_neon(k) || k == Kernel::Neon);
+                if k == Kernel::Neon {
+                    assert_eq!(k.resolve(), Kernel::Portable);
+                }
             }
+        }
+    }
+
+    #[test]
+    fn names_round_trip_and_other_architectures_fall_back() {
+        for k in [Kernel::Auto].into_iter().chain(KERNELS) {
+            assert_eq!(Kernel::parse(k.name()), Some(k));
+        }
+        assert_eq!(Kernel::from_param("sse9"), Kernel::Auto);
+        let x86 = Kernel::Avx2.available();
+        let arm = Kernel::Neon.available();
+        // No CPU has both kernel families.
+        assert!(!(x86 && arm));
+        if arm {
+            assert_eq!(Kernel::Avx512.resolve(), Kernel::Portable);
+            assert_eq!(Kernel::Avx2.resolve(), Kernel::Portable);
+            assert!(!use_avx2(Kernel::Avx512));
+        }
+        if x86 {
+            assert_eq!(Kernel::Neon.resolve(), Kernel::Portable);
         }
     }
 
@@ -376,6 +432,9 @@ mod tests {
             Avx512
         );
         assert_eq!(pick(vec![]), Portable);
+        // AArch64: NEON against portable, the same rule.
+        assert_eq!(pick(vec![t(Portable, 0.90), t(Neon, 0.50)]), Neon);
+        assert_eq!(pick(vec![t(Portable, 0.60), t(Neon, 0.50)]), Portable);
     }
 
     #[test]
