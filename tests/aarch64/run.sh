@@ -95,7 +95,7 @@ run_one() { # name, cargo selector args..., -- test args...
     paste -sd ',' - | sed 's/,/, /g' || true)"
   rows+=("$(printf '%-16s %4s passed %3s failed %3s ignored, %2s kernel checks skipped%s' "$name" "$pass" "$fail" "$ign" "$skip" "${what:+: $what}")")
   # What the kernel tests printed (the calibration's emulated times cut out).
-  grep -E '^(neon|avx2|avx512|calibrated|every_kernel)[^ ]*:' "$log" | sort -u |
+  grep -E '^(neon|avx2|avx512|calibrated|every_kernel)[^:]*:' "$log" | sort -u |
     sed -E "s/ \((calibrated|requested|forced)[:)].*$/ (emulated calibration times omitted)/; s/^/  $name: /" >>"$LOG_DIR/notes" || true
 }
 
