@@ -1046,15 +1046,29 @@ impl Core {
             goal.max_speed
         );
         self.autostart_pending = false;
-        let mut c = self.pipeline.start(now);
-        if !self.odometry_fresh() {
-            self.odom_stale = true;
-            if let Some(a) = self.pipeline.odometry_lost(now) {
-                log::warn!("~/dock goal: no odometry within the watchdog timeout");
-                c = a;
-            }
-        }
+        let c = self.start_approach(now, "~/dock goal");
         self.publish_command(&c, false);
+    }
+
+    /// Starts an approach for `what` (`~/start`, a goal); with `use_odometry` and no fresh
+    /// odometry the start is refused: aborted, `stale_odometry`.
+    fn start_approach(&mut self, now: f64, what: &str) -> Command {
+        let c = self.pipeline.start(now);
+        if self.odometry_fresh() {
+            return c;
+        }
+        self.odom_stale = true;
+        match self.pipeline.odometry_lost(now) {
+            Some(a) => {
+                log::warn!(
+                    "{what} refused: no odometry on {} within {} s",
+                    self.args.resolve(topics::ODOM),
+                    self.state.params.watchdog_timeout
+                );
+                a
+            }
+            None => c,
+        }
     }
 
     /// Lifecycle requests (a managed node).
@@ -1140,23 +1154,11 @@ impl Core {
                 );
                 continue;
             }
-            let mut c = if start {
-                self.pipeline.start(now)
+            let c = if start {
+                self.start_approach(now, "~/start")
             } else {
                 self.pipeline.stop(now)
             };
-            if start && !self.odometry_fresh() {
-                // use_odometry without fresh odometry: refused (aborted, stale_odometry).
-                self.odom_stale = true;
-                if let Some(a) = self.pipeline.odometry_lost(now) {
-                    log::warn!(
-                        "~/start refused: no odometry on {} within {} s",
-                        self.args.resolve(topics::ODOM),
-                        self.state.params.watchdog_timeout
-                    );
-                    c = a;
-                }
-            }
             log::info!(
                 "~/{}: {} ({})",
                 if start { "start" } else { "stop" },
