@@ -15,8 +15,8 @@
 //! eq. 7–8 as printed with T_r read as the forward speed. See `estimator::tau` for the FOE
 //! formula (eq. 20/21) in this convention.
 
+pub mod app;
 pub mod bag;
-pub mod bench;
 pub mod camera;
 pub mod control;
 pub mod estimator;

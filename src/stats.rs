@@ -65,6 +65,38 @@ pub fn min_or_nan(v: impl IntoIterator<Item = f64>) -> f64 {
     })
 }
 
+/// CPU time of the calling thread in ms (`CLOCK_THREAD_CPUTIME_ID`): unlike wall time it does
+/// not count the time the thread waits for a core on a busy machine.
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+pub fn thread_cpu_ms() -> f64 {
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    unsafe extern "C" {
+        fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut t = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid, writable timespec of the platform's layout (64-bit Linux).
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    if rc == 0 {
+        t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 * 1e-6
+    } else {
+        f64::NAN
+    }
+}
+
+/// CPU time of the calling thread in ms (not available here: NaN).
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+pub fn thread_cpu_ms() -> f64 {
+    f64::NAN
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,9 +9,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use flow_docking::app::play::{PlayOptions, play};
 use flow_docking::bag::Bag;
 use flow_docking::bag::decode::{CameraMessage, decode};
-use flow_docking::bag::play::{PlayOptions, play};
 use flow_docking::msgs::{CameraInfo, Image};
 use ros2_client::qos::{Durability, History, Reliability};
 use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, QosProfile};

@@ -6,7 +6,7 @@ mod bag_util;
 
 use std::path::Path;
 
-use flow_docking::bag::replay::{GroundTruth, ReplayOptions, replay, tau_errors};
+use flow_docking::app::replay::{GroundTruth, ReplayOptions, replay, tau_errors};
 use flow_docking::bag::{Bag, Compression, QosProfile, RosbagWriter, WriteOptions, msgdefs};
 use flow_docking::camera::Intrinsics;
 use flow_docking::msgs::*;
@@ -429,7 +429,7 @@ fn throughput_640x480() {
         let mut reads = Vec::new();
         for _ in 0..3 {
             reads.push(
-                flow_docking::bag::replay::read_only(&bag, &ReplayOptions::default())
+                flow_docking::app::replay::read_only(&bag, &ReplayOptions::default())
                     .unwrap()
                     .frames_per_s(),
             );
@@ -532,7 +532,7 @@ fn bad_messages_are_reported_and_skipped() {
 /// sink, replayed against its gt.csv.
 #[test]
 fn rendered_looming_wall_replay() {
-    use flow_docking::sim::render_cmd::{FrameEncoding, RenderArgs, run_with_sink};
+    use flow_docking::app::render::{FrameEncoding, RenderArgs, run_with_sink};
     let tmp = tempfile::tempdir().unwrap();
     let args = RenderArgs {
         scenario: "looming_wall".into(),
@@ -544,8 +544,7 @@ fn rendered_looming_wall_replay() {
         encoding: FrameEncoding::Rgb8,
         ..Default::default()
     };
-    let mut sink =
-        flow_docking::bag::render_sink::BagSink::create(&tmp.path().join("bag")).unwrap();
+    let mut sink = flow_docking::app::render_bag::BagSink::create(&tmp.path().join("bag")).unwrap();
     run_with_sink(&args, Some(&mut sink)).unwrap();
     let bag = Bag::open(tmp.path().join("bag")).unwrap();
     let opts = ReplayOptions {

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use flow_docking::bench::run_sequence;
+use flow_docking::app::bench::run_sequence;
 use flow_docking::params::Params;
 
 #[test]

@@ -1,9 +1,10 @@
 //! Closed-loop docking with the full rendered pipeline (renderer → Pipeline::on_frame →
 //! vehicle), a few randomized trials: no collision, stop within tolerance of the stand-off.
 
+use flow_docking::app::simulate::run_batch;
 use flow_docking::params::Params;
-use flow_docking::sim::simulate_cmd::{RenderedWall, run_batch};
 use flow_docking::sim::trials::{Summary, TrialConfig, WallRenderer};
+use flow_docking::sim::wall::RenderedWall;
 
 fn batch(params: &Params, cfg: &TrialConfig, n: usize, seed: u64) -> Summary {
     let k = cfg.camera;
@@ -93,14 +94,12 @@ fn twenty_rendered_trials_dock_at_the_standoff() {
 /// within ±1 cm; FOE 28/30 with 2 foe_lost aborts; centre 30/30.)
 #[test]
 fn harsh_world_trials_dock() {
-    let args = flow_docking::sim::simulate_cmd::SimulateArgs::harsh_for_tests(12, 2);
-    let s = flow_docking::sim::simulate_cmd::run(
-        &args,
-        &|| -> anyhow::Result<Box<dyn WallRenderer>> {
+    let args = flow_docking::app::simulate::SimulateArgs::harsh_for_tests(12, 2);
+    let s =
+        flow_docking::app::simulate::run(&args, &|| -> anyhow::Result<Box<dyn WallRenderer>> {
             unreachable!("the harsh world builds its own renderer")
-        },
-    )
-    .unwrap();
+        })
+        .unwrap();
     assert_eq!(s.collisions, 0, "{:?}", s.per_trial);
     assert_eq!(s.docked, s.trials, "{:?}", s.per_trial);
     for t in &s.per_trial {
@@ -120,18 +119,14 @@ fn harsh_world_trials_dock() {
 #[test]
 fn deadband_base_docks_with_min_drive_speed() {
     let run = |extra: &str| {
-        let mut args = flow_docking::sim::simulate_cmd::SimulateArgs::harsh_for_tests(6, 2);
+        let mut args = flow_docking::app::simulate::SimulateArgs::harsh_for_tests(6, 2);
         args.harsh = false;
         args.seed = 11;
         args.deadband = 0.08;
         if !extra.is_empty() {
             args.param.push(extra.to_string());
         }
-        flow_docking::sim::simulate_cmd::run(
-            &args,
-            &flow_docking::sim::simulate_cmd::default_renderer,
-        )
-        .unwrap()
+        flow_docking::app::simulate::run(&args, &flow_docking::sim::wall::default_renderer).unwrap()
     };
     let with = run("min_drive_speed:=0.1");
     eprintln!(

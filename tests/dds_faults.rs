@@ -38,10 +38,11 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+use flow_docking::app::demo::demo_world_sized;
 use flow_docking::msgs;
 use flow_docking::params::Params;
-use flow_docking::ros::demo::{SimBase, SimCamera, SimConfig, SimShared, demo_world_sized};
 use flow_docking::ros::node::make_context;
+use flow_docking::ros::sim_robot::{SimBase, SimCamera, SimConfig, SimShared};
 use ros_support::*;
 
 /// The node's watchdog in these tests (s): also the largest frame interval it accepts, so it
@@ -76,7 +77,7 @@ fn wd_arg() -> String {
 fn offset_arg() -> String {
     format!(
         "camera_front_offset:={}",
-        flow_docking::ros::demo::demo_front_offset(&Params::default())
+        flow_docking::app::demo::demo_front_offset(&Params::default())
     )
 }
 

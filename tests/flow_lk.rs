@@ -3,7 +3,7 @@
 //! plane, noise; validity on textureless regions; agreement of the fast shared-window solver with
 //! the per-point reference; no heap allocation per frame in steady state.
 
-use flow_docking::bench::{FlowErrors, Homography, Texture, flow_errors, render_pair};
+use flow_docking::sim::synthetic::{FlowErrors, Homography, Texture, flow_errors, render_pair};
 use flow_docking::vision::{FlowField, FlowStatus, GreyImage, LkParams, LucasKanade};
 
 // ───── allocation counting (per thread, so parallel tests do not disturb each other) ─────

@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
+use flow_docking::app::render::{self, RenderArgs};
 use flow_docking::camera::Intrinsics;
-use flow_docking::sim::render_cmd::{self, RenderArgs};
 use flow_docking::sim::scenario::{self, GT_HEADER, NAMES, ScenarioOptions};
 use flow_docking::sim::{
     CameraPose, Effects, ProceduralKind, ProceduralSpec, Renderer, Scene, Texture,
@@ -444,7 +444,7 @@ fn render_command_writes_frames_and_ground_truth() {
         encoding: Default::default(),
         ..Default::default()
     };
-    let s = render_cmd::run(&args).unwrap();
+    let s = render::run(&args).unwrap();
     assert_eq!((s.frames, s.width, s.height), (6, 80, 60));
     for i in 0..6 {
         let img = image::open(dir.path().join(format!("frame_{i:05}.png"))).unwrap();
@@ -484,7 +484,7 @@ fn render_command_writes_frames_and_ground_truth() {
     }
     // Same seed again → byte-identical frames.
     let dir2 = tempfile::tempdir().unwrap();
-    render_cmd::run(&RenderArgs {
+    render::run(&RenderArgs {
         out: dir2.path().to_path_buf(),
         ..args.clone()
     })
@@ -497,7 +497,7 @@ fn render_command_writes_frames_and_ground_truth() {
         );
     }
     assert!(
-        render_cmd::run(&RenderArgs {
+        render::run(&RenderArgs {
             scenario: "nope".into(),
             ..args
         })

@@ -17,9 +17,10 @@ use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use flow_docking::app::demo::{demo_front_offset, demo_world_sized};
 use flow_docking::params::Params;
-use flow_docking::ros::demo::{SimBase, SimConfig, SimShared, demo_front_offset, demo_world_sized};
 use flow_docking::ros::node::make_context;
+use flow_docking::ros::sim_robot::{SimBase, SimConfig, SimShared};
 use ros_support::*;
 
 /// The simulated robot, restartable at a new distance.

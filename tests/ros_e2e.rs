@@ -15,10 +15,11 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+use flow_docking::app::demo::demo_world_sized;
 use flow_docking::msgs;
 use flow_docking::params::Params;
-use flow_docking::ros::demo::{SimBase, SimConfig, SimShared, demo_world_sized};
 use flow_docking::ros::node::{make_context, median_p99};
+use flow_docking::ros::sim_robot::{SimBase, SimConfig, SimShared};
 use ros_support::*;
 
 /// The simulated camera + base on its own participant and thread.
@@ -95,7 +96,7 @@ fn docks_over_dds_with_runtime_parameters() {
     // the stand-off from there (left at 0 the robot docked with its camera, bumper on the wall).
     let offset = format!(
         "camera_front_offset:={}",
-        flow_docking::ros::demo::demo_front_offset(&Params::default())
+        flow_docking::app::demo::demo_front_offset(&Params::default())
     );
     let node = NodeProcess::spawn(d, &["-p", "watchdog_timeout:=1.5", "-p", &offset]);
     let probe = Probe::new(d, "/flow_docking");
@@ -536,7 +537,7 @@ fn two_namespaced_robots_each_dock_their_own() {
     let d = 100 + (domain(0) - 110);
     let offset = format!(
         "camera_front_offset:={}",
-        flow_docking::ros::demo::demo_front_offset(&Params::default())
+        flow_docking::app::demo::demo_front_offset(&Params::default())
     );
     let nodes: Vec<NodeProcess> = ["/robot1", "/robot2"]
         .iter()

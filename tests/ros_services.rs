@@ -39,13 +39,14 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+use flow_docking::app::demo::{demo_front_offset, demo_world_sized};
 use flow_docking::msgs;
 use flow_docking::params::Params;
-use flow_docking::ros::demo::{SimBase, SimConfig, SimShared, demo_front_offset, demo_world_sized};
 use flow_docking::ros::lifecycle::{Lifecycle, state_msg};
 use flow_docking::ros::node::make_context;
 use flow_docking::ros::params_service::ParamState;
 use flow_docking::ros::qos;
+use flow_docking::ros::sim_robot::{SimBase, SimConfig, SimShared};
 use flow_docking::ros::types::trigger_service_type;
 use ros_support::*;
 use ros2_client::rcl_interfaces::{GetParametersRequest, GetParametersResponse};

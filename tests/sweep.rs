@@ -3,9 +3,10 @@
 //! files it writes load (the recommended YAML as a params file).
 
 use clap::Parser;
+use flow_docking::app::simulate::{SimulateArgs, run, run_sweep};
 use flow_docking::params::Params;
-use flow_docking::sim::simulate_cmd::{SimulateArgs, default_renderer, run, run_sweep};
 use flow_docking::sim::sweep::{self, SettingResult};
+use flow_docking::sim::wall::default_renderer;
 
 #[derive(Parser)]
 struct Cli {

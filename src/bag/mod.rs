@@ -15,9 +15,6 @@ pub mod frames;
 pub mod mcap_store;
 pub mod metadata;
 pub mod msgdefs;
-pub mod play;
-pub mod render_sink;
-pub mod replay;
 pub mod sqlite_store;
 pub mod write;
 

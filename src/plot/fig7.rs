@@ -9,13 +9,44 @@ use plotters::prelude::*;
 
 use crate::control::law::{Law, discrete_profile};
 use crate::params::Params;
-use crate::sim::trials::{Outcome, TrialResult};
+
+/// How a trial ended, as the figure colours it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ending {
+    Docked,
+    Collided,
+    /// Aborted or timed out (grey).
+    Stopped,
+}
+
+/// One sample of a trial's track.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackPoint {
+    /// Robot's front to the wall (m).
+    pub front_distance: f64,
+    /// Forward speed (m/s).
+    pub speed: f64,
+    /// Lateral position (m, left).
+    pub y: f64,
+    /// Camera to the wall (m).
+    pub camera_distance: f64,
+}
+
+/// One trial as the figure draws it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trial {
+    pub ending: Ending,
+    /// Camera distance (m) and speed (m/s) at the start (the theory curve starts there).
+    pub start_distance: f64,
+    pub start_speed: f64,
+    pub profile: Vec<TrackPoint>,
+}
 
 /// Writes the figure; PNG or SVG by the file extension.
 pub fn write_fig7(
     path: &Path,
     params: &Params,
-    results: &[TrialResult],
+    results: &[Trial],
     fps: f64,
     title: &str,
 ) -> anyhow::Result<()> {
@@ -38,11 +69,11 @@ pub fn write_fig7(
     Ok(())
 }
 
-fn colour(o: Outcome, i: usize) -> RGBColor {
+fn colour(o: Ending, i: usize) -> RGBColor {
     match o {
-        Outcome::Collided => RGBColor(220, 30, 30),
-        Outcome::Aborted | Outcome::Timeout => RGBColor(150, 150, 150),
-        Outcome::Docked => {
+        Ending::Collided => RGBColor(220, 30, 30),
+        Ending::Stopped => RGBColor(150, 150, 150),
+        Ending::Docked => {
             let pal = [
                 RGBColor(31, 119, 180),
                 RGBColor(44, 160, 44),
@@ -59,7 +90,7 @@ fn colour(o: Outcome, i: usize) -> RGBColor {
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     params: &Params,
-    results: &[TrialResult],
+    results: &[Trial],
     fps: f64,
     title: &str,
 ) -> anyhow::Result<()>
@@ -123,7 +154,7 @@ where
         }
     }
     for (i, r) in results.iter().enumerate() {
-        let c = colour(r.outcome, i);
+        let c = colour(r.ending, i);
         chart
             .draw_series(LineSeries::new(
                 r.profile.iter().map(|s| (s.front_distance, s.speed)),
@@ -180,7 +211,7 @@ where
         .draw()
         .map_err(e)?;
     for (i, r) in results.iter().enumerate() {
-        let c = colour(r.outcome, i);
+        let c = colour(r.ending, i);
         chart
             .draw_series(LineSeries::new(
                 r.profile.iter().map(|s| (s.y, s.camera_distance)),

@@ -7,12 +7,38 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::bag::replay::ReplayReport;
-
 const SIZE: (u32, u32) = (1000, 960);
 
-/// Draws the figure of `report` into `path` (`.png` or `.svg`).
-pub fn plot_replay(report: &ReplayReport, path: &Path) -> Result<(), String> {
+/// What the figure shows of one frame (NaN where there is no value).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReplayPlotRow {
+    /// 0-based image index (the x axis).
+    pub frame: usize,
+    pub tau_foe_s: f64,
+    pub tau_centre_s: f64,
+    pub tau_field_s: f64,
+    /// Ground-truth τ when known and finite.
+    pub truth_tau_s: Option<f64>,
+    pub foe_x: f64,
+    pub foe_y: f64,
+    /// The true FOE (NaN when unknown).
+    pub truth_foe_x: f64,
+    pub truth_foe_y: f64,
+    pub cmd_speed: f64,
+    pub measured_speed: f64,
+}
+
+/// The whole figure: its title's facts and one row per image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayFigure {
+    pub image_topic: String,
+    /// Frames with a valid estimate.
+    pub estimates: usize,
+    pub rows: Vec<ReplayPlotRow>,
+}
+
+/// Draws `report` into `path` (`.png` or `.svg`).
+pub fn plot_replay(report: &ReplayFigure, path: &Path) -> Result<(), String> {
     super::init_fonts();
     let ext = path
         .extension()
@@ -71,7 +97,7 @@ fn range(values: impl Iterator<Item = f64>, floor_zero: bool) -> (f64, f64) {
 
 type DErr<DB> = DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>;
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, r: &ReplayReport) -> Result<(), String>
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, r: &ReplayFigure) -> Result<(), String>
 where
     DB::ErrorType: 'static,
 {
@@ -81,7 +107,7 @@ where
 
 fn inner<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    r: &ReplayReport,
+    r: &ReplayFigure,
 ) -> Result<(), DErr<DB>>
 where
     DB::ErrorType: 'static,
@@ -91,7 +117,7 @@ where
     title.titled(
         &format!(
             "Replay of {} — {} frames, {} estimates",
-            r.topics.image,
+            r.image_topic,
             r.rows.len(),
             r.estimates
         ),
@@ -106,11 +132,7 @@ where
     let truth_c = RGBColor(0, 0, 0);
 
     // (a) τ per frame
-    let truth: Vec<Option<f64>> = r
-        .rows
-        .iter()
-        .map(|row| r.truth.as_ref().and_then(|g| g.tau_for(row)))
-        .collect();
+    let truth: Vec<Option<f64>> = r.rows.iter().map(|row| row.truth_tau_s).collect();
     let (_, tmax) = range(
         r.rows
             .iter()
@@ -142,7 +164,7 @@ where
         (
             "τ centre (eq. 2)",
             centre_c,
-            (|x: &crate::bag::replay::ReplayRow| x.tau_centre_s) as fn(&_) -> f64,
+            (|x: &ReplayPlotRow| x.tau_centre_s) as fn(&_) -> f64,
         ),
         ("τ FOE (eq. 20/21)", foe_c, |x| x.tau_foe_s),
         ("τ whole field", field_c, |x| x.tau_field_s),
@@ -193,12 +215,7 @@ where
     let true_foe: Vec<(f64, f64)> = r
         .rows
         .iter()
-        .map(|row| {
-            r.truth
-                .as_ref()
-                .and_then(|g| g.row_for(row))
-                .map_or((f64::NAN, f64::NAN), |g| (g.foe_x, g.foe_y))
-        })
+        .map(|row| (row.truth_foe_x, row.truth_foe_y))
         .collect();
     let (lo, hi) = range(
         r.rows
@@ -224,7 +241,7 @@ where
         (
             "FOE x",
             foe_c,
-            (|x: &crate::bag::replay::ReplayRow| x.foe_x) as fn(&_) -> f64,
+            (|x: &ReplayPlotRow| x.foe_x) as fn(&_) -> f64,
         ),
         ("FOE y", centre_c, |x| x.foe_y),
     ] {
@@ -287,7 +304,7 @@ where
         (
             "commanded",
             foe_c,
-            (|x: &crate::bag::replay::ReplayRow| x.cmd_speed) as fn(&_) -> f64,
+            (|x: &ReplayPlotRow| x.cmd_speed) as fn(&_) -> f64,
         ),
         ("measured (odometry)", truth_c, |x| x.measured_speed),
     ] {

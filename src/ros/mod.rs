@@ -17,7 +17,6 @@
 
 pub mod args;
 pub mod debug_image;
-pub mod demo;
 pub mod dock_action;
 pub mod lifecycle;
 pub mod lifecycle_service;
@@ -26,6 +25,7 @@ pub mod params_service;
 pub mod qos;
 pub mod rosout;
 pub mod service;
+pub mod sim_robot;
 pub mod types;
 
 /// env_logger filter for the node at `level`: RustDDS and ros2-client are quietened (RustDDS

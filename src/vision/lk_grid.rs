@@ -1313,7 +1313,7 @@ pub(crate) fn calibration_pair() -> (super::GreyImage, super::GreyImage) {
 pub fn calibrate() -> Calibration {
     use super::{FlowField, LkParams, LucasKanade};
     let t0 = std::time::Instant::now();
-    let c0 = crate::bench::thread_cpu_ms();
+    let c0 = crate::stats::thread_cpu_ms();
     let kernels: Vec<Kernel> = super::simd::KERNELS
         .into_iter()
         .filter(|k| k.available())
@@ -1331,10 +1331,10 @@ pub fn calibrate() -> Calibration {
         );
     }
     let (a, b) = calibration_pair();
-    let cpu_clock = crate::bench::thread_cpu_ms().is_finite();
+    let cpu_clock = crate::stats::thread_cpu_ms().is_finite();
     let now = || {
         if cpu_clock {
-            crate::bench::thread_cpu_ms()
+            crate::stats::thread_cpu_ms()
         } else {
             t0.elapsed().as_secs_f64() * 1e3
         }
@@ -1391,7 +1391,7 @@ pub fn calibrate() -> Calibration {
         timings,
         workload,
         t0.elapsed().as_secs_f64() * 1e3,
-        crate::bench::thread_cpu_ms() - c0,
+        crate::stats::thread_cpu_ms() - c0,
     )
 }
 
@@ -2226,7 +2226,7 @@ mod tests {
 
     #[test]
     fn every_kernel_gives_the_same_flow() {
-        use crate::bench::{Texture, render_pair, standard_motion};
+        use crate::sim::synthetic::{Texture, render_pair, standard_motion};
         use crate::vision::{FlowField, LkParams, LucasKanade};
         let (w, h) = (160, 120);
         let pair = render_pair(&Texture::standard(3), w, h, standard_motion(w, h), 1.0, 5);
@@ -2295,7 +2295,7 @@ mod tests {
     /// The body of `neon_unfused_gives_the_portable_bits` (NEON available).
     #[cfg(target_arch = "aarch64")]
     fn neon_unfused_check() {
-        use crate::bench::{Texture, render_pair, standard_motion};
+        use crate::sim::synthetic::{Texture, render_pair, standard_motion};
         use crate::vision::pyramid::Pyramid;
         use crate::vision::{FlowField, LkParams};
         let p = LkParams::default();

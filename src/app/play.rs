@@ -13,18 +13,17 @@
 //! `ROS_LOCALHOST_ONLY=1` keep discovery and traffic on the loopback interface.
 
 use std::collections::HashMap;
-use std::net::Ipv4Addr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use ros2_client::qos::{Durability, History, Reliability, WhenFull};
-use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile};
 
 use crate::msgs::{CameraInfo, CompressedImage, Image, Odometry, Time};
 
-use super::decode::{CameraMessage, decode};
-use super::{Bag, msgdefs};
+use crate::bag::decode::{CameraMessage, decode};
+use crate::bag::{Bag, msgdefs};
 
 /// Options of [`play`].
 #[derive(Clone, Debug)]
@@ -123,17 +122,6 @@ fn qos() -> QosProfile {
         .history(History::KeepLast { depth: 10 })
 }
 
-fn context(domain_id: u16, localhost_only: bool) -> anyhow::Result<Context> {
-    let mut b = rustdds::DomainParticipantBuilder::new(domain_id);
-    if localhost_only {
-        b = b.with_only_networks([Ipv4Addr::LOCALHOST]);
-    }
-    let dp = b
-        .build()
-        .map_err(|e| anyhow::anyhow!("DDS participant on domain {domain_id}: {e:?}"))?;
-    Context::from_domain_participant(dp).map_err(|e| anyhow::anyhow!("ROS context: {e:?}"))
-}
-
 fn split_type(t: &str) -> Option<(&str, &str)> {
     let mut it = t.split('/');
     match (it.next(), it.next(), it.next()) {
@@ -171,7 +159,7 @@ pub fn play(bag: &Bag, opts: &PlayOptions) -> anyhow::Result<PlaySummary> {
         );
     }
     anyhow::ensure!(!topics.is_empty(), "the bag has no camera topics to play");
-    let ctx = context(opts.domain_id, opts.localhost_only)?;
+    let ctx = crate::ros::node::make_context(opts.domain_id, opts.localhost_only)?;
     let mut node = ctx
         .new_node(
             NodeName::new("/", "flow_docking_play").map_err(|e| anyhow::anyhow!("{e}"))?,
@@ -330,4 +318,81 @@ fn sleep_until(t: Instant, stop: &AtomicBool) {
         }
         std::thread::sleep((t - now).min(Duration::from_millis(50)));
     }
+}
+
+/// Options of `flow_docking play`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// rosbag2 directory, or a single .mcap / .db3 file.
+    pub bag: std::path::PathBuf,
+    /// Playback speed factor (2 = twice as fast).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Play again from the start at the end, until Ctrl-C.
+    #[arg(long = "loop")]
+    pub looping: bool,
+    /// Stamp headers with the publishing time instead of the recorded stamps.
+    #[arg(long)]
+    pub restamp: bool,
+    /// Also publish nav_msgs/Odometry topics.
+    #[arg(long)]
+    pub include_odom: bool,
+    /// Only these topics (repeatable).
+    #[arg(long = "topic")]
+    pub topics: Vec<String>,
+    /// Seconds to wait for subscribers to be discovered before the first message.
+    #[arg(long, default_value_t = 0.5)]
+    pub delay: f64,
+    /// Before playing, wait (up to 30 s) until every topic has a matched subscriber.
+    #[arg(long)]
+    pub wait_for_subscribers: bool,
+    /// `--ros-args -r from:=to ...`; ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE are honoured.
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    pub ros_args: Vec<String>,
+}
+
+/// `flow_docking play`: publishes the bag, then prints what was sent.
+pub fn main(a: Args) -> anyhow::Result<()> {
+    if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
+        anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+    }
+    anyhow::ensure!(
+        a.delay.is_finite() && a.delay >= 0.0,
+        "--delay must be >= 0"
+    );
+    let mut opts = PlayOptions {
+        rate: a.rate,
+        looping: a.looping,
+        restamp: a.restamp,
+        include_odom: a.include_odom,
+        topics: a.topics,
+        delay: Duration::from_secs_f64(a.delay),
+        wait_for_subscribers: a.wait_for_subscribers,
+        ..Default::default()
+    };
+    // The node's parser: ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE and `-r` remaps.
+    let ros = crate::ros::args::RosArgs::from_env_and_args(&a.ros_args)?;
+    for n in &ros.notes {
+        log::warn!("{n}");
+    }
+    opts.domain_id = ros.domain_id;
+    opts.localhost_only = ros.localhost_only;
+    opts.remaps = ros.remaps;
+    let stop = opts.stop.clone();
+    ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))?;
+    let bag = Bag::open(&a.bag)?;
+    let s = play(&bag, &opts)?;
+    let mut topics: Vec<_> = s.published.iter().collect();
+    topics.sort();
+    for (t, n) in topics {
+        println!("{t}: {n} messages");
+    }
+    println!(
+        "loops {}, decode errors {}, publish errors {}, max lag {:.1} ms",
+        s.loops,
+        s.decode_errors,
+        s.publish_errors,
+        s.max_lag_s * 1e3
+    );
+    Ok(())
 }

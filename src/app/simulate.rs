@@ -6,8 +6,9 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::trials::{Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed};
 use crate::params::{ParamValue, Params};
+use crate::sim::trials::{Summary, TrialConfig, TrialResult, WallRenderer, run_trial, trial_seed};
+use crate::sim::wall::{RenderedWall, texture_kind};
 
 /// Command-line options of `simulate`.
 #[derive(clap::Args, Debug, Clone)]
@@ -359,7 +360,7 @@ pub fn run(
             "Simulated docking, {} estimator: {} trials, {} docked, {} collisions, {} aborted",
             params.estimator, summary.trials, summary.docked, summary.collisions, summary.aborted
         );
-        crate::plot::fig7::write_fig7(path, params, &results, cfg.fps, &title)?;
+        crate::plot::fig7::write_fig7(path, params, &fig7_trials(&results), cfg.fps, &title)?;
         log::info!("wrote {}", path.display());
     }
     Ok(summary)
@@ -394,7 +395,7 @@ pub fn with_setting(
             _ if Params::spec(name).is_some() => a.param.push(format!("{name}:={value}")),
             _ => anyhow::bail!(
                 "--sweep {name}: neither a parameter of the node nor a world option ({})",
-                super::sweep::WORLD_KEYS.join(", ")
+                crate::sim::sweep::WORLD_KEYS.join(", ")
             ),
         }
     }
@@ -404,10 +405,10 @@ pub fn with_setting(
 /// What a sweep measured: every setting in grid order, and the defaults (the command line
 /// without the sweep) over the same trials.
 pub struct SweepReport {
-    pub axes: Vec<super::sweep::Axis>,
-    pub settings: Vec<super::sweep::SettingResult>,
+    pub axes: Vec<crate::sim::sweep::Axis>,
+    pub settings: Vec<crate::sim::sweep::SettingResult>,
     pub defaults: Summary,
-    pub defaults_result: super::sweep::SettingResult,
+    pub defaults_result: crate::sim::sweep::SettingResult,
     pub recommended: Option<usize>,
     pub worst: Option<usize>,
     pub wall_time_s: f64,
@@ -419,7 +420,7 @@ pub fn run_sweep(
     args: &SimulateArgs,
     make_renderer: &(dyn Fn() -> anyhow::Result<Box<dyn WallRenderer>> + Sync),
 ) -> anyhow::Result<SweepReport> {
-    use super::sweep::{self, SettingResult};
+    use crate::sim::sweep::{self, SettingResult};
     let axes = args
         .sweep
         .iter()
@@ -528,7 +529,7 @@ pub fn run_sweep(
                 "{name}: {label} — {} docked, {} collisions, {} aborted of {}",
                 s.docked, s.collisions, s.aborted, s.trials
             );
-            crate::plot::fig7::write_fig7(&path, params, results, fps, &title)?;
+            crate::plot::fig7::write_fig7(&path, params, &fig7_trials(results), fps, &title)?;
             println!("wrote {}", path.display());
         }
     }
@@ -536,7 +537,7 @@ pub fn run_sweep(
 }
 
 fn print_sweep(r: &SweepReport, args: &SimulateArgs) {
-    use super::sweep::SettingResult;
+    use crate::sim::sweep::SettingResult;
     let mm = |x: f64| {
         if x.is_finite() {
             format!("{:.1}", x * 1e3)
@@ -592,7 +593,7 @@ fn print_sweep(r: &SweepReport, args: &SimulateArgs) {
         args.seed,
         r.wall_time_s
     );
-    println!("criterion: {}", super::sweep::CRITERION);
+    println!("criterion: {}", crate::sim::sweep::CRITERION);
     match r.recommended {
         Some(i) => println!("recommended: {}", r.settings[i].label()),
         None => println!("recommended: none (no setting docked every trial without a collision)"),
@@ -614,7 +615,7 @@ fn write_sweep_files(
         names.join(","),
         if names.is_empty() { "" } else { "," }
     );
-    let row = |csv: &mut String, s: &super::sweep::SettingResult, values: Vec<String>| {
+    let row = |csv: &mut String, s: &crate::sim::sweep::SettingResult, values: Vec<String>| {
         let _ = writeln!(
             csv,
             "{},{},{},{},{},{},{:.6},{:.6},{:.6},{:.3},{:.4},{:.4},{:.4}",
@@ -650,7 +651,7 @@ fn write_sweep_files(
         "axes": r.axes,
         "trials_per_setting": args.trials,
         "seed": args.seed,
-        "criterion": super::sweep::CRITERION,
+        "criterion": crate::sim::sweep::CRITERION,
         "settings": r.settings,
         "defaults": r.defaults_result,
         "recommended": r.recommended.map(|i| &r.settings[i]),
@@ -664,7 +665,7 @@ fn write_sweep_files(
             Some(i) => r.settings[i].setting[2..].to_vec(),
             None => Vec::new(),
         };
-        let cell = |i: usize, j: usize| -> Option<&super::sweep::SettingResult> {
+        let cell = |i: usize, j: usize| -> Option<&crate::sim::sweep::SettingResult> {
             let (x, y) = (&r.axes[0].values[i], &r.axes[1].values[j]);
             r.settings.iter().find(|s| {
                 s.setting[0].1 == *x && s.setting[1].1 == *y && s.setting[2..] == fixed[..]
@@ -675,14 +676,14 @@ fn write_sweep_files(
                 "heatmap_stop_error.png",
                 "worst |stop error|",
                 "mm",
-                (&|s: &super::sweep::SettingResult| s.stop_error_worst_m * 1e3)
-                    as &dyn Fn(&super::sweep::SettingResult) -> f64,
+                (&|s: &crate::sim::sweep::SettingResult| s.stop_error_worst_m * 1e3)
+                    as &dyn Fn(&crate::sim::sweep::SettingResult) -> f64,
             ),
             (
                 "heatmap_time_to_dock.png",
                 "mean time to dock",
                 "s",
-                &|s: &super::sweep::SettingResult| s.time_to_dock_mean_s,
+                &|s: &crate::sim::sweep::SettingResult| s.time_to_dock_mean_s,
             ),
         ] {
             let path = dir.join(file);
@@ -739,7 +740,7 @@ fn write_sweep_files(
         let s = &r.settings[i];
         let mut y = String::new();
         let _ = writeln!(y, "# flow_docking simulate --sweep: recommended setting");
-        let _ = writeln!(y, "# criterion: {}", super::sweep::CRITERION);
+        let _ = writeln!(y, "# criterion: {}", crate::sim::sweep::CRITERION);
         let _ = writeln!(
             y,
             "# {} trials, seed {}: worst |stop error| {:.1} mm, mean time to dock {:.2} s (defaults: {:.1} mm, {:.2} s, {} failures)",
@@ -754,7 +755,7 @@ fn write_sweep_files(
         let world: Vec<String> = s
             .setting
             .iter()
-            .filter(|(k, _)| super::sweep::WORLD_KEYS.contains(&k.as_str()))
+            .filter(|(k, _)| crate::sim::sweep::WORLD_KEYS.contains(&k.as_str()))
             .map(|(k, v)| format!("{k}={v}"))
             .collect();
         if !world.is_empty() {
@@ -763,7 +764,7 @@ fn write_sweep_files(
         let _ = writeln!(y, "flow_docking:\n  ros__parameters:");
         let mut any = false;
         for (k, v) in &s.setting {
-            if !super::sweep::WORLD_KEYS.contains(&k.as_str()) {
+            if !crate::sim::sweep::WORLD_KEYS.contains(&k.as_str()) {
                 let _ = writeln!(y, "    {k}: {v}");
                 any = true;
             }
@@ -831,111 +832,36 @@ fn print_summary(s: &Summary, results: &[TrialResult]) {
     );
 }
 
-/// The docking world of the trials: an upright, heavily textured ("mottled") wall at x = 0,
-/// 8 m wide and 3 m tall, with a gravel floor, seen through the render helper's ray caster.
-///
-/// The wall texture's tile is 2 m at 4096 texels (≈ 0.5 mm texels) so that it still has detail
-/// at the stand-off (at 5 cm a 320 px image with f = 188 px covers 8.5 cm of wall, 0.27 mm per
-/// pixel); farther away the mip chain filters it.
-pub struct RenderedWall {
-    renderer: crate::sim::render::Renderer,
-    scene: crate::sim::scene::Scene,
+/// The trials as the Fig. 7 plot draws them (`plot` takes plain rows).
+fn fig7_trials(results: &[TrialResult]) -> Vec<crate::plot::fig7::Trial> {
+    use crate::plot::fig7::{Ending, TrackPoint, Trial};
+    use crate::sim::trials::Outcome;
+    results
+        .iter()
+        .map(|r| Trial {
+            ending: match r.outcome {
+                Outcome::Docked => Ending::Docked,
+                Outcome::Collided => Ending::Collided,
+                Outcome::Aborted | Outcome::Timeout => Ending::Stopped,
+            },
+            start_distance: r.start_distance,
+            start_speed: r.start_speed,
+            profile: r
+                .profile
+                .iter()
+                .map(|s| TrackPoint {
+                    front_distance: s.front_distance,
+                    speed: s.speed,
+                    y: s.y,
+                    camera_distance: s.camera_distance,
+                })
+                .collect(),
+        })
+        .collect()
 }
 
-impl RenderedWall {
-    pub fn new(
-        k: &crate::camera::Intrinsics,
-        texture_seed: u64,
-        supersample: u32,
-    ) -> anyhow::Result<Self> {
-        Self::with_slant(k, texture_seed, supersample, 0.0)
-    }
-
-    /// The same world with the wall's normal yawed by `slant` (rad) about the vertical through
-    /// (0, 0) (see `Scene::add_wall`).
-    pub fn with_slant(
-        k: &crate::camera::Intrinsics,
-        texture_seed: u64,
-        supersample: u32,
-        slant: f64,
-    ) -> anyhow::Result<Self> {
-        Self::with(
-            k,
-            texture_seed,
-            supersample,
-            slant,
-            crate::sim::texture::ProceduralKind::Mottled,
-        )
-    }
-
-    /// The same world with a slanted wall of another procedural texture (2 m tile, 4096²).
-    pub fn with(
-        k: &crate::camera::Intrinsics,
-        texture_seed: u64,
-        supersample: u32,
-        slant: f64,
-        kind: crate::sim::texture::ProceduralKind,
-    ) -> anyhow::Result<Self> {
-        use crate::sim::texture::{ProceduralSpec, Texture};
-        use std::sync::Arc;
-        let wall = Arc::new(Texture::procedural(&ProceduralSpec::new(
-            kind,
-            2.0,
-            4096,
-            texture_seed,
-        )));
-        let floor = Arc::new(Texture::procedural(&ProceduralSpec::gravel(
-            texture_seed.wrapping_add(1),
-        )));
-        let mut scene = crate::sim::scene::Scene::new(200.0);
-        scene.add_wall(0.0, slant, 8.0, [0.0, 3.0], wall);
-        scene.add_floor(floor, 0.8);
-        let renderer =
-            crate::sim::render::Renderer::new(scene.clone(), *k)?.with_supersample(supersample)?;
-        Ok(Self { renderer, scene })
-    }
-}
-
-impl WallRenderer for RenderedWall {
-    fn render(
-        &mut self,
-        pose: &super::vehicle::CameraPose,
-        k: &crate::camera::Intrinsics,
-        out: &mut crate::vision::GreyImage,
-    ) {
-        if self.renderer.intrinsics() != k {
-            match crate::sim::render::Renderer::new(self.scene.clone(), *k) {
-                Ok(r) => self.renderer = r,
-                Err(e) => {
-                    log::error!("renderer: {e}");
-                    return;
-                }
-            }
-        }
-        self.renderer.render_clean(pose, out);
-    }
-}
-
-/// The procedural texture kind of a `--texture` name (the parameters of `ProceduralSpec`'s
-/// presets).
-fn texture_kind(name: &str) -> anyhow::Result<crate::sim::texture::ProceduralKind> {
-    use crate::sim::texture::{ProceduralKind, ProceduralSpec};
-    Ok(match name {
-        "mottled" => ProceduralKind::Mottled,
-        "bricks" => ProceduralSpec::bricks(0).kind,
-        "grass" => ProceduralKind::Grass,
-        "bush" => ProceduralKind::Bush,
-        "gravel" => ProceduralSpec::gravel(0).kind,
-        "fine_noise" => ProceduralKind::FineNoise,
-        other => anyhow::bail!(
-            "unknown --texture {other:?} (mottled, bricks, grass, bush, gravel, fine_noise)"
-        ),
-    })
-}
-
-/// The renderer `flow_docking simulate` uses (320×240, f = 188 px, no supersampling: the wall
-/// is a flat textured plane, which the mip chain already filters; 2×2 would cost 4×).
-pub fn default_renderer() -> anyhow::Result<Box<dyn WallRenderer>> {
-    let k = TrialConfig::default().camera;
-    Ok(Box::new(RenderedWall::new(&k, 7, 1)?))
+/// `flow_docking simulate`: the batch (or the sweep) in the simulator's docking world.
+pub fn main(args: SimulateArgs) -> anyhow::Result<()> {
+    run(&args, &crate::sim::wall::default_renderer)?;
+    Ok(())
 }

@@ -10,9 +10,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use super::render::Renderer;
-use super::scenario::{self, GT_HEADER, ScenarioOptions};
 use crate::camera::Intrinsics;
+use crate::sim::render::Renderer;
+use crate::sim::scenario::{self, GT_HEADER, ScenarioOptions};
 use crate::vision::GreyImage;
 
 /// Pixel encoding of the frames handed to the sink.
@@ -165,9 +165,9 @@ pub fn run_with_sink(
             // The PNG is the BT.601 luma of the colour frame (what a decoder sees as grey).
             img.resize(k.width as usize, k.height as usize);
             for (g, px) in img.data.iter_mut().zip(bytes.chunks_exact(3)) {
-                *g = super::texture::LUMA[0] * px[0] as f32
-                    + super::texture::LUMA[1] * px[1] as f32
-                    + super::texture::LUMA[2] * px[2] as f32;
+                *g = crate::sim::texture::LUMA[0] * px[0] as f32
+                    + crate::sim::texture::LUMA[1] * px[1] as f32
+                    + crate::sim::texture::LUMA[2] * px[2] as f32;
             }
             if args.encoding == FrameEncoding::Bgr8 {
                 bytes.chunks_exact_mut(3).for_each(|px| px.swap(0, 2));
@@ -244,4 +244,65 @@ mod tests {
         assert!("yuv".parse::<FrameEncoding>().is_err());
         assert_eq!(FrameEncoding::Bgr8.channels(), 3);
     }
+}
+
+/// Options of `flow_docking render`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    pub scenario: String,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Image size WxH (focal length scales with the width).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Encoding of the bag's image messages: mono8, rgb8 or bgr8 (tinted colour render).
+    #[arg(long, default_value = "mono8")]
+    pub encoding: FrameEncoding,
+    /// Do not write the rosbag2 (MCAP) DIR/bag.
+    #[arg(long)]
+    pub no_bag: bool,
+    /// Texture of the target surface: bricks, mottled, grass, bush, gravel, fine_noise, or
+    /// an image file (2 m wide).
+    #[arg(long)]
+    pub texture: Option<String>,
+    /// σ of the yaw/pitch jitter walk in degrees (roll: half), instead of the scenario's.
+    #[arg(long)]
+    pub jitter: Option<f64>,
+}
+
+/// `flow_docking render`: the frames, the ground truth and (unless `--no-bag`) the bag.
+pub fn main(a: Args) -> anyhow::Result<()> {
+    let args = RenderArgs {
+        scenario: a.scenario,
+        out: a.out,
+        frames: a.frames,
+        size: a.size,
+        seed: a.seed,
+        fps: a.fps,
+        encoding: a.encoding,
+        texture: a.texture,
+        jitter_deg: a.jitter,
+    };
+    let s = if a.no_bag {
+        run(&args)?
+    } else {
+        std::fs::create_dir_all(&args.out)?;
+        let mut sink = super::render_bag::BagSink::create(&args.out.join("bag"))?;
+        run_with_sink(&args, Some(&mut sink))?
+    };
+    println!(
+        "rendered {} frames {}x{} to {} (median {:.2} ms/frame)",
+        s.frames,
+        s.width,
+        s.height,
+        s.out.display(),
+        s.median_render_ms
+    );
+    Ok(())
 }

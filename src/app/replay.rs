@@ -15,8 +15,8 @@ use crate::params::{ParamError, Params};
 use crate::pipeline::Pipeline;
 use crate::stats::interpolated as percentile;
 
-use super::frames::{FrameError, FrameReader, FrameStats, TopicSelection, select_topics};
-use super::{Bag, BagError};
+use crate::bag::frames::{FrameError, FrameReader, FrameStats, TopicSelection, select_topics};
+use crate::bag::{Bag, BagError};
 
 /// Errors that stop a replay (per-frame problems are counted, not errors).
 #[derive(Debug, thiserror::Error)]
@@ -304,6 +304,35 @@ pub struct ReplayReport {
 }
 
 impl ReplayReport {
+    /// The figure's rows (`plot::replay` takes plain rows, not this report).
+    pub fn figure(&self) -> crate::plot::replay::ReplayFigure {
+        let rows = self
+            .rows
+            .iter()
+            .map(|row| {
+                let truth = self.truth.as_ref().and_then(|g| g.row_for(row));
+                crate::plot::replay::ReplayPlotRow {
+                    frame: row.frame,
+                    tau_foe_s: row.tau_foe_s,
+                    tau_centre_s: row.tau_centre_s,
+                    tau_field_s: row.tau_field_s,
+                    truth_tau_s: truth.map(|g| g.tau_s).filter(|t| t.is_finite()),
+                    foe_x: row.foe_x,
+                    foe_y: row.foe_y,
+                    truth_foe_x: truth.map_or(f64::NAN, |g| g.foe_x),
+                    truth_foe_y: truth.map_or(f64::NAN, |g| g.foe_y),
+                    cmd_speed: row.cmd_speed,
+                    measured_speed: row.measured_speed,
+                }
+            })
+            .collect();
+        crate::plot::replay::ReplayFigure {
+            image_topic: self.topics.image.clone(),
+            estimates: self.estimates,
+            rows,
+        }
+    }
+
     /// The human summary printed at the end of `flow_docking replay`.
     pub fn summary(&self) -> String {
         let mut s = String::new();
@@ -495,7 +524,7 @@ pub fn replay(
         truth,
     };
     if let Some(p) = &opts.plot {
-        crate::plot::replay::plot_replay(&report, p).map_err(|msg| ReplayError::Plot {
+        crate::plot::replay::plot_replay(&report.figure(), p).map_err(|msg| ReplayError::Plot {
             path: p.clone(),
             msg,
         })?;
@@ -547,4 +576,91 @@ pub fn read_only(bag: &Bag, opts: &ReplayOptions) -> Result<ReadThroughput, Repl
         bytes,
         seconds: t.elapsed().as_secs_f64(),
     })
+}
+
+/// Options of `flow_docking replay`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// rosbag2 directory, or a single .mcap / .db3 file.
+    pub bag: PathBuf,
+    /// ROS 2 parameters file (section `flow_docking` or `/**`).
+    #[arg(long)]
+    pub params_file: Option<PathBuf>,
+    /// Write one CSV row per image here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write the figure here (.png or .svg).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Ground-truth CSV (columns frame and/or stamp_s, tau_s), e.g. the renderer's gt.csv.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Image topic (sensor_msgs/Image or CompressedImage); default: the bag's only camera.
+    #[arg(long)]
+    pub image_topic: Option<String>,
+    /// CameraInfo topic; default: the image's sibling camera_info or the only one.
+    #[arg(long)]
+    pub camera_info_topic: Option<String>,
+    /// Odometry topic for the measured speed column; default: the only nav_msgs/Odometry.
+    #[arg(long)]
+    pub odom_topic: Option<String>,
+    /// Leave process_ms empty so that runs give byte-identical CSVs.
+    #[arg(long)]
+    pub no_timing: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+    /// Only read and decode the frames (bag-reading throughput), no pipeline.
+    #[arg(long)]
+    pub read_only: bool,
+    /// `--ros-args -p name:=value --params-file F ...` (applied after --params-file).
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    pub ros_args: Vec<String>,
+}
+
+/// `flow_docking replay`: the summary on stdout, CSV and figure where asked.
+pub fn main(a: Args) -> anyhow::Result<()> {
+    if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
+        anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+    }
+    // The node's parser and rules (files and -p in order, unknown keys warned): what `run`
+    // accepts, replay accepts. --params-file comes first. No environment: replay uses no DDS.
+    let mut ros = vec!["--ros-args".to_string()];
+    if let Some(f) = &a.params_file {
+        ros.extend(["--params-file".to_string(), f.display().to_string()]);
+    }
+    ros.extend(a.ros_args.iter().cloned());
+    let parsed = crate::ros::args::RosArgs::parse(&ros, &|_| None, Params::default())?;
+    for n in &parsed.notes {
+        log::warn!("{n}");
+    }
+    let bag = Bag::open(&a.bag)?;
+    let opts = ReplayOptions {
+        image_topic: a.image_topic,
+        camera_info_topic: a.camera_info_topic,
+        odom_topic: a.odom_topic,
+        csv: a.csv,
+        plot: a.plot,
+        gt: a.gt,
+        no_timing: a.no_timing,
+        progress: !a.quiet,
+        max_frames: a.max_frames,
+    };
+    if a.read_only {
+        let r = read_only(&bag, &opts)?;
+        println!(
+            "read {} frames ({:.1} MB of pixels) in {:.3} s: {:.1} frames/s",
+            r.frames,
+            r.bytes as f64 / 1e6,
+            r.seconds,
+            r.frames_per_s()
+        );
+        return Ok(());
+    }
+    let report = replay(&bag, parsed.params, &opts)?;
+    print!("{}", report.summary());
+    Ok(())
 }

@@ -32,8 +32,8 @@ impl BagSink {
     }
 }
 
-impl crate::sim::render_cmd::FrameSink for BagSink {
-    fn frame(&mut self, f: &crate::sim::render_cmd::RenderedFrame<'_>) -> anyhow::Result<()> {
+impl crate::app::render::FrameSink for BagSink {
+    fn frame(&mut self, f: &crate::app::render::RenderedFrame<'_>) -> anyhow::Result<()> {
         use crate::msgs;
         let w = self
             .writer
