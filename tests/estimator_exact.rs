@@ -8,6 +8,7 @@ use flow_docking::estimator::motion_field::{self, CameraMotion, Plane};
 use flow_docking::estimator::tau::{self, MotionModel};
 use flow_docking::estimator::{Estimator, RegionFlow, Validity};
 use flow_docking::params::{ParamValue, Params};
+use flow_docking::pipeline::config;
 use flow_docking::vision::FlowField;
 use flow_docking::vision::divergence::{FitScratch, fit_local};
 use rand::{Rng, SeedableRng};
@@ -155,7 +156,7 @@ fn tau_foe_at_true_foe_is_exact() {
         let truth = 1.0 / case.ex.plane.inverse_depth(&k, foe.0, foe.1) / case.speed;
         for layout in ["onboard", "four_45", "single_51"] {
             let p = params_for(&case.model, layout);
-            let est = Estimator::new(&p);
+            let est = Estimator::new(config::estimator(&p));
             let specs = est.config().patches.patches(k.width as usize);
             let mut region = FlowField::default();
             let mut eq = Vec::new();
@@ -210,7 +211,7 @@ fn tau_foe_with_sign_count_foe() {
             }
             let truth = 1.0 / case.ex.plane.inverse_depth(&k, foe.0, foe.1) / case.speed;
             case.ex.fill(&mut grid);
-            let mut est = Estimator::new(&params_for(&case.model, "onboard"));
+            let mut est = Estimator::new(config::estimator(&params_for(&case.model, "onboard")));
             let e = est.estimate_from_flow(1.0, DT, &k, 640, 480, &grid, &mut case.ex);
             assert_eq!(e.validity_foe, Validity::Valid, "{e:?}");
             foe_errs.push(((e.foe.x - foe.0).powi(2) + (e.foe.y - foe.1).powi(2)).sqrt());
@@ -264,7 +265,7 @@ fn tau_centre_bias_by_condition() {
                 let t_contact = pl.z0 / (tz - pl.a * tx - pl.b * ty) * (tz / case.speed);
                 let z_foe_tau = 1.0 / pl.inverse_depth(&k, foe.0, foe.1) / case.speed;
                 case.ex.fill(&mut grid);
-                let mut est = Estimator::new(&params_for(&case.model, layout));
+                let mut est = Estimator::new(config::estimator(&params_for(&case.model, layout)));
                 let e = est.estimate_from_flow(1.0, DT, &k, 640, 480, &grid, &mut case.ex);
                 ec.push(e.tau_centre / t_contact - 1.0);
                 ef.push(e.tau_foe / z_foe_tau - 1.0);

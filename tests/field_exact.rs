@@ -8,6 +8,7 @@ use flow_docking::camera::{Distortion, Intrinsics};
 use flow_docking::estimator::motion_field::{self, CameraMotion, Plane};
 use flow_docking::estimator::{Estimator, RegionFlow, Validity};
 use flow_docking::params::Params;
+use flow_docking::pipeline::config;
 use flow_docking::vision::FlowField;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -98,7 +99,7 @@ fn random_case(rng: &mut ChaCha8Rng, k: &Intrinsics) -> Case {
 }
 
 fn estimate(p: &Params, k: &Intrinsics, g: &FlowField) -> flow_docking::estimator::Estimate {
-    let mut est = Estimator::new(p);
+    let mut est = Estimator::new(config::estimator(p));
     est.estimate_from_flow(
         1.0,
         DT,

@@ -12,6 +12,7 @@
 use flow_docking::control::{Command, DockState, Supervisor};
 use flow_docking::estimator::types::{Estimate, EstimatorKind, Foe, FoeStatus, Validity};
 use flow_docking::params::Params;
+use flow_docking::pipeline::config;
 use proptest::prelude::*;
 
 /// One step fed to the supervisor.
@@ -131,7 +132,7 @@ proptest! {
 
     #[test]
     fn commands_finite_bounded_and_zero_after_stop(p in arb_params(), steps in prop::collection::vec(arb_step(), 1..120)) {
-        let mut s = Supervisor::new(&p);
+        let mut s = Supervisor::new(config::supervisor(&p));
         let mut t = 100.0;
         let c = s.start(t);
         prop_assert!(limits_ok(&c, &p));
@@ -179,14 +180,14 @@ proptest! {
     /// limits.
     #[test]
     fn new_limits_hold_from_the_next_command(p in arb_params(), q in arb_params(), n in 5usize..40) {
-        let mut s = Supervisor::new(&p);
+        let mut s = Supervisor::new(config::supervisor(&p));
         let mut t = 0.0;
         s.start(t);
         for _ in 0..n {
             t += 0.1;
             s.on_estimate(&estimate(t, 0.1, 0.2, 9, true), None);
         }
-        s.set_params(&q);
+        s.set_config(config::supervisor(&q));
         t += 0.1;
         let c = s.on_estimate(&estimate(t, 0.1, 0.2, 9, true), None);
         prop_assert!(limits_ok(&c, &q), "after set_params: {c:?} outside limits {} ", q.max_speed);

@@ -4,6 +4,7 @@
 use flow_docking::control::{Command, DockState, Reason, Supervisor};
 use flow_docking::estimator::types::{Estimate, EstimatorKind, Foe, FoeStatus, Validity};
 use flow_docking::params::Params;
+use flow_docking::pipeline::config;
 
 const DT: f64 = 1.0 / 30.0;
 
@@ -63,7 +64,7 @@ impl World {
 /// A supervisor that has started 5 m from a wall and driven `n` consistent frames.
 fn moving_world(p: &Params, n: usize) -> World {
     let mut w = World {
-        s: Supervisor::new(p),
+        s: Supervisor::new(config::supervisor(p)),
         t: 10.0,
         z: 5.0,
     };
@@ -84,7 +85,7 @@ fn moving(p: &Params, n: usize) -> (Supervisor, f64) {
 #[test]
 fn idle_until_started_then_accelerates_within_limits() {
     let p = Params::default();
-    let mut s = Supervisor::new(&p);
+    let mut s = Supervisor::new(config::supervisor(&p));
     assert_eq!(s.state(), DockState::Idle);
     let c = s.on_estimate(&est(1.0, 0.0), None);
     assert_zero(&c, DockState::Idle, Reason::NotStarted);
@@ -133,7 +134,7 @@ fn stop_and_start_from_any_state() {
 #[test]
 fn start_uses_measured_speed_when_odometry_was_seen() {
     let p = Params::default();
-    let mut s = Supervisor::new(&p);
+    let mut s = Supervisor::new(config::supervisor(&p));
     s.on_estimate(&est(1.0, 0.1), Some(0.3));
     let c = s.start(1.0);
     assert_eq!(c.speed, 0.3);
@@ -148,7 +149,7 @@ fn watchdog_aborts_on_stale_images() {
     assert_zero(&c, DockState::Aborted, Reason::StaleImage);
     assert_eq!(s.last_command().speed, 0.0);
     // Also without any frame since start.
-    let mut s = Supervisor::new(&p);
+    let mut s = Supervisor::new(config::supervisor(&p));
     s.start(5.0);
     assert!(s.on_tick(5.0 + 0.9 * p.watchdog_timeout).is_none());
     assert_zero(
@@ -157,7 +158,7 @@ fn watchdog_aborts_on_stale_images() {
         Reason::StaleImage,
     );
     // Not while idle.
-    let mut s = Supervisor::new(&p);
+    let mut s = Supervisor::new(config::supervisor(&p));
     assert!(s.on_tick(1e6).is_none());
 }
 
@@ -258,7 +259,7 @@ fn nothing_measurable_brakes_at_once_and_aborts_after_max_invalid_frames() {
 #[test]
 fn acquisition_from_rest_tolerates_missing_flow_then_times_out() {
     let p = Params::default();
-    let mut s = Supervisor::new(&p);
+    let mut s = Supervisor::new(config::supervisor(&p));
     let mut t = 0.0;
     s.start(t);
     let mut v_prev = 0.0;
@@ -488,7 +489,7 @@ fn bad_parameters_abort_and_refuse_start() {
         gain: 0.0,
         ..p.clone()
     };
-    s.set_params(&bad);
+    s.set_config(config::supervisor(&bad));
     assert_eq!(s.state(), DockState::Aborted);
     assert_zero(&s.last_command(), DockState::Aborted, Reason::BadParameters);
     assert_zero(
@@ -498,13 +499,13 @@ fn bad_parameters_abort_and_refuse_start() {
     );
     assert_zero(&s.start(t + 1.0), DockState::Aborted, Reason::BadParameters);
     // Out-of-range values (bypassing Params::set) are caught too.
-    let mut s = Supervisor::new(&Params {
+    let mut s = Supervisor::new(config::supervisor(&Params {
         max_speed: -1.0,
         ..p.clone()
-    });
+    }));
     assert_zero(&s.start(0.0), DockState::Aborted, Reason::BadParameters);
     // Fixed parameters: start works again.
-    s.set_params(&p);
+    s.set_config(config::supervisor(&p));
     assert_eq!(s.start(1.0).state, DockState::Approaching);
 }
 
@@ -543,7 +544,7 @@ fn ideal_dock(
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let lag = 0.08;
-    let mut s = Supervisor::new(p);
+    let mut s = Supervisor::new(config::supervisor(p));
     let mut z = z0; // camera distance
     let mut v = v0; // true speed
     let mut t = 100.0;
@@ -653,7 +654,7 @@ fn centre_estimator_is_used_when_selected() {
         estimator: "centre".into(),
         ..Params::default()
     };
-    let mut s = Supervisor::new(&p);
+    let mut s = Supervisor::new(config::supervisor(&p));
     s.start(0.0);
     let (mut t, mut z) = (0.0, 5.0);
     for _ in 0..p.foe_lost_frames + 5 {
@@ -681,7 +682,7 @@ fn centre_estimator_is_used_when_selected() {
 fn start_at_a_non_finite_time_is_refused() {
     let p = Params::default();
     for now in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-        let mut s = Supervisor::new(&p);
+        let mut s = Supervisor::new(config::supervisor(&p));
         // Idle frames with odometry: the robot is moving at 0.2 m/s before the start.
         for i in 0..3 {
             s.on_estimate(&est(1.0 + i as f64 * DT, 0.1), Some(0.2));

@@ -44,8 +44,6 @@
 //! `allow_reverse`). The limited value is the new virtual state (anti-windup: the state never
 //! leaves the range the base can follow).
 
-use crate::params::Params;
-
 /// Speed and rate limits of the commanded velocity.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Limits {
@@ -72,16 +70,6 @@ impl Limits {
         allow_reverse: true,
         min_drive: 0.0,
     };
-
-    pub fn from_params(p: &Params) -> Self {
-        Self {
-            max_speed: p.max_speed,
-            max_accel: p.max_accel,
-            max_decel: p.max_decel,
-            allow_reverse: p.allow_reverse,
-            min_drive: p.min_drive_speed.min(p.max_speed),
-        }
-    }
 
     /// Limits a step from `v_prev` toward `v_want` over `dt` seconds.
     ///
@@ -120,14 +108,6 @@ pub struct Law {
 }
 
 impl Law {
-    pub fn from_params(p: &Params) -> Self {
-        Self {
-            gain: p.gain,
-            divergence_ref: p.divergence_ref,
-            limits: Limits::from_params(p),
-        }
-    }
-
     /// Eq. 30 without limits: `v_{t-1} + Δt·k·(D_ref − D_t)`.
     pub fn raw_step(&self, v_prev: f64, dt: f64, divergence: f64) -> f64 {
         v_prev + dt * self.gain * (self.divergence_ref - divergence)

@@ -7,4 +7,4 @@ pub mod law;
 pub mod supervisor;
 
 pub use law::{Law, Limits};
-pub use supervisor::Supervisor;
+pub use supervisor::{Supervisor, SupervisorConfig};

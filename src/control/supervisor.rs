@@ -100,7 +100,39 @@ use std::collections::VecDeque;
 use super::command::{Command, DockState, Reason, TauSource};
 use super::law::Law;
 use crate::estimator::types::{Estimate, EstimatorKind, Validity};
-use crate::params::Params;
+
+/// What the supervisor reads of the parameter table (built by `pipeline::config::supervisor`;
+/// each field is the parameter of the same name, documented in the table).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SupervisorConfig {
+    /// The control law of eq. 30 with its limits.
+    pub law: Law,
+    /// Why these parameters cannot drive an approach (the table does not validate, or
+    /// `gain`/`max_speed` are not positive); `None` when usable.
+    pub unusable: Option<String>,
+    pub min_speed: f64,
+    pub standoff_distance: f64,
+    pub watchdog_timeout: f64,
+    pub max_speed: f64,
+    pub max_invalid_frames: i64,
+    pub acquire_timeout: f64,
+    pub standoff_window: i64,
+    pub tau_jump_ratio: f64,
+    pub stop_latency: f64,
+    pub standoff_max_rel_error: f64,
+    pub stall_resume_margin: f64,
+    pub stall_frames: i64,
+    pub receding_frames: i64,
+    pub max_divergence_error: f64,
+    pub implausible_frames: i64,
+    pub foe_lost_frames: i64,
+    pub divergence_ref: f64,
+    pub dead_reckoning_distance: f64,
+    pub camera_front_offset: f64,
+    pub blind_contrast_ratio: f64,
+    pub base_lag: f64,
+    pub allow_reverse: bool,
+}
 
 /// Floor of a measurement's relative τ error in the observer's weights (no single frame is
 /// trusted beyond 1 %).
@@ -223,7 +255,7 @@ fn weighted_median(w: &mut [(f64, f64)]) -> f64 {
 /// The docking supervisor (see the module docs). Pure logic: no clock, no I/O.
 #[derive(Clone, Debug)]
 pub struct Supervisor {
-    params: Params,
+    params: SupervisorConfig,
     law: Law,
     params_error: Option<String>,
     state: DockState,
@@ -259,11 +291,9 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    pub fn new(p: &Params) -> Self {
-        let mut s = Self {
-            params: p.clone(),
-            law: Law::from_params(p),
-            params_error: None,
+    pub fn new(p: SupervisorConfig) -> Self {
+        Self {
+            law: p.law,
             state: DockState::Idle,
             reason: Reason::NotStarted,
             v: 0.0,
@@ -286,30 +316,16 @@ impl Supervisor {
             acquire_start: 0.0,
             acquire_reason: Reason::Started,
             contrast_ref: f64::NAN,
-        };
-        s.params_error = Self::check_params(p).err();
-        s
-    }
-
-    /// What the supervisor needs beyond the table's own ranges: the table must validate, and
-    /// the robot must be able to move (`gain > 0`, `max_speed > 0`).
-    pub fn check_params(p: &Params) -> Result<(), String> {
-        p.validate().map_err(|e| e.to_string())?;
-        if p.gain <= 0.0 {
-            return Err("gain must be > 0 to approach".into());
+            params_error: p.unusable.clone(),
+            params: p,
         }
-        if p.max_speed <= 0.0 {
-            return Err("max_speed must be > 0 to approach".into());
-        }
-        Ok(())
     }
 
     /// New parameters, applied from the next frame. Unusable ones abort an approach
     /// (`BadParameters`) and make `start` refuse until fixed.
-    pub fn set_params(&mut self, p: &Params) {
-        self.params = p.clone();
-        self.law = Law::from_params(p);
-        self.params_error = Self::check_params(p).err();
+    pub fn set_config(&mut self, p: SupervisorConfig) {
+        self.law = p.law;
+        self.params_error = p.unusable.clone();
         let window = p.standoff_window.max(1) as usize;
         if window != self.observer.window {
             self.observer.window = window;
@@ -321,6 +337,7 @@ impl Supervisor {
                 self.observer.walls.pop_front();
             }
         }
+        self.params = p;
         if let Some(e) = &self.params_error {
             log::warn!("supervisor: unusable parameters: {e}");
             if self.state == DockState::Approaching {
@@ -330,7 +347,7 @@ impl Supervisor {
         }
     }
 
-    pub fn params(&self) -> &Params {
+    pub fn config(&self) -> &SupervisorConfig {
         &self.params
     }
 

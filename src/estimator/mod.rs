@@ -31,14 +31,13 @@ pub use types::{
 };
 
 use crate::camera::Intrinsics;
-use crate::params::Params;
-use crate::vision::divergence::{self, FitScratch, Layout, PatchConfig, PatchSpec};
-use crate::vision::foe::{self, FoeMethod, FoeParams, FoeScratch, FoeTracker};
+use crate::vision::divergence::{self, FitScratch, PatchConfig, PatchSpec};
+use crate::vision::foe::{self, FoeParams, FoeScratch, FoeTracker};
 use crate::vision::lk::{LkParams, LucasKanade};
 use crate::vision::{FlowField, GreyImage};
 use tau::MotionModel;
 
-/// Estimator settings, derived from [`Params`].
+/// Estimator settings (built from the parameter table by `pipeline::config::estimator`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct EstimatorConfig {
     pub lk: LkParams,
@@ -55,67 +54,6 @@ pub struct EstimatorConfig {
     pub max_frame_interval: f64,
     pub min_gain: f64,
     pub field: FieldConfig,
-}
-
-impl EstimatorConfig {
-    pub fn from_params(p: &Params) -> Self {
-        let lk = LkParams::from_params(p);
-        let field = FieldConfig {
-            irls_passes: p.field_irls_passes.max(1) as usize,
-            tukey_c: p.field_tukey_c,
-            min_vectors: p.field_min_vectors.max(8) as usize,
-            second_plane: p.field_second_plane,
-            min_support: p.field_min_support,
-            smoothing: p.field_smoothing,
-            heading: (p.motion_alpha, p.motion_beta),
-            // As for the patches: neighbouring grid vectors share most of their LK window.
-            correlation: (lk.window as f64 / (2.0 * lk.grid_step as f64)).max(1.0),
-            local_fraction: p.field_local_fraction,
-            local_threshold: p.field_local_threshold,
-            edge_radius: (lk.window / 2).div_ceil(lk.grid_step),
-            max_vectors: p.field_max_vectors.max(100) as usize,
-        };
-        Self {
-            lk,
-            field,
-            foe: FoeParams {
-                method: if p.foe_method == "mean" {
-                    FoeMethod::Mean
-                } else {
-                    FoeMethod::Lines
-                },
-                min_vectors_per_line: 6,
-                min_lines: p.foe_min_lines.max(1) as usize,
-                min_consistency: p.foe_min_consistency,
-                border_margin: p.foe_border_margin,
-                deadband: 0.0,
-            },
-            foe_tracking: p.foe_tracking,
-            foe_smoothing: p.foe_smoothing,
-            foe_gate: p.foe_gate,
-            foe_gate_frames: p.foe_gate_frames.max(0) as usize,
-            patches: PatchConfig {
-                layout: Layout::parse(&p.patch_layout).unwrap_or(Layout::Onboard),
-                size: p.patch_size,
-                distance: p.patch_distance,
-                angles_deg: p.patch_angles.clone(),
-                above_only: p.patch_above_only,
-                reference_width: p.patch_reference_width,
-            },
-            patch_min_vectors: p.patch_min_vectors.max(3) as usize,
-            motion: MotionModel {
-                alpha: p.motion_alpha,
-                beta: p.motion_beta,
-                gamma: p.motion_gamma,
-                slant_a: p.surface_slant_a,
-                slant_b: p.surface_slant_b,
-            },
-            selected: EstimatorKind::parse(&p.estimator).unwrap_or(EstimatorKind::Foe),
-            min_valid_fraction: p.min_valid_fraction,
-            max_frame_interval: p.max_frame_interval,
-            min_gain: p.min_geometric_gain,
-        }
-    }
 }
 
 /// Where patch flow comes from: dense LK in the live pipeline, an exact field in tests.
@@ -189,8 +127,7 @@ struct Core {
 }
 
 impl Estimator {
-    pub fn new(p: &Params) -> Self {
-        let cfg = EstimatorConfig::from_params(p);
+    pub fn new(cfg: EstimatorConfig) -> Self {
         let tracker = FoeTracker::new(
             cfg.foe_tracking,
             cfg.foe_smoothing,
@@ -218,8 +155,7 @@ impl Estimator {
 
     /// Applies new parameters from the next frame on (the previous frame is kept when the flow
     /// settings allow it).
-    pub fn set_params(&mut self, p: &Params) {
-        let cfg = EstimatorConfig::from_params(p);
+    pub fn set_config(&mut self, cfg: EstimatorConfig) {
         let old = &self.core.cfg;
         if cfg.lk != old.lk {
             self.lk.set_params(cfg.lk.clone());

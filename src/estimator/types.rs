@@ -42,22 +42,7 @@ impl EstimatorKind {
     }
 }
 
-/// Why the FOE of a frame is not usable.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FoeStatus {
-    Ok,
-    /// The sign-count zero lies outside the image (or too close to its border).
-    OutsideImage,
-    /// Too few valid flow vectors (rows/columns) to count signs.
-    TooFewVectors,
-    /// The signs show no clear transition (e.g. receding, rotation-dominated, no motion).
-    NoClearZero,
-    /// Tracking rejected a jump beyond the gate.
-    Gated,
-    /// Not computed (first frame).
-    NotComputed,
-}
+pub use crate::vision::foe::FoeStatus;
 
 /// Focus of expansion in pixels of the image (x right, y down, origin at the top-left pixel).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

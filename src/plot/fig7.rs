@@ -7,7 +7,7 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::control::law::{Law, discrete_profile};
+use crate::control::law::discrete_profile;
 use crate::params::Params;
 
 /// How a trial ended, as the figure colours it.
@@ -127,7 +127,7 @@ where
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(e)?;
-    let law = Law::from_params(params);
+    let law = crate::pipeline::config::law(params);
     let dt = 1.0 / fps;
     let mut theory_drawn = false;
     for r in results {

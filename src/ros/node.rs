@@ -1385,10 +1385,8 @@ impl Core {
                     kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
                     kv(
                         "lk_kernel",
-                        crate::vision::lk_grid::kernel_report(
-                            crate::vision::lk::Kernel::from_param(&p.lk_kernel),
-                        )
-                        .to_string(),
+                        crate::vision::lk_grid::kernel_report(crate::pipeline::config::kernel(p))
+                            .to_string(),
                     ),
                     kv("latency_median_ms", format!("{med:.2}")),
                     kv("latency_p99_ms", format!("{p99:.2}")),

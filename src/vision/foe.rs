@@ -24,8 +24,26 @@
 //! zero"), and the FOE inside the image (less a margin). Rows whose vectors all have one sign vote
 //! that the FOE lies outside the image.
 
-use crate::estimator::FoeStatus;
+use serde::{Deserialize, Serialize};
+
 use crate::vision::FlowField;
+
+/// Why the FOE of a frame is not usable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FoeStatus {
+    Ok,
+    /// The sign-count zero lies outside the image (or too close to its border).
+    OutsideImage,
+    /// Too few valid flow vectors (rows/columns) to count signs.
+    TooFewVectors,
+    /// The signs show no clear transition (e.g. receding, rotation-dominated, no motion).
+    NoClearZero,
+    /// Tracking rejected a jump beyond the gate.
+    Gated,
+    /// Not computed (first frame).
+    NotComputed,
+}
 
 /// How the per-row/per-column zeros are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -68,7 +68,6 @@ pub use super::lk_grid::Kernel;
 use super::lk_grid::{Grid, GridSolver, MAX_LANES};
 use super::lk_ref::{self, RefScratch};
 use super::pyramid::Pyramid;
-use crate::params::Params;
 
 /// Parameters of the Lucas–Kanade tracker (ROS group `lk.*`).
 #[derive(Clone, Debug, PartialEq)]
@@ -113,22 +112,6 @@ impl Default for LkParams {
 }
 
 impl LkParams {
-    /// From the `lk.*` parameter group.
-    pub fn from_params(p: &Params) -> Self {
-        Self {
-            grid_step: p.lk_grid_step.max(1) as usize,
-            window: p.lk_window_size.max(3) as usize,
-            levels: p.lk_pyramid_levels.max(1) as usize,
-            max_iterations: p.lk_max_iterations.max(1) as usize,
-            epsilon: p.lk_epsilon as f32,
-            min_eigenvalue: p.lk_min_eigenvalue as f32,
-            patch_step: p.lk_patch_step.max(1) as usize,
-            max_residual: p.lk_max_residual as f32,
-            kernel: Kernel::from_param(&p.lk_kernel),
-        }
-        .sanitised()
-    }
-
     /// Clamps every field into a workable range (odd window ≥ 3, at least one level/iteration,
     /// positive finite thresholds).
     pub fn sanitised(mut self) -> Self {

@@ -15,6 +15,8 @@ use crate::params::{ParamError, Params};
 use crate::vision::GreyImage;
 use crate::vision::decode;
 
+pub mod config;
+
 /// The image of a frame, raw as a sensor_msgs/Image carries it, or already grey.
 #[derive(Clone, Copy, Debug)]
 pub enum FrameImage<'a> {
@@ -66,8 +68,8 @@ impl Pipeline {
     pub fn new(params: Params) -> Result<Self, ParamError> {
         params.validate()?;
         Ok(Self {
-            estimator: Estimator::new(&params),
-            supervisor: Supervisor::new(&params),
+            estimator: Estimator::new(config::estimator(&params)),
+            supervisor: Supervisor::new(config::supervisor(&params)),
             params,
             grey: GreyImage::default(),
             warned_fallback: false,
@@ -82,8 +84,8 @@ impl Pipeline {
     /// next frame.
     pub fn set_params(&mut self, p: Params) -> Result<(), ParamError> {
         p.validate()?;
-        self.estimator.set_params(&p);
-        self.supervisor.set_params(&p);
+        self.estimator.set_config(config::estimator(&p));
+        self.supervisor.set_config(config::supervisor(&p));
         self.params = p;
         Ok(())
     }
@@ -189,7 +191,7 @@ impl Pipeline {
                 data,
             } => {
                 match decode::decode_into_for(
-                    crate::vision::simd::Kernel::from_param(&self.params.lk_kernel),
+                    config::kernel(&self.params),
                     width,
                     height,
                     encoding,
