@@ -540,7 +540,7 @@ params! {
     lk_max_residual: f64 = 20.0, name = "lk.max_residual", unit = "",
         range = (Some(0.1), Some(255.0)), choices = [], runtime = true;
     /// Instruction-set tier of the LK solver, the pyramid and the image decoder: "auto" (the
-    /// kernel measured fastest on this CPU at start-up, ~10 ms once; within 25 % the narrower (kernels may differ in the last bits in a closed loop: a stable choice keeps runs reproducible);
+    /// kernel measured fastest on this CPU at start-up, about 8 ms once, logged; within 25 % the narrower (kernels may differ in the last bits in a closed loop: a stable choice keeps runs reproducible);
     /// the widest is not assumed fastest), or force "portable" (no SIMD), "avx2" or "avx512"
     /// (AVX-512 LK, AVX2 pyramid and decoder) on x86-64, "neon" on AArch64. A tier the CPU lacks falls back to the next
     /// narrower one (a tier of the other architecture to portable). The kernel in use and the timings: /diagnostics key lk_kernel.
