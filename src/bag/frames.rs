@@ -191,37 +191,17 @@ impl RawImage {
         }
     }
 
-    /// Decodes a CompressedImage (PNG or JPEG, as image_transport writes them) to mono8 for
-    /// grey sources and rgb8 otherwise.
+    /// Decompresses a CompressedImage by the pipeline's one rule
+    /// ([`crate::vision::decode::decompress`]: mono8 for grey sources, rgb8 otherwise).
     pub fn from_compressed(m: &CompressedImage) -> Result<Self, String> {
-        let img =
-            image::load_from_memory(&m.data).map_err(|e| format!("format {:?}: {e}", m.format))?;
-        let grey = matches!(
-            img.color(),
-            image::ColorType::L8
-                | image::ColorType::L16
-                | image::ColorType::La8
-                | image::ColorType::La16
-        );
-        let (w, h) = (img.width(), img.height());
-        Ok(if grey {
-            Self {
-                width: w,
-                height: h,
-                encoding: "mono8".into(),
-                is_bigendian: false,
-                step: w,
-                data: img.into_luma8().into_raw(),
-            }
-        } else {
-            Self {
-                width: w,
-                height: h,
-                encoding: "rgb8".into(),
-                is_bigendian: false,
-                step: 3 * w,
-                data: img.into_rgb8().into_raw(),
-            }
+        let d = crate::vision::decode::decompress(&m.format, &m.data).map_err(|e| e.to_string())?;
+        Ok(Self {
+            width: d.width,
+            height: d.height,
+            encoding: d.encoding.into(),
+            is_bigendian: false,
+            step: d.step,
+            data: d.data,
         })
     }
 }

@@ -112,6 +112,32 @@ impl Intrinsics {
             distortion: self.distortion,
         }
     }
+
+    /// These intrinsics for a `w`×`h` image of the same camera (the one rule the pipeline
+    /// applies to every frame): themselves when the size matches; rescaled about pixel centres,
+    /// x and y separately, when the image is another resolution of the same camera (aspect
+    /// within 1 %); `None` when the aspect differs more (another camera, or a crop).
+    pub fn for_image(&self, w: u32, h: u32) -> Option<Intrinsics> {
+        if (self.width, self.height) == (w, h) {
+            return Some(*self);
+        }
+        if self.width == 0 || self.height == 0 {
+            return None;
+        }
+        let (sx, sy) = (w as f64 / self.width as f64, h as f64 / self.height as f64);
+        if (sx / sy - 1.0).abs() > 0.01 {
+            return None;
+        }
+        Some(Intrinsics {
+            width: w,
+            height: h,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+            distortion: self.distortion,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -132,5 +158,17 @@ mod tests {
         ));
         let (x, y) = k.normalise(k.cx + k.fx, k.cy - k.fy * 0.5);
         assert!((x - 1.0).abs() < 1e-12 && (y + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn for_image_rescales_the_same_camera_only() {
+        let k = Intrinsics::from_hfov(640, 480, 60f64.to_radians());
+        assert_eq!(k.for_image(640, 480), Some(k));
+        let half = k.for_image(320, 240).unwrap();
+        assert_eq!((half.width, half.height), (320, 240));
+        assert!((half.fx - k.fx / 2.0).abs() < 1e-12 && (half.cx - 159.5).abs() < 1e-9);
+        // 0.5 % aspect change (e.g. 642x480): rescaled; 4:3 → 16:9: refused.
+        assert!(k.for_image(643, 480).is_some());
+        assert_eq!(k.for_image(640, 360), None);
     }
 }

@@ -28,6 +28,12 @@ pub enum FrameImage<'a> {
         step: u32,
         data: &'a [u8],
     },
+    /// A sensor_msgs/CompressedImage's `format` and bytes (PNG or JPEG), decompressed by
+    /// [`decode::decompress`]'s one rule.
+    Compressed {
+        format: &'a str,
+        data: &'a [u8],
+    },
     Grey(&'a GreyImage),
 }
 
@@ -180,8 +186,9 @@ impl Pipeline {
             };
         }
         // 1. Image → grey.
-        let grey: &GreyImage = match frame.image {
-            FrameImage::Grey(g) => g,
+        let kernel = config::kernel(&self.params);
+        let decoded = match frame.image {
+            FrameImage::Grey(_) => Ok(()),
             FrameImage::Raw {
                 width,
                 height,
@@ -189,31 +196,34 @@ impl Pipeline {
                 is_bigendian,
                 step,
                 data,
-            } => {
-                match decode::decode_into_for(
-                    config::kernel(&self.params),
-                    width,
-                    height,
-                    encoding,
-                    is_bigendian,
-                    step,
-                    data,
-                    &mut self.grey,
-                ) {
-                    Ok(()) => &self.grey,
-                    Err(e) => {
-                        let command = self
-                            .supervisor
-                            .on_frame_error(frame.stamp, Reason::BadImage);
-                        return Output {
-                            estimate: None,
-                            command,
-                            warning: Some(format!("image rejected: {e}")),
-                            process_ms: ms(t0),
-                        };
-                    }
-                }
+            } => decode::decode_into_for(
+                kernel,
+                width,
+                height,
+                encoding,
+                is_bigendian,
+                step,
+                data,
+                &mut self.grey,
+            ),
+            FrameImage::Compressed { format, data } => {
+                decode::decode_compressed_into(kernel, format, data, &mut self.grey)
             }
+        };
+        if let Err(e) = decoded {
+            let command = self
+                .supervisor
+                .on_frame_error(frame.stamp, Reason::BadImage);
+            return Output {
+                estimate: None,
+                command,
+                warning: Some(format!("image rejected: {e}")),
+                process_ms: ms(t0),
+            };
+        }
+        let grey: &GreyImage = match frame.image {
+            FrameImage::Grey(g) => g,
+            _ => &self.grey,
         };
         if grey.width < 8 || grey.height < 8 || grey.data.len() != grey.width * grey.height {
             let command = self
@@ -233,10 +243,17 @@ impl Pipeline {
         //    camera; else the parameters' fallback.
         let (w, h) = (grey.width as u32, grey.height as u32);
         let k = match frame.intrinsics {
-            Some(k) if k.validate().is_ok() && (k.width, k.height) == (w, h) => k,
-            Some(k) if k.validate().is_ok() && k.width > 0 && k.height > 0 => {
-                let (sx, sy) = (w as f64 / k.width as f64, h as f64 / k.height as f64);
-                if (sx / sy - 1.0).abs() > 0.01 {
+            Some(k) if k.validate().is_ok() => match k.for_image(w, h) {
+                Some(r) => {
+                    if (k.width, k.height) != (w, h) {
+                        warning = Some(format!(
+                            "camera_info is {}x{}, image {w}x{h}: intrinsics rescaled",
+                            k.width, k.height
+                        ));
+                    }
+                    r
+                }
+                None => {
                     let command = self
                         .supervisor
                         .on_frame_error(frame.stamp, Reason::NoCameraInfo);
@@ -250,20 +267,7 @@ impl Pipeline {
                         process_ms: ms(t0),
                     };
                 }
-                warning = Some(format!(
-                    "camera_info is {}x{}, image {w}x{h}: intrinsics rescaled",
-                    k.width, k.height
-                ));
-                Intrinsics {
-                    width: w,
-                    height: h,
-                    fx: k.fx * sx,
-                    fy: k.fy * sy,
-                    cx: (k.cx + 0.5) * sx - 0.5,
-                    cy: (k.cy + 0.5) * sy - 0.5,
-                    distortion: k.distortion,
-                }
-            }
+            },
             other => {
                 if let Some(bad) = other {
                     warning = Some(format!(
@@ -282,7 +286,7 @@ impl Pipeline {
         // 3. Estimate and control.
         let grey_ref: &GreyImage = match frame.image {
             FrameImage::Grey(g) => g,
-            FrameImage::Raw { .. } => &self.grey,
+            FrameImage::Raw { .. } | FrameImage::Compressed { .. } => &self.grey,
         };
         let mut estimate = self.estimator.process(frame.stamp, grey_ref, &k);
         let speed = frame.measured_speed.filter(|v| v.is_finite());

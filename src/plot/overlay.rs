@@ -171,6 +171,17 @@ impl Canvas {
                 }
                 Some(out)
             }
+            FrameImage::Compressed { format, data } => {
+                let d = crate::vision::decode::decompress(format, data).ok()?;
+                Self::from_frame(&FrameImage::Raw {
+                    width: d.width,
+                    height: d.height,
+                    encoding: d.encoding,
+                    is_bigendian: false,
+                    step: d.step,
+                    data: &d.data,
+                })
+            }
             FrameImage::Grey(g) => {
                 let mut out = Self::filled(g.width as u32, g.height as u32, [128; 3])?;
                 for (o, v) in out.data.chunks_exact_mut(3).zip(&g.data) {

@@ -617,7 +617,7 @@ impl Core {
     /// Intrinsics for an image of `w`×`h`: camera_info K (scaled when the image is a uniformly
     /// resized version of the calibrated one), else `None` — the pipeline then uses the
     /// camera.* parameters — with a warning.
-    fn intrinsics_for(&mut self, w: u32, h: u32) -> Option<Intrinsics> {
+    fn camera_intrinsics(&mut self) -> Option<Intrinsics> {
         match &self.intrinsics {
             None => {
                 self.throttle.warn(
@@ -637,20 +637,9 @@ impl Core {
                 self.throttle.warn("bad_info", &msg);
                 None
             }
-            Some(Ok(k)) if k.width == w && k.height == h => Some(*k),
-            Some(Ok(k)) => {
-                let (sx, sy) = (w as f64 / k.width as f64, h as f64 / k.height as f64);
-                if (sx - sy).abs() < 1e-3 {
-                    Some(k.scaled(sx))
-                } else {
-                    let msg = format!(
-                        "camera_info is for {}x{} but images are {w}x{h}: using the camera.* parameters",
-                        k.width, k.height
-                    );
-                    self.throttle.warn("size_info", &msg);
-                    None
-                }
-            }
+            // Another resolution of the same camera is rescaled by the pipeline
+            // (`Intrinsics::for_image`, the one rule for every producer).
+            Some(Ok(k)) => Some(*k),
         }
     }
 
@@ -661,49 +650,28 @@ impl Core {
             return;
         }
         let node_now = self.node_now();
-        let decoded;
-        let (header, width, height, encoding, big, step, data): (
-            msgs::Header,
-            u32,
-            u32,
-            &str,
-            bool,
-            u32,
-            &[u8],
-        ) = match &f {
+        let (header, image) = match &f {
             Incoming::Raw(m) => (
-                m.header.clone(),
-                m.width,
-                m.height,
-                m.encoding.as_str(),
-                m.is_bigendian != 0,
-                m.step,
-                &m.data,
+                &m.header,
+                FrameImage::Raw {
+                    width: m.width,
+                    height: m.height,
+                    encoding: m.encoding.as_str(),
+                    is_bigendian: m.is_bigendian != 0,
+                    step: m.step,
+                    data: &m.data,
+                },
             ),
-            Incoming::Compressed(m) => match decode_compressed(m) {
-                Ok(d) => {
-                    decoded = d;
-                    (
-                        m.header.clone(),
-                        decoded.1,
-                        decoded.2,
-                        decoded.3,
-                        false,
-                        decoded.4,
-                        &decoded.0,
-                    )
-                }
-                Err(e) => {
-                    self.throttle.warn(
-                        "decode",
-                        &format!("cannot decode compressed image ({}): {e}", m.format),
-                    );
-                    // A frame that cannot be used is a bad image: the pipeline's safe answer
-                    // is a zero command, as for any malformed raw frame.
-                    (m.header.clone(), 0, 0, "compressed", false, 0, &[])
-                }
-            },
+            // Decompressed inside the pipeline (`vision::decode::decompress`), as from bags.
+            Incoming::Compressed(m) => (
+                &m.header,
+                FrameImage::Compressed {
+                    format: m.format.as_str(),
+                    data: &m.data,
+                },
+            ),
         };
+        let header = header.clone();
         let mut stamp = header.stamp.as_secs();
         if header.stamp == msgs::Time::default() {
             self.throttle.warn(
@@ -712,11 +680,7 @@ impl Core {
             );
             stamp = node_now;
         }
-        let intrinsics = if width > 0 {
-            self.intrinsics_for(width, height)
-        } else {
-            None
-        };
+        let intrinsics = self.camera_intrinsics();
         let wd = self.state.params.watchdog_timeout;
         let measured_speed = self
             .measured_speed
@@ -725,14 +689,7 @@ impl Core {
         self.check_odometry(stamp);
         let frame = Frame {
             stamp,
-            image: FrameImage::Raw {
-                width,
-                height,
-                encoding,
-                is_bigendian: big,
-                step,
-                data,
-            },
+            image,
             intrinsics,
             measured_speed,
         };
@@ -1475,19 +1432,6 @@ fn fill_estimate(s: &mut msgs::DockingStatus, e: &Estimate, source: TauSource) {
     s.total_vectors = e.total_vectors as u32;
 }
 
-/// A decoded CompressedImage: (pixels, width, height, encoding, step).
-type Decoded = (Vec<u8>, u32, u32, &'static str, u32);
-
-/// Decodes a JPEG or PNG CompressedImage (format sniffed from the data) into mono8 or rgb8.
-pub fn decode_compressed(m: &msgs::CompressedImage) -> Result<Decoded, String> {
-    let img = image::load_from_memory(&m.data).map_err(|e| e.to_string())?;
-    let (w, h) = (img.width(), img.height());
-    Ok(match img {
-        image::DynamicImage::ImageLuma8(g) => (g.into_raw(), w, h, "mono8", w),
-        other => (other.to_rgb8().into_raw(), w, h, "rgb8", 3 * w),
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1498,27 +1442,5 @@ mod tests {
         let (m, p) = median_p99(&v);
         assert!((m - 50.0).abs() <= 1.0 && (p - 99.0).abs() <= 1.0);
         assert!(median_p99(&[]).0.is_nan());
-    }
-
-    #[test]
-    fn compressed_png_and_garbage() {
-        let mut buf = Vec::new();
-        let g = image::GrayImage::from_fn(8, 4, |x, y| image::Luma([(x * 10 + y) as u8]));
-        g.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-            .unwrap();
-        let m = msgs::CompressedImage {
-            header: Default::default(),
-            format: "png".into(),
-            data: buf,
-        };
-        let (px, w, h, enc, step) = decode_compressed(&m).unwrap();
-        assert_eq!((w, h, enc, step), (8, 4, "mono8", 8));
-        assert_eq!(px[9], 11);
-        let bad = msgs::CompressedImage {
-            header: Default::default(),
-            format: "jpeg".into(),
-            data: vec![1, 2, 3],
-        };
-        assert!(decode_compressed(&bad).is_err());
     }
 }

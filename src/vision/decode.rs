@@ -50,6 +50,68 @@ pub enum DecodeError {
     SizeOverflow,
     #[error("image of {pixels} pixels exceeds the limit of {max}")]
     TooLarge { pixels: u64, max: u64 },
+    /// A sensor_msgs/CompressedImage that is not a readable PNG or JPEG.
+    #[error("compressed image (format {format:?}): {msg}")]
+    Compressed { format: String, msg: String },
+}
+
+/// A decompressed sensor_msgs/CompressedImage in the raw sensor_msgs/Image layout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decompressed {
+    pub width: u32,
+    pub height: u32,
+    /// `mono8` for grey sources (8- or 16-bit, with or without alpha), `rgb8` otherwise.
+    pub encoding: &'static str,
+    pub step: u32,
+    pub data: Vec<u8>,
+}
+
+/// Decompresses a CompressedImage's bytes (PNG or JPEG, as image_transport writes them; the
+/// format is sniffed from the data, `format` only names it in errors): grey sources to
+/// `mono8`, colour to `rgb8`. The one rule for compressed frames, live and from bags.
+pub fn decompress(format: &str, data: &[u8]) -> Result<Decompressed, DecodeError> {
+    let img = image::load_from_memory(data).map_err(|e| DecodeError::Compressed {
+        format: format.to_string(),
+        msg: e.to_string(),
+    })?;
+    let grey = matches!(
+        img.color(),
+        image::ColorType::L8
+            | image::ColorType::L16
+            | image::ColorType::La8
+            | image::ColorType::La16
+    );
+    let (w, h) = (img.width(), img.height());
+    Ok(if grey {
+        Decompressed {
+            width: w,
+            height: h,
+            encoding: "mono8",
+            step: w,
+            data: img.into_luma8().into_raw(),
+        }
+    } else {
+        Decompressed {
+            width: w,
+            height: h,
+            encoding: "rgb8",
+            step: 3 * w,
+            data: img.into_rgb8().into_raw(),
+        }
+    })
+}
+
+/// [`decompress`], then [`decode_into_for`] to grey.
+pub fn decode_compressed_into(
+    k: Kernel,
+    format: &str,
+    data: &[u8],
+    out: &mut GreyImage,
+) -> Result<(), DecodeError> {
+    let d = decompress(format, data)?;
+    decode_into_for(
+        k, d.width, d.height, d.encoding, false, d.step, &d.data, out,
+    )
 }
 
 /// The colour of the top-left pixel and of its row and column neighbours in a Bayer mosaic:
@@ -1206,5 +1268,41 @@ mod tests {
                 t[25], t[0]
             );
         }
+    }
+
+    #[test]
+    fn compressed_png_grey16_colour_and_garbage() {
+        let png = |img: image::DynamicImage| {
+            let mut buf = Vec::new();
+            img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+                .unwrap();
+            buf
+        };
+        let g = image::GrayImage::from_fn(8, 4, |x, y| image::Luma([(x * 10 + y) as u8]));
+        let d = decompress("png", &png(g.into())).unwrap();
+        assert_eq!((d.width, d.height, d.encoding, d.step), (8, 4, "mono8", 8));
+        assert_eq!(d.data[9], 11);
+        // 16-bit grey is a grey source too (mono8, not an rgb8 detour).
+        let g16 = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(8, 4, |x, _| {
+            image::Luma([(x * 8000) as u16])
+        });
+        let d = decompress("png", &png(image::DynamicImage::ImageLuma16(g16))).unwrap();
+        assert_eq!(d.encoding, "mono8");
+        let rgb = image::RgbImage::from_fn(8, 4, |x, _| image::Rgb([x as u8 * 20, 0, 255]));
+        let d = decompress("png", &png(rgb.into())).unwrap();
+        assert_eq!((d.encoding, d.step), ("rgb8", 24));
+        let mut out = GreyImage::default();
+        assert!(
+            decode_compressed_into(
+                Kernel::Portable,
+                "png",
+                &png(image::GrayImage::new(8, 8).into()),
+                &mut out
+            )
+            .is_ok()
+        );
+        assert_eq!((out.width, out.height), (8, 8));
+        let e = decompress("jpeg", &[1, 2, 3]).unwrap_err();
+        assert!(e.to_string().contains("jpeg"), "{e}");
     }
 }
