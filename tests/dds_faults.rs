@@ -708,7 +708,7 @@ fn base_driver_killed_and_replaced_once() {
     );
     let stale: Vec<_> = cmds2.iter().filter(|c| c.2 < ready_wall - 0.005).collect();
     assert!(stale.is_empty(), "replayed commands: {stale:?}");
-    let age_max = cmds2.iter().map(|c| c.0 - c.2).fold(0.0, f64::max);
+    let age_max = flow_docking::stats::max_or_nan(cmds2.iter().map(|c| c.0 - c.2));
     assert!(
         age_max < 0.2,
         "a command {age_max:.3} s old reached the new driver"
@@ -727,7 +727,7 @@ fn base_driver_killed_and_replaced_once() {
         .filter(|st| *st >= w0 && *st <= w1)
         .collect();
     during.sort_by(f64::total_cmp);
-    let gap = during.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    let gap = flow_docking::stats::max_or_nan(during.windows(2).map(|w| w[1] - w[0]));
     let states_during: std::collections::BTreeSet<String> = statuses
         .iter()
         .filter(|(_, s)| (w0..=ready_wall).contains(&s.header.stamp.as_secs()))

@@ -442,8 +442,9 @@ impl Stats {
             n,
             mean,
             std: var.sqrt(),
-            min: xs.iter().cloned().fold(f64::INFINITY, f64::min),
-            max: xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            // NaN-propagating: a NaN sample must show in the reported range.
+            min: crate::stats::min_or_nan(xs.iter().copied()),
+            max: crate::stats::max_or_nan(xs.iter().copied()),
         }
     }
 }

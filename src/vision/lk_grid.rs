@@ -2261,7 +2261,10 @@ mod tests {
                     if a.valid[i] != b.valid[i] {
                         differ += 1;
                     } else if a.valid[i] {
-                        let e = (a.u[i] - b.u[i]).abs().max((a.v[i] - b.v[i]).abs());
+                        let e = crate::stats::max_or_nan([
+                            (a.u[i] - b.u[i]).abs() as f64,
+                            (a.v[i] - b.v[i]).abs() as f64,
+                        ]);
                         assert!(e < 2e-3, "{k:?}: vector {i} differs by {e}");
                     }
                 }
