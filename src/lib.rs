@@ -15,6 +15,12 @@
 //! eq. 7–8 as printed with T_r read as the forward speed. See `estimator::tau` for the FOE
 //! formula (eq. 20/21) in this convention.
 
+// `unsafe` is denied everywhere except the SIMD kernels behind the measured CPU dispatch
+// (`vision::simd` and the modules it dispatches to: `vision::decode`, `vision::pyramid`,
+// `vision::lk::grid`, `vision::lk::lanes`) and one clock call (`stats::thread_cpu_ms`); each
+// of those says so at its top with `#![allow(unsafe_code)]`.
+#![deny(unsafe_code)]
+
 pub mod app;
 pub mod bag;
 pub mod camera;

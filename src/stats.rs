@@ -68,6 +68,7 @@ pub fn min_or_nan(v: impl IntoIterator<Item = f64>) -> f64 {
 /// CPU time of the calling thread in ms (`CLOCK_THREAD_CPUTIME_ID`): unlike wall time it does
 /// not count the time the thread waits for a core on a busy machine.
 #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+#[allow(unsafe_code)] // one libc call; the only unsafe outside the SIMD kernels
 pub fn thread_cpu_ms() -> f64 {
     #[repr(C)]
     struct Timespec {

@@ -622,7 +622,7 @@ pub struct Args {
 fn set_kernel(name: &str) -> anyhow::Result<()> {
     let kernel = crate::vision::lk::Kernel::parse(name)
         .ok_or_else(|| anyhow::anyhow!("--kernel must be auto, avx512, avx2, neon or portable"))?;
-    crate::vision::lk_grid::set_auto_kernel(kernel);
+    crate::vision::lk::grid::set_auto_kernel(kernel);
     Ok(())
 }
 

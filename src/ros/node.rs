@@ -1342,7 +1342,7 @@ impl Core {
                     kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
                     kv(
                         "lk_kernel",
-                        crate::vision::lk_grid::kernel_report(crate::pipeline::config::kernel(p))
+                        crate::vision::lk::grid::kernel_report(crate::pipeline::config::kernel(p))
                             .to_string(),
                     ),
                     kv("latency_median_ms", format!("{med:.2}")),

@@ -18,6 +18,8 @@
 //! `step`). Every size computation is checked; hostile headers give a [`DecodeError`], never a
 //! panic or a huge allocation (images above [`MAX_PIXELS`] are refused).
 
+#![allow(unsafe_code)] // SIMD kernels (see `vision::simd`)
+
 use super::image::GreyImage;
 use super::simd::Kernel;
 

@@ -7,8 +7,6 @@ pub mod image;
 // Image intake and Lucas–Kanade flow (flow helper).
 pub mod decode;
 pub mod lk;
-pub mod lk_grid;
-pub mod lk_ref;
 pub mod pyramid;
 pub mod simd;
 

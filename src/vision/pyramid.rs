@@ -21,6 +21,8 @@
 //!
 //! All buffers are reused: rebuilding a pyramid of the same size does not allocate.
 
+#![allow(unsafe_code)] // SIMD kernels (see `vision::simd`)
+
 use super::image::GreyImage;
 use super::simd::Kernel;
 

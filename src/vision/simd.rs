@@ -1,6 +1,6 @@
 //! The one SIMD dispatch of the vision code: which instruction-set tier the image decoder
 //! ([`super::decode`]), the pyramid ([`super::pyramid`]) and the LK grid solver
-//! ([`super::lk_grid`]) run.
+//! ([`super::lk::grid`]) run.
 //!
 //! A tier is requested as a [`Kernel`]: `Portable`, `Avx2`, `Avx512` (x86-64), `Neon`
 //! (AArch64) or `Auto`. An explicit request the CPU lacks falls back to the next narrower tier
@@ -10,7 +10,7 @@
 //! 1. the process-wide choice of [`set_forced`] (`flow_docking bench --kernel`), if any;
 //! 2. else the tier **measured** fastest on this CPU: once per process, lazily (on first use,
 //!    thread-safe), every available kernel runs the real grid solver on a small synthetic
-//!    textured pair with a known sub-pixel shift (see [`super::lk_grid::calibrate`]), a few
+//!    textured pair with a known sub-pixel shift (see [`super::lk::calibrate`]), a few
 //!    interleaved repetitions, and the lowest median thread CPU time wins (a kernel within
 //!    [`TIE_MARGIN`] (25 %) of it counts as tied; ties go to the narrower kernel). The widest kernel is
 //!    not assumed to be the fastest: on a 2-vCPU AMD EPYC (Zen 4) VM the AVX-512 kernel took
@@ -23,6 +23,8 @@
 //! portable code for `Portable`. Every path of each of the three gives the same bits as its
 //! portable one (the kernels of the grid solver differ only in rounding, their fused
 //! multiply-adds; see the kernel-equality tests).
+
+#![allow(unsafe_code)] // SIMD kernels (see `vision::simd`)
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -252,7 +254,7 @@ static CALIBRATION: OnceLock<Calibration> = OnceLock::new();
 /// info level once).
 pub fn calibration() -> &'static Calibration {
     CALIBRATION.get_or_init(|| {
-        let c = super::lk_grid::calibrate();
+        let c = super::lk::grid::calibrate();
         log::info!(
             "LK kernel: {} (measured; medians {}, ties within {:.0} % to the narrower; {}; calibration took {:.1} ms, {:.1} ms CPU)",
             c.chosen.name(),

@@ -33,12 +33,12 @@
 //! the iteration converged or its last step is below `10·ε` (`NotConverged`), everything is
 //! finite (`NonFinite`), and the mean absolute residual `Σ|e|` after the last iteration,
 //! over the window's central block `|x − x_k|, |y − y_k| ≤ ⌊r/2⌋` (7 × 7 pixels of the
-//! default window; see [`super::lk_grid::residual_span`]), is at most `lk.max_residual` grey
+//! default window; see [`grid::residual_span`]), is at most `lk.max_residual` grey
 //! levels (`LargeResidual`). Invalid vectors carry `valid =
 //! false` in the [`FlowField`] (their u, v are not to be used).
 //!
 //! # Two solvers, same equations
-//! [`LucasKanade::grid_flow`] uses the grid solver of [`super::lk_grid`]. The windows of a grid
+//! [`LucasKanade::grid_flow`] uses the grid solver of [`grid`]. The windows of a grid
 //! with step 5 and window 15 overlap 9×, so it forms `G` (and the template term `Σ g·I`, since
 //! `b = Σ g·J(p+w+d) − Σ g·I(p+w)`) for all grid points at once from column sums of
 //! `gx², gx·gy, gy², gx·I, gy·I` with prefix sums along x (or, when the window is a whole
@@ -48,7 +48,7 @@
 //! points sit on whole pixels at every level (coarse levels use a grid spaced at the window
 //! half-width, in that level's pixels), and each finer level starts from the bilinear
 //! interpolation of `2·d` of the coarser grid. [`LucasKanade::reference_grid_flow`] is the plain per-point tracker
-//! ([`super::lk_ref::track_point`], as OpenCV's `calcOpticalFlowPyrLK`: template interpolated
+//! ([`reference::track_point`], as OpenCV's `calcOpticalFlowPyrLK`: template interpolated
 //! at `p/2^L`, each point's own coarse-to-fine chain), kept as the reference the fast solver is
 //! tested against (median difference ~0.005 px on a looming wall).
 //!
@@ -62,12 +62,28 @@
 //! frame before last (a swap), so in steady state (same image size and parameters) no call
 //! allocates.
 
-use super::flow::FlowField;
-use super::image::GreyImage;
-pub use super::lk_grid::Kernel;
-use super::lk_grid::{Grid, GridSolver, MAX_LANES};
-use super::lk_ref::{self, RefScratch};
-use super::pyramid::Pyramid;
+pub mod calibrate;
+pub mod grid;
+mod lanes;
+pub mod reference;
+
+use crate::vision::flow::FlowField;
+use crate::vision::image::GreyImage;
+use crate::vision::pyramid::Pyramid;
+pub use grid::Kernel;
+use grid::{Grid, GridSolver, MAX_LANES};
+use reference::RefScratch;
+
+/// The block of a window of radius `r` over which the residual is taken: its central
+/// `rn = 2⌊r/2⌋ + 1` columns and rows (offsets `|x − x_k|, |y − y_k| ≤ ⌊r/2⌋`; 7 × 7 of the
+/// default 15 × 15), from window column and row `rx = r − ⌊r/2⌋`. As a test for gross
+/// mismatch (the only use of `lk.max_residual`) the mean over the central block does what the
+/// mean over the whole window does, in under a quarter of the pass (measured: the same flow
+/// error and τ errors, see the README).
+pub fn residual_span(r: usize) -> (usize, usize) {
+    let h = r / 2;
+    (r - h, 2 * h + 1)
+}
 
 /// Parameters of the Lucas–Kanade tracker (ROS group `lk.*`).
 #[derive(Clone, Debug, PartialEq)]
@@ -88,7 +104,7 @@ pub struct LkParams {
     /// `PatchConfig::sample_step`), px.
     pub patch_step: usize,
     /// Largest mean absolute residual of a valid vector over the window's central block
-    /// ([`super::lk_grid::residual_span`]), grey levels.
+    /// ([`grid::residual_span`]), grey levels.
     pub max_residual: f32,
     /// Instruction-set tier of the grid solver and of this tracker's pyramids (`lk.kernel`;
     /// `Auto`: the process-wide choice, see [`super::simd`]).
@@ -348,7 +364,7 @@ impl LucasKanade {
         for j in 0..g.rows {
             for i in 0..g.cols {
                 let (x, y) = f.position(i, j);
-                let t = lk_ref::track_point(
+                let t = reference::track_point(
                     &self.prev,
                     &self.cur,
                     x,
@@ -370,13 +386,13 @@ impl LucasKanade {
     }
 
     /// Tracks arbitrary points of the previous frame with the reference tracker (guess: zero).
-    pub fn track_points(&mut self, points: &[(f32, f32)], out: &mut Vec<lk_ref::PointFlow>) {
+    pub fn track_points(&mut self, points: &[(f32, f32)], out: &mut Vec<reference::PointFlow>) {
         out.clear();
         if !self.has_pair() {
             return;
         }
         for &(x, y) in points {
-            out.push(lk_ref::track_point(
+            out.push(reference::track_point(
                 &self.prev,
                 &self.cur,
                 x,

@@ -1,10 +1,10 @@
 //! Reference pyramidal Lucas–Kanade: one point at a time, as Bouguet (2000) and OpenCV's
 //! `calcOpticalFlowPyrLK` do it. Slow (every point reads its own window) but plain; the fast
-//! grid solver in [`super::lk_grid`] is tested against it. See [`super::lk`] for the
+//! grid solver in [`super::grid`] is tested against it. See [`super`] for the
 //! maths and the meaning of each [`FlowStatus`].
 
-use super::lk::{FlowStatus, LkParams};
-use super::pyramid::{PaddedImage, Pyramid};
+use super::{FlowStatus, LkParams};
+use crate::vision::pyramid::{PaddedImage, Pyramid};
 
 /// Result of tracking one point.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -14,7 +14,7 @@ pub struct PointFlow {
     pub v: f32,
     pub status: FlowStatus,
     /// Mean absolute intensity residual over the window's central block
-    /// ([`super::lk_grid::residual_span`]) after the last iteration (grey levels).
+    /// ([`super::residual_span`]) after the last iteration (grey levels).
     pub residual: f32,
 }
 
@@ -184,12 +184,12 @@ pub fn track_point(
     let Some((c0, cw)) = window_weights(ci, x + du, y + dv, r) else {
         return lost(FlowStatus::OutOfImage);
     };
-    // Over the residual's block of the window (see `lk_grid::residual_span`), on the pixels
+    // Over the residual's block of the window (see `super::residual_span`), on the pixels
     // inside the image (gradients are zero outside: see `pyramid`).
     let (xi, yi) = (x.round() as isize, y.round() as isize);
     let (mut res, mut count) = (0.0f32, 0usize);
     let (wi, hi) = (ci.width as isize, ci.height as isize);
-    let (rx, rn) = super::lk_grid::residual_span(r);
+    let (rx, rn) = super::residual_span(r);
     for wy in rx..rx + rn {
         let ty = yi + wy as isize - r as isize;
         for wx in rx..rx + rn {
