@@ -66,6 +66,7 @@ pub mod calibrate;
 pub mod grid;
 mod lanes;
 pub mod reference;
+mod tensors;
 
 use crate::vision::flow::FlowField;
 use crate::vision::image::GreyImage;
