@@ -28,14 +28,6 @@ pub enum DecodeError {
     },
 }
 
-/// True for the types [`decode`] understands.
-pub fn is_camera_type(type_name: &str) -> bool {
-    matches!(
-        type_name,
-        msgdefs::IMAGE | msgdefs::COMPRESSED_IMAGE | msgdefs::CAMERA_INFO | msgdefs::ODOMETRY
-    )
-}
-
 /// Decodes `msg` by its recorded type.
 pub fn decode(msg: &BagMessage) -> Result<CameraMessage, DecodeError> {
     if !msg.serialization_format.is_empty() && &*msg.serialization_format != "cdr" {

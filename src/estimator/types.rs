@@ -211,12 +211,6 @@ impl Estimate {
         self.of(self.selected).1
     }
 
-    /// Relative standard error of [`Estimate::tau`] (= se(D)/D), NaN when unknown.
-    pub fn tau_rel_se(&self) -> f64 {
-        let d = self.divergence();
-        self.divergence_se() / d.abs()
-    }
-
     /// τ of the selected estimator (s).
     pub fn tau(&self) -> f64 {
         self.of(self.selected).2

@@ -188,11 +188,6 @@ impl RequestId {
         self.layout
     }
 
-    /// GUID of the client's request writer.
-    pub fn client_writer(&self) -> GUID {
-        self.writer
-    }
-
     /// The number the client matches the reply by: the request's RTPS writerSN (Enhanced) or
     /// the header's sequence (Cyclone).
     pub fn sequence_number(&self) -> i64 {
@@ -619,11 +614,6 @@ impl<Req: serde::de::DeserializeOwned, Resp: serde::Serialize> Service<Req, Resp
     /// The service's name.
     pub fn name(&self) -> &str {
         &self.name
-    }
-
-    /// Replies waiting for their client's reader.
-    pub fn pending_replies(&self) -> usize {
-        self.pending.len()
     }
 
     /// Non-blocking: the next request, decoded; undecodable requests are logged (warn,

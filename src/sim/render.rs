@@ -211,10 +211,6 @@ impl Renderer {
         Ok(self)
     }
 
-    pub fn set_effects(&mut self, e: Effects) {
-        self.effects = e;
-    }
-
     pub fn with_effects(mut self, e: Effects) -> Self {
         self.effects = e;
         self

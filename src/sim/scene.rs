@@ -46,12 +46,6 @@ impl CameraPose {
         }
     }
 
-    /// A camera mounted on a ground robot at `(x, y)` with heading `heading` (yaw), its optical
-    /// centre `height` metres above the floor, tilted down by `pitch`.
-    pub fn on_robot(x: f64, y: f64, heading: f64, height: f64, pitch: f64) -> Self {
-        Self::new(x, y, height, heading, pitch, 0.0)
-    }
-
     /// `R_world_body = Rz(yaw) Ry(pitch) Rx(roll)`.
     pub fn rotation_body(&self) -> Rotation3<f64> {
         Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw)
@@ -73,11 +67,6 @@ impl CameraPose {
     /// A world point in the optical frame.
     pub fn world_to_optical(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.rotation_optical().transpose() * (p - self.position)
-    }
-
-    /// A world vector (velocity, direction) in the optical frame.
-    pub fn vector_to_optical(&self, v: &Vector3<f64>) -> Vector3<f64> {
-        self.rotation_optical().transpose() * v
     }
 
     /// Projects a world point to pixels; `None` behind the camera (depth ≤ 1 mm).

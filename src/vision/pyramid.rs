@@ -167,16 +167,6 @@ impl PaddedImage {
         a + fy * (c - a)
     }
 
-    /// The interior as a [`GreyImage`] (for tests and debugging; allocates).
-    pub fn to_grey(&self) -> GreyImage {
-        let mut g = GreyImage::new(self.width, self.height);
-        for y in 0..self.height {
-            let s = self.index(0, y as isize);
-            g.data[y * self.width..(y + 1) * self.width]
-                .copy_from_slice(&self.data[s..s + self.width]);
-        }
-        g
-    }
 }
 
 /// One pyramid level: the image and its Scharr gradients, all with the same padding.

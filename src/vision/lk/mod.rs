@@ -294,20 +294,9 @@ impl LucasKanade {
             .map(|l| (l.img.width, l.img.height))
     }
 
-    /// The level-0 grid geometry of [`LucasKanade::grid_flow`] for a `w×h` image: points
-    /// `x0 + i·step` covering `0..w` centred (x0 integer), same for y.
-    pub fn grid_geometry(w: usize, h: usize, step: usize) -> Grid {
-        Grid::covering(w, h, step)
-    }
-
     /// Status of every vector of the last [`LucasKanade::grid_flow`] (same order as the field).
     pub fn grid_status(&self) -> &[FlowStatus] {
         &self.status
-    }
-
-    /// Mean absolute residual (grey levels) of every vector of the last grid flow.
-    pub fn grid_residual(&self) -> &[f32] {
-        &self.residual
     }
 
     /// Status of every vector of the last [`LucasKanade::region_flow`].
@@ -384,25 +373,6 @@ impl LucasKanade {
         }
         self.have_grid = true;
         copy_field(out, &self.last_grid);
-    }
-
-    /// Tracks arbitrary points of the previous frame with the reference tracker (guess: zero).
-    pub fn track_points(&mut self, points: &[(f32, f32)], out: &mut Vec<reference::PointFlow>) {
-        out.clear();
-        if !self.has_pair() {
-            return;
-        }
-        for &(x, y) in points {
-            out.push(reference::track_point(
-                &self.prev,
-                &self.cur,
-                x,
-                y,
-                (0.0, 0.0),
-                &self.params,
-                &mut self.scratch,
-            ));
-        }
     }
 
     /// Dense flow at full resolution in the rectangle `[x0, x1] × [y0, y1]` (previous-frame
