@@ -185,8 +185,9 @@ fn tau_foe_at_true_foe_is_exact() {
         "τ_foe at the true FOE: {n} cases, worst relative error {:.2e}",
         worst
     );
-    assert!(n > 500);
-    assert!(worst < 0.01, "worst {worst}");
+    // Achieved (seeded, README): 900 cases, worst 1.9e-9 (f32 grid); asserted at 2.5×.
+    assert_eq!(n, 900);
+    assert!(worst < 5e-9, "worst {worst}");
 }
 
 /// The full estimator with the FOE found by sign counting: state and assert the error.
@@ -195,9 +196,12 @@ fn tau_foe_with_sign_count_foe() {
     let k = camera();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut grid = grid_of(&k, 5);
-    for (label, rot, slant, heading) in [
-        ("rotation", true, false, false),
-        ("rotation+slant+heading", true, true, true),
+    // (label, rotation, slant, heading, and the bounds: FOE error median, max (px), τ_foe
+    // error median, max) — the README's figures (seeded run: 0.086 / 0.647 px, 0.004 / 0.066 %;
+    // 0.183 / 2.881 px, 0.006 / 0.101 %) with a 1.5× margin.
+    for (label, rot, slant, heading, bounds) in [
+        ("rotation", true, false, false, (0.13, 1.0, 6e-5, 1e-3)),
+        ("rotation+slant+heading", true, true, true, (0.28, 4.3, 9e-5, 1.5e-3)),
     ] {
         let (mut errs, mut foe_errs) = (Vec::new(), Vec::new());
         for _ in 0..120 {
@@ -225,11 +229,10 @@ fn tau_foe_with_sign_count_foe() {
             100.0 * me,
             100.0 * xe
         );
-        // Achieved (seeded run): FOE median ≤ 0.2 px, max < 3 px (the zero loci curve under
-        // slant); τ_foe max 0.1 %. Asserted with margin.
-        assert!(errs.len() > 50);
-        assert!(mf < 0.5 && xf < 4.0, "FOE error median {mf} max {xf} px");
-        assert!(xe < 0.005, "τ_foe error {xe}");
+        let (bmf, bxf, bme, bxe) = bounds;
+        assert_eq!(errs.len(), 120, "every case must keep its FOE inside");
+        assert!(mf < bmf && xf < bxf, "{label}: FOE error median {mf} max {xf} px");
+        assert!(me < bme && xe < bxe, "{label}: τ_foe error median {me} max {xe}");
     }
 }
 
@@ -288,6 +291,29 @@ fn tau_centre_bias_by_condition() {
         );
     }
     let get = |l: &str, lay: &str| report.iter().find(|r| r.0 == l && r.1 == lay).unwrap();
+    // The README's table (seeded run): τ_centre |max| and τ_foe |max| per condition and layout,
+    // each held within 20 % (0.01 % absolute where it is zero).
+    let table = [
+        ("rotation only (fronto-parallel)", "four_45", 0.0, 0.050),
+        ("rotation only (fronto-parallel)", "onboard", 2.301, 0.033),
+        ("slant only", "four_45", 0.0, 0.003),
+        ("slant only", "onboard", 1.516, 0.003),
+        ("heading offset only", "four_45", 0.0, 0.0),
+        ("heading offset only", "onboard", 0.0, 0.0),
+        ("slant + heading", "four_45", 3.477, 0.003),
+        ("slant + heading", "onboard", 4.167, 0.003),
+        ("rotation + slant + heading", "four_45", 2.943, 0.188),
+        ("rotation + slant + heading", "onboard", 6.049, 0.079),
+    ];
+    for (l, lay, centre, foe) in table {
+        let r = get(l, lay);
+        for (what, got, want) in [("τ_centre", 100.0 * r.3, centre), ("τ_foe", 100.0 * r.4, foe)] {
+            assert!(
+                (got - want).abs() <= 0.2 * want + 0.01,
+                "{l}, {lay}: {what} |max| {got:.3} %, the README says {want:.3} %"
+            );
+        }
+    }
     // Symmetric patches about the principal point cancel the rotational divergence
     // 3(ω_x Y − ω_y X): τ_centre is exact under pure rotation of a fronto-parallel approach,
     // under slant alone and under a heading offset alone; slant × heading biases it (2nd order).

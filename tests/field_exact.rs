@@ -139,15 +139,10 @@ fn exact_fields_with_the_flows_zero_outside_the_image() {
     println!(
         "exact fields: 200 cases, the flow's zero outside the image in {outside}, FOE estimator valid on {foe_valid}; τ_field relative error median {med:.2e}, max {worst:.2e}"
     );
-    // Achieved: max 1e-8 (the grid stores f32 displacements).
-    assert!(
-        outside >= 190,
-        "the cases must leave the FOE out of the image: {outside}"
-    );
-    assert!(
-        worst < 1e-5,
-        "τ within 0.5 % required, achieved ~1e-7: {worst}"
-    );
+    // Achieved (seeded, README): the zero outside in all 200, median 5.5e-9, max 4.0e-8 (the
+    // grid stores f32 displacements); asserted at 2×/1.5×.
+    assert_eq!(outside, 200, "the cases must leave the FOE out of the image");
+    assert!(med < 1e-8 && worst < 6e-8, "median {med}, max {worst}");
 }
 
 #[test]
@@ -192,7 +187,8 @@ fn exact_fields_with_gaussian_flow_noise() {
     // lattice of every 3rd vector the fit uses at 640×480 (`field.max_vectors` 2000): with
     // all 12,288 it was median 0.09 %, max 0.6 %; LK's own errors are correlated over its
     // windows, where the lattice loses little (README).
-    assert!(med < 0.004, "median {med}");
+    // Achieved (seeded, README): median 0.25 %, max 3.4 %; asserted at 1.4×/1.5×.
+    assert!(med < 0.0035, "median {med}");
     assert!(worst < 0.05, "max {worst}");
     assert!(
         zmed < 1.0,
@@ -265,7 +261,7 @@ fn wall_above_a_visible_floor() {
     let worst = max_of(&errs);
     let med = median(&mut errs);
     let (fmin, fmax) = (
-        floor_share.iter().cloned().fold(1.0, f64::min),
+        flow_docking::stats::min_or_nan(floor_share.iter().copied()),
         max_of(&floor_share),
     );
     println!(
@@ -273,9 +269,10 @@ fn wall_above_a_visible_floor() {
         100.0 * fmin,
         100.0 * fmax,
     );
-    assert!(fmax > 0.3, "cases with a large floor: {fmax}");
-    // Required within 1 %; achieved max 2.4e-5 (the floor is a plane of its own).
-    assert!(worst < 2e-4, "max {worst}");
+    // Achieved (seeded, README): floor 24–52 % of the image, wall τ median 1.9e-9, max 1.1e-7
+    // (the floor is a plane of its own); asserted at 2×.
+    assert!(fmin > 0.2 && fmax > 0.5, "floor share {fmin}..{fmax}");
+    assert!(med < 4e-9 && worst < 2.2e-7, "median {med}, max {worst}");
 }
 
 /// Exact flow seen through a wide-angle lens: τ with the distortion model, and without it.
@@ -329,8 +326,8 @@ fn wide_angle_distortion_with_and_without_the_model() {
         "wide-angle lens (k1 = −0.32): τ_field relative error with the distortion model median {mw:.1e}, max {xw:.1e}; ignoring it median {:.1} %",
         100.0 * mo
     );
-    // Achieved: with the model max ~1e-8 (the field is exact in undistorted coordinates);
-    // ignoring the lens median 5.2 %.
-    assert!(xw < 1e-5, "with the model: median {mw}, max {xw}");
-    assert!(mo > 0.03, "ignoring a wide-angle lens must show: {mo}");
+    // Achieved (seeded, README): with the model max 6e-9 (the field is exact in undistorted
+    // coordinates); ignoring the lens median 5.7 %. Asserted at 2× / within 20 %.
+    assert!(xw < 1.2e-8, "with the model: median {mw}, max {xw}");
+    assert!((0.045..0.069).contains(&mo), "ignoring a wide-angle lens: median {mo}");
 }
