@@ -5,9 +5,9 @@
 //! fed to the `Pipeline` the node runs, open loop (the replay path without the bag). Over the
 //! last two thirds of the frames: coverage (frames with an estimate / frames with a true τ),
 //! median and 90th percentile of the relative τ error. The whole-field estimator must cover
-//! ≥ 98 % of the frames with median ≤ 3 % and p90 ≤ 10 % on every case, and stay near what it
-//! achieved when this test was written (stated per case below). Strong jitter must take the
-//! flow's zero out of the image on at least a third of the frames.
+//! ≥ 98 % of the frames with median ≤ 3 % and p90 ≤ 10 % on every case and be the best of the
+//! three, and every 320×240 figure of the README's table (field, FOE and centre estimators,
+//! the off-image share) must stay within the stated margin of its value.
 //!
 //! `cargo test --release --test field_rendered -- --nocapture` prints the table.
 
@@ -160,16 +160,137 @@ fn show(e: &Errors) -> String {
     )
 }
 
-/// (scenario, texture, seed, jitter °, achieved field median %, achieved field p90 %)
-const CASES: &[(&str, Option<&str>, u64, Option<f64>, f64, f64)] = &[
-    ("jitter_strong", None, 0, None, 0.3, 0.7),
-    ("jitter_strong", Some("grass"), 1, Some(1.0), 0.4, 1.1),
-    ("floor_close", None, 0, None, 0.7, 1.7),
-    ("floor_close", Some("mottled"), 3, Some(0.3), 0.3, 1.0),
-    ("slanted_wall", None, 0, None, 1.2, 2.9),
-    ("slanted_wall", Some("gravel"), 5, Some(0.5), 1.0, 3.2),
-    ("hedge", None, 0, None, 0.5, 1.2),
-    ("hedge", Some("grass"), 7, Some(1.5), 4.0, 9.5),
+/// One row of the README's table (`benches/tau_table.py`, 320×240): the scenario, and what
+/// was measured there (percent): the share of frames with the flow's zero off the image, the
+/// field's median and p90, the FOE estimator's coverage and median, the centre's median.
+struct Case {
+    name: &'static str,
+    texture: Option<&'static str>,
+    seed: u64,
+    jitter: Option<f64>,
+    off_image: f64,
+    field: (f64, f64),
+    foe: (f64, f64),
+    centre_median: f64,
+}
+
+const fn case(
+    name: &'static str,
+    texture: Option<&'static str>,
+    seed: u64,
+    jitter: Option<f64>,
+    off_image: f64,
+    field: (f64, f64),
+    foe: (f64, f64),
+    centre_median: f64,
+) -> Case {
+    Case {
+        name,
+        texture,
+        seed,
+        jitter,
+        off_image,
+        field,
+        foe,
+        centre_median,
+    }
+}
+
+/// Every 320×240 row of the README's table.
+const CASES: &[Case] = &[
+    case(
+        "looming_wall",
+        None,
+        0,
+        None,
+        0.0,
+        (0.2, 0.5),
+        (100.0, 2.6),
+        2.8,
+    ),
+    case("fig5", None, 0, None, 0.0, (0.2, 0.5), (100.0, 1.4), 1.2),
+    case(
+        "floor_wall",
+        None,
+        0,
+        None,
+        3.0,
+        (0.2, 0.6),
+        (96.0, 3.1),
+        2.4,
+    ),
+    case("pallet", None, 0, None, 5.0, (1.0, 4.5), (93.0, 3.5), 3.1),
+    case(
+        "jitter_strong",
+        None,
+        0,
+        None,
+        73.0,
+        (0.3, 0.7),
+        (27.0, 3.0),
+        6.0,
+    ),
+    case(
+        "jitter_strong",
+        Some("grass"),
+        1,
+        Some(1.0),
+        88.0,
+        (0.4, 1.1),
+        (9.0, 3.7),
+        7.0,
+    ),
+    case(
+        "floor_close",
+        None,
+        0,
+        None,
+        0.0,
+        (0.7, 1.6),
+        (100.0, 5.5),
+        5.4,
+    ),
+    case(
+        "floor_close",
+        Some("mottled"),
+        3,
+        Some(0.3),
+        34.0,
+        (0.3, 1.0),
+        (56.0, 6.2),
+        3.2,
+    ),
+    case(
+        "slanted_wall",
+        None,
+        0,
+        None,
+        0.0,
+        (1.3, 3.3),
+        (100.0, 5.0),
+        5.0,
+    ),
+    case(
+        "slanted_wall",
+        Some("gravel"),
+        5,
+        Some(0.5),
+        76.0,
+        (1.0, 3.2),
+        (21.0, 16.9),
+        5.3,
+    ),
+    case("hedge", None, 0, None, 8.0, (0.5, 1.1), (92.0, 4.3), 2.8),
+    case(
+        "hedge",
+        Some("grass"),
+        7,
+        Some(1.5),
+        93.0,
+        (4.0, 9.4),
+        (1.0, 20.1),
+        8.0,
+    ),
 ];
 
 #[test]
@@ -178,13 +299,18 @@ fn field_estimator_on_rendered_sequences() {
     println!(
         "| scenario | texture, seed, jitter | FOE off-image | truth roughness | field | foe | centre |"
     );
-    for &(name, texture, seed, jitter, med, p90) in CASES {
-        let r = run(name, texture, seed, jitter);
+    for c in CASES {
+        let r = run(c.name, c.texture, c.seed, c.jitter);
         let (rm, rp) = r.truth_roughness;
+        let row = format!(
+            "{} | {}, {}, {}",
+            c.name,
+            c.texture.unwrap_or("default"),
+            c.seed,
+            c.jitter.map_or("default".to_string(), |j| format!("{j}°")),
+        );
         println!(
-            "| {name} | {}, {seed}, {} | {:.0} % | {:.1} % / {:.1} % | {} | {} | {} |",
-            texture.unwrap_or("default"),
-            jitter.map_or("default".to_string(), |j| format!("{j}°")),
+            "| {row} | {:.0} % | {:.1} % / {:.1} % | {} | {} | {} |",
             100.0 * r.foe_off_image,
             100.0 * rm,
             100.0 * rp,
@@ -192,25 +318,59 @@ fn field_estimator_on_rendered_sequences() {
             show(&r.foe),
             show(&r.centre)
         );
+        // The requirement: the field covers ≥ 98 % with median ≤ 3 % and p90 ≤ 10 % (widened
+        // by the truth's own roughness: the hedge at 1.5° is 2.0 % / 4.0 % rough).
         let f = &r.field;
-        // The requirement (median 3 %, p90 10 %), then the regression margin: +0.6 points on
-        // the median, ×1.3 + 1 point on p90 (renders are seeded; kernels differ in the last
-        // bits of the flow). Both widened by the truth's own roughness (the hedge at 1.5°:
-        // 2.0 % / 4.0 %).
-        let (med_max, p90_max) = (
-            (med + 0.6).min(3.0 + 100.0 * rm),
-            (1.3 * p90 + 1.0).min(10.0 + 100.0 * rp),
-        );
-        if !(f.coverage >= 0.98 && 100.0 * f.median <= med_max && 100.0 * f.p90 <= p90_max) {
-            failures.push(format!(
-                "{name} {texture:?} {seed} {jitter:?}: field {} (limits coverage 98 %, median {med_max:.1} %, p90 {p90_max:.1} %)",
-                show(f)
-            ));
+        if !(f.coverage >= 0.98 && f.median <= 0.03 + rm && f.p90 <= 0.10 + rp) {
+            failures.push(format!("{row}: field {} misses the requirement", show(f)));
         }
-        if name == "jitter_strong" && r.foe_off_image < 1.0 / 3.0 {
+        let mut check = |what: &str, got: f64, want: f64, margin: f64| {
+            // NaN fails: `!(x <= m)` is true for NaN.
+            if !((got - want).abs() <= margin) {
+                failures.push(format!(
+                    "{row}: {what} {got:.1} %, the README says {want:.1} % (± {margin:.1})"
+                ));
+            }
+        };
+        // Near the README's figures. Renders are seeded; the noise is the kernels' last bits
+        // (auto may pick another kernel on another CPU): ±(30 % + 0.3 points) on the field's
+        // median, ±(30 % + 0.5) on its p90, ±(30 % + 1) on the FOE and centre medians,
+        // ±8 points on coverage and on the off-image share.
+        check(
+            "field median",
+            100.0 * f.median,
+            c.field.0,
+            0.3 * c.field.0 + 0.3,
+        );
+        check("field p90", 100.0 * f.p90, c.field.1, 0.3 * c.field.1 + 0.5);
+        check("foe coverage", 100.0 * r.foe.coverage, c.foe.0, 8.0);
+        if c.foe.0 >= 10.0 {
+            check(
+                "foe median",
+                100.0 * r.foe.median,
+                c.foe.1,
+                0.3 * c.foe.1 + 1.0,
+            );
+        }
+        check(
+            "centre median",
+            100.0 * r.centre.median,
+            c.centre_median,
+            0.3 * c.centre_median + 1.0,
+        );
+        check("FOE off-image", 100.0 * r.foe_off_image, c.off_image, 8.0);
+        // The README's claim: the field estimate is the better one on every sequence.
+        let foe_median = if r.foe.coverage > 0.0 {
+            r.foe.median
+        } else {
+            f64::INFINITY
+        };
+        if !(f.median < foe_median && f.median < r.centre.median) {
             failures.push(format!(
-                "{name}: the flow's zero off-image on only {:.0} % of the frames",
-                100.0 * r.foe_off_image
+                "{row}: the field (median {:.2} %) is not better than foe ({:.2} %) and centre ({:.2} %)",
+                100.0 * f.median,
+                100.0 * r.foe.median,
+                100.0 * r.centre.median
             ));
         }
     }
