@@ -201,7 +201,13 @@ fn tau_foe_with_sign_count_foe() {
     // 0.183 / 2.881 px, 0.006 / 0.101 %) with a 1.5× margin.
     for (label, rot, slant, heading, bounds) in [
         ("rotation", true, false, false, (0.13, 1.0, 6e-5, 1e-3)),
-        ("rotation+slant+heading", true, true, true, (0.28, 4.3, 9e-5, 1.5e-3)),
+        (
+            "rotation+slant+heading",
+            true,
+            true,
+            true,
+            (0.28, 4.3, 9e-5, 1.5e-3),
+        ),
     ] {
         let (mut errs, mut foe_errs) = (Vec::new(), Vec::new());
         for _ in 0..120 {
@@ -231,8 +237,14 @@ fn tau_foe_with_sign_count_foe() {
         );
         let (bmf, bxf, bme, bxe) = bounds;
         assert_eq!(errs.len(), 120, "every case must keep its FOE inside");
-        assert!(mf < bmf && xf < bxf, "{label}: FOE error median {mf} max {xf} px");
-        assert!(me < bme && xe < bxe, "{label}: τ_foe error median {me} max {xe}");
+        assert!(
+            mf < bmf && xf < bxf,
+            "{label}: FOE error median {mf} max {xf} px"
+        );
+        assert!(
+            me < bme && xe < bxe,
+            "{label}: τ_foe error median {me} max {xe}"
+        );
     }
 }
 
@@ -307,7 +319,10 @@ fn tau_centre_bias_by_condition() {
     ];
     for (l, lay, centre, foe) in table {
         let r = get(l, lay);
-        for (what, got, want) in [("τ_centre", 100.0 * r.3, centre), ("τ_foe", 100.0 * r.4, foe)] {
+        for (what, got, want) in [
+            ("τ_centre", 100.0 * r.3, centre),
+            ("τ_foe", 100.0 * r.4, foe),
+        ] {
             assert!(
                 (got - want).abs() <= 0.2 * want + 0.01,
                 "{l}, {lay}: {what} |max| {got:.3} %, the README says {want:.3} %"

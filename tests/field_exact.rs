@@ -141,7 +141,10 @@ fn exact_fields_with_the_flows_zero_outside_the_image() {
     );
     // Achieved (seeded, README): the zero outside in all 200, median 5.5e-9, max 4.0e-8 (the
     // grid stores f32 displacements); asserted at 2×/1.5×.
-    assert_eq!(outside, 200, "the cases must leave the FOE out of the image");
+    assert_eq!(
+        outside, 200,
+        "the cases must leave the FOE out of the image"
+    );
     assert!(med < 1e-8 && worst < 6e-8, "median {med}, max {worst}");
 }
 
@@ -329,5 +332,8 @@ fn wide_angle_distortion_with_and_without_the_model() {
     // Achieved (seeded, README): with the model max 6e-9 (the field is exact in undistorted
     // coordinates); ignoring the lens median 5.7 %. Asserted at 2× / within 20 %.
     assert!(xw < 1.2e-8, "with the model: median {mw}, max {xw}");
-    assert!((0.045..0.069).contains(&mo), "ignoring a wide-angle lens: median {mo}");
+    assert!(
+        (0.045..0.069).contains(&mo),
+        "ignoring a wide-angle lens: median {mo}"
+    );
 }

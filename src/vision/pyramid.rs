@@ -166,7 +166,6 @@ impl PaddedImage {
         let c = d[i + self.stride] + fx * (d[i + self.stride + 1] - d[i + self.stride]);
         a + fy * (c - a)
     }
-
 }
 
 /// One pyramid level: the image and its Scharr gradients, all with the same padding.
