@@ -142,6 +142,59 @@ proptest! {
     }
 }
 
+/// The README's fuzzing table is what `fuzz/run.sh` measured: every target has a committed
+/// `fuzz/summary/<target>.txt`, and its README row shows that summary's executions, exec/s,
+/// edges, crashes and corpus size (a re-run that changes a figure fails here until the table
+/// is regenerated with `python3 fuzz/table.py`), and the machine it names is the README's.
+#[test]
+fn readme_fuzzing_table_is_the_committed_summaries() {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(repo.join("README.md")).unwrap();
+    for (name, _) in TARGETS {
+        let path = root().join("summary").join(format!("{name}.txt"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+            panic!("{}: {e} (run fuzz/build.sh && fuzz/run.sh)", path.display())
+        });
+        let field = |k: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(&format!("{k}: ")))
+                .unwrap_or_else(|| panic!("{}: no {k}", path.display()))
+                .trim()
+                .to_string()
+        };
+        let row = readme
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{name}`")))
+            .unwrap_or_else(|| panic!("README has no fuzzing row for {name}"));
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        for k in [
+            "executions",
+            "exec_per_s",
+            "edges",
+            "crashes",
+            "corpus_files",
+        ] {
+            let v = field(k);
+            assert!(
+                v.parse::<u64>().is_ok(),
+                "{name}: {k} {v:?} in {} is not a count",
+                path.display()
+            );
+            assert!(
+                cells
+                    .iter()
+                    .any(|c| c.split([' ', ',']).next() == Some(v.as_str())),
+                "{name}: README row {row:?} does not show {k} = {v}"
+            );
+        }
+        let machine = field("machine");
+        assert!(
+            readme.contains(&machine),
+            "README does not name the fuzzing machine {machine:?}"
+        );
+    }
+}
+
 /// Reads every message of the MCAP file `body` (a `bag_file` input without its selector byte).
 fn mcap_messages(body: &[u8]) -> (Vec<(i64, Vec<u8>)>, flow_docking::bag::ReadStats) {
     let dir = tempfile::tempdir().unwrap();
