@@ -6,8 +6,12 @@ preset, for reference), all on one core, interleaved round by round.
 Usage:
   python3 benches/compare_opencv.py [--sizes 320x240,640x480,1280x720] [--rounds 5] [--runs 20]
                                     [--frames A.png B.png] [--bin target/release/flow_docking]
-  python3 benches/compare_opencv.py --sequence RENDER_DIR [--rounds 5]   (whole pipeline vs DIS
-                                    over a `flow_docking render` sequence, thread CPU medians)
+  python3 benches/compare_opencv.py --sequence RENDER_DIR [--rounds 5] [--kernel K] [--core N]
+                                    (whole pipeline vs DIS ultrafast and OpenCV LK over a
+                                    `flow_docking render` sequence, thread CPU medians)
+
+--core N pins everything to core N (default 0); --kernel K (auto, portable, avx2, avx512, neon)
+is passed to `flow_docking bench --kernel` (--sequence only).
 
 Without --frames, each size's synthetic pair (textured wall, known homography) is rendered by
 `flow_docking bench --synthetic --save-pair`, so end-point errors (EPE) against ground truth
@@ -50,15 +54,18 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 cv2.setNumThreads(1)
-try:
-    os.sched_setaffinity(0, {0})  # same core as our bench (taskset -c 0)
-except (AttributeError, OSError):
-    pass
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+def pin(core):
+    try:
+        os.sched_setaffinity(0, {core})  # same core as our bench (taskset -c core)
+    except (AttributeError, OSError):
+        pass
+
+
 def run_ours(binary, a, b, args, flow_out=None):
-    cmd = ["taskset", "-c", "0", binary, "bench", "--frames", a, b, "--step", str(args.step),
+    cmd = ["taskset", "-c", str(args.core), binary, "bench", "--frames", a, b, "--step", str(args.step),
            "--window", str(args.window), "--levels", str(args.levels), "--runs", str(args.runs), "--json"]
     if flow_out:
         cmd += ["--flow-out", flow_out]
@@ -122,19 +129,41 @@ def time_dis(a, b, pts, args):
     return (float(np.median(times)), float(np.median(cpu))), fl, np.isfinite(fl).all(axis=1)
 
 
+def sequence_grid(binary, a_path, b_path, args):
+    """Our grid points (`bench --frames A B --flow-out`: step/window/levels as given)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = os.path.join(tmp, "grid.csv")
+        subprocess.run([binary, "bench", "--frames", a_path, b_path, "--step", str(args.step),
+                        "--window", str(args.window), "--levels", str(args.levels), "--runs", "1",
+                        "--json", "--flow-out", csv],
+                       check=True, capture_output=True, text=True, env=dict(os.environ, RUST_LOG="warn"))
+        return load_grid(csv)[0]
+
+
 def bench_sequence(binary, render_dir, args):
     """`--sequence DIR` (a `flow_docking render` output: frame_%05d.png + bag/): our whole
-    pipeline frame after frame over the bag (`bench --sequence`), and DIS ultrafast (flow
-    only) over the same consecutive frames, interleaved round by round on one core."""
+    pipeline frame after frame over the bag (`bench --sequence`, `--kernel` passed on), and,
+    over the same consecutive frames, DIS ultrafast (dense flow only) and OpenCV
+    calcOpticalFlowPyrLK on our grid points (flow only; same window/levels/criteria as
+    time_cv_lk, both frames' pyramids built per call), interleaved round by round on one core.
+    Per round: the median over the frames of each one's thread CPU time; reported: the median
+    over the rounds."""
     frames = sorted(f for f in os.listdir(render_dir) if f.startswith("frame_") and f.endswith(".png"))
     imgs = [cv2.imread(os.path.join(render_dir, f), cv2.IMREAD_GRAYSCALE) for f in frames]
     if len(imgs) < 2:
         raise SystemExit(f"{render_dir}: fewer than two frame_*.png")
-    ours, dis_cpu = [], []
+    pts = sequence_grid(binary, os.path.join(render_dir, frames[0]), os.path.join(render_dir, frames[1]), args)
+    p0 = pts.reshape(-1, 1, 2)
+    win = (args.window, args.window)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, args.iterations, args.epsilon)
+    cmd = ["taskset", "-c", str(args.core), binary, "bench", "--sequence", os.path.join(render_dir, "bag"),
+           "--runs", "1", "--json"]
+    if args.kernel:
+        cmd += ["--kernel", args.kernel]
+    ours, dis_cpu, lk_cpu, lk_p90, lk_valid = [], [], [], [], []
     for _ in range(args.rounds):
-        out = subprocess.run(["taskset", "-c", "0", binary, "bench", "--sequence",
-                              os.path.join(render_dir, "bag"), "--runs", "1", "--json"],
-                             check=True, capture_output=True, text=True).stdout
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+                             env=dict(os.environ, RUST_LOG="warn")).stdout
         ours.append(json.loads(out))
         dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
         per = []
@@ -143,6 +172,16 @@ def bench_sequence(binary, render_dir, args):
             dis.calc(a, b, None)
             per.append((time.thread_time() - c) * 1e3)
         dis_cpu.append(float(np.median(per)))
+        per, valid = [], []
+        for a, b in zip(imgs, imgs[1:]):
+            c = time.thread_time()
+            _, st, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, winSize=win, maxLevel=args.levels - 1,
+                                                criteria=crit)
+            per.append((time.thread_time() - c) * 1e3)
+            valid.append(int(st.sum()))
+        lk_cpu.append(float(np.median(per)))
+        lk_p90.append(float(np.percentile(per, 90)))
+        lk_valid.append(float(np.median(valid)))
     med = lambda k: float(np.median([r[k] for r in ours]))  # noqa: E731
     h, w = imgs[0].shape
     return {
@@ -152,6 +191,15 @@ def bench_sequence(binary, render_dir, args):
         "ours_grid_ms": float(np.median([r["stages"]["grid_ms"] for r in ours])),
         "dis_ultrafast_cpu_ms_median": float(np.median(dis_cpu)),
         "kernel": ours[0]["kernel"], "cpu": ours[0]["cpu"],
+        "kernel_requested": args.kernel or "auto", "kernel_source": ours[0].get("kernel_source"),
+        "kernels_chosen": sorted({r["kernel"] for r in ours}),
+        "ours_pipeline_wall_ms_median": med("frame_ms_median"),
+        "ours_stages_ms": {k: float(np.median([r["stages"][k] for r in ours])) for k in ours[0]["stages"]},
+        "grid_points": len(pts),
+        "opencv_lk_cpu_ms_median": float(np.median(lk_cpu)),
+        "opencv_lk_cpu_ms_p90": float(np.median(lk_p90)),
+        "opencv_lk_valid_median": float(np.median(lk_valid)),
+        "core": args.core,
     }
 
 
@@ -220,15 +268,25 @@ def main():
     ap.add_argument("--epsilon", type=float, default=0.01)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--sequence", help="a `flow_docking render` directory: time our whole pipeline "
-                    "over its bag and DIS ultrafast over its frames")
+                    "over its bag, DIS ultrafast and OpenCV LK (our grid) over its frames")
+    ap.add_argument("--kernel", choices=["auto", "portable", "avx2", "avx512", "neon"],
+                    help="--sequence: passed to `flow_docking bench --kernel` (default: the binary's, auto)")
+    ap.add_argument("--core", type=int, default=0, help="CPU core for everything (default 0)")
     args = ap.parse_args()
+    pin(args.core)
     if args.sequence:
         r = bench_sequence(args.bin, args.sequence, args)
         r["ratio_ours_to_dis"] = r["ours_pipeline_cpu_ms_median"] / r["dis_ultrafast_cpu_ms_median"]
+        r["ratio_opencv_lk_over_ours"] = r["opencv_lk_cpu_ms_median"] / r["ours_pipeline_cpu_ms_median"]
+        r["ratio_opencv_lk_over_ours_grid"] = r["opencv_lk_cpu_ms_median"] / r["ours_grid_ms"]
         print(json.dumps(r, indent=2) if args.json else
-              f"{r['sequence']} ({r['size']}, {r['frames']} pairs, {r['rounds']} rounds, {r['cpu']}, {r['kernel']}): "
-              f"our pipeline {r['ours_pipeline_cpu_ms_median']:.2f} ms/frame (p90 {r['ours_pipeline_cpu_ms_p90']:.2f}), "
-              f"DIS ultrafast flow only {r['dis_ultrafast_cpu_ms_median']:.2f} ms; ratio {r['ratio_ours_to_dis']:.2f}")
+              f"{r['sequence']} ({r['size']}, {r['frames']} pairs, {r['rounds']} rounds, {r['cpu']}, "
+              f"kernel {r['kernel']} ({r['kernel_source']})): "
+              f"our pipeline {r['ours_pipeline_cpu_ms_median']:.2f} ms/frame (p90 {r['ours_pipeline_cpu_ms_p90']:.2f}, "
+              f"grid LK {r['ours_grid_ms']:.2f}), DIS ultrafast flow only {r['dis_ultrafast_cpu_ms_median']:.2f} ms, "
+              f"OpenCV LK on our {r['grid_points']} grid points {r['opencv_lk_cpu_ms_median']:.2f} ms; "
+              f"ours/DIS {r['ratio_ours_to_dis']:.2f}, OpenCV LK/ours {r['ratio_opencv_lk_over_ours']:.2f} "
+              f"(/our grid LK {r['ratio_opencv_lk_over_ours_grid']:.2f})")
         return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

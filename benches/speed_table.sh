@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# Speed as users get it: our whole pipeline (`flow_docking bench --sequence`) against OpenCV DIS
+# ultrafast and OpenCV calcOpticalFlowPyrLK (our grid: step 5, window 15, 3 levels) over a
+# rendered floor_wall sequence (90 frames) at 320x240, 640x480 and 1280x720, for `--kernel auto`
+# and every SIMD tier this CPU has; one Markdown table on stdout (progress on stderr).
+#
+# Usage: benches/speed_table.sh
+# Environment: BIN (default target/release/flow_docking), CORE (the one core everything runs on,
+# default 1), ROUNDS (default 3), SIZES (default "320x240 640x480 1280x720"),
+# SPEED_DIR (renders and per-run JSON; default $TMPDIR/flow_docking_speed_table, renders reused).
+# Thread CPU medians per frame; each row is compare_opencv.py --sequence (median over ROUNDS
+# interleaved rounds of the per-frame median). "grid LK ms" is the pipeline's grid stage.
+set -euo pipefail
+HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+ROOT="$(dirname "$HERE")"
+BIN="${BIN:-$ROOT/target/release/flow_docking}"
+CORE="${CORE:-1}"
+ROUNDS="${ROUNDS:-3}"
+SIZES="${SIZES:-320x240 640x480 1280x720}"
+SPEED_DIR="${SPEED_DIR:-${TMPDIR:-/tmp}/flow_docking_speed_table}"
+FRAMES=90
+PY="${PYTHON:-python3}"
+
+[ -x "$BIN" ] || { echo "speed_table: $BIN not found (cargo build --release)" >&2; exit 1; }
+mkdir -p "$SPEED_DIR/json"
+
+has_flag() { grep -m1 -E '^flags' /proc/cpuinfo 2>/dev/null | grep -qw "$1"; }
+KERNELS="auto portable"
+SKIPPED=""
+for k in avx2 avx512; do
+    flag=$k; [ "$k" = avx512 ] && flag=avx512f
+    if has_flag "$flag"; then KERNELS="$KERNELS $k"; else SKIPPED="$SKIPPED $k"; fi
+done
+
+log() { echo "speed_table: $*" >&2; }
+log "binary $BIN ($(stat -c '%y' "$BIN" | cut -d. -f1), sha256 $(sha256sum "$BIN" | cut -c1-12)); core $CORE; rounds $ROUNDS"
+log "load average at start: $(cut -d' ' -f1-3 /proc/loadavg)"
+for k in $SKIPPED; do log "kernel $k: SKIPPED (CPU lacks ${k/avx512/avx512f})"; done
+
+for size in $SIZES; do
+    dir="$SPEED_DIR/floor_wall_$size"
+    last=$(printf '%s/frame_%05d.png' "$dir" $((FRAMES - 1)))
+    if [ -f "$last" ] && [ -d "$dir/bag" ]; then
+        log "$size: reusing $dir"
+    else
+        rm -rf "$dir"
+        log "$size: rendering floor_wall into $dir"
+        taskset -c "$CORE" "$BIN" render floor_wall --out "$dir" --size "$size" --frames "$FRAMES" >&2
+    fi
+    for k in $KERNELS; do
+        log "$size kernel $k ..."
+        taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
+            --rounds "$ROUNDS" --kernel "$k" --core "$CORE" --json > "$SPEED_DIR/json/${size}_$k.json"
+    done
+done
+log "load average at end: $(cut -d' ' -f1-3 /proc/loadavg)"
+
+"$PY" - "$SPEED_DIR/json" "$SIZES" "$KERNELS" "$SKIPPED" <<'EOF'
+import json, os, sys
+jdir, sizes, kernels, skipped = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4].split()
+rows, cpu, notes = {}, None, []
+print("| size | kernel | our pipeline ms (median, p90) | grid LK ms | DIS ultrafast ms | OpenCV LK ms | ours÷DIS | OpenCV LK÷ours |")
+print("|---|---|---|---|---|---|---|---|")
+for size in sizes:
+    for k in kernels + skipped:
+        if k in skipped:
+            print(f"| {size} | {k} | SKIPPED (CPU lacks {'avx512f' if k == 'avx512' else k}) | | | | | |")
+            continue
+        with open(os.path.join(jdir, f"{size}_{k}.json")) as f:
+            r = json.load(f)
+        rows[(size, k)] = r
+        cpu = cpu or r["cpu"]
+        name = k if k != "auto" else f"auto → {'/'.join(r['kernels_chosen'])}"
+        print(f"| {size} | {name} | {r['ours_pipeline_cpu_ms_median']:.2f} ({r['ours_pipeline_cpu_ms_p90']:.2f}) "
+              f"| {r['ours_grid_ms']:.2f} | {r['dis_ultrafast_cpu_ms_median']:.2f} | {r['opencv_lk_cpu_ms_median']:.1f} "
+              f"| {r['ratio_ours_to_dis']:.2f} | {r['ratio_opencv_lk_over_ours']:.1f} |")
+    forced = {k: rows[(size, k)] for k in kernels if k != "auto" and (size, k) in rows}
+    if (size, "auto") in rows and forced:
+        a = rows[(size, "auto")]
+        best = min(forced, key=lambda k: forced[k]["ours_pipeline_cpu_ms_median"])
+        chose = "/".join(a["kernels_chosen"])
+        notes.append(f"{size}: auto chose {chose} ({a['kernel_source']}); fastest forced kernel here: {best} "
+                     f"({forced[best]['ours_pipeline_cpu_ms_median']:.2f} ms)"
+                     + ("" if chose == best else "  <-- auto did not choose the fastest"))
+print()
+print(f"CPU: {cpu}. Thread CPU time per frame on one core, floor_wall, {rows and next(iter(rows.values()))['frames']} "
+      f"frame pairs, median over {rows and next(iter(rows.values()))['rounds']} interleaved rounds; "
+      "OpenCV LK = calcOpticalFlowPyrLK on our grid points (step 5, window 15, 3 levels, 10 iterations, eps 0.01, "
+      "both pyramids built per call), DIS = dense flow only; OpenCV LK÷ours is over our whole pipeline.")
+for n in notes:
+    print(n)
+EOF
