@@ -597,6 +597,85 @@ impl Supervisor {
         self.blind_frame(stamp, dt, v_mean, 0.0, reason)
     }
 
+    /// One frame of the stand-off observer (see the module docs): advance it by the distance
+    /// driven, then feed it τ·v when the speed is known and the τ precise enough; an
+    /// implausible jump of τ·v against the prediction, `implausible_frames` times in a row,
+    /// aborts (`Err`, the command to send).
+    #[allow(clippy::too_many_arguments)]
+    fn observe_standoff(
+        &mut self,
+        stamp: f64,
+        dt: f64,
+        v_interval: f64,
+        measured_speed: Option<f64>,
+        measured: bool,
+        d: f64,
+        tau: f64,
+        se: f64,
+    ) -> Result<(), Command> {
+        self.observer.advance(v_interval * dt);
+        // Without odometry the speed is only known well near steady state (the lag model's
+        // error scales with |command − model|): feed the observer only then.
+        let speed_known =
+            measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
+        if measured
+            && self.armed
+            && speed_known
+            && d > 0.0
+            && tau.is_finite()
+            && tau > 0.0
+            && v_interval >= self.params.min_speed.max(1e-6)
+        {
+            let z_meas = tau * v_interval;
+            let z_pred = self.observer.z().filter(|z| *z > 0.0);
+            // Relative errors of τ: about the measurement, se(D)/D, and about the prediction,
+            // se(D)/D̂ with D̂ = D·z_meas/Ẑ the divergence Ẑ implies. The weight uses the latter
+            // only: weighting by se/D of the measurement favours overestimated divergences,
+            // which look more precise (40 rendered trials stopped 5.57 cm from the wall for a
+            // 5 cm stand-off with it, 5.04 cm without). The gate needs both: a τ that is
+            // imprecise either way is not a wall position — an underestimated divergence
+            // (blurred texture close up) must not push Ẑ out, which would drive the robot on.
+            // An estimate without a standard error gets DEFAULT_REL_ERROR.
+            let (rel_meas, rel) = if se.is_nan() {
+                (DEFAULT_REL_ERROR, DEFAULT_REL_ERROR)
+            } else {
+                (se / d, se / z_pred.map_or(d, |z| d * z_meas / z))
+            };
+            // An imprecise τ neither enters the observer nor counts as a jump.
+            let max_rel = self.params.standoff_max_rel_error;
+            if rel <= max_rel && rel_meas <= max_rel {
+                if let Some(z_hat) = z_pred {
+                    let r = self.params.tau_jump_ratio;
+                    if z_meas > z_hat * r || z_meas < z_hat / r {
+                        self.implausible_count += 1;
+                        if self.implausible_count >= self.params.implausible_frames as u32 {
+                            log::warn!(
+                                "supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted"
+                            );
+                            return Err(self.abort(stamp, Reason::ImplausibleTau));
+                        }
+                    } else {
+                        self.implausible_count = 0;
+                    }
+                }
+                self.observer.push(z_meas, rel, z_pred);
+                log::trace!(
+                    "observer: τ·v {z_meas:.3} m (rel {rel:.3}, {rel_meas:.3}), predicted {z_pred:?}, {} in window",
+                    self.observer.walls.len()
+                );
+            } else {
+                log::trace!(
+                    "observer: τ·v {z_meas:.3} m not used (rel {rel:.3}, {rel_meas:.3} > {max_rel})"
+                );
+            }
+        } else if measured && self.armed {
+            log::trace!(
+                "observer: no measurement (speed known {speed_known}, d {d:.4}, τ {tau:.3}, v {v_interval:.3})"
+            );
+        }
+        Ok(())
+    }
+
     /// One estimate (one frame pair) → the speed command for the next interval.
     pub fn on_estimate(&mut self, est: &Estimate, measured_speed: Option<f64>) -> Command {
         if self.state != DockState::Approaching {
@@ -756,65 +835,10 @@ impl Supervisor {
             self.receding_count = 0;
         }
         // Stand-off observer.
-        self.observer.advance(v_interval * dt);
-        // Without odometry the speed is only known well near steady state (the lag model's
-        // error scales with |command − model|): feed the observer only then.
-        let speed_known =
-            measured_speed.is_some() || (self.v_acting - v_interval).abs() <= 0.2 * v_interval;
-        if measured
-            && self.armed
-            && speed_known
-            && d > 0.0
-            && tau.is_finite()
-            && tau > 0.0
-            && v_interval >= self.params.min_speed.max(1e-6)
+        if let Err(c) =
+            self.observe_standoff(stamp, dt, v_interval, measured_speed, measured, d, tau, se)
         {
-            let z_meas = tau * v_interval;
-            let z_pred = self.observer.z().filter(|z| *z > 0.0);
-            // Relative errors of τ: about the measurement, se(D)/D, and about the prediction,
-            // se(D)/D̂ with D̂ = D·z_meas/Ẑ the divergence Ẑ implies. The weight uses the latter
-            // only: weighting by se/D of the measurement favours overestimated divergences,
-            // which look more precise (40 rendered trials stopped 5.57 cm from the wall for a
-            // 5 cm stand-off with it, 5.04 cm without). The gate needs both: a τ that is
-            // imprecise either way is not a wall position — an underestimated divergence
-            // (blurred texture close up) must not push Ẑ out, which would drive the robot on.
-            // An estimate without a standard error gets DEFAULT_REL_ERROR.
-            let (rel_meas, rel) = if se.is_nan() {
-                (DEFAULT_REL_ERROR, DEFAULT_REL_ERROR)
-            } else {
-                (se / d, se / z_pred.map_or(d, |z| d * z_meas / z))
-            };
-            // An imprecise τ neither enters the observer nor counts as a jump.
-            let max_rel = self.params.standoff_max_rel_error;
-            if rel <= max_rel && rel_meas <= max_rel {
-                if let Some(z_hat) = z_pred {
-                    let r = self.params.tau_jump_ratio;
-                    if z_meas > z_hat * r || z_meas < z_hat / r {
-                        self.implausible_count += 1;
-                        if self.implausible_count >= self.params.implausible_frames as u32 {
-                            log::warn!(
-                                "supervisor: τ·v = {z_meas:.3} m against {z_hat:.3} m predicted"
-                            );
-                            return self.abort(stamp, Reason::ImplausibleTau);
-                        }
-                    } else {
-                        self.implausible_count = 0;
-                    }
-                }
-                self.observer.push(z_meas, rel, z_pred);
-                log::trace!(
-                    "observer: τ·v {z_meas:.3} m (rel {rel:.3}, {rel_meas:.3}), predicted {z_pred:?}, {} in window",
-                    self.observer.walls.len()
-                );
-            } else {
-                log::trace!(
-                    "observer: τ·v {z_meas:.3} m not used (rel {rel:.3}, {rel_meas:.3} > {max_rel})"
-                );
-            }
-        } else if measured && self.armed {
-            log::trace!(
-                "observer: no measurement (speed known {speed_known}, d {d:.4}, τ {tau:.3}, v {v_interval:.3})"
-            );
+            return c;
         }
         // The law (eq. 30).
         let v_before = self.v;
