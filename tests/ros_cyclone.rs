@@ -137,8 +137,16 @@ fn cyclone_camera_and_base_dock_with_the_node() {
         .find(|s| s["state"] != "approaching")
         .map(|s| format!("{} ({})", s["state"], s["reason"]));
     println!("end state {end:?}, camera {final_z:.3} m from the wall");
-    assert!(final_z > 0.02, "the robot hit the wall");
-    assert!(final_z < 0.6, "stopped too far ({final_z:.2} m)");
+    // README (4 runs, 2026-12-21): docked (standoff_reached), camera 4.1–4.5 cm from the wall
+    // for the 5 cm stand-off; asserted: docked, within ±2 cm.
+    assert!(
+        end.as_deref().is_some_and(|e| e.contains("docked")),
+        "ended {end:?}"
+    );
+    assert!(
+        (final_z - 0.05).abs() <= 0.02,
+        "stopped {final_z:.3} m from the wall for a 0.05 m stand-off"
+    );
 
     // The status decoded by Cyclone carries the values: τ against the peer's truth (by stamp).
     let mut rel = Vec::new();
@@ -179,8 +187,9 @@ fn cyclone_camera_and_base_dock_with_the_node() {
         100.0 * m,
         100.0 * p
     );
+    // README (4 runs): median 0.6–0.7 % over ~240 frames; asserted < 2 % over ≥ 150 frames.
     assert!(
-        rel.len() >= 10 && m < 0.25,
+        rel.len() >= 150 && m < 0.02,
         "tau error median {m:.3} over {} frames",
         rel.len()
     );
