@@ -304,25 +304,11 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
     {
         return Err(ScenarioError::BadFrames(n));
     }
-    let seed = opts.seed;
-    let ts = |k: u64| mix64(seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
     if let Some(j) = opts.jitter_deg
         && !(j.is_finite() && (0.0..=10.0).contains(&j))
     {
         return Err(ScenarioError::BadJitter(j));
     }
-    let jit = |default: Jitter| match opts.jitter_deg {
-        Some(d) => {
-            let r = d.to_radians();
-            Jitter {
-                yaw: r,
-                pitch: r,
-                roll: 0.5 * r,
-            }
-        }
-        None => default,
-    };
-    let target = |default: ProceduralSpec| target_texture(opts.texture.as_deref(), ts(1), default);
     // ≈ 60° horizontal field of view unless the paper fixes f.
     let f_per_width = if name == "fig5" { 188.0 / 320.0 } else { 0.875 };
     let f = f_per_width * w as f64;
@@ -335,334 +321,22 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
         cy: (h as f64 - 1.0) / 2.0,
         distortion: crate::camera::Distortion::None,
     };
-    let indoor = Jitter {
-        yaw: 0.001,
-        pitch: 0.001,
-        roll: 0.0,
+    let e = Env {
+        opts,
+        fps,
+        seed: opts.seed,
     };
-    let outdoor = Jitter {
-        yaw: 0.0025,
-        pitch: 0.0025,
-        roll: 0.002,
-    };
-    let mild = Effects {
-        noise_sigma: 1.0,
-        seed: ts(99),
-        ..Effects::default()
-    };
-    let outdoor_fx = Effects {
-        noise_sigma: 2.0,
-        gain_sigma: 0.01,
-        offset_sigma: 0.5,
-        seed: ts(99),
-        ..Effects::default()
-    };
-    let fwd = Vector3::x();
-
     let (description, scene, poses, effects) = match name {
-        "looming_wall" => {
-            let n = opts.frames.unwrap_or(90);
-            let mut s = Scene::new(200.0);
-            s.add_wall(
-                3.0,
-                0.0,
-                16.0,
-                [-4.0, 6.0],
-                target(ProceduralSpec::mottled(ts(1)))?,
-            );
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 1.0),
-                fwd,
-                0.03,
-                n,
-                0.0,
-                jit(indoor),
-                ts(2),
-            );
-            (
-                "heavily textured wall, 3 cm/frame from 3 m, indoor yaw/pitch jitter",
-                s,
-                poses,
-                mild,
-            )
-        }
-        "looming_bush" => {
-            let n = opts.frames.unwrap_or(65);
-            let mut s = Scene::new(225.0);
-            s.add_wall(
-                9.0,
-                0.0,
-                40.0,
-                [0.0, 5.0],
-                target(ProceduralSpec::bush(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 1.0),
-                fwd,
-                0.13,
-                n,
-                0.0,
-                jit(outdoor),
-                ts(2),
-            );
-            (
-                "bush/hedge with grass floor, 13 cm/frame from 9 m, yaw/pitch/roll jitter",
-                s,
-                poses,
-                outdoor_fx,
-            )
-        }
-        "looming_bricks" => {
-            let n = opts.frames.unwrap_or(41);
-            let mut s = Scene::new(225.0);
-            s.add_wall(
-                9.0,
-                0.0,
-                40.0,
-                [0.0, 6.0],
-                target(ProceduralSpec::bricks(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 1.0),
-                fwd,
-                0.205,
-                n,
-                0.0,
-                jit(outdoor),
-                ts(2),
-            );
-            (
-                "brick wall with grass floor, 20.5 cm/frame from 9 m, yaw/pitch/roll jitter",
-                s,
-                poses,
-                outdoor_fx,
-            )
-        }
-        "fig5" => {
-            let n = opts.frames.unwrap_or(105);
-            let mut s = Scene::new(200.0);
-            s.add_wall(
-                2.4,
-                0.0,
-                40.0,
-                [-10.0, 12.0],
-                target(ProceduralSpec::mottled(ts(1)))?,
-            );
-            // 0.5 m/s along the heading from 2.4 m (τ ≤ 4.8 s: for |ω_y| ≤ 0.1 rad/s a zero of
-            // the flow exists, T/Z ≥ 2|ω_y|, and lies inside a 188 px-focal image, eq. 23);
-            // yaw rate uniform in [−0.1, 0.1] rad/s per frame, its sign flipped when the
-            // heading would leave ±0.05 rad (stays ~fronto-parallel).
-            let dt = 1.0 / fps;
-            let step = 0.5 * dt;
-            let mut rng = ChaCha8Rng::seed_from_u64(ts(2));
-            let mut p = Vector3::new(0.0, 0.0, 1.0);
-            let mut yaw = 0.0f64;
-            let mut poses = Vec::with_capacity(n);
-            for kk in 0..n {
-                if kk > 0 {
-                    let mut w: f64 = rng.random_range(-0.1..=0.1);
-                    if (yaw + w * dt).abs() > 0.05 {
-                        w = -w;
-                    }
-                    // Move along the mean heading of the interval, then turn.
-                    let mid = yaw + 0.5 * w * dt;
-                    p += Vector3::new(mid.cos(), mid.sin(), 0.0) * step;
-                    yaw += w * dt;
-                }
-                poses.push(CameraPose::new(p.x, p.y, p.z, yaw, 0.0, 0.0));
-            }
-            (
-                "Fig. 5: fronto-parallel wall from 2.4 m, f = 188 px, 0.5 m/s, random |ω_y| ≤ 0.1 rad/s",
-                s,
-                poses,
-                Effects::default(),
-            )
-        }
-        "floor_wall" => {
-            let n = opts.frames.unwrap_or(170);
-            let mut s = Scene::new(190.0);
-            s.add_wall(
-                4.0,
-                0.0,
-                20.0,
-                [0.0, 2.5],
-                target(ProceduralSpec::mottled(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 0.3),
-                fwd,
-                0.02,
-                n,
-                0.04,
-                jit(indoor),
-                ts(2),
-            );
-            (
-                "textured wall above a visible gravel floor, camera 0.3 m high tilted 2.3° down, 2 cm/frame from 4 m",
-                s,
-                poses,
-                mild,
-            )
-        }
-        "jitter_strong" => {
-            let n = opts.frames.unwrap_or(100);
-            let mut s = Scene::new(200.0);
-            s.add_wall(
-                3.0,
-                0.0,
-                16.0,
-                [0.0, 5.0],
-                target(ProceduralSpec::mottled(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 1.2),
-                fwd,
-                0.025,
-                n,
-                0.0,
-                jit(Jitter {
-                    yaw: 0.6f64.to_radians(),
-                    pitch: 0.6f64.to_radians(),
-                    roll: 0.3f64.to_radians(),
-                }),
-                ts(2),
-            );
-            (
-                "textured wall, 2.5 cm/frame from 3 m at 15 fps, strong yaw/pitch jitter (σ 0.6°): the flow's zero often off-image",
-                s,
-                poses,
-                mild,
-            )
-        }
-        "floor_close" => {
-            let n = opts.frames.unwrap_or(120);
-            let mut s = Scene::new(190.0);
-            s.add_wall(
-                3.0,
-                0.0,
-                20.0,
-                [0.0, 3.0],
-                target(ProceduralSpec::bricks(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 0.15),
-                fwd,
-                0.02,
-                n,
-                0.0,
-                jit(indoor),
-                ts(2),
-            );
-            (
-                "wall above a gravel floor, camera 0.15 m high: the floor starts just below the FOE, 2 cm/frame from 3 m",
-                s,
-                poses,
-                mild,
-            )
-        }
-        "slanted_wall" => {
-            let n = opts.frames.unwrap_or(120);
-            let mut s = Scene::new(190.0);
-            s.add_wall(
-                3.0,
-                20f64.to_radians(),
-                20.0,
-                [0.0, 3.0],
-                target(ProceduralSpec::bricks(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 0.4),
-                fwd,
-                0.02,
-                n,
-                0.0,
-                jit(indoor),
-                ts(2),
-            );
-            (
-                "brick wall slanted 20° to the path, gravel floor, 2 cm/frame from 3 m",
-                s,
-                poses,
-                mild,
-            )
-        }
-        "hedge" => {
-            let n = opts.frames.unwrap_or(110);
-            let mut s = Scene::new(225.0);
-            s.add_corrugated_wall(
-                4.0,
-                0.12,
-                0.9,
-                6,
-                20.0,
-                [0.0, 2.5],
-                target(ProceduralSpec::bush(ts(1)))?,
-            );
-            s.add_floor(tex(ProceduralSpec::grass(ts(3))), 0.9);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 0.6),
-                fwd,
-                0.03,
-                n,
-                0.0,
-                jit(outdoor),
-                ts(2),
-            );
-            (
-                "non-planar hedge (bush texture on a ±12 cm relief), grass floor, 3 cm/frame from 4 m, outdoor jitter",
-                s,
-                poses,
-                outdoor_fx,
-            )
-        }
-        _ => {
-            // "pallet"
-            let n = opts.frames.unwrap_or(150);
-            let mut s = Scene::new(190.0);
-            s.add_corrugated_wall(
-                5.0,
-                0.05,
-                0.5,
-                6,
-                12.0,
-                [0.0, 3.0],
-                tex(ProceduralSpec::bricks(ts(1))),
-            );
-            let load = target_texture(
-                opts.texture.as_deref(),
-                ts(4),
-                ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 1024, ts(4)),
-            )?;
-            s.add_box(
-                Vector3::new(4.0, 0.0, 0.0),
-                [0.8, 1.2, 1.0],
-                0.0,
-                load,
-                "pallet",
-            );
-            s.add_floor(tex(ProceduralSpec::gravel(ts(3))), 0.85);
-            let poses = straight_approach(
-                Vector3::new(0.0, 0.0, 0.5),
-                fwd,
-                0.02,
-                n,
-                0.0,
-                jit(indoor),
-                ts(2),
-            );
-            (
-                "pallet load (box front at 3.6 m) proud of a corrugated brick wall, floor, 2 cm/frame",
-                s,
-                poses,
-                mild,
-            )
-        }
+        "looming_wall" => looming_wall(&e)?,
+        "looming_bush" => looming_bush(&e)?,
+        "looming_bricks" => looming_bricks(&e)?,
+        "fig5" => fig5(&e)?,
+        "floor_wall" => floor_wall(&e)?,
+        "jitter_strong" => jitter_strong(&e)?,
+        "floor_close" => floor_close(&e)?,
+        "slanted_wall" => slanted_wall(&e)?,
+        "hedge" => hedge(&e)?,
+        _ => pallet(&e)?,
     };
     Ok(Scenario {
         name: name.to_string(),
@@ -675,6 +349,394 @@ pub fn build(name: &str, opts: &ScenarioOptions) -> Result<Scenario, ScenarioErr
         effects,
         supersample: 2,
     })
+}
+
+/// A scenario's parts: description, scene, camera poses, sensor effects.
+type Parts = (&'static str, Scene, Vec<CameraPose>, Effects);
+
+/// Indoor vehicle jitter (rad, σ of the walk per frame).
+const INDOOR: Jitter = Jitter {
+    yaw: 0.001,
+    pitch: 0.001,
+    roll: 0.0,
+};
+/// Outdoor vehicle jitter.
+const OUTDOOR: Jitter = Jitter {
+    yaw: 0.0025,
+    pitch: 0.0025,
+    roll: 0.002,
+};
+
+/// What every scenario's builder reads: the options, the frame rate and the seed.
+struct Env<'a> {
+    opts: &'a ScenarioOptions,
+    fps: f64,
+    seed: u64,
+}
+
+impl Env<'_> {
+    /// The seed of part `k` of the scenario (textures, poses, noise), from the batch seed.
+    fn ts(&self, k: u64) -> u64 {
+        mix64(self.seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+    }
+
+    /// Frames: the option, else the scenario's default.
+    fn frames(&self, default: usize) -> usize {
+        self.opts.frames.unwrap_or(default)
+    }
+
+    /// The vehicle jitter: `--jitter` degrees (roll half) when given, else `default`.
+    fn jit(&self, default: Jitter) -> Jitter {
+        match self.opts.jitter_deg {
+            Some(d) => {
+                let r = d.to_radians();
+                Jitter {
+                    yaw: r,
+                    pitch: r,
+                    roll: 0.5 * r,
+                }
+            }
+            None => default,
+        }
+    }
+
+    /// The target surface's texture: `--texture` when given, else `default`.
+    fn target(&self, default: ProceduralSpec) -> Result<Arc<Texture>, ScenarioError> {
+        target_texture(self.opts.texture.as_deref(), self.ts(1), default)
+    }
+
+    /// Mild indoor sensor noise.
+    fn mild(&self) -> Effects {
+        Effects {
+            noise_sigma: 1.0,
+            seed: self.ts(99),
+            ..Effects::default()
+        }
+    }
+
+    /// Outdoor sensor noise with gain and offset flicker.
+    fn outdoor_fx(&self) -> Effects {
+        Effects {
+            noise_sigma: 2.0,
+            gain_sigma: 0.01,
+            offset_sigma: 0.5,
+            seed: self.ts(99),
+            ..Effects::default()
+        }
+    }
+}
+
+fn looming_wall(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(90);
+    let mut s = Scene::new(200.0);
+    s.add_wall(
+        3.0,
+        0.0,
+        16.0,
+        [-4.0, 6.0],
+        e.target(ProceduralSpec::mottled(e.ts(1)))?,
+    );
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::x(),
+        0.03,
+        n,
+        0.0,
+        e.jit(INDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "heavily textured wall, 3 cm/frame from 3 m, indoor yaw/pitch jitter",
+        s,
+        poses,
+        e.mild(),
+    ))
+}
+
+fn looming_bush(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(65);
+    let mut s = Scene::new(225.0);
+    s.add_wall(
+        9.0,
+        0.0,
+        40.0,
+        [0.0, 5.0],
+        e.target(ProceduralSpec::bush(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::grass(e.ts(3))), 0.9);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::x(),
+        0.13,
+        n,
+        0.0,
+        e.jit(OUTDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "bush/hedge with grass floor, 13 cm/frame from 9 m, yaw/pitch/roll jitter",
+        s,
+        poses,
+        e.outdoor_fx(),
+    ))
+}
+
+fn looming_bricks(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(41);
+    let mut s = Scene::new(225.0);
+    s.add_wall(
+        9.0,
+        0.0,
+        40.0,
+        [0.0, 6.0],
+        e.target(ProceduralSpec::bricks(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::grass(e.ts(3))), 0.9);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::x(),
+        0.205,
+        n,
+        0.0,
+        e.jit(OUTDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "brick wall with grass floor, 20.5 cm/frame from 9 m, yaw/pitch/roll jitter",
+        s,
+        poses,
+        e.outdoor_fx(),
+    ))
+}
+
+fn fig5(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(105);
+    let mut s = Scene::new(200.0);
+    s.add_wall(
+        2.4,
+        0.0,
+        40.0,
+        [-10.0, 12.0],
+        e.target(ProceduralSpec::mottled(e.ts(1)))?,
+    );
+    // 0.5 m/s along the heading from 2.4 m (τ ≤ 4.8 s: for |ω_y| ≤ 0.1 rad/s a zero of
+    // the flow exists, T/Z ≥ 2|ω_y|, and lies inside a 188 px-focal image, eq. 23);
+    // yaw rate uniform in [−0.1, 0.1] rad/s per frame, its sign flipped when the
+    // heading would leave ±0.05 rad (stays ~fronto-parallel).
+    let dt = 1.0 / e.fps;
+    let step = 0.5 * dt;
+    let mut rng = ChaCha8Rng::seed_from_u64(e.ts(2));
+    let mut p = Vector3::new(0.0, 0.0, 1.0);
+    let mut yaw = 0.0f64;
+    let mut poses = Vec::with_capacity(n);
+    for kk in 0..n {
+        if kk > 0 {
+            let mut w: f64 = rng.random_range(-0.1..=0.1);
+            if (yaw + w * dt).abs() > 0.05 {
+                w = -w;
+            }
+            // Move along the mean heading of the interval, then turn.
+            let mid = yaw + 0.5 * w * dt;
+            p += Vector3::new(mid.cos(), mid.sin(), 0.0) * step;
+            yaw += w * dt;
+        }
+        poses.push(CameraPose::new(p.x, p.y, p.z, yaw, 0.0, 0.0));
+    }
+    Ok((
+        "Fig. 5: fronto-parallel wall from 2.4 m, f = 188 px, 0.5 m/s, random |ω_y| ≤ 0.1 rad/s",
+        s,
+        poses,
+        Effects::default(),
+    ))
+}
+
+fn floor_wall(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(170);
+    let mut s = Scene::new(190.0);
+    s.add_wall(
+        4.0,
+        0.0,
+        20.0,
+        [0.0, 2.5],
+        e.target(ProceduralSpec::mottled(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 0.3),
+        Vector3::x(),
+        0.02,
+        n,
+        0.04,
+        e.jit(INDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "textured wall above a visible gravel floor, camera 0.3 m high tilted 2.3° down, 2 cm/frame from 4 m",
+        s,
+        poses,
+        e.mild(),
+    ))
+}
+
+fn jitter_strong(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(100);
+    let mut s = Scene::new(200.0);
+    s.add_wall(
+        3.0,
+        0.0,
+        16.0,
+        [0.0, 5.0],
+        e.target(ProceduralSpec::mottled(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 1.2),
+        Vector3::x(),
+        0.025,
+        n,
+        0.0,
+        e.jit(Jitter {
+            yaw: 0.6f64.to_radians(),
+            pitch: 0.6f64.to_radians(),
+            roll: 0.3f64.to_radians(),
+        }),
+        e.ts(2),
+    );
+    Ok((
+        "textured wall, 2.5 cm/frame from 3 m at 15 fps, strong yaw/pitch jitter (σ 0.6°): the flow's zero often off-image",
+        s,
+        poses,
+        e.mild(),
+    ))
+}
+
+fn floor_close(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(120);
+    let mut s = Scene::new(190.0);
+    s.add_wall(
+        3.0,
+        0.0,
+        20.0,
+        [0.0, 3.0],
+        e.target(ProceduralSpec::bricks(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 0.15),
+        Vector3::x(),
+        0.02,
+        n,
+        0.0,
+        e.jit(INDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "wall above a gravel floor, camera 0.15 m high: the floor starts just below the FOE, 2 cm/frame from 3 m",
+        s,
+        poses,
+        e.mild(),
+    ))
+}
+
+fn slanted_wall(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(120);
+    let mut s = Scene::new(190.0);
+    s.add_wall(
+        3.0,
+        20f64.to_radians(),
+        20.0,
+        [0.0, 3.0],
+        e.target(ProceduralSpec::bricks(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 0.4),
+        Vector3::x(),
+        0.02,
+        n,
+        0.0,
+        e.jit(INDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "brick wall slanted 20° to the path, gravel floor, 2 cm/frame from 3 m",
+        s,
+        poses,
+        e.mild(),
+    ))
+}
+
+fn hedge(e: &Env) -> Result<Parts, ScenarioError> {
+    let n = e.frames(110);
+    let mut s = Scene::new(225.0);
+    s.add_corrugated_wall(
+        4.0,
+        0.12,
+        0.9,
+        6,
+        20.0,
+        [0.0, 2.5],
+        e.target(ProceduralSpec::bush(e.ts(1)))?,
+    );
+    s.add_floor(tex(ProceduralSpec::grass(e.ts(3))), 0.9);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 0.6),
+        Vector3::x(),
+        0.03,
+        n,
+        0.0,
+        e.jit(OUTDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "non-planar hedge (bush texture on a ±12 cm relief), grass floor, 3 cm/frame from 4 m, outdoor jitter",
+        s,
+        poses,
+        e.outdoor_fx(),
+    ))
+}
+
+fn pallet(e: &Env) -> Result<Parts, ScenarioError> {
+    // "pallet"
+    let n = e.frames(150);
+    let mut s = Scene::new(190.0);
+    s.add_corrugated_wall(
+        5.0,
+        0.05,
+        0.5,
+        6,
+        12.0,
+        [0.0, 3.0],
+        tex(ProceduralSpec::bricks(e.ts(1))),
+    );
+    let load = target_texture(
+        e.opts.texture.as_deref(),
+        e.ts(4),
+        ProceduralSpec::new(ProceduralKind::Mottled, 2.0, 1024, e.ts(4)),
+    )?;
+    s.add_box(
+        Vector3::new(4.0, 0.0, 0.0),
+        [0.8, 1.2, 1.0],
+        0.0,
+        load,
+        "pallet",
+    );
+    s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
+    let poses = straight_approach(
+        Vector3::new(0.0, 0.0, 0.5),
+        Vector3::x(),
+        0.02,
+        n,
+        0.0,
+        e.jit(INDOOR),
+        e.ts(2),
+    );
+    Ok((
+        "pallet load (box front at 3.6 m) proud of a corrugated brick wall, floor, 2 cm/frame",
+        s,
+        poses,
+        e.mild(),
+    ))
 }
 
 #[cfg(test)]
