@@ -272,20 +272,56 @@ const EXPECTED: &[(&str, &str, Option<f64>)] = &[
     ("30 % random frame drops", "docked (standoff_reached)", None),
     ("duplicated stamps", "aborted (bad_stamp)", Some(0.01)),
     ("reordered frames", "aborted (bad_stamp)", Some(0.07)),
-    ("stamps jump backwards 1 s", "aborted (bad_stamp)", Some(0.01)),
+    (
+        "stamps jump backwards 1 s",
+        "aborted (bad_stamp)",
+        Some(0.01),
+    ),
     ("stamps jump +10 s", "aborted (bad_stamp)", Some(0.01)),
-    ("blank (black) frames", "aborted (invalid_estimate)", Some(0.27)),
+    (
+        "blank (black) frames",
+        "aborted (invalid_estimate)",
+        Some(0.27),
+    ),
     ("saturated frames", "aborted (invalid_estimate)", Some(0.27)),
     ("half-black frames", "docked (standoff_reached)", None),
     ("exposure jump ×1.8", "docked (standoff_reached)", None),
-    ("textureless wall (from start)", "aborted (invalid_estimate)", Some(0.20)),
-    ("lens cap mid-approach", "aborted (invalid_estimate)", Some(0.27)),
-    ("camera_info size change (other aspect)", "aborted (no_camera_info)", Some(0.01)),
-    ("camera_info size change (same aspect, 2×)", "docked (standoff_reached)", None),
+    (
+        "textureless wall (from start)",
+        "aborted (invalid_estimate)",
+        Some(0.20),
+    ),
+    (
+        "lens cap mid-approach",
+        "aborted (invalid_estimate)",
+        Some(0.27),
+    ),
+    (
+        "camera_info size change (other aspect)",
+        "aborted (no_camera_info)",
+        Some(0.01),
+    ),
+    (
+        "camera_info size change (same aspect, 2×)",
+        "docked (standoff_reached)",
+        None,
+    ),
     ("image resolution halves", "docked (standoff_reached)", None),
-    ("NaN / ∞ / out-of-range params at run time", "docked (standoff_reached)", None),
-    ("max_speed lowered mid-approach (0.5 → 0.1)", "docked (standoff_reached)", None),
-    ("node restarted mid-approach", "docked (standoff_reached)", Some(0.00)),
+    (
+        "NaN / ∞ / out-of-range params at run time",
+        "docked (standoff_reached)",
+        None,
+    ),
+    (
+        "max_speed lowered mid-approach (0.5 → 0.1)",
+        "docked (standoff_reached)",
+        None,
+    ),
+    (
+        "node restarted mid-approach",
+        "docked (standoff_reached)",
+        Some(0.00),
+    ),
 ];
 
 #[test]
@@ -512,7 +548,9 @@ fn fault_table() {
             None => failures.push(format!("{name}: not in EXPECTED (the README's table)")),
             Some(&(_, want, ttz)) => {
                 if outcomes.keys().any(|k| k != want) {
-                    failures.push(format!("{name}: outcomes {outcomes:?}, the README says {want}"));
+                    failures.push(format!(
+                        "{name}: outcomes {outcomes:?}, the README says {want}"
+                    ));
                 }
                 let close = match (max_ttz, ttz) {
                     (None, None) => true,

@@ -169,9 +169,34 @@ impl Throttle {
 
 /// Everything but the frame subscription (whose stream borrows it for the loop's life).
 struct Core {
+    /// The node's DDS endpoints: what it publishes, subscribes to and serves.
+    io: Endpoints,
+    /// What `/diagnostics` reports about the frames (rates, last warning, rejections).
+    health: Health,
     args: RosArgs,
     state: ParamState,
     pipeline: Pipeline,
+    image_topic: String,
+    info_topic: String,
+
+    sim_now: Option<f64>,
+    last_stamp: Option<f64>,
+    last_arrival_node_time: f64,
+    last_frame_instant: Option<Instant>,
+    intrinsics: Option<Result<Intrinsics, String>>,
+    measured_speed: Option<(f64, Instant)>,
+    /// Odometry currently reported stale (logged once per episode).
+    odom_stale: bool,
+    last_state: DockState,
+    zeros_left: u32,
+    last_output: Option<Output>,
+    throttle: Throttle,
+    autostart_pending: bool,
+    summary: NodeSummary,
+}
+
+/// The node's publishers, subscriptions and services (besides the camera image's).
+struct Endpoints {
     cmd: CmdPub,
     tau: Publisher<msgs::Float64>,
     status: Publisher<msgs::DockingStatus>,
@@ -188,32 +213,19 @@ struct Core {
     /// The lifecycle services when `lifecycle:=true` (a managed node).
     lifecycle: Option<LifecycleServer>,
     rosout: Option<RosoutOut>,
-    image_topic: String,
-    info_topic: String,
+}
 
-    sim_now: Option<f64>,
-    last_stamp: Option<f64>,
-    last_arrival_node_time: f64,
-    last_frame_instant: Option<Instant>,
-    intrinsics: Option<Result<Intrinsics, String>>,
-    measured_speed: Option<(f64, Instant)>,
-    /// Odometry currently reported stale (logged once per episode).
-    odom_stale: bool,
-    last_state: DockState,
-    zeros_left: u32,
-    last_output: Option<Output>,
+/// The frame statistics `/diagnostics` reports.
+struct Health {
     last_processing_ms: f64,
     last_warning: Option<(String, Instant)>,
     /// The last rejected frame's reason and when.
     last_rejection: Option<(String, Instant)>,
     /// Frames processed and rejected since the last /diagnostics.
     diag_window: (u64, u64),
-    throttle: Throttle,
-    autostart_pending: bool,
     last_diag: Instant,
     rate_window: (u64, Instant),
     image_rate: f64,
-    summary: NodeSummary,
 }
 
 /// The node's `/rosout` publisher and the records queued for it ([`super::rosout`]).
@@ -418,27 +430,38 @@ pub async fn run_on(
         );
     }
     let mut core = Core {
+        io: Endpoints {
+            cmd,
+            tau,
+            status,
+            diag,
+            debug,
+            debug_gate,
+            info_sub,
+            odom_sub,
+            clock_sub,
+            start_srv,
+            stop_srv,
+            param_srv,
+            action,
+            lifecycle,
+            rosout,
+        },
+        health: Health {
+            last_processing_ms: f64::NAN,
+            last_warning: None,
+            last_rejection: None,
+            diag_window: (0, 0),
+            last_diag: Instant::now(),
+            rate_window: (0, Instant::now()),
+            image_rate: 0.0,
+        },
         state: ParamState {
             params: p,
             use_sim_time: args.use_sim_time,
         },
         args,
         pipeline,
-        cmd,
-        tau,
-        status,
-        diag,
-        debug,
-        debug_gate,
-        info_sub,
-        odom_sub,
-        clock_sub,
-        start_srv,
-        stop_srv,
-        param_srv,
-        action,
-        lifecycle,
-        rosout,
         image_topic,
         info_topic,
         sim_now: None,
@@ -451,23 +474,17 @@ pub async fn run_on(
         last_state: DockState::Idle,
         zeros_left: 0,
         last_output: None,
-        last_processing_ms: f64::NAN,
-        last_warning: None,
-        last_rejection: None,
-        diag_window: (0, 0),
         throttle: Throttle::default(),
-        last_diag: Instant::now(),
-        rate_window: (0, Instant::now()),
-        image_rate: 0.0,
         autostart_pending: false,
         summary: NodeSummary::default(),
     };
     // autostart: begin the approach with the first frame (when the camera is live and the
     // stamp base known), not at launch, so a slow camera cannot trip the watchdog at once.
     // A managed node runs autostart on activation.
-    core.autostart_pending = core.state.params.autostart && core.lifecycle.is_none();
+    core.autostart_pending = core.state.params.autostart && core.io.lifecycle.is_none();
     // The declarations on /parameter_events, as rclcpp announces them.
-    core.param_srv
+    core.io
+        .param_srv
         .announce(&core.state, msgs::Time::from_secs(core.node_now()));
 
     // The frame stream: exactly one of the two subscriptions exists.
@@ -543,16 +560,16 @@ impl Core {
     }
 
     fn poll_inputs(&mut self) {
-        if let Some(c) = &self.clock_sub {
+        if let Some(c) = &self.io.clock_sub {
             while let Ok(Some((m, _))) = c.take() {
                 self.sim_now = Some(m.clock.as_secs());
             }
         }
-        while let Ok(Some((m, _))) = self.info_sub.take() {
+        while let Ok(Some((m, _))) = self.io.info_sub.take() {
             let rectified = self.state.params.camera_rectified;
             self.intrinsics = Some(m.camera_model(rectified).map_err(|e| e.to_string()));
         }
-        if let Some(o) = &self.odom_sub {
+        if let Some(o) = &self.io.odom_sub {
             while let Ok(Some((m, _))) = o.take() {
                 self.measured_speed = Some((m.twist.twist.linear.x, Instant::now()));
                 if self.odom_stale {
@@ -565,7 +582,7 @@ impl Core {
 
     /// With `use_odometry`: odometry arrived within `watchdog_timeout`. Always true without.
     fn odometry_fresh(&self) -> bool {
-        self.odom_sub.is_none()
+        self.io.odom_sub.is_none()
             || self.measured_speed.is_some_and(|(_, t)| {
                 t.elapsed().as_secs_f64() <= self.state.params.watchdog_timeout
             })
@@ -593,7 +610,7 @@ impl Core {
                 c.reason.as_str()
             );
             log::warn!("{msg}");
-            self.last_warning = Some((msg, Instant::now()));
+            self.health.last_warning = Some((msg, Instant::now()));
             self.publish_command(&c, false);
             self.publish_status_change(c, now);
         }
@@ -611,7 +628,7 @@ impl Core {
             warning: None,
             process_ms: f64::NAN,
         };
-        let _ = self.status.publish(self.status_msg(&header, &out, None));
+        let _ = self.io.status.publish(self.status_msg(&header, &out, None));
     }
 
     /// Intrinsics for an image of `w`×`h`: camera_info K (scaled when the image is a uniformly
@@ -702,7 +719,7 @@ impl Core {
         }
         let t0 = Instant::now();
         let out = self.pipeline.on_frame(&frame);
-        self.last_processing_ms = t0.elapsed().as_secs_f64() * 1e3;
+        self.health.last_processing_ms = t0.elapsed().as_secs_f64() * 1e3;
         self.last_stamp = Some(stamp);
         self.last_arrival_node_time = node_now;
         self.last_frame_instant = Some(arrival);
@@ -716,28 +733,29 @@ impl Core {
         if let Some(w) = &out.warning {
             let key: String = w.chars().take(24).collect();
             self.throttle.warn(&key, w);
-            self.last_warning = Some((w.clone(), Instant::now()));
+            self.health.last_warning = Some((w.clone(), Instant::now()));
         }
-        self.diag_window.0 += 1;
+        self.health.diag_window.0 += 1;
         if let (None, Some(w)) = (&out.estimate, &out.warning) {
             self.summary.frames_rejected += 1;
-            self.diag_window.1 += 1;
-            self.last_rejection = Some((w.clone(), Instant::now()));
+            self.health.diag_window.1 += 1;
+            self.health.last_rejection = Some((w.clone(), Instant::now()));
         }
         // ~/tau: the τ the law acted on, whichever estimate supplied it.
         if out.command.tau.is_finite() {
-            let _ = self.tau.publish(msgs::Float64 {
+            let _ = self.io.tau.publish(msgs::Float64 {
                 data: out.command.tau,
             });
         }
         let st = self.status_msg(&header, &out, measured_speed);
-        if let Err(e) = self.status.publish(st) {
+        if let Err(e) = self.io.status.publish(st) {
             log::debug!("status publish: {e:?}");
         }
         self.send_feedback(&out.command);
         // Drawn only while someone subscribes, at most debug_image_rate per second.
         if self.state.params.publish_debug_image
             && self
+                .io
                 .debug_gate
                 .should_render(arrival, self.state.params.debug_image_rate)
             && let Some(img) = super::debug_image::render(
@@ -754,12 +772,12 @@ impl Core {
                     warning: out.warning.as_deref(),
                 },
             )
-            && let Err(e) = self.debug.publish(img)
+            && let Err(e) = self.io.debug.publish(img)
         {
             log::debug!("debug image publish: {e:?}");
         }
         self.last_output = Some(out);
-        self.rate_window.0 += 1;
+        self.health.rate_window.0 += 1;
     }
 
     /// Publishes a command if the rules of the module docs say so; returns whether it did.
@@ -798,7 +816,7 @@ impl Core {
             self.zeros_left = self.zeros_left.saturating_sub(1);
         }
         let twist = msgs::Twist::forward(speed);
-        let r = match &self.cmd {
+        let r = match &self.io.cmd {
             CmdPub::Plain(p) => p.publish(twist).map_err(|e| format!("{e:?}")),
             CmdPub::Stamped(p) => p
                 .publish(msgs::TwistStamped {
@@ -849,7 +867,7 @@ impl Core {
             },
             measured_speed: measured.unwrap_or(nan),
             standoff_estimate: c.standoff_estimate.unwrap_or(nan),
-            processing_ms: self.last_processing_ms,
+            processing_ms: self.health.last_processing_ms,
             tau_source: String::new(),
             tau_field: nan,
             divergence_field: nan,
@@ -869,7 +887,7 @@ impl Core {
     /// Frames are processed (and diagnostics published): always, or when a managed node is
     /// inactive or active.
     fn processing_enabled(&self) -> bool {
-        self.lifecycle.as_ref().is_none_or(|l| {
+        self.io.lifecycle.as_ref().is_none_or(|l| {
             !matches!(
                 l.machine().current_id(),
                 lc_state::UNCONFIGURED | lc_state::FINALIZED | lc_state::CONFIGURING
@@ -879,13 +897,15 @@ impl Core {
 
     /// Motion may be commanded: always, or when a managed node is active.
     fn motion_enabled(&self) -> bool {
-        self.lifecycle
+        self.io
+            .lifecycle
             .as_ref()
             .is_none_or(|l| l.machine().is_active())
     }
 
     fn lifecycle_label(&self) -> String {
-        self.lifecycle
+        self.io
+            .lifecycle
             .as_ref()
             .map_or("unmanaged".into(), |l| l.machine().current().label)
     }
@@ -893,7 +913,7 @@ impl Core {
     /// Ends the running goal with `status`; the parameters without the goal's overrides are
     /// back in force.
     fn end_goal(&mut self, status: i8, error_code: u16, reason: &str, standoff: Option<f64>) {
-        let Some(g) = self.action.active() else {
+        let Some(g) = self.io.action.active() else {
             return;
         };
         let result = msgs::DockResult {
@@ -904,7 +924,7 @@ impl Core {
                 .unwrap_or(f64::NAN),
             reason: reason.to_string(),
         };
-        self.action.finish(&g.goal_id, status, result);
+        self.io.action.finish(&g.goal_id, status, result);
         if let Err(e) = self.pipeline.set_params(self.state.params.clone()) {
             log::warn!("restoring the parameters after a goal: {e}");
         }
@@ -913,7 +933,7 @@ impl Core {
     /// A command's state ends the running goal: docked → SUCCEEDED; aborted → ABORTED with
     /// the failure's code; idle (stop, shutdown) → ABORTED, CANCELLED.
     fn sync_goal(&mut self, c: &Command) {
-        if self.action.active().is_none() {
+        if self.io.action.active().is_none() {
             return;
         }
         use msgs::{dock_error, goal_status};
@@ -931,11 +951,11 @@ impl Core {
 
     /// Feedback for the running goal after a processed frame.
     fn send_feedback(&mut self, c: &Command) {
-        if self.action.active().is_none() {
+        if self.io.action.active().is_none() {
             return;
         }
         let moving = c.state == DockState::Approaching;
-        self.action.send_feedback(msgs::DockFeedback {
+        self.io.action.send_feedback(msgs::DockFeedback {
             state: c.state.as_str().into(),
             reason: c.reason.as_str().into(),
             tau: c.tau,
@@ -944,14 +964,14 @@ impl Core {
                 .or_else(|| self.pipeline.standoff_estimate())
                 .unwrap_or(f64::NAN),
             speed: if moving { c.speed } else { 0.0 },
-            elapsed: msgs::Duration::from_secs(self.node_now() - self.action.accepted_at),
+            elapsed: msgs::Duration::from_secs(self.node_now() - self.io.action.accepted_at),
         });
     }
 
     /// `~/dock`: cancels, new goals, results.
     fn poll_action(&mut self, now: f64) {
         use msgs::{dock_error, goal_status};
-        if self.action.take_cancels().is_some() {
+        if self.io.action.take_cancels().is_some() {
             log::info!("~/dock: goal cancelled: zero velocity");
             self.end_goal(
                 goal_status::CANCELED,
@@ -962,10 +982,10 @@ impl Core {
             let c = self.pipeline.stop(now);
             self.publish_command(&c, true);
         }
-        for g in self.action.take_goals() {
+        for g in self.io.action.take_goals() {
             self.on_goal(g, now);
         }
-        self.action.poll();
+        self.io.action.poll();
     }
 
     fn on_goal(&mut self, g: NewGoal, now: f64) {
@@ -973,13 +993,13 @@ impl Core {
         let stamp = msgs::Time::from_secs(self.node_now());
         if !self.motion_enabled() {
             let why = format!("the node is {} (lifecycle)", self.lifecycle_label());
-            return self.action.reject(g, stamp, &why);
+            return self.io.action.reject(g, stamp, &why);
         }
         let params = match goal_params(&self.state.params, &g.goal) {
             Ok(p) => p,
-            Err(e) => return self.action.reject(g, stamp, &e),
+            Err(e) => return self.io.action.reject(g, stamp, &e),
         };
-        if self.action.active().is_some() {
+        if self.io.action.active().is_some() {
             log::info!("~/dock: a new goal preempts the running one: zero velocity");
             self.end_goal(
                 goal_status::CANCELED,
@@ -991,10 +1011,10 @@ impl Core {
             self.publish_command(&c, true);
         }
         if let Err(e) = self.pipeline.set_params(params) {
-            return self.action.reject(g, stamp, &e.to_string());
+            return self.io.action.reject(g, stamp, &e.to_string());
         }
         let (id, goal) = (g.goal_id, g.goal);
-        self.action.accept(g, stamp, self.node_now());
+        self.io.action.accept(g, stamp, self.node_now());
         log::info!(
             "~/dock goal {} accepted (standoff {}, D_ref {}, max_speed {}; 0 = parameter)",
             super::dock_action::short_id(&id),
@@ -1030,7 +1050,7 @@ impl Core {
 
     /// Lifecycle requests (a managed node).
     fn poll_lifecycle(&mut self, now: f64) {
-        let Some(mut lc) = self.lifecycle.take() else {
+        let Some(mut lc) = self.io.lifecycle.take() else {
             return;
         };
         let stamp_ns = (self.node_now().max(0.0) * 1e9) as u64;
@@ -1038,7 +1058,7 @@ impl Core {
             lc.run(change, stamp_ns, |cb| self.on_transition(cb, now));
         }
         lc.poll();
-        self.lifecycle = Some(lc);
+        self.io.lifecycle = Some(lc);
     }
 
     /// The node's part of a lifecycle transition.
@@ -1088,21 +1108,21 @@ impl Core {
 
     fn on_tick(&mut self) {
         self.poll_inputs();
-        self.debug_gate.poll();
+        self.io.debug_gate.poll();
         // Services.
         let now = self.now_stamp();
         let mut start_stop: Vec<(bool, RequestId)> = Vec::new();
-        while let Some((id, _)) = self.start_srv.try_receive() {
+        while let Some((id, _)) = self.io.start_srv.try_receive() {
             start_stop.push((true, id));
         }
-        while let Some((id, _)) = self.stop_srv.try_receive() {
+        while let Some((id, _)) = self.io.stop_srv.try_receive() {
             start_stop.push((false, id));
         }
         for (start, id) in start_stop {
             if start && !self.motion_enabled() {
                 let state = self.lifecycle_label();
                 log::warn!("~/start refused: the node is {state} (lifecycle); activate it first");
-                self.start_srv.respond(
+                self.io.start_srv.respond(
                     id,
                     msgs::TriggerResponse {
                         success: false,
@@ -1133,18 +1153,18 @@ impl Core {
                 message: format!("{} ({})", c.state.as_str(), c.reason.as_str()),
             };
             let srv = if start {
-                &mut self.start_srv
+                &mut self.io.start_srv
             } else {
-                &mut self.stop_srv
+                &mut self.io.stop_srv
             };
             srv.respond(id, resp);
         }
-        self.start_srv.poll();
-        self.stop_srv.poll();
+        self.io.start_srv.poll();
+        self.io.stop_srv.poll();
         self.poll_action(now);
         self.poll_lifecycle(now);
         let pipeline = &mut self.pipeline;
-        let goal = self.action.goal;
+        let goal = self.io.action.goal;
         let mut apply = |p: &Params| {
             // A running goal's overrides stay in force over the new values.
             let eff = match &goal {
@@ -1158,8 +1178,8 @@ impl Core {
         } else {
             wall_now()
         });
-        let outcome = self.param_srv.poll(&mut self.state, &mut apply, stamp);
-        if let Some(r) = &self.rosout {
+        let outcome = self.io.param_srv.poll(&mut self.state, &mut apply, stamp);
+        if let Some(r) = &self.io.rosout {
             r.flush();
         }
         if !outcome.changed.is_empty() {
@@ -1182,18 +1202,18 @@ impl Core {
         }
         self.check_odometry(now);
         // Diagnostics and image rate.
-        let el = self.rate_window.1.elapsed().as_secs_f64();
+        let el = self.health.rate_window.1.elapsed().as_secs_f64();
         if el >= 1.0 {
-            self.image_rate = self.rate_window.0 as f64 / el;
-            self.rate_window = (0, Instant::now());
+            self.health.image_rate = self.health.rate_window.0 as f64 / el;
+            self.health.rate_window = (0, Instant::now());
         }
         if self.processing_enabled()
-            && self.last_diag.elapsed().as_secs_f64() >= self.state.params.diagnostics_period
+            && self.health.last_diag.elapsed().as_secs_f64() >= self.state.params.diagnostics_period
         {
-            self.last_diag = Instant::now();
+            self.health.last_diag = Instant::now();
             let d = self.diagnostics();
-            self.diag_window = (0, 0);
-            if let Err(e) = self.diag.publish(d) {
+            self.health.diag_window = (0, 0);
+            if let Err(e) = self.io.diag.publish(d) {
                 log::debug!("diagnostics publish: {e:?}");
             }
         }
@@ -1205,6 +1225,7 @@ impl Core {
             .last_frame_instant
             .is_none_or(|t| t.elapsed().as_secs_f64() > p.watchdog_timeout);
         let recent_warning = self
+            .health
             .last_warning
             .as_ref()
             .filter(|(_, t)| t.elapsed().as_secs_f64() < 2.0 * p.diagnostics_period);
@@ -1215,9 +1236,9 @@ impl Core {
         };
         // Frames that arrive and are rejected: say so, with the count and the last reason
         // (not "no image").
-        let (seen, rejected) = self.diag_window;
+        let (seen, rejected) = self.health.diag_window;
         let rejecting = rejected > 0;
-        let rejection = self.last_rejection.as_ref().map(|(r, _)| r.as_str());
+        let rejection = self.health.last_rejection.as_ref().map(|(r, _)| r.as_str());
         let rejection_msg = format!(
             "{rejected} of {seen} frames on {} rejected since the last report: {}",
             self.image_topic,
@@ -1235,7 +1256,7 @@ impl Core {
             }
         } else if rejecting && !stale {
             (if rejected == seen { 2u8 } else { 1u8 }, rejection_msg)
-        } else if self.odom_sub.is_some() && !stale && !self.odometry_fresh() {
+        } else if self.io.odom_sub.is_some() && !stale && !self.odometry_fresh() {
             (
                 1u8,
                 format!(
@@ -1285,17 +1306,17 @@ impl Core {
                     kv("state", self.last_state.as_str().into()),
                     kv("reason", reason.into()),
                     kv("image_topic", self.image_topic.clone()),
-                    kv("image_rate_hz", format!("{:.1}", self.image_rate)),
+                    kv("image_rate_hz", format!("{:.1}", self.health.image_rate)),
                     kv("frames_received", s.frames_received.to_string()),
                     kv("frames_processed", s.frames_processed.to_string()),
                     kv("frames_dropped", s.frames_dropped.to_string()),
                     kv("frames_rejected", s.frames_rejected.to_string()),
                     kv("last_rejection", rejection.unwrap_or("").to_string()),
                     kv("intrinsics", intrinsics_src),
-                    kv("debug_image", self.debug_gate.describe()),
+                    kv("debug_image", self.io.debug_gate.describe()),
                     kv(
                         "odometry",
-                        if self.odom_sub.is_none() {
+                        if self.io.odom_sub.is_none() {
                             "unused"
                         } else if self.odometry_fresh() {
                             "fresh"
@@ -1339,7 +1360,10 @@ impl Core {
                         est.map_or("nan".into(), |e| format!("{:.3}", e.tau_foe)),
                     ),
                     kv("divergence_ref", format!("{}", p.divergence_ref)),
-                    kv("processing_ms", format!("{:.2}", self.last_processing_ms)),
+                    kv(
+                        "processing_ms",
+                        format!("{:.2}", self.health.last_processing_ms),
+                    ),
                     kv(
                         "lk_kernel",
                         crate::vision::lk::grid::kernel_report(crate::pipeline::config::kernel(p))
@@ -1381,7 +1405,7 @@ impl Core {
             warning: None,
             process_ms: f64::NAN,
         };
-        let _ = self.status.publish(self.status_msg(&header, &out, None));
+        let _ = self.io.status.publish(self.status_msg(&header, &out, None));
         std::thread::sleep(Duration::from_millis(150));
         self.summary.final_state = Some(self.last_state);
         let (med, p99) = median_p99(&self.summary.latencies_ms);
