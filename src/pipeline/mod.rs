@@ -64,6 +64,8 @@ pub struct Output {
 /// Estimator + supervisor, fed frame by frame.
 pub struct Pipeline {
     params: Params,
+    /// `lk.kernel` of `params`, parsed once (the decoder's SIMD tier).
+    kernel: crate::vision::simd::Kernel,
     estimator: Estimator,
     supervisor: Supervisor,
     grey: GreyImage,
@@ -76,6 +78,7 @@ impl Pipeline {
         Ok(Self {
             estimator: Estimator::new(config::estimator(&params)),
             supervisor: Supervisor::new(config::supervisor(&params)),
+            kernel: config::kernel(&params),
             params,
             grey: GreyImage::default(),
             warned_fallback: false,
@@ -92,6 +95,7 @@ impl Pipeline {
         p.validate()?;
         self.estimator.set_config(config::estimator(&p));
         self.supervisor.set_config(config::supervisor(&p));
+        self.kernel = config::kernel(&p);
         self.params = p;
         Ok(())
     }
@@ -186,7 +190,7 @@ impl Pipeline {
             };
         }
         // 1. Image → grey.
-        let kernel = config::kernel(&self.params);
+        let kernel = self.kernel;
         let decoded = match frame.image {
             FrameImage::Grey(_) => Ok(()),
             FrameImage::Raw {
