@@ -405,6 +405,28 @@ impl Env<'_> {
         target_texture(self.opts.texture.as_deref(), self.ts(1), default)
     }
 
+    /// A straight approach along +x from (0, 0, `height`) at `step` m per frame, the camera
+    /// pitched down by `tilt` (rad), with vehicle jitter [`jit`](Self::jit)`(jitter)`;
+    /// `frames` unless `--frames` says otherwise.
+    fn approach(
+        &self,
+        height: f64,
+        step: f64,
+        frames: usize,
+        tilt: f64,
+        jitter: Jitter,
+    ) -> Vec<CameraPose> {
+        straight_approach(
+            Vector3::new(0.0, 0.0, height),
+            Vector3::x(),
+            step,
+            self.frames(frames),
+            tilt,
+            self.jit(jitter),
+            self.ts(2),
+        )
+    }
+
     /// Mild indoor sensor noise.
     fn mild(&self) -> Effects {
         Effects {
@@ -427,7 +449,6 @@ impl Env<'_> {
 }
 
 fn looming_wall(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(90);
     let mut s = Scene::new(200.0);
     s.add_wall(
         3.0,
@@ -436,15 +457,7 @@ fn looming_wall(e: &Env) -> Result<Parts, ScenarioError> {
         [-4.0, 6.0],
         e.target(ProceduralSpec::mottled(e.ts(1)))?,
     );
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 1.0),
-        Vector3::x(),
-        0.03,
-        n,
-        0.0,
-        e.jit(INDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(1.0, 0.03, 90, 0.0, INDOOR);
     Ok((
         "heavily textured wall, 3 cm/frame from 3 m, indoor yaw/pitch jitter",
         s,
@@ -454,7 +467,6 @@ fn looming_wall(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn looming_bush(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(65);
     let mut s = Scene::new(225.0);
     s.add_wall(
         9.0,
@@ -464,15 +476,7 @@ fn looming_bush(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::bush(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::grass(e.ts(3))), 0.9);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 1.0),
-        Vector3::x(),
-        0.13,
-        n,
-        0.0,
-        e.jit(OUTDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(1.0, 0.13, 65, 0.0, OUTDOOR);
     Ok((
         "bush/hedge with grass floor, 13 cm/frame from 9 m, yaw/pitch/roll jitter",
         s,
@@ -482,7 +486,6 @@ fn looming_bush(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn looming_bricks(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(41);
     let mut s = Scene::new(225.0);
     s.add_wall(
         9.0,
@@ -492,15 +495,7 @@ fn looming_bricks(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::bricks(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::grass(e.ts(3))), 0.9);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 1.0),
-        Vector3::x(),
-        0.205,
-        n,
-        0.0,
-        e.jit(OUTDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(1.0, 0.205, 41, 0.0, OUTDOOR);
     Ok((
         "brick wall with grass floor, 20.5 cm/frame from 9 m, yaw/pitch/roll jitter",
         s,
@@ -551,7 +546,6 @@ fn fig5(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn floor_wall(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(170);
     let mut s = Scene::new(190.0);
     s.add_wall(
         4.0,
@@ -561,15 +555,7 @@ fn floor_wall(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::mottled(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 0.3),
-        Vector3::x(),
-        0.02,
-        n,
-        0.04,
-        e.jit(INDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(0.3, 0.02, 170, 0.04, INDOOR);
     Ok((
         "textured wall above a visible gravel floor, camera 0.3 m high tilted 2.3° down, 2 cm/frame from 4 m",
         s,
@@ -579,7 +565,6 @@ fn floor_wall(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn jitter_strong(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(100);
     let mut s = Scene::new(200.0);
     s.add_wall(
         3.0,
@@ -589,18 +574,16 @@ fn jitter_strong(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::mottled(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 1.2),
-        Vector3::x(),
+    let poses = e.approach(
+        1.2,
         0.025,
-        n,
+        100,
         0.0,
-        e.jit(Jitter {
+        Jitter {
             yaw: 0.6f64.to_radians(),
             pitch: 0.6f64.to_radians(),
             roll: 0.3f64.to_radians(),
-        }),
-        e.ts(2),
+        },
     );
     Ok((
         "textured wall, 2.5 cm/frame from 3 m at 15 fps, strong yaw/pitch jitter (σ 0.6°): the flow's zero often off-image",
@@ -611,7 +594,6 @@ fn jitter_strong(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn floor_close(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(120);
     let mut s = Scene::new(190.0);
     s.add_wall(
         3.0,
@@ -621,15 +603,7 @@ fn floor_close(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::bricks(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 0.15),
-        Vector3::x(),
-        0.02,
-        n,
-        0.0,
-        e.jit(INDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(0.15, 0.02, 120, 0.0, INDOOR);
     Ok((
         "wall above a gravel floor, camera 0.15 m high: the floor starts just below the FOE, 2 cm/frame from 3 m",
         s,
@@ -639,7 +613,6 @@ fn floor_close(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn slanted_wall(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(120);
     let mut s = Scene::new(190.0);
     s.add_wall(
         3.0,
@@ -649,15 +622,7 @@ fn slanted_wall(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::bricks(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 0.4),
-        Vector3::x(),
-        0.02,
-        n,
-        0.0,
-        e.jit(INDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(0.4, 0.02, 120, 0.0, INDOOR);
     Ok((
         "brick wall slanted 20° to the path, gravel floor, 2 cm/frame from 3 m",
         s,
@@ -667,7 +632,6 @@ fn slanted_wall(e: &Env) -> Result<Parts, ScenarioError> {
 }
 
 fn hedge(e: &Env) -> Result<Parts, ScenarioError> {
-    let n = e.frames(110);
     let mut s = Scene::new(225.0);
     s.add_corrugated_wall(
         4.0,
@@ -679,15 +643,7 @@ fn hedge(e: &Env) -> Result<Parts, ScenarioError> {
         e.target(ProceduralSpec::bush(e.ts(1)))?,
     );
     s.add_floor(tex(ProceduralSpec::grass(e.ts(3))), 0.9);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 0.6),
-        Vector3::x(),
-        0.03,
-        n,
-        0.0,
-        e.jit(OUTDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(0.6, 0.03, 110, 0.0, OUTDOOR);
     Ok((
         "non-planar hedge (bush texture on a ±12 cm relief), grass floor, 3 cm/frame from 4 m, outdoor jitter",
         s,
@@ -698,7 +654,6 @@ fn hedge(e: &Env) -> Result<Parts, ScenarioError> {
 
 fn pallet(e: &Env) -> Result<Parts, ScenarioError> {
     // "pallet"
-    let n = e.frames(150);
     let mut s = Scene::new(190.0);
     s.add_corrugated_wall(
         5.0,
@@ -722,15 +677,7 @@ fn pallet(e: &Env) -> Result<Parts, ScenarioError> {
         "pallet",
     );
     s.add_floor(tex(ProceduralSpec::gravel(e.ts(3))), 0.85);
-    let poses = straight_approach(
-        Vector3::new(0.0, 0.0, 0.5),
-        Vector3::x(),
-        0.02,
-        n,
-        0.0,
-        e.jit(INDOOR),
-        e.ts(2),
-    );
+    let poses = e.approach(0.5, 0.02, 150, 0.0, INDOOR);
     Ok((
         "pallet load (box front at 3.6 m) proud of a corrugated brick wall, floor, 2 cm/frame",
         s,
