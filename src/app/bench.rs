@@ -616,6 +616,13 @@ pub struct Args {
     /// avx512, avx2 (x86-64), neon (AArch64) or portable.
     #[arg(long, default_value = "auto")]
     pub kernel: String,
+    /// ROS 2 parameters file for --sequence (section `flow_docking` or `/**`; default: the
+    /// default parameters).
+    #[arg(long)]
+    pub params_file: Option<PathBuf>,
+    /// `--ros-args -p name:=value --params-file F ...` for --sequence (after --params-file).
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    pub ros_args: Vec<String>,
 }
 
 /// `bench --kernel`: what `Kernel::Auto` means in this process.
@@ -632,7 +639,8 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     if let Some(bag) = &a.sequence {
         // --runs counts passes over the sequence here (default 50 is for pairs).
         let passes = if a.runs == 50 { 3 } else { a.runs };
-        let r = run_sequence(bag, crate::params::Params::default(), passes, a.max_frames)?;
+        let params = crate::ros::args::params_from_cli(a.params_file.as_deref(), &a.ros_args)?;
+        let r = run_sequence(bag, params, passes, a.max_frames)?;
         if a.json {
             println!("{}", serde_json::to_string_pretty(&r)?);
         } else {

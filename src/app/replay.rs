@@ -623,20 +623,7 @@ pub struct Args {
 
 /// `flow_docking replay`: the summary on stdout, CSV and figure where asked.
 pub fn main(a: Args) -> anyhow::Result<()> {
-    if let Some(first) = a.ros_args.first().filter(|f| *f != "--ros-args") {
-        anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
-    }
-    // The node's parser and rules (files and -p in order, unknown keys warned): what `run`
-    // accepts, replay accepts. --params-file comes first. No environment: replay uses no DDS.
-    let mut ros = vec!["--ros-args".to_string()];
-    if let Some(f) = &a.params_file {
-        ros.extend(["--params-file".to_string(), f.display().to_string()]);
-    }
-    ros.extend(a.ros_args.iter().cloned());
-    let parsed = crate::ros::args::RosArgs::parse(&ros, &|_| None, Params::default())?;
-    for n in &parsed.notes {
-        log::warn!("{n}");
-    }
+    let params = crate::ros::args::params_from_cli(a.params_file.as_deref(), &a.ros_args)?;
     let bag = Bag::open(&a.bag)?;
     let opts = ReplayOptions {
         image_topic: a.image_topic,
@@ -660,7 +647,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    let report = replay(&bag, parsed.params, &opts)?;
+    let report = replay(&bag, params, &opts)?;
     print!("{}", report.summary());
     Ok(())
 }

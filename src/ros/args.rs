@@ -63,6 +63,28 @@ enum Source {
     Param(String, String),
 }
 
+/// The parameters of an offline command (`replay`, `bench --sequence`): `params_file` then the
+/// trailing `--ros-args …` (`-p name:=value`, `--params-file F`), by the node's parser and rules
+/// (unknown keys warned); no environment (no DDS). An argument before `--ros-args` is an error.
+pub fn params_from_cli(
+    params_file: Option<&std::path::Path>,
+    ros_args: &[String],
+) -> anyhow::Result<Params> {
+    if let Some(first) = ros_args.first().filter(|f| *f != "--ros-args") {
+        anyhow::bail!("unexpected argument {first:?} (ROS 2 arguments go after --ros-args)");
+    }
+    let mut ros = vec!["--ros-args".to_string()];
+    if let Some(f) = params_file {
+        ros.extend(["--params-file".to_string(), f.display().to_string()]);
+    }
+    ros.extend(ros_args.iter().cloned());
+    let parsed = RosArgs::parse(&ros, &|_| None, Params::default())?;
+    for n in &parsed.notes {
+        log::warn!("{n}");
+    }
+    Ok(parsed.params)
+}
+
 impl RosArgs {
     /// Parses the arguments after the subcommand (`flow_docking run <args>`) with the process
     /// environment.
