@@ -37,6 +37,9 @@ use crate::vision::pyramid::{PaddedImage, Pyramid, PyramidLevel};
 /// Widest SIMD lane count used (sizes the border so lane over-reads stay in the buffer).
 pub const MAX_LANES: usize = 16;
 
+/// Grid rows whose tensors are formed before their points iterate (see `solve_level_impl`).
+const TENSOR_ROWS: usize = 4;
+
 /// A grid of whole-pixel positions `x0 + i·step`, `y0 + j·step` at one pyramid level.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Grid {
@@ -742,6 +745,8 @@ pub struct GridSolver {
     pub(super) cu: Vec<f32>,
     pub(super) cv: Vec<f32>,
     pub(super) wx: Vec<(usize, usize, f32)>,
+    /// The next row block the blocked tensor sums will fill (see `tensors_blocked`).
+    pub(super) rb_next: usize,
     // Column sums (and their prefix sums) of the gradient products for one grid row.
     pub(super) c0: Vec<f32>,
     pub(super) c1: Vec<f32>,
@@ -957,8 +962,6 @@ impl GridSolver {
         self.st.resize(np, FlowStatus::LowEigenvalue);
         self.res.clear();
         self.res.resize(np, f32::NAN);
-        // SAFETY: the caller guarantees V's CPU features.
-        unsafe { self.tensors::<V>(pl, g, p) };
         let k = IterSettings {
             r,
             max_iterations: p.max_iterations,
@@ -981,10 +984,22 @@ impl GridSolver {
         let mut next = 0;
         // Grid column and row of `next` (counted, not divided out of it).
         let (mut gi, mut gj) = (0, 0);
+        // A few grid rows at a time: their tensors, then their points, while the rows'
+        // gradients are still in cache (the tensor pass over the whole level first, then the
+        // points, read every gradient from memory twice).
+        let chunk = TENSOR_ROWS.max(1);
+        let mut end = 0;
         while next < np {
+            if next == end {
+                let j0 = end / g.cols;
+                let j1 = (j0 + chunk).min(g.rows);
+                // SAFETY: the caller guarantees V's CPU features.
+                unsafe { self.tensors::<V>(pl, g, p, j0..j1) };
+                end = j1 * g.cols;
+            }
             let mut nb = 0;
             batch.used = 0;
-            while nb < BATCH && next < np {
+            while nb < BATCH && next < end {
                 let kk = next;
                 let (x, y) = g.position(gi, gj);
                 next += 1;

@@ -159,33 +159,43 @@ fn invert_tensors(t: &mut [[f32; 3]], st: &mut [FlowStatus], area: f32, min_eige
 }
 
 impl GridSolver {
-    /// Structure tensors and template terms of every grid point (see the module doc): fills
-    /// `inv` (G⁻¹) and `gt` (Σ g·I), and marks the points failing the eigenvalue test
-    /// `LowEigenvalue` (others `NotConverged` for now).
+    /// Structure tensors and template terms of the grid points of grid rows `rows` (see the
+    /// module doc): fills their `inv` (G⁻¹) and `gt` (Σ g·I), and marks those failing the
+    /// eigenvalue test `LowEigenvalue` (others `NotConverged` for now). The row ranges of one
+    /// level must be asked for in order, from row 0, without gaps (the blocked sums carry their
+    /// last row blocks from one range to the next); the solver takes a few grid rows at a time,
+    /// so that their points iterate while the rows' gradients are still in cache.
     ///
     /// # Safety
     /// The CPU must support `V`'s features.
     #[inline(always)]
-    pub(super) unsafe fn tensors<V: Vf>(&mut self, pl: &PyramidLevel, g: &Grid, p: &LkParams) {
+    pub(super) unsafe fn tensors<V: Vf>(
+        &mut self,
+        pl: &PyramidLevel,
+        g: &Grid,
+        p: &LkParams,
+        rows: std::ops::Range<usize>,
+    ) {
         let n = 2 * p.radius() + 1;
+        let pts = rows.start * g.cols..rows.end * g.cols;
         // SAFETY: CPU features as promised by the caller.
         unsafe {
             if n.is_multiple_of(g.step) {
-                self.tensors_blocked::<V>(pl, g, p);
+                self.tensors_blocked::<V>(pl, g, p, rows);
             } else {
-                self.tensors_prefix::<V>(pl, g, p);
+                self.tensors_prefix::<V>(pl, g, p, rows);
             }
         }
         invert_tensors(
-            &mut self.inv,
-            &mut self.st,
+            &mut self.inv[pts.clone()],
+            &mut self.st[pts],
             (n * n) as f32,
             p.min_eigenvalue,
         );
     }
 
-    /// The tensors `[a11, a12, a22]` (into `inv`) and template terms of every grid point from
-    /// column sums and their prefix sums along x (any window and step).
+    /// The tensors `[a11, a12, a22]` (into `inv`) and template terms of the grid points of
+    /// grid rows `rows` from column sums and their prefix sums along x (any window and step).
     ///
     /// # Safety
     /// The CPU must support `V`'s features.
@@ -195,6 +205,7 @@ impl GridSolver {
         pl: &PyramidLevel,
         g: &Grid,
         p: &LkParams,
+        rows: std::ops::Range<usize>,
     ) {
         let r = p.radius();
         let n = 2 * r + 1;
@@ -221,7 +232,7 @@ impl GridSolver {
             pf.resize(rw + 1, 0.0);
             pf[0] = 0.0;
         }
-        for j in 0..g.rows {
+        for j in rows {
             let (c0, c1, c2) = (&mut self.c0[..rw], &mut self.c1[..rw], &mut self.c2[..rw]);
             let (c3, c4) = (&mut self.c3[..rw], &mut self.c4[..rw]);
             // SAFETY: CPU features as promised by the caller.
@@ -293,6 +304,7 @@ impl GridSolver {
         pl: &PyramidLevel,
         g: &Grid,
         p: &LkParams,
+        rows: std::ops::Range<usize>,
     ) {
         let r = p.radius();
         let n = 2 * r + 1;
@@ -322,11 +334,17 @@ impl GridSolver {
             m,
             rw,
         };
-        for b in 0..m - 1 {
-            // SAFETY: CPU features as promised by the caller.
-            unsafe { blk.fill::<V>(&mut self.rb, b) };
+        // The ring holds row blocks j … j+m−2 when grid row j is next: filled here for row 0,
+        // else by the range before.
+        if rows.start == 0 {
+            for b in 0..m - 1 {
+                // SAFETY: CPU features as promised by the caller.
+                unsafe { blk.fill::<V>(&mut self.rb, b) };
+            }
         }
-        for j in 0..g.rows {
+        assert!(rows.start == 0 || self.rb_next == rows.start + m - 1);
+        for j in rows {
+            self.rb_next = j + m;
             // SAFETY: CPU features as promised by the caller.
             unsafe { blk.fill::<V>(&mut self.rb, j + m - 1) };
             // C_j = Σ of the m row blocks j … j+m−1, in that order.
