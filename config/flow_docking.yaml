@@ -78,6 +78,7 @@
       slant_b: 0.0   # Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel)
     lk:
       grid_step: 5   # [px] Grid spacing of the flow field over the whole image
+      max_grid_points: 12800   # Most points of that grid: a larger image gets the smallest step ≥ lk.grid_step that keeps within it (12,800: 640×480 keeps step 5, 12,288 points; 1280×720 gets step 9, 11,440 points instead of 36,864; measured the same τ errors at 1280×720), so the work per frame stops growing with the resolution. 0: no bound
       window_size: 15   # [px] LK window side (odd; an even value is rounded up)
       pyramid_levels: 3   # Pyramid levels including full resolution (max displacement ≈ window/2·2^(levels−1))
       max_iterations: 10   # Iteration limit of LK per pyramid level

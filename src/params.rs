@@ -515,6 +515,12 @@ params! {
     /// Grid spacing of the flow field over the whole image.
     lk_grid_step: i64 = 5, name = "lk.grid_step", unit = "px",
         range = (Some(1.0), Some(64.0)), choices = [], runtime = true;
+    /// Most points of that grid: a larger image gets the smallest step ≥ lk.grid_step that
+    /// keeps within it (12,800: 640×480 keeps step 5, 12,288 points; 1280×720 gets step 9,
+    /// 11,440 points instead of 36,864; measured the same τ errors at 1280×720), so the work
+    /// per frame stops growing with the resolution. 0: no bound.
+    lk_max_grid_points: i64 = 12800, name = "lk.max_grid_points", unit = "",
+        range = (Some(0.0), Some(1e8)), choices = [], runtime = true;
     /// LK window side (odd; an even value is rounded up).
     lk_window_size: i64 = 15, name = "lk.window_size", unit = "px",
         range = (Some(3.0), Some(63.0)), choices = [], runtime = true;

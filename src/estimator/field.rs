@@ -119,9 +119,10 @@ pub struct FieldConfig {
     /// The local inverse depth ahead replaces the plane's when they differ by more than this
     /// many standard errors (0: always the local one).
     pub local_threshold: f64,
-    /// Vectors within this many grid steps of an untracked one are left out: their LK window
-    /// straddles the edge of the texture (⌈window radius / grid step⌉; 0: none left out).
-    pub edge_radius: usize,
+    /// Vectors within this distance (px) of an untracked one are left out: their LK window
+    /// straddles the edge of the texture (the LK window's radius; rounded up to whole grid
+    /// steps of the field at hand; 0: none left out).
+    pub edge_radius_px: usize,
     /// Most vectors fitted: beyond it every s-th grid vector in each direction (their LK
     /// windows overlap; `field.max_vectors`).
     pub max_vectors: usize,
@@ -140,7 +141,7 @@ impl Default for FieldConfig {
             correlation: 1.5,
             local_fraction: 0.1,
             local_threshold: 3.0,
-            edge_radius: 2,
+            edge_radius_px: 7,
             max_vectors: 2000,
         }
     }
@@ -1495,7 +1496,12 @@ impl FieldEstimator {
         // that straddles the edge of the texture: LK measures the motion of the textured part,
         // off its centre (measured: v biased by 0.05 px, τ by +20 %, on a half-black image).
         // `edge` marks them: the untracked mask dilated by `edge_radius`, separably.
-        let r = self.cfg.edge_radius;
+        let step = if grid.step.is_finite() && grid.step >= 1.0 {
+            grid.step as usize
+        } else {
+            1
+        };
+        let r = self.cfg.edge_radius_px.div_ceil(step);
         self.edge.clear();
         self.edge.extend(grid.valid.iter().map(|&v| !v as u8));
         if r > 0 {

@@ -20,6 +20,7 @@ use crate::vision::lk::{Kernel, LkParams};
 pub fn lk(p: &Params) -> LkParams {
     LkParams {
         grid_step: p.lk_grid_step.max(1) as usize,
+        max_grid_points: p.lk_max_grid_points.max(0) as usize,
         window: p.lk_window_size.max(3) as usize,
         levels: p.lk_pyramid_levels.max(1) as usize,
         max_iterations: p.lk_max_iterations.max(1) as usize,
@@ -52,7 +53,7 @@ pub fn estimator(p: &Params) -> EstimatorConfig {
         correlation: (lk.window as f64 / (2.0 * lk.grid_step as f64)).max(1.0),
         local_fraction: p.field_local_fraction,
         local_threshold: p.field_local_threshold,
-        edge_radius: (lk.window / 2).div_ceil(lk.grid_step),
+        edge_radius_px: lk.window / 2,
         max_vectors: p.field_max_vectors.max(100) as usize,
     };
     EstimatorConfig {

@@ -1369,6 +1369,10 @@ impl Core {
                         crate::vision::lk::grid::kernel_report(crate::pipeline::config::kernel(p))
                             .to_string(),
                     ),
+                    kv("lk_grid", {
+                        let g = self.pipeline.estimator().grid_flow();
+                        format!("step {} px, {} x {} points", g.step, g.cols, g.rows)
+                    }),
                     kv("latency_median_ms", format!("{med:.2}")),
                     kv("latency_p99_ms", format!("{p99:.2}")),
                 ],

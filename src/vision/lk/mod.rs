@@ -91,6 +91,9 @@ pub fn residual_span(r: usize) -> (usize, usize) {
 pub struct LkParams {
     /// Grid spacing of [`LucasKanade::grid_flow`], px (≥ 1).
     pub grid_step: usize,
+    /// Most points of that grid (0: no bound): a larger image gets a coarser step
+    /// ([`LkParams::grid_step_for`]).
+    pub max_grid_points: usize,
     /// Window side n (odd; an even value is treated as n+1), px.
     pub window: usize,
     /// Pyramid levels including full resolution (≥ 1).
@@ -116,6 +119,7 @@ impl Default for LkParams {
     fn default() -> Self {
         Self {
             grid_step: 5,
+            max_grid_points: 12_800,
             window: 15,
             levels: 3,
             max_iterations: 10,
@@ -147,6 +151,28 @@ impl LkParams {
             self.max_residual = 255.0;
         }
         self
+    }
+
+    /// The grid step on a `w×h` image: the smallest step ≥ `grid_step` whose grid
+    /// ([`Grid::covering`]) has at most `max_grid_points` points (`grid_step` when the bound is
+    /// 0 or already met).
+    pub fn grid_step_for(&self, w: usize, h: usize) -> usize {
+        let mut step = self.grid_step.max(1);
+        if self.max_grid_points == 0 {
+            return step;
+        }
+        while Grid::covering(w, h, step).len() > self.max_grid_points && step < w.max(h) {
+            step += 1;
+        }
+        step
+    }
+
+    /// These parameters with the grid step of a `w×h` image ([`LkParams::grid_step_for`]).
+    pub fn for_image(&self, w: usize, h: usize) -> Self {
+        Self {
+            grid_step: self.grid_step_for(w, h),
+            ..self.clone()
+        }
     }
 
     /// Window half-width r (n = 2r + 1).
@@ -305,7 +331,7 @@ impl LucasKanade {
     }
 
     /// Flow on a grid over the whole image (positions in the previous frame, step
-    /// `lk.grid_step`), displacement prev → cur, by the shared-window solver. Without a frame
+    /// [`LkParams::grid_step_for`] the image), displacement prev → cur, by the shared-window solver. Without a frame
     /// pair the field is empty.
     pub fn grid_flow(&mut self, out: &mut FlowField) {
         if self.compute_grid() {
@@ -323,10 +349,12 @@ impl LucasKanade {
             self.residual.clear();
             return false;
         }
+        let (w, h) = self.frame_size().unwrap_or((0, 0));
+        let p = self.params.for_image(w, h);
         self.solver.grid_flow(
             &self.prev,
             &self.cur,
-            &self.params,
+            &p,
             &mut self.last_grid,
             &mut self.status,
             &mut self.residual,
@@ -348,7 +376,7 @@ impl LucasKanade {
                 return;
             }
         };
-        let g = Grid::covering(w, h, self.params.grid_step);
+        let g = Grid::covering(w, h, self.params.grid_step_for(w, h));
         let f = &mut self.last_grid;
         f.reset(g.cols, g.rows, g.x0 as f32, g.y0 as f32, g.step as f32);
         for j in 0..g.rows {
