@@ -552,6 +552,12 @@ params! {
     /// narrower one (a tier of the other architecture to portable). The kernel in use and the timings: /diagnostics key lk_kernel.
     lk_kernel: String = "auto".into(), name = "lk.kernel", unit = "",
         range = (None, None), choices = ["auto", "portable", "avx2", "avx512", "neon"], runtime = true;
+    /// Threads of the LK grid solver: each pyramid level's grid rows split into this many
+    /// bands (at least 16 grid rows each), for latency on multi-core robot computers; the flow
+    /// is the same to the bit at any count. The pyramid, patches and fit stay on the calling
+    /// thread.
+    lk_threads: i64 = 1, name = "lk.threads", unit = "",
+        range = (Some(1.0), Some(64.0)), choices = [], runtime = true;
 
     // ───────────────────────────── node: ROS interface (src/ros/) ─────────────────────────────
     /// Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist (as Nav2; Jazzy's diff_drive_controller wants stamped).

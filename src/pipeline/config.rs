@@ -29,6 +29,7 @@ pub fn lk(p: &Params) -> LkParams {
         patch_step: p.lk_patch_step.max(1) as usize,
         max_residual: p.lk_max_residual as f32,
         kernel: kernel(p),
+        threads: p.lk_threads.max(1) as usize,
     }
     .sanitised()
 }

@@ -745,25 +745,9 @@ pub struct GridSolver {
     pub(super) cu: Vec<f32>,
     pub(super) cv: Vec<f32>,
     pub(super) wx: Vec<(usize, usize, f32)>,
-    /// The next row block the blocked tensor sums will fill (see `tensors_blocked`).
-    pub(super) rb_next: usize,
-    // Column sums (and their prefix sums) of the gradient products for one grid row.
-    pub(super) c0: Vec<f32>,
-    pub(super) c1: Vec<f32>,
-    pub(super) c2: Vec<f32>,
-    pub(super) c3: Vec<f32>,
-    pub(super) c4: Vec<f32>,
-    pub(super) p0: Vec<f64>,
-    pub(super) p1: Vec<f64>,
-    pub(super) p2: Vec<f64>,
-    pub(super) p3: Vec<f64>,
-    pub(super) p4: Vec<f64>,
-    // Blocked tensors: a ring of `n/step` row-block column sums (5 products × row width
-    // each) and the column-block sums of one grid row.
-    pub(super) rb: Vec<f32>,
-    pub(super) cb: Vec<[f32; 5]>,
-    // Lane mask of one edge window's residual block (`rn` rows × `rspan` padded columns).
-    pub(super) mask: Vec<f32>,
+    /// Thread bands of a level (≥ 1; `lk.threads`) and each band's scratch.
+    pub threads: usize,
+    pub(super) scratch: Vec<Scratch>,
     /// Tests only: the NEON kernel with unfused multiply-adds (see [`vn`]).
     #[cfg(all(test, target_arch = "aarch64"))]
     neon_unfused: bool,
@@ -774,6 +758,7 @@ impl GridSolver {
     pub fn with_kernel(k: Kernel) -> Self {
         Self {
             kernel: k,
+            threads: 1,
             ..Self::default()
         }
     }
@@ -935,11 +920,12 @@ impl GridSolver {
         }
     }
 
-    #[inline(always)]
-    ///
-    /// # Safety
-    /// The CPU must support `V`'s features.
-    unsafe fn solve_level_impl<V: Vf>(
+    /// Solves one level: `self.du/dv` hold the initial displacements (level pixels) on entry
+    /// and the solution on exit; `self.st` the status, `self.res` the mean absolute residuals
+    /// (computed at the final level only). With `threads` > 1 and enough grid rows, the rows
+    /// are split into that many bands, one per thread (every point is solved alone, so the
+    /// flow is the same to the bit however it is split).
+    fn solve_level(
         &mut self,
         pl: &PyramidLevel,
         ci: &PaddedImage,
@@ -953,7 +939,8 @@ impl GridSolver {
             self.res.clear();
             return;
         }
-        let r = p.radius();
+        self.du.resize(np, 0.0);
+        self.dv.resize(np, 0.0);
         self.inv.clear();
         self.inv.resize(np, [0.0; 3]);
         self.gt.clear();
@@ -962,211 +949,355 @@ impl GridSolver {
         self.st.resize(np, FlowStatus::LowEigenvalue);
         self.res.clear();
         self.res.resize(np, f32::NAN);
-        let k = IterSettings {
-            r,
-            max_iterations: p.max_iterations,
-            epsilon: p.epsilon,
-        };
-        let limit = p.non_convergence_step();
-        let (w, h) = (pl.img.width as isize, pl.img.height as isize);
-        let ri = r as isize;
-        let ctx = IterCtx::new(pl, ci, k, V::L);
-        // Residual masks of edge windows: one row of `rspan` weights per row of the residual's
-        // block; `rh` is the block's half-width.
-        let (rx, rn, rspan) = (ctx.rx, ctx.rn, ctx.rspan);
-        let rh = (rn / 2) as isize;
-        self.mask.clear();
-        self.mask.resize(rn * rspan, 0.0);
-        // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), one per
-        // lane.
-        let mut idx = [0usize; BATCH];
-        let mut batch = Batch::new();
-        let mut next = 0;
-        // Grid column and row of `next` (counted, not divided out of it).
-        let (mut gi, mut gj) = (0, 0);
-        // A few grid rows at a time: their tensors, then their points, while the rows'
-        // gradients are still in cache (the tensor pass over the whole level first, then the
-        // points, read every gradient from memory twice).
-        let chunk = TENSOR_ROWS.max(1);
-        let mut end = 0;
-        while next < np {
-            if next == end {
-                let j0 = end / g.cols;
-                let j1 = (j0 + chunk).min(g.rows);
-                // SAFETY: the caller guarantees V's CPU features.
-                unsafe { self.tensors::<V>(pl, g, p, j0..j1) };
-                end = j1 * g.cols;
+        let kernel = self.kernel.resolve();
+        #[cfg(all(test, target_arch = "aarch64"))]
+        let kernel = (kernel, self.neon_unfused);
+        // Bands of at least MIN_BAND_ROWS grid rows (a thread costs tens of µs to start).
+        let bands = self.threads.clamp(1, (g.rows / MIN_BAND_ROWS).max(1));
+        if self.scratch.len() < bands {
+            self.scratch.resize_with(bands, Scratch::default);
+        }
+        if bands == 1 {
+            // The usual case, without the bands' list (the frame path allocates nothing).
+            let mut out = Rows {
+                j0: 0,
+                j1: g.rows,
+                du: &mut self.du[..np],
+                dv: &mut self.dv[..np],
+                inv: &mut self.inv[..],
+                gt: &mut self.gt[..],
+                st: &mut self.st[..],
+                res: &mut self.res[..],
+            };
+            solve_rows(
+                kernel,
+                &mut self.scratch[0],
+                &mut out,
+                pl,
+                ci,
+                g,
+                p,
+                final_level,
+            );
+            return;
+        }
+        let mut outs = Vec::with_capacity(bands);
+        let (mut du, mut dv) = (&mut self.du[..np], &mut self.dv[..np]);
+        let (mut inv, mut gt) = (&mut self.inv[..], &mut self.gt[..]);
+        let (mut st, mut res) = (&mut self.st[..], &mut self.res[..]);
+        for b in 0..bands {
+            let (j0, j1) = (g.rows * b / bands, g.rows * (b + 1) / bands);
+            let n = (j1 - j0) * g.cols;
+            let (a, rest) = std::mem::take(&mut du).split_at_mut(n);
+            du = rest;
+            let (bv, rest) = std::mem::take(&mut dv).split_at_mut(n);
+            dv = rest;
+            let (ci_, rest) = std::mem::take(&mut inv).split_at_mut(n);
+            inv = rest;
+            let (cg, rest) = std::mem::take(&mut gt).split_at_mut(n);
+            gt = rest;
+            let (cs, rest) = std::mem::take(&mut st).split_at_mut(n);
+            st = rest;
+            let (cr, rest) = std::mem::take(&mut res).split_at_mut(n);
+            res = rest;
+            outs.push(Rows {
+                j0,
+                j1,
+                du: a,
+                dv: bv,
+                inv: ci_,
+                gt: cg,
+                st: cs,
+                res: cr,
+            });
+        }
+        let scratch = &mut self.scratch[..bands];
+        std::thread::scope(|sc| {
+            let mut work = scratch.iter_mut().zip(outs.iter_mut());
+            let first = work.next();
+            for (scr, out) in work {
+                sc.spawn(move || solve_rows(kernel, scr, out, pl, ci, g, p, final_level));
             }
-            let mut nb = 0;
-            batch.used = 0;
-            while nb < BATCH && next < end {
-                let kk = next;
-                let (x, y) = g.position(gi, gj);
-                next += 1;
-                gi += 1;
-                if gi == g.cols {
-                    (gi, gj) = (0, gj + 1);
-                }
-                if self.st[kk] == FlowStatus::LowEigenvalue {
-                    continue;
-                }
-                let d = (self.du[kk], self.dv[kk]);
-                idx[nb] = kk;
-                batch.add(
-                    &ctx,
-                    nb,
-                    (x as isize, y as isize),
-                    self.inv[kk],
-                    self.gt[kk],
-                    d,
-                );
-                nb += 1;
+            if let Some((scr, out)) = first {
+                solve_rows(kernel, scr, out, pl, ci, g, p, final_level);
             }
-            // SAFETY: the caller guarantees V's CPU features; `ctx` is V's.
-            unsafe { batch.iterate::<V>(&ctx) };
-            for (q, &kk) in idx[..nb].iter().enumerate() {
-                // Whole pixels, stored exactly as f32 (|x| < 2²⁴).
-                let (x, y) = (batch.xk[q] as isize, batch.yk[q] as isize);
-                let has_cell = batch.has_cell >> q & 1 == 1;
-                let abs_sum = if final_level && batch.lost[q].is_none() && has_cell {
-                    let interior = x - rh >= 0 && y - rh >= 0 && x + rh < w && y + rh < h;
-                    let (mask, mask_stride) = if interior {
-                        (&self.mask[..], 0)
-                    } else {
-                        // The residual's block clipped to the image: the columns inside on the
-                        // rows inside, nothing on the others.
-                        let (cols, em) = self.mask.split_at_mut(rspan);
-                        for (c, m) in cols.iter_mut().enumerate() {
-                            let xx = x - ri + (rx + c) as isize;
-                            *m = if c < rn && xx >= 0 && xx < w {
-                                1.0
-                            } else {
-                                0.0
-                            };
-                        }
-                        // Row `wy` of the block is window row `rx + wy`.
-                        let row_inside =
-                            |wy: usize| (0..h).contains(&(y - ri + (rx + wy) as isize));
-                        for wy in 1..rn {
-                            let row = &mut em[(wy - 1) * rspan..wy * rspan];
-                            if row_inside(wy) {
-                                row.copy_from_slice(cols);
-                            } else {
-                                row.fill(0.0);
-                            }
-                        }
-                        if !row_inside(0) {
-                            cols.fill(0.0);
-                        }
-                        (&self.mask[..], rspan)
-                    };
-                    let f = (batch.last_f[0][q], batch.last_f[1][q]);
-                    let (t0, c0) = (batch.t0[q], batch.last_c0[q]);
-                    // SAFETY: as above; the point read a cell, `mask` has rn rows.
-                    unsafe { residual::<V>(&ctx, t0, c0, f, mask, mask_stride) }
+        });
+    }
+}
+
+/// Scratch of one solver thread: the tensor sums of [`super::tensors`] and the residual mask.
+#[derive(Debug, Default)]
+pub(super) struct Scratch {
+    /// The next row block the blocked tensor sums will fill (see `tensors_blocked`).
+    pub(super) rb_next: usize,
+    // Column sums (and their prefix sums) of the gradient products for one grid row.
+    pub(super) c0: Vec<f32>,
+    pub(super) c1: Vec<f32>,
+    pub(super) c2: Vec<f32>,
+    pub(super) c3: Vec<f32>,
+    pub(super) c4: Vec<f32>,
+    pub(super) p0: Vec<f64>,
+    pub(super) p1: Vec<f64>,
+    pub(super) p2: Vec<f64>,
+    pub(super) p3: Vec<f64>,
+    pub(super) p4: Vec<f64>,
+    // Blocked tensors: a ring of `n/step` row-block column sums (5 products × row width
+    // each) and the column-block sums of one grid row.
+    pub(super) rb: Vec<f32>,
+    pub(super) cb: Vec<[f32; 5]>,
+    // Lane mask of one edge window's residual block (`rn` rows × `rspan` padded columns).
+    pub(super) mask: Vec<f32>,
+}
+
+/// The per-point arrays of grid rows `j0 .. j1` (index `k − j0·cols` for grid point `k`),
+/// which one thread solves.
+pub(super) struct Rows<'a> {
+    pub(super) j0: usize,
+    pub(super) j1: usize,
+    pub(super) du: &'a mut [f32],
+    pub(super) dv: &'a mut [f32],
+    pub(super) inv: &'a mut [[f32; 3]],
+    pub(super) gt: &'a mut [(f32, f32)],
+    pub(super) st: &'a mut [FlowStatus],
+    pub(super) res: &'a mut [f32],
+}
+
+/// Fewest grid rows per thread band.
+const MIN_BAND_ROWS: usize = 16;
+
+#[cfg(not(all(test, target_arch = "aarch64")))]
+type KernelChoice = Kernel;
+/// Tests on AArch64: the kernel and whether NEON runs unfused.
+#[cfg(all(test, target_arch = "aarch64"))]
+type KernelChoice = (Kernel, bool);
+
+/// Solves the rows of `out` with the point kernel `kernel` (resolved: the CPU has it).
+#[allow(clippy::too_many_arguments)]
+fn solve_rows(
+    kernel: KernelChoice,
+    scr: &mut Scratch,
+    out: &mut Rows,
+    pl: &PyramidLevel,
+    ci: &PaddedImage,
+    g: &Grid,
+    p: &LkParams,
+    final_level: bool,
+) {
+    #[cfg(all(test, target_arch = "aarch64"))]
+    let (kernel, unfused) = kernel;
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `resolve` picks AVX-512 only when the CPU supports AVX-512F, AVX2, FMA.
+        Kernel::Avx512 => unsafe { rows_avx512(scr, out, pl, ci, g, p, final_level) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `resolve` picks AVX2 only when the CPU supports AVX2 and FMA.
+        Kernel::Avx2 => unsafe { rows_avx2(scr, out, pl, ci, g, p, final_level) },
+        #[cfg(target_arch = "aarch64")]
+        Kernel::Neon => {
+            #[cfg(all(test, target_arch = "aarch64"))]
+            if unfused {
+                // SAFETY: as below.
+                unsafe { rows_neon::<false>(scr, out, pl, ci, g, p, final_level) };
+                return;
+            }
+            // SAFETY: `resolve` picks NEON only when the CPU has it (the AArch64 baseline).
+            unsafe { rows_neon::<true>(scr, out, pl, ci, g, p, final_level) }
+        }
+        // SAFETY: the portable vector needs no CPU features.
+        _ => unsafe { rows_impl::<P8>(scr, out, pl, ci, g, p, final_level) },
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn rows_avx512(
+    scr: &mut Scratch,
+    out: &mut Rows,
+    pl: &PyramidLevel,
+    ci: &PaddedImage,
+    g: &Grid,
+    p: &LkParams,
+    fl: bool,
+) {
+    unsafe { rows_impl::<vx::Z>(scr, out, pl, ci, g, p, fl) };
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rows_avx2(
+    scr: &mut Scratch,
+    out: &mut Rows,
+    pl: &PyramidLevel,
+    ci: &PaddedImage,
+    g: &Grid,
+    p: &LkParams,
+    fl: bool,
+) {
+    unsafe { rows_impl::<vx::Y>(scr, out, pl, ci, g, p, fl) };
+}
+
+/// The NEON kernel (`FUSED`: its multiply-adds fused, as it runs; unfused for the
+/// bit-for-bit test against the portable kernel, see [`vn`]).
+///
+/// # Safety
+/// The CPU must have NEON.
+#[cfg(target_arch = "aarch64")]
+#[target_feature(enable = "neon")]
+unsafe fn rows_neon<const FUSED: bool>(
+    scr: &mut Scratch,
+    out: &mut Rows,
+    pl: &PyramidLevel,
+    ci: &PaddedImage,
+    g: &Grid,
+    p: &LkParams,
+    fl: bool,
+) {
+    unsafe { rows_impl::<vn::N<FUSED>>(scr, out, pl, ci, g, p, fl) };
+}
+
+/// The points of grid rows `out.j0 .. out.j1` of one level (the arrays of `out` sized for
+/// them): their tensors a few rows at a time, then their Gauss–Newton iterations in batches.
+///
+/// # Safety
+/// The CPU must support `V`'s features.
+#[inline(always)]
+unsafe fn rows_impl<V: Vf>(
+    scr: &mut Scratch,
+    out: &mut Rows,
+    pl: &PyramidLevel,
+    ci: &PaddedImage,
+    g: &Grid,
+    p: &LkParams,
+    final_level: bool,
+) {
+    let r = p.radius();
+    let k = IterSettings {
+        r,
+        max_iterations: p.max_iterations,
+        epsilon: p.epsilon,
+    };
+    let limit = p.non_convergence_step();
+    let (w, h) = (pl.img.width as isize, pl.img.height as isize);
+    let ri = r as isize;
+    let ctx = IterCtx::new(pl, ci, k, V::L);
+    // Residual masks of edge windows: one row of `rspan` weights per row of the residual's
+    // block; `rh` is the block's half-width.
+    let (rx, rn, rspan) = (ctx.rx, ctx.rn, ctx.rspan);
+    let rh = (rn / 2) as isize;
+    scr.mask.clear();
+    scr.mask.resize(rn * rspan, 0.0);
+    // Batches of up to BATCH points (grid order, LowEigenvalue points skipped), one per
+    // lane.
+    let mut idx = [0usize; BATCH];
+    let mut batch = Batch::new();
+    let base = out.j0 * g.cols;
+    let np = out.j1 * g.cols;
+    let mut next = base;
+    // Grid column and row of `next` (counted, not divided out of it).
+    let (mut gi, mut gj) = (0, out.j0);
+    // A few grid rows at a time: their tensors, then their points, while the rows'
+    // gradients are still in cache (the tensor pass over the whole level first, then the
+    // points, read every gradient from memory twice).
+    let chunk = TENSOR_ROWS.max(1);
+    let mut end = base;
+    while next < np {
+        if next == end {
+            let j0 = end / g.cols;
+            let j1 = (j0 + chunk).min(out.j1);
+            // SAFETY: the caller guarantees V's CPU features.
+            unsafe { scr.tensors::<V>(pl, g, p, j0..j1, out) };
+            end = j1 * g.cols;
+        }
+        let mut nb = 0;
+        batch.used = 0;
+        while nb < BATCH && next < end {
+            let kk = next;
+            let (x, y) = g.position(gi, gj);
+            next += 1;
+            gi += 1;
+            if gi == g.cols {
+                (gi, gj) = (0, gj + 1);
+            }
+            if out.st[kk - base] == FlowStatus::LowEigenvalue {
+                continue;
+            }
+            let d = (out.du[kk - base], out.dv[kk - base]);
+            idx[nb] = kk;
+            batch.add(
+                &ctx,
+                nb,
+                (x as isize, y as isize),
+                out.inv[kk - base],
+                out.gt[kk - base],
+                d,
+            );
+            nb += 1;
+        }
+        // SAFETY: the caller guarantees V's CPU features; `ctx` is V's.
+        unsafe { batch.iterate::<V>(&ctx) };
+        for (q, &kk) in idx[..nb].iter().enumerate() {
+            // Whole pixels, stored exactly as f32 (|x| < 2²⁴).
+            let (x, y) = (batch.xk[q] as isize, batch.yk[q] as isize);
+            let has_cell = batch.has_cell >> q & 1 == 1;
+            let abs_sum = if final_level && batch.lost[q].is_none() && has_cell {
+                let interior = x - rh >= 0 && y - rh >= 0 && x + rh < w && y + rh < h;
+                let (mask, mask_stride) = if interior {
+                    (&scr.mask[..], 0)
                 } else {
-                    f32::NAN
-                };
-                let t = batch.track(q, abs_sum);
-                match t.lost {
-                    // A lost point keeps its initial value (a smooth guess for its neighbours
-                    // at the next level).
-                    Some(s) => self.st[kk] = s,
-                    None => {
-                        self.du[kk] = t.du;
-                        self.dv[kk] = t.dv;
-                        self.st[kk] = if t.converged || t.last_step < limit {
-                            FlowStatus::Valid
+                    // The residual's block clipped to the image: the columns inside on the
+                    // rows inside, nothing on the others.
+                    let (cols, em) = scr.mask.split_at_mut(rspan);
+                    for (c, m) in cols.iter_mut().enumerate() {
+                        let xx = x - ri + (rx + c) as isize;
+                        *m = if c < rn && xx >= 0 && xx < w {
+                            1.0
                         } else {
-                            FlowStatus::NotConverged
+                            0.0
                         };
                     }
-                }
-                if final_level {
-                    let count = ((x + rh).min(w - 1) - (x - rh).max(0) + 1)
-                        * ((y + rh).min(h - 1) - (y - rh).max(0) + 1);
-                    self.res[kk] = t.abs_sum / count.max(1) as f32;
+                    // Row `wy` of the block is window row `rx + wy`.
+                    let row_inside = |wy: usize| (0..h).contains(&(y - ri + (rx + wy) as isize));
+                    for wy in 1..rn {
+                        let row = &mut em[(wy - 1) * rspan..wy * rspan];
+                        if row_inside(wy) {
+                            row.copy_from_slice(cols);
+                        } else {
+                            row.fill(0.0);
+                        }
+                    }
+                    if !row_inside(0) {
+                        cols.fill(0.0);
+                    }
+                    (&scr.mask[..], rspan)
+                };
+                let f = (batch.last_f[0][q], batch.last_f[1][q]);
+                let (t0, c0) = (batch.t0[q], batch.last_c0[q]);
+                // SAFETY: as above; the point read a cell, `mask` has rn rows.
+                unsafe { residual::<V>(&ctx, t0, c0, f, mask, mask_stride) }
+            } else {
+                f32::NAN
+            };
+            let t = batch.track(q, abs_sum);
+            match t.lost {
+                // A lost point keeps its initial value (a smooth guess for its neighbours
+                // at the next level).
+                Some(s) => out.st[kk - base] = s,
+                None => {
+                    out.du[kk - base] = t.du;
+                    out.dv[kk - base] = t.dv;
+                    out.st[kk - base] = if t.converged || t.last_step < limit {
+                        FlowStatus::Valid
+                    } else {
+                        FlowStatus::NotConverged
+                    };
                 }
             }
-        }
-    }
-
-    /// Solves one level: `self.du/dv` hold the initial displacements (level pixels) on entry
-    /// and the solution on exit; `self.st` the status, `self.res` the mean absolute residuals
-    /// (computed at the final level only).
-    fn solve_level(
-        &mut self,
-        pl: &PyramidLevel,
-        ci: &PaddedImage,
-        g: &Grid,
-        p: &LkParams,
-        final_level: bool,
-    ) {
-        match self.kernel.resolve() {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `resolve` picks AVX-512 only when the CPU supports AVX-512F, AVX2, FMA.
-            Kernel::Avx512 => unsafe { self.solve_level_avx512(pl, ci, g, p, final_level) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `resolve` picks AVX2 only when the CPU supports AVX2 and FMA.
-            Kernel::Avx2 => unsafe { self.solve_level_avx2(pl, ci, g, p, final_level) },
-            #[cfg(target_arch = "aarch64")]
-            Kernel::Neon => {
-                #[cfg(test)]
-                if self.neon_unfused {
-                    // SAFETY: as below.
-                    unsafe { self.solve_level_neon::<false>(pl, ci, g, p, final_level) };
-                    return;
-                }
-                // SAFETY: `resolve` picks NEON only when the CPU has it (the AArch64 baseline).
-                unsafe { self.solve_level_neon::<true>(pl, ci, g, p, final_level) }
+            if final_level {
+                let count = ((x + rh).min(w - 1) - (x - rh).max(0) + 1)
+                    * ((y + rh).min(h - 1) - (y - rh).max(0) + 1);
+                out.res[kk - base] = t.abs_sum / count.max(1) as f32;
             }
-            // SAFETY: the portable vector needs no CPU features.
-            _ => unsafe { self.solve_level_impl::<P8>(pl, ci, g, p, final_level) },
         }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn solve_level_avx512(
-        &mut self,
-        pl: &PyramidLevel,
-        ci: &PaddedImage,
-        g: &Grid,
-        p: &LkParams,
-        fl: bool,
-    ) {
-        unsafe { self.solve_level_impl::<vx::Z>(pl, ci, g, p, fl) };
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn solve_level_avx2(
-        &mut self,
-        pl: &PyramidLevel,
-        ci: &PaddedImage,
-        g: &Grid,
-        p: &LkParams,
-        fl: bool,
-    ) {
-        unsafe { self.solve_level_impl::<vx::Y>(pl, ci, g, p, fl) };
-    }
-
-    /// The NEON kernel (`FUSED`: its multiply-adds fused, as it runs; unfused for the
-    /// bit-for-bit test against the portable kernel, see [`vn`]).
-    ///
-    /// # Safety
-    /// The CPU must have NEON.
-    #[cfg(target_arch = "aarch64")]
-    #[target_feature(enable = "neon")]
-    unsafe fn solve_level_neon<const FUSED: bool>(
-        &mut self,
-        pl: &PyramidLevel,
-        ci: &PaddedImage,
-        g: &Grid,
-        p: &LkParams,
-        fl: bool,
-    ) {
-        unsafe { self.solve_level_impl::<vn::N<FUSED>>(pl, ci, g, p, fl) };
     }
 }
 
@@ -1294,6 +1425,64 @@ mod tests {
             );
         }
         eprintln!("every_kernel_gives_the_same_flow: {ran} SIMD kernel(s) compared with portable");
+    }
+
+    /// `lk.threads`: the grid rows split into bands, one per thread, give the one-thread flow to
+    /// the bit (grid and region flow, statuses, residuals), for every kernel the CPU has, with
+    /// the bands starting mid-way through the blocked tensor sums (step 5) and through the
+    /// prefix sums (step 4).
+    #[test]
+    fn every_thread_count_gives_the_same_flow() {
+        use crate::sim::synthetic::{Texture, render_pair, standard_motion};
+        use crate::vision::{FlowField, LkParams, LucasKanade};
+        let (w, h) = (320, 240);
+        let pair = render_pair(&Texture::standard(3), w, h, standard_motion(w, h), 1.0, 5);
+        let run = |k: Kernel, threads: usize, step: usize| {
+            let mut lk = LucasKanade::new(LkParams {
+                threads,
+                grid_step: step,
+                ..LkParams::default()
+            });
+            lk.set_kernel(k);
+            lk.push(&pair.a);
+            lk.push(&pair.b);
+            let mut grid = FlowField::default();
+            lk.grid_flow(&mut grid);
+            let mut patch = FlowField::default();
+            lk.region_flow(20.0, 20.0, 300.0, 220.0, 2.0, &mut patch);
+            let bits = |f: &FlowField| -> Vec<(u32, u32, bool)> {
+                f.u.iter()
+                    .zip(&f.v)
+                    .zip(&f.valid)
+                    .map(|((u, v), ok)| (u.to_bits(), v.to_bits(), *ok))
+                    .collect()
+            };
+            (
+                bits(&grid),
+                bits(&patch),
+                lk.grid_status().to_vec(),
+                lk.region_status().to_vec(),
+            )
+        };
+        let mut ran = 0;
+        for k in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512, Kernel::Neon] {
+            if !k.available() {
+                eprintln!("SKIPPED: {} not available on this CPU", k.name());
+                continue;
+            }
+            for step in [5, 4] {
+                let one = run(k, 1, step);
+                assert!(one.0.iter().filter(|b| b.2).count() > one.0.len() * 8 / 10);
+                for threads in [2, 3] {
+                    assert!(
+                        run(k, threads, step) == one,
+                        "{k:?} step {step}: {threads} threads differ"
+                    );
+                }
+            }
+            ran += 1;
+        }
+        eprintln!("every_thread_count_gives_the_same_flow: {ran} kernel(s), 2 and 3 threads");
     }
 
     /// The NEON kernel's lanes, masks, loads and lane sums give the portable kernel's bits: with

@@ -113,6 +113,9 @@ pub struct LkParams {
     /// Instruction-set tier of the grid solver and of this tracker's pyramids (`lk.kernel`;
     /// `Auto`: the process-wide choice, see [`super::simd`]).
     pub kernel: Kernel,
+    /// Threads of the grid solver (`lk.threads`, ≥ 1): each level's grid rows in that many
+    /// bands, for latency on multi-core computers; the flow is the same to the bit.
+    pub threads: usize,
 }
 
 impl Default for LkParams {
@@ -128,6 +131,7 @@ impl Default for LkParams {
             patch_step: 2,
             max_residual: 20.0,
             kernel: Kernel::Auto,
+            threads: 1,
         }
     }
 }
@@ -147,6 +151,7 @@ impl LkParams {
             self.min_eigenvalue = 1e-3;
         }
         self.patch_step = self.patch_step.max(1);
+        self.threads = self.threads.clamp(1, 64);
         if !(self.max_residual.is_finite() && self.max_residual > 0.0) {
             self.max_residual = 255.0;
         }
@@ -230,8 +235,10 @@ pub struct LucasKanade {
 
 impl LucasKanade {
     pub fn new(p: LkParams) -> Self {
+        let mut solver = GridSolver::with_kernel(p.kernel);
+        solver.threads = p.threads.max(1);
         Self {
-            solver: GridSolver::with_kernel(p.kernel),
+            solver,
             params: p.sanitised(),
             prev: Pyramid::new(),
             cur: Pyramid::new(),
@@ -272,6 +279,7 @@ impl LucasKanade {
         }
         self.have_grid = false;
         self.solver.kernel = p.kernel;
+        self.solver.threads = p.threads;
         self.params = p;
     }
 

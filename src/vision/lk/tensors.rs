@@ -8,7 +8,7 @@
 
 #![allow(unsafe_code)] // SIMD kernels (see `vision::simd`)
 
-use super::grid::{Grid, GridSolver};
+use super::grid::{Grid, Rows, Scratch};
 use super::lanes::Vf;
 use super::{FlowStatus, LkParams};
 use crate::vision::pyramid::PyramidLevel;
@@ -158,7 +158,7 @@ fn invert_tensors(t: &mut [[f32; 3]], st: &mut [FlowStatus], area: f32, min_eige
     }
 }
 
-impl GridSolver {
+impl Scratch {
     /// Structure tensors and template terms of the grid points of grid rows `rows` (see the
     /// module doc): fills their `inv` (G⁻¹) and `gt` (Σ g·I), and marks those failing the
     /// eigenvalue test `LowEigenvalue` (others `NotConverged` for now). The row ranges of one
@@ -175,20 +175,22 @@ impl GridSolver {
         g: &Grid,
         p: &LkParams,
         rows: std::ops::Range<usize>,
+        out: &mut Rows,
     ) {
         let n = 2 * p.radius() + 1;
-        let pts = rows.start * g.cols..rows.end * g.cols;
+        let base = out.j0 * g.cols;
+        let pts = rows.start * g.cols - base..rows.end * g.cols - base;
         // SAFETY: CPU features as promised by the caller.
         unsafe {
             if n.is_multiple_of(g.step) {
-                self.tensors_blocked::<V>(pl, g, p, rows);
+                self.tensors_blocked::<V>(pl, g, p, rows, out);
             } else {
-                self.tensors_prefix::<V>(pl, g, p, rows);
+                self.tensors_prefix::<V>(pl, g, p, rows, out);
             }
         }
         invert_tensors(
-            &mut self.inv[pts.clone()],
-            &mut self.st[pts],
+            &mut out.inv[pts.clone()],
+            &mut out.st[pts],
             (n * n) as f32,
             p.min_eigenvalue,
         );
@@ -206,7 +208,9 @@ impl GridSolver {
         g: &Grid,
         p: &LkParams,
         rows: std::ops::Range<usize>,
+        out: &mut Rows,
     ) {
+        let base = out.j0 * g.cols;
         let r = p.radius();
         let n = 2 * r + 1;
         let rw = (g.cols - 1) * g.step + n;
@@ -266,16 +270,16 @@ impl GridSolver {
                 }
             }
             for i in 0..g.cols {
-                let k = j * g.cols + i;
+                let k = j * g.cols + i - base;
                 let (s, e) = (i * g.step, i * g.step + n);
                 let a11 = (self.p0[e] - self.p0[s]) as f32;
                 let a12 = (self.p1[e] - self.p1[s]) as f32;
                 let a22 = (self.p2[e] - self.p2[s]) as f32;
-                self.gt[k] = (
+                out.gt[k] = (
                     (self.p3[e] - self.p3[s]) as f32,
                     (self.p4[e] - self.p4[s]) as f32,
                 );
-                self.inv[k] = [a11, a12, a22];
+                out.inv[k] = [a11, a12, a22];
             }
         }
     }
@@ -305,7 +309,9 @@ impl GridSolver {
         g: &Grid,
         p: &LkParams,
         rows: std::ops::Range<usize>,
+        out: &mut Rows,
     ) {
+        let base = out.j0 * g.cols;
         let r = p.radius();
         let n = 2 * r + 1;
         let step = g.step;
@@ -334,15 +340,15 @@ impl GridSolver {
             m,
             rw,
         };
-        // The ring holds row blocks j … j+m−2 when grid row j is next: filled here for row 0,
-        // else by the range before.
-        if rows.start == 0 {
-            for b in 0..m - 1 {
+        // The ring holds row blocks j … j+m−2 when grid row j is next: filled here for the
+        // band's first row, else by the range before.
+        if rows.start == out.j0 {
+            for b in rows.start..rows.start + m - 1 {
                 // SAFETY: CPU features as promised by the caller.
                 unsafe { blk.fill::<V>(&mut self.rb, b) };
             }
         }
-        assert!(rows.start == 0 || self.rb_next == rows.start + m - 1);
+        assert!(rows.start == out.j0 || self.rb_next == rows.start + m - 1);
         for j in rows {
             self.rb_next = j + m;
             // SAFETY: CPU features as promised by the caller.
@@ -382,15 +388,15 @@ impl GridSolver {
                 *cb = a;
             }
             for i in 0..g.cols {
-                let k = j * g.cols + i;
+                let k = j * g.cols + i - base;
                 let mut a = self.cb[i];
                 for cb in &self.cb[i + 1..i + m] {
                     for (x, y) in a.iter_mut().zip(cb) {
                         *x += *y;
                     }
                 }
-                self.gt[k] = (a[3], a[4]);
-                self.inv[k] = [a[0], a[1], a[2]];
+                out.gt[k] = (a[3], a[4]);
+                out.inv[k] = [a[0], a[1], a[2]];
             }
         }
     }
