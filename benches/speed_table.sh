@@ -85,7 +85,7 @@ for size in sizes:
 print()
 print(f"CPU: {cpu}. Thread CPU time per frame on one core, floor_wall, {rows and next(iter(rows.values()))['frames']} "
       f"frame pairs, median over {rows and next(iter(rows.values()))['rounds']} interleaved rounds; "
-      "OpenCV LK = calcOpticalFlowPyrLK on our grid points (step 5, window 15, 3 levels, 10 iterations, eps 0.01, "
+      "OpenCV LK = calcOpticalFlowPyrLK on our grid points (step 5; 9 at 1280x720, lk.max_grid_points; window 15, 3 levels, 10 iterations, eps 0.01, "
       "both pyramids built per call), DIS = dense flow only; OpenCV LK÷ours is over our whole pipeline.")
 for n in notes:
     print(n)
