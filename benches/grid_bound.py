@@ -48,13 +48,7 @@ def main():
             if jit is not None:
                 cmd += ["--jitter", str(jit)]
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        gt = {}
-        for r in csv.DictReader(open(os.path.join(d, "gt.csv"))):
-            gt[int(r["frame"])] = {
-                "tau_s": float(r["tau_s"]) if r["tau_s"] not in ("", "NaN", "nan") else float("nan"),
-                "foe_x": float(r["foe_x"]) if r["foe_x"] else None,
-                "foe_y": float(r["foe_y"]) if r["foe_y"] else None,
-            }
+        gt = T.load_gt(os.path.join(d, "gt.csv"))
         for label, extra in [("step 9, 11,440 points (default)", []),
                              ("step 5, 36,864 points (`lk.max_grid_points: 0`)", ["--ros-args", "-p", "lk.max_grid_points:=0"])]:
             out = os.path.join(d, "replay.csv")

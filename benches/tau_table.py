@@ -81,6 +81,18 @@ def evaluate(rows, gt, w, h):
     return out
 
 
+def load_gt(path):
+    """The renderer's gt.csv: per frame the true τ (NaN where undefined) and FOE (None)."""
+    gt = {}
+    for r in csv.DictReader(open(path)):
+        gt[int(r["frame"])] = {
+            "tau_s": float(r["tau_s"]) if r["tau_s"] not in ("", "NaN", "nan") else float("nan"),
+            "foe_x": float(r["foe_x"]) if r["foe_x"] else None,
+            "foe_y": float(r["foe_y"]) if r["foe_y"] else None,
+        }
+    return gt
+
+
 def run_case(binary, case, tmp):
     scen, size, texture, seed, jitter = case
     tag = f"{scen}_{size}_{texture or 'default'}_{seed}_{jitter if jitter is not None else 'd'}"
@@ -98,13 +110,7 @@ def run_case(binary, case, tmp):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    gt = {}
-    for r in csv.DictReader(open(os.path.join(d, "gt.csv"))):
-        gt[int(r["frame"])] = {
-            "tau_s": float(r["tau_s"]) if r["tau_s"] not in ("", "NaN", "nan") else float("nan"),
-            "foe_x": float(r["foe_x"]) if r["foe_x"] else None,
-            "foe_y": float(r["foe_y"]) if r["foe_y"] else None,
-        }
+    gt = load_gt(os.path.join(d, "gt.csv"))
     rows = list(csv.DictReader(open(csv_path)))
     w, h = (int(x) for x in size.split("x"))
     res = evaluate(rows, gt, w, h)

@@ -24,7 +24,6 @@ use flow_docking::params::Params;
 use flow_docking::pipeline::{Frame, FrameImage, Output, Pipeline};
 use flow_docking::plot::overlay::{self, Canvas, Marker, Overlay, colour};
 use flow_docking::ros::debug_image;
-use flow_docking::sim::render::Renderer;
 use flow_docking::sim::scenario::{self, ScenarioOptions};
 use flow_docking::vision::flow::FlowField;
 
@@ -55,11 +54,7 @@ fn sample(w: u32, h: u32, frames: usize) -> Sample {
     )
     .unwrap();
     let k = sc.intrinsics;
-    let mut r = Renderer::new(sc.scene.clone(), k)
-        .unwrap()
-        .with_supersample(sc.supersample)
-        .unwrap()
-        .with_effects(sc.effects);
+    let mut r = sc.renderer().unwrap();
     let mut p = Pipeline::new(Params::default()).unwrap();
     let gt = sc.ground_truth();
     let mut rgb = Vec::new();

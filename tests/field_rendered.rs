@@ -13,7 +13,6 @@
 
 use flow_docking::params::Params;
 use flow_docking::pipeline::{Frame, FrameImage, Pipeline};
-use flow_docking::sim::render::Renderer;
 use flow_docking::sim::scenario::{self, ScenarioOptions};
 use flow_docking::vision::GreyImage;
 
@@ -103,11 +102,7 @@ fn run(name: &str, texture: Option<&str>, seed: u64, jitter: Option<f64>) -> Run
     )
     .unwrap();
     let k = sc.intrinsics;
-    let mut r = Renderer::new(sc.scene.clone(), k)
-        .unwrap()
-        .with_supersample(sc.supersample)
-        .unwrap()
-        .with_effects(sc.effects);
+    let mut r = sc.renderer().unwrap();
     let mut p = Pipeline::new(Params::default()).unwrap();
     let gt = sc.ground_truth();
     let mut img = GreyImage::default();

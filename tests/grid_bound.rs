@@ -9,7 +9,6 @@
 
 use flow_docking::params::{ParamValue, Params};
 use flow_docking::pipeline::{Frame, FrameImage, Pipeline};
-use flow_docking::sim::render::Renderer;
 use flow_docking::sim::scenario::{self, ScenarioOptions};
 use flow_docking::vision::GreyImage;
 use flow_docking::vision::lk::LkParams;
@@ -61,11 +60,7 @@ fn field_errors(params: Params) -> ((f64, f64, f64), usize) {
     )
     .unwrap();
     let k = sc.intrinsics;
-    let mut r = Renderer::new(sc.scene.clone(), k)
-        .unwrap()
-        .with_supersample(sc.supersample)
-        .unwrap()
-        .with_effects(sc.effects);
+    let mut r = sc.renderer().unwrap();
     let mut p = Pipeline::new(params).unwrap();
     let gt = sc.ground_truth();
     let mut img = GreyImage::default();

@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 use crate::camera::Intrinsics;
-use crate::sim::render::Renderer;
 use crate::sim::scenario::{self, GT_HEADER, ScenarioOptions};
 use crate::vision::GreyImage;
 
@@ -140,9 +139,7 @@ pub fn run_with_sink(
     let sc = scenario::build(&args.scenario, &opts)?;
     fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let k = sc.intrinsics;
-    let mut r = Renderer::new(sc.scene.clone(), k)?
-        .with_supersample(sc.supersample)?
-        .with_effects(sc.effects);
+    let mut r = sc.renderer()?;
     let mut img = GreyImage::default();
     let mut bytes: Vec<u8> = Vec::new();
     let mut times = Vec::with_capacity(sc.frames());

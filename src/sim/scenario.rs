@@ -149,6 +149,16 @@ impl GtRow {
 }
 
 impl Scenario {
+    /// The renderer of this scenario's frames: its scene through its camera, with its
+    /// supersampling and sensor effects (render frame k after `set_frame_index(k)`).
+    pub fn renderer(&self) -> Result<super::render::Renderer, super::render::RenderError> {
+        Ok(
+            super::render::Renderer::new(self.scene.clone(), self.intrinsics)?
+                .with_supersample(self.supersample)?
+                .with_effects(self.effects),
+        )
+    }
+
     pub fn frames(&self) -> usize {
         self.poses.len()
     }

@@ -952,6 +952,13 @@ impl GridSolver {
         let kernel = self.kernel.resolve();
         #[cfg(all(test, target_arch = "aarch64"))]
         let kernel = (kernel, self.neon_unfused);
+        let lv = Level {
+            pl,
+            ci,
+            g,
+            p,
+            final_level,
+        };
         // Bands of at least MIN_BAND_ROWS grid rows (a thread costs tens of µs to start).
         let bands = self.threads.clamp(1, (g.rows / MIN_BAND_ROWS).max(1));
         if self.scratch.len() < bands {
@@ -969,16 +976,7 @@ impl GridSolver {
                 st: &mut self.st[..],
                 res: &mut self.res[..],
             };
-            solve_rows(
-                kernel,
-                &mut self.scratch[0],
-                &mut out,
-                pl,
-                ci,
-                g,
-                p,
-                final_level,
-            );
+            solve_rows(kernel, &mut self.scratch[0], &mut out, &lv);
             return;
         }
         let mut outs = Vec::with_capacity(bands);
@@ -1012,14 +1010,15 @@ impl GridSolver {
             });
         }
         let scratch = &mut self.scratch[..bands];
+        let lv = &lv;
         std::thread::scope(|sc| {
             let mut work = scratch.iter_mut().zip(outs.iter_mut());
             let first = work.next();
             for (scr, out) in work {
-                sc.spawn(move || solve_rows(kernel, scr, out, pl, ci, g, p, final_level));
+                sc.spawn(move || solve_rows(kernel, scr, out, lv));
             }
             if let Some((scr, out)) = first {
-                solve_rows(kernel, scr, out, pl, ci, g, p, final_level);
+                solve_rows(kernel, scr, out, lv);
             }
         });
     }
@@ -1062,6 +1061,17 @@ pub(super) struct Rows<'a> {
     pub(super) res: &'a mut [f32],
 }
 
+/// What every band of one level shares: the previous frame's level, the current frame's
+/// image, the grid, the parameters, and whether it is full resolution (residuals computed).
+#[derive(Clone, Copy)]
+struct Level<'a> {
+    pl: &'a PyramidLevel,
+    ci: &'a PaddedImage,
+    g: &'a Grid,
+    p: &'a LkParams,
+    final_level: bool,
+}
+
 /// Fewest grid rows per thread band.
 const MIN_BAND_ROWS: usize = 16;
 
@@ -1072,68 +1082,42 @@ type KernelChoice = Kernel;
 type KernelChoice = (Kernel, bool);
 
 /// Solves the rows of `out` with the point kernel `kernel` (resolved: the CPU has it).
-#[allow(clippy::too_many_arguments)]
-fn solve_rows(
-    kernel: KernelChoice,
-    scr: &mut Scratch,
-    out: &mut Rows,
-    pl: &PyramidLevel,
-    ci: &PaddedImage,
-    g: &Grid,
-    p: &LkParams,
-    final_level: bool,
-) {
+fn solve_rows(kernel: KernelChoice, scr: &mut Scratch, out: &mut Rows, lv: &Level) {
     #[cfg(all(test, target_arch = "aarch64"))]
     let (kernel, unfused) = kernel;
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `resolve` picks AVX-512 only when the CPU supports AVX-512F, AVX2, FMA.
-        Kernel::Avx512 => unsafe { rows_avx512(scr, out, pl, ci, g, p, final_level) },
+        Kernel::Avx512 => unsafe { rows_avx512(scr, out, lv) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `resolve` picks AVX2 only when the CPU supports AVX2 and FMA.
-        Kernel::Avx2 => unsafe { rows_avx2(scr, out, pl, ci, g, p, final_level) },
+        Kernel::Avx2 => unsafe { rows_avx2(scr, out, lv) },
         #[cfg(target_arch = "aarch64")]
         Kernel::Neon => {
             #[cfg(all(test, target_arch = "aarch64"))]
             if unfused {
                 // SAFETY: as below.
-                unsafe { rows_neon::<false>(scr, out, pl, ci, g, p, final_level) };
+                unsafe { rows_neon::<false>(scr, out, lv) };
                 return;
             }
             // SAFETY: `resolve` picks NEON only when the CPU has it (the AArch64 baseline).
-            unsafe { rows_neon::<true>(scr, out, pl, ci, g, p, final_level) }
+            unsafe { rows_neon::<true>(scr, out, lv) }
         }
         // SAFETY: the portable vector needs no CPU features.
-        _ => unsafe { rows_impl::<P8>(scr, out, pl, ci, g, p, final_level) },
+        _ => unsafe { rows_impl::<P8>(scr, out, lv) },
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn rows_avx512(
-    scr: &mut Scratch,
-    out: &mut Rows,
-    pl: &PyramidLevel,
-    ci: &PaddedImage,
-    g: &Grid,
-    p: &LkParams,
-    fl: bool,
-) {
-    unsafe { rows_impl::<vx::Z>(scr, out, pl, ci, g, p, fl) };
+unsafe fn rows_avx512(scr: &mut Scratch, out: &mut Rows, lv: &Level) {
+    unsafe { rows_impl::<vx::Z>(scr, out, lv) };
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn rows_avx2(
-    scr: &mut Scratch,
-    out: &mut Rows,
-    pl: &PyramidLevel,
-    ci: &PaddedImage,
-    g: &Grid,
-    p: &LkParams,
-    fl: bool,
-) {
-    unsafe { rows_impl::<vx::Y>(scr, out, pl, ci, g, p, fl) };
+unsafe fn rows_avx2(scr: &mut Scratch, out: &mut Rows, lv: &Level) {
+    unsafe { rows_impl::<vx::Y>(scr, out, lv) };
 }
 
 /// The NEON kernel (`FUSED`: its multiply-adds fused, as it runs; unfused for the
@@ -1143,16 +1127,8 @@ unsafe fn rows_avx2(
 /// The CPU must have NEON.
 #[cfg(target_arch = "aarch64")]
 #[target_feature(enable = "neon")]
-unsafe fn rows_neon<const FUSED: bool>(
-    scr: &mut Scratch,
-    out: &mut Rows,
-    pl: &PyramidLevel,
-    ci: &PaddedImage,
-    g: &Grid,
-    p: &LkParams,
-    fl: bool,
-) {
-    unsafe { rows_impl::<vn::N<FUSED>>(scr, out, pl, ci, g, p, fl) };
+unsafe fn rows_neon<const FUSED: bool>(scr: &mut Scratch, out: &mut Rows, lv: &Level) {
+    unsafe { rows_impl::<vn::N<FUSED>>(scr, out, lv) };
 }
 
 /// The points of grid rows `out.j0 .. out.j1` of one level (the arrays of `out` sized for
@@ -1161,15 +1137,14 @@ unsafe fn rows_neon<const FUSED: bool>(
 /// # Safety
 /// The CPU must support `V`'s features.
 #[inline(always)]
-unsafe fn rows_impl<V: Vf>(
-    scr: &mut Scratch,
-    out: &mut Rows,
-    pl: &PyramidLevel,
-    ci: &PaddedImage,
-    g: &Grid,
-    p: &LkParams,
-    final_level: bool,
-) {
+unsafe fn rows_impl<V: Vf>(scr: &mut Scratch, out: &mut Rows, lv: &Level) {
+    let &Level {
+        pl,
+        ci,
+        g,
+        p,
+        final_level,
+    } = lv;
     let r = p.radius();
     let k = IterSettings {
         r,
