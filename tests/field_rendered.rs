@@ -108,13 +108,8 @@ fn run(name: &str, texture: Option<&str>, seed: u64, jitter: Option<f64>) -> Run
     let mut img = GreyImage::default();
     let (mut field, mut foe, mut centre, mut truth) = (vec![], vec![], vec![], vec![]);
     let mut off = 0;
-    for (i, pose) in sc.poses.iter().enumerate() {
-        r.set_frame_index(i as u64);
-        r.render(pose, &mut img);
-        // 8-bit frames, as a camera delivers them.
-        img.data
-            .iter_mut()
-            .for_each(|v| *v = v.round().clamp(0.0, 255.0));
+    for i in 0..sc.frames() {
+        sc.render_grey8(&mut r, i, &mut img);
         let out = p.on_frame(&Frame {
             stamp: sc.stamp(i),
             image: FrameImage::Grey(&img),

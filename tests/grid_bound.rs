@@ -66,12 +66,8 @@ fn field_errors(params: Params) -> ((f64, f64, f64), usize) {
     let mut img = GreyImage::default();
     let mut points = 0;
     let (mut est, mut truth) = (vec![], vec![]);
-    for (i, pose) in sc.poses.iter().enumerate() {
-        r.set_frame_index(i as u64);
-        r.render(pose, &mut img);
-        img.data
-            .iter_mut()
-            .for_each(|v| *v = v.round().clamp(0.0, 255.0));
+    for i in 0..sc.frames() {
+        sc.render_grey8(&mut r, i, &mut img);
         let out = p.on_frame(&Frame {
             stamp: sc.stamp(i),
             image: FrameImage::Grey(&img),

@@ -159,6 +159,21 @@ impl Scenario {
         )
     }
 
+    /// Frame `k` in grey as a camera delivers it: rendered by `r` (this scenario's
+    /// [`Scenario::renderer`]) with frame k's sensor effects, rounded to 8-bit grey levels.
+    pub fn render_grey8(
+        &self,
+        r: &mut super::render::Renderer,
+        k: usize,
+        img: &mut crate::vision::GreyImage,
+    ) {
+        r.set_frame_index(k as u64);
+        r.render(&self.poses[k], img);
+        img.data
+            .iter_mut()
+            .for_each(|v| *v = v.round().clamp(0.0, 255.0));
+    }
+
     pub fn frames(&self) -> usize {
         self.poses.len()
     }

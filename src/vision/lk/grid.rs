@@ -986,27 +986,15 @@ impl GridSolver {
         for b in 0..bands {
             let (j0, j1) = (g.rows * b / bands, g.rows * (b + 1) / bands);
             let n = (j1 - j0) * g.cols;
-            let (a, rest) = std::mem::take(&mut du).split_at_mut(n);
-            du = rest;
-            let (bv, rest) = std::mem::take(&mut dv).split_at_mut(n);
-            dv = rest;
-            let (ci_, rest) = std::mem::take(&mut inv).split_at_mut(n);
-            inv = rest;
-            let (cg, rest) = std::mem::take(&mut gt).split_at_mut(n);
-            gt = rest;
-            let (cs, rest) = std::mem::take(&mut st).split_at_mut(n);
-            st = rest;
-            let (cr, rest) = std::mem::take(&mut res).split_at_mut(n);
-            res = rest;
             outs.push(Rows {
                 j0,
                 j1,
-                du: a,
-                dv: bv,
-                inv: ci_,
-                gt: cg,
-                st: cs,
-                res: cr,
+                du: take_front(&mut du, n),
+                dv: take_front(&mut dv, n),
+                inv: take_front(&mut inv, n),
+                gt: take_front(&mut gt, n),
+                st: take_front(&mut st, n),
+                res: take_front(&mut res, n),
             });
         }
         let scratch = &mut self.scratch[..bands];
@@ -1064,12 +1052,19 @@ pub(super) struct Rows<'a> {
 /// What every band of one level shares: the previous frame's level, the current frame's
 /// image, the grid, the parameters, and whether it is full resolution (residuals computed).
 #[derive(Clone, Copy)]
-struct Level<'a> {
-    pl: &'a PyramidLevel,
-    ci: &'a PaddedImage,
-    g: &'a Grid,
-    p: &'a LkParams,
-    final_level: bool,
+pub(super) struct Level<'a> {
+    pub(super) pl: &'a PyramidLevel,
+    pub(super) ci: &'a PaddedImage,
+    pub(super) g: &'a Grid,
+    pub(super) p: &'a LkParams,
+    pub(super) final_level: bool,
+}
+
+/// The first `n` elements of `*s`, which keeps the rest.
+fn take_front<'a, T>(s: &mut &'a mut [T], n: usize) -> &'a mut [T] {
+    let (a, rest) = std::mem::take(s).split_at_mut(n);
+    *s = rest;
+    a
 }
 
 /// Fewest grid rows per thread band.
@@ -1180,7 +1175,7 @@ unsafe fn rows_impl<V: Vf>(scr: &mut Scratch, out: &mut Rows, lv: &Level) {
             let j0 = end / g.cols;
             let j1 = (j0 + chunk).min(out.j1);
             // SAFETY: the caller guarantees V's CPU features.
-            unsafe { scr.tensors::<V>(pl, g, p, j0..j1, out) };
+            unsafe { scr.tensors::<V>(lv, j0..j1, out) };
             end = j1 * g.cols;
         }
         let mut nb = 0;

@@ -8,9 +8,9 @@
 
 #![allow(unsafe_code)] // SIMD kernels (see `vision::simd`)
 
-use super::grid::{Grid, Rows, Scratch};
+use super::FlowStatus;
+use super::grid::{Level, Rows, Scratch};
 use super::lanes::Vf;
-use super::{FlowStatus, LkParams};
 use crate::vision::pyramid::PyramidLevel;
 
 /// Column sums over `rows` image rows from `y0` of the five gradient products
@@ -159,6 +159,20 @@ fn invert_tensors(t: &mut [[f32; 3]], st: &mut [FlowStatus], area: f32, min_eige
 }
 
 impl Scratch {
+    /// The five column-sum rows sized for `rw` columns (only the length matters: every entry
+    /// is written before it is read).
+    fn resize_columns(&mut self, rw: usize) {
+        for b in [
+            &mut self.c0,
+            &mut self.c1,
+            &mut self.c2,
+            &mut self.c3,
+            &mut self.c4,
+        ] {
+            b.resize(rw, 0.0);
+        }
+    }
+
     /// Structure tensors and template terms of the grid points of grid rows `rows` (see the
     /// module doc): fills their `inv` (G⁻¹) and `gt` (Σ g·I), and marks those failing the
     /// eigenvalue test `LowEigenvalue` (others `NotConverged` for now). The row ranges of one
@@ -171,21 +185,20 @@ impl Scratch {
     #[inline(always)]
     pub(super) unsafe fn tensors<V: Vf>(
         &mut self,
-        pl: &PyramidLevel,
-        g: &Grid,
-        p: &LkParams,
+        lv: &Level,
         rows: std::ops::Range<usize>,
         out: &mut Rows,
     ) {
+        let Level { g, p, .. } = *lv;
         let n = 2 * p.radius() + 1;
         let base = out.j0 * g.cols;
         let pts = rows.start * g.cols - base..rows.end * g.cols - base;
         // SAFETY: CPU features as promised by the caller.
         unsafe {
             if n.is_multiple_of(g.step) {
-                self.tensors_blocked::<V>(pl, g, p, rows, out);
+                self.tensors_blocked::<V>(lv, rows, out);
             } else {
-                self.tensors_prefix::<V>(pl, g, p, rows, out);
+                self.tensors_prefix::<V>(lv, rows, out);
             }
         }
         invert_tensors(
@@ -204,28 +217,18 @@ impl Scratch {
     #[inline(always)]
     pub(super) unsafe fn tensors_prefix<V: Vf>(
         &mut self,
-        pl: &PyramidLevel,
-        g: &Grid,
-        p: &LkParams,
+        lv: &Level,
         rows: std::ops::Range<usize>,
         out: &mut Rows,
     ) {
+        let Level { pl, g, p, .. } = *lv;
         let base = out.j0 * g.cols;
         let r = p.radius();
         let n = 2 * r + 1;
         let rw = (g.cols - 1) * g.step + n;
         let ox = g.x0 as isize - r as isize;
         let oy = g.y0 as isize - r as isize;
-        for b in [
-            &mut self.c0,
-            &mut self.c1,
-            &mut self.c2,
-            &mut self.c3,
-            &mut self.c4,
-        ] {
-            // Only the length matters: every entry is written before it is read.
-            b.resize(rw, 0.0);
-        }
+        self.resize_columns(rw);
         for pf in [
             &mut self.p0,
             &mut self.p1,
@@ -305,12 +308,11 @@ impl Scratch {
     #[inline(always)]
     pub(super) unsafe fn tensors_blocked<V: Vf>(
         &mut self,
-        pl: &PyramidLevel,
-        g: &Grid,
-        p: &LkParams,
+        lv: &Level,
         rows: std::ops::Range<usize>,
         out: &mut Rows,
     ) {
+        let Level { pl, g, p, .. } = *lv;
         let base = out.j0 * g.cols;
         let r = p.radius();
         let n = 2 * r + 1;
@@ -323,15 +325,7 @@ impl Scratch {
         // Only the lengths matter: every entry is written before it is read.
         self.rb.resize(m * 5 * rw, 0.0);
         self.cb.resize(nb, [0.0; 5]);
-        for b in [
-            &mut self.c0,
-            &mut self.c1,
-            &mut self.c2,
-            &mut self.c3,
-            &mut self.c4,
-        ] {
-            b.resize(rw, 0.0);
-        }
+        self.resize_columns(rw);
         let blk = RowBlocks {
             pl,
             ox,
