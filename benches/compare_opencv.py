@@ -160,6 +160,8 @@ def bench_sequence(binary, render_dir, args):
            "--runs", "1", "--json"]
     if args.kernel:
         cmd += ["--kernel", args.kernel]
+    if args.param:
+        cmd += ["--ros-args"] + [x for kv in args.param for x in ("-p", kv)]
     ours, dis_cpu, lk_cpu, lk_p90, lk_valid = [], [], [], [], []
     for _ in range(args.rounds):
         out = subprocess.run(cmd, check=True, capture_output=True, text=True,
@@ -193,6 +195,8 @@ def bench_sequence(binary, render_dir, args):
         "kernel": ours[0]["kernel"], "cpu": ours[0]["cpu"],
         "kernel_requested": args.kernel or "auto", "kernel_source": ours[0].get("kernel_source"),
         "kernels_chosen": sorted({r["kernel"] for r in ours}),
+        "processing": f"{ours[0]['processing_width']}x{ours[0]['processing_height']}",
+        "params": args.param or [],
         "ours_pipeline_wall_ms_median": med("frame_ms_median"),
         "ours_stages_ms": {k: float(np.median([r["stages"][k] for r in ours])) for k in ours[0]["stages"]},
         "grid_points": len(pts),
@@ -229,7 +233,8 @@ def bench_pair(binary, a_path, b_path, H, args, tmp):
            "opencv_lk_ms": float(np.median(cv_ms)), "dis_ms": float(np.median(dis_ms)),
            "ours_cpu_ms": float(np.median(ours_cpu)), "opencv_lk_cpu_ms": float(np.median(cv_cpu)),
            "dis_cpu_ms": float(np.median(dis_cpu)), "pipeline_cpu_ms": float(np.median(pipe_cpu)),
-           "ours_valid": int(valid.sum()), "opencv_valid": int(cvvalid.sum())}
+           "ours_valid": int(valid.sum()), "opencv_valid": int(cvvalid.sum()),
+           "pipeline_processing": f"{first['processing_width']}x{first['processing_height']}"}
     row["ratio_opencv_over_ours"] = row["opencv_lk_ms"] / row["ours_ms"]
     row["cpu_ratio_opencv_over_ours"] = row["opencv_lk_cpu_ms"] / row["ours_cpu_ms"]
     if H is not None:
@@ -237,6 +242,9 @@ def bench_pair(binary, a_path, b_path, H, args, tmp):
         row["ours_epe"] = epe_stats(pts, flow, valid, tr, w, h, args.window)
         row["opencv_epe"] = epe_stats(pts, cvflow, cvvalid, tr, w, h, args.window)
         row["dis_epe"] = epe_stats(pts, disflow, disvalid, tr, w, h, args.window)
+        # The pipeline's own grid flow (computed at `pipeline_processing`, in input pixels,
+        # the same interior), from the first round's report.
+        row["pipeline_epe"] = first.get("pipeline_errors")
     return row
 
 
@@ -251,6 +259,10 @@ def fmt(row):
               f"({row['ours_epe']['failures']} failed of {row['ours_epe']['points']})  "
               f"OpenCV LK {row['opencv_epe']['median_epe']:.4f} px ({row['opencv_epe']['failures']} failed)  "
               f"DIS {row['dis_epe']['median_epe']:.4f} px")
+        if row.get("pipeline_epe"):
+            pe = row["pipeline_epe"]
+            s += (f"\n{'':>9}  our pipeline's flow (computed at {row['pipeline_processing']}): median EPE "
+                  f"{pe['median_epe']:.4f} px ({pe['failures']} failed of {pe['points']})")
     return s
 
 
@@ -272,6 +284,8 @@ def main():
     ap.add_argument("--kernel", choices=["auto", "portable", "avx2", "avx512", "neon"],
                     help="--sequence: passed to `flow_docking bench --kernel` (default: the binary's, auto)")
     ap.add_argument("--core", type=int, default=0, help="CPU core for everything (default 0)")
+    ap.add_argument("--param", action="append", metavar="NAME:=VALUE",
+                    help="--sequence: a parameter for our pipeline (`bench --ros-args -p`), repeatable")
     args = ap.parse_args()
     pin(args.core)
     if args.sequence:
@@ -280,7 +294,7 @@ def main():
         r["ratio_opencv_lk_over_ours"] = r["opencv_lk_cpu_ms_median"] / r["ours_pipeline_cpu_ms_median"]
         r["ratio_opencv_lk_over_ours_grid"] = r["opencv_lk_cpu_ms_median"] / r["ours_grid_ms"]
         print(json.dumps(r, indent=2) if args.json else
-              f"{r['sequence']} ({r['size']}, {r['frames']} pairs, {r['rounds']} rounds, {r['cpu']}, "
+              f"{r['sequence']} ({r['size']}, flow at {r['processing']}, {r['frames']} pairs, {r['rounds']} rounds, {r['cpu']}, "
               f"kernel {r['kernel']} ({r['kernel_source']})): "
               f"our pipeline {r['ours_pipeline_cpu_ms_median']:.2f} ms/frame (p90 {r['ours_pipeline_cpu_ms_p90']:.2f}, "
               f"grid LK {r['ours_grid_ms']:.2f}), DIS ultrafast flow only {r['dis_ultrafast_cpu_ms_median']:.2f} ms, "

@@ -52,6 +52,10 @@ for size in $SIZES; do
         taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
             --rounds "$ROUNDS" --kernel "$k" --core "$CORE" --json > "$SPEED_DIR/json/${size}_$k.json"
     done
+    # The default kernel choice at full resolution (no reduction by lk.max_image_pixels).
+    log "$size kernel auto, full resolution ..."
+    taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
+        --rounds "$ROUNDS" --core "$CORE" --param lk.max_image_pixels:=0 --json > "$SPEED_DIR/json/${size}_full.json"
 done
 log "load average at end: $(cut -d' ' -f1-3 /proc/loadavg)"
 
@@ -59,22 +63,24 @@ log "load average at end: $(cut -d' ' -f1-3 /proc/loadavg)"
 import json, os, sys
 jdir, sizes, kernels, skipped = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4].split()
 rows, cpu, notes = {}, None, []
-print("| size | kernel | our pipeline ms (median, p90) | grid LK ms | DIS ultrafast ms | OpenCV LK ms | ours÷DIS | OpenCV LK÷ours |")
-print("|---|---|---|---|---|---|---|---|")
+print("| size | kernel | flow at | our pipeline ms (median, p90) | grid LK ms | DIS ultrafast ms | OpenCV LK ms | ours÷DIS | OpenCV LK÷ours |")
+print("|---|---|---|---|---|---|---|---|---|")
 for size in sizes:
-    for k in kernels + skipped:
+    for k in kernels + skipped + ["full"]:
         if k in skipped:
-            print(f"| {size} | {k} | SKIPPED (CPU lacks {'avx512f' if k == 'avx512' else k}) | | | | | |")
+            print(f"| {size} | {k} | | SKIPPED (CPU lacks {'avx512f' if k == 'avx512' else k}) | | | | | |")
             continue
         with open(os.path.join(jdir, f"{size}_{k}.json")) as f:
             r = json.load(f)
         rows[(size, k)] = r
         cpu = cpu or r["cpu"]
-        name = k if k != "auto" else f"auto → {'/'.join(r['kernels_chosen'])}"
-        print(f"| {size} | {name} | {r['ours_pipeline_cpu_ms_median']:.2f} ({r['ours_pipeline_cpu_ms_p90']:.2f}) "
+        name = k if k not in ("auto", "full") else f"auto → {'/'.join(r['kernels_chosen'])}"
+        if k == "full":
+            name += ", `lk.max_image_pixels: 0`"
+        print(f"| {size} | {name} | {r['processing']} | {r['ours_pipeline_cpu_ms_median']:.2f} ({r['ours_pipeline_cpu_ms_p90']:.2f}) "
               f"| {r['ours_grid_ms']:.2f} | {r['dis_ultrafast_cpu_ms_median']:.2f} | {r['opencv_lk_cpu_ms_median']:.1f} "
               f"| {r['ratio_ours_to_dis']:.2f} | {r['ratio_opencv_lk_over_ours']:.1f} |")
-    forced = {k: rows[(size, k)] for k in kernels if k != "auto" and (size, k) in rows}
+    forced = {k: rows[(size, k)] for k in kernels if k not in ("auto", "full") and (size, k) in rows}
     if (size, "auto") in rows and forced:
         a = rows[(size, "auto")]
         best = min(forced, key=lambda k: forced[k]["ours_pipeline_cpu_ms_median"])
@@ -85,8 +91,9 @@ for size in sizes:
 print()
 print(f"CPU: {cpu}. Thread CPU time per frame on one core, floor_wall, {rows and next(iter(rows.values()))['frames']} "
       f"frame pairs, median over {rows and next(iter(rows.values()))['rounds']} interleaved rounds; "
-      "OpenCV LK = calcOpticalFlowPyrLK on our grid points (step 5; 9 at 1280x720, lk.max_grid_points; window 15, 3 levels, 10 iterations, eps 0.01, "
-      "both pyramids built per call), DIS = dense flow only; OpenCV LK÷ours is over our whole pipeline.")
+      "'flow at': the size our pipeline computed its flow at (lk.max_image_pixels). "
+      "OpenCV LK = calcOpticalFlowPyrLK on the full-resolution grid's points (step 5; 9 at 1280x720, lk.max_grid_points; window 15, 3 levels, 10 iterations, eps 0.01, "
+      "both pyramids built per call), DIS = dense flow only (its finest scale is a quarter of the resolution); OpenCV LK÷ours is over our whole pipeline.")
 for n in notes:
     print(n)
 EOF

@@ -521,6 +521,14 @@ params! {
     /// per frame stops growing with the resolution. 0: no bound.
     lk_max_grid_points: i64 = 12800, name = "lk.max_grid_points", unit = "",
         range = (Some(0.0), Some(1e8)), choices = [], runtime = true;
+    /// Largest image the flow (and everything after it) is computed on, pixels: a larger frame
+    /// is reduced by area by the smallest power of two that fits (vision::scale; never below
+    /// 32 px a side). 262,144 (2^18): 320×240 and 512×512 as they come, 640×480 and 1280×720
+    /// halved (320×240, 640×360), 1920×1080 quartered (480×270). FOE, patches and flow are
+    /// reported in the input image's pixels; lk.* sizes are in the reduced image's. 0: always
+    /// full resolution.
+    lk_max_image_pixels: i64 = 262144, name = "lk.max_image_pixels", unit = "px",
+        range = (Some(0.0), Some(1e9)), choices = [], runtime = true;
     /// LK window side (odd; an even value is rounded up).
     lk_window_size: i64 = 15, name = "lk.window_size", unit = "px",
         range = (Some(3.0), Some(63.0)), choices = [], runtime = true;

@@ -77,6 +77,14 @@ pub struct BenchReport {
     pub status_counts: std::collections::BTreeMap<String, usize>,
     /// Against the ground truth (synthetic pairs only).
     pub errors: Option<FlowErrors>,
+    /// The size the pipeline computed its flow at (`lk.max_image_pixels`: the frame reduced by
+    /// `processing_scale`); `errors` is the flow at full resolution.
+    pub processing_width: usize,
+    pub processing_height: usize,
+    pub processing_scale: usize,
+    /// The pipeline's own grid flow of the pair (in input pixels, the same interior and
+    /// truth as `errors`; synthetic pairs only): the accuracy the default configuration has.
+    pub pipeline_errors: Option<FlowErrors>,
     pub reference_errors: Option<FlowErrors>,
     /// Ground-truth homography (synthetic pairs only), row-major.
     pub truth: Option<[[f64; 3]; 3]>,
@@ -268,7 +276,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
 
     // Whole pipeline (decode rgb8 → grey → flow → FOE → divergence → τ → command) on the two
     // frames alternately, 30 fps stamps, fallback intrinsics.
-    let (pipeline_ms, pipeline_cpu_ms, stages) = {
+    let (pipeline_ms, pipeline_cpu_ms, stages, scale, pipeline_errors) = {
         let params = crate::params::Params {
             lk_grid_step: opts.lk.grid_step as i64,
             lk_window_size: opts.lk.window as i64,
@@ -305,7 +313,24 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
                 st.push(total, &pipe.estimator().stage_times());
             }
         }
-        (median(wall), median(cpu), st.medians())
+        // The last pair fed was a → b: the pipeline's grid flow, in input pixels.
+        let pipeline_errors = truth.map(|t| {
+            flow_errors(
+                pipe.estimator().grid_flow(),
+                w,
+                h,
+                opts.lk.window as f32,
+                |x, y| t.flow(x, y),
+            )
+        });
+        let scale = pipe.estimator().scale();
+        (
+            median(wall),
+            median(cpu),
+            st.medians(),
+            scale,
+            pipeline_errors,
+        )
     };
 
     let (mut reference_ms, mut reference_errors) = (None, None);
@@ -348,6 +373,10 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
         valid: field.valid_count(),
         status_counts,
         errors,
+        processing_width: scale.reduced(w, h).0,
+        processing_height: scale.reduced(w, h).1,
+        processing_scale: scale.factor,
+        pipeline_errors,
         reference_errors,
         truth: truth.map(|t| t.0),
     })
@@ -410,6 +439,17 @@ impl BenchReport {
                 e.p95_epe_valid
             );
         }
+        if let Some(e) = &self.pipeline_errors {
+            s += &format!(
+                "pipeline flow (computed at {}x{}, scale {}): EPE median {:.4} px ({} of {} interior failed)\n",
+                self.processing_width,
+                self.processing_height,
+                self.processing_scale,
+                e.median_epe,
+                e.failures,
+                e.points
+            );
+        }
         if let Some(r) = self.reference_ms {
             s += &format!("reference per-point tracker: {r:.3} ms");
             if let Some(e) = &self.reference_errors {
@@ -434,6 +474,11 @@ pub struct SequenceReport {
     pub width: u32,
     pub height: u32,
     pub encoding: String,
+    /// The size the flow was computed at (`lk.max_image_pixels`; the frame reduced by
+    /// `processing_scale`).
+    pub processing_width: usize,
+    pub processing_height: usize,
+    pub processing_scale: usize,
     /// Frames timed (the first, which has no pair yet, is not counted).
     pub frames: usize,
     /// Passes over the sequence (`--runs`, each from a fresh pipeline).
@@ -521,6 +566,7 @@ pub fn run_sequence(
     let mut with_foe = 0;
     let mut timed = 0;
     let mut kernel = String::new();
+    let mut scale = crate::vision::scale::Scale::default();
     for _ in 0..passes.max(1) {
         let mut pipe = crate::pipeline::Pipeline::new(params.clone())?;
         for (k, f) in frames.iter().enumerate() {
@@ -546,13 +592,18 @@ pub fn run_sequence(
             st.push(total, &s);
         }
         kernel = pipe.estimator().tracker().kernel().name().to_string();
+        scale = pipe.estimator().scale();
     }
+    let (pw, ph) = scale.reduced(first.width as usize, first.height as usize);
     Ok(SequenceReport {
         bag: bag_path.display().to_string(),
         image_topic,
         width: first.width,
         height: first.height,
         encoding: first.encoding.clone(),
+        processing_width: pw,
+        processing_height: ph,
+        processing_scale: scale.factor,
         frames: timed,
         passes: passes.max(1),
         frame_ms_median: percentile(wall.clone(), 0.5),

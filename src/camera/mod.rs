@@ -117,6 +117,22 @@ impl Intrinsics {
     /// applies to every frame): themselves when the size matches; rescaled about pixel centres,
     /// x and y separately, when the image is another resolution of the same camera (aspect
     /// within 1 %); `None` when the aspect differs more (another camera, or a crop).
+    /// The same camera on its image reduced by area by `s` (`vision::scale`: `⌊w/s⌋ × ⌊h/s⌋`,
+    /// reduced pixel `x'` at input `s·x' + (s − 1)/2`): `f/s`, `(c + ½)/s − ½`. Exact also
+    /// when `s` does not divide the size (the cut columns and rows are at the far edges).
+    pub fn reduced(&self, s: usize) -> Intrinsics {
+        let sf = s.max(1) as f64;
+        Intrinsics {
+            width: self.width / s.max(1) as u32,
+            height: self.height / s.max(1) as u32,
+            fx: self.fx / sf,
+            fy: self.fy / sf,
+            cx: (self.cx + 0.5) / sf - 0.5,
+            cy: (self.cy + 0.5) / sf - 0.5,
+            distortion: self.distortion,
+        }
+    }
+
     pub fn for_image(&self, w: u32, h: u32) -> Option<Intrinsics> {
         if (self.width, self.height) == (w, h) {
             return Some(*self);

@@ -34,6 +34,7 @@ use crate::camera::Intrinsics;
 use crate::vision::divergence::{self, FitScratch, PatchConfig, PatchSpec};
 use crate::vision::foe::{self, FoeParams, FoeScratch, FoeTracker};
 use crate::vision::lk::{LkParams, LucasKanade};
+use crate::vision::scale::Scale;
 use crate::vision::{FlowField, GreyImage};
 use tau::MotionModel;
 
@@ -54,6 +55,9 @@ pub struct EstimatorConfig {
     pub max_frame_interval: f64,
     pub min_gain: f64,
     pub field: FieldConfig,
+    /// Largest image the flow is computed on (`lk.max_image_pixels`; 0: no bound): a larger
+    /// frame is reduced by a power of two first ([`crate::vision::scale`]).
+    pub max_image_pixels: usize,
 }
 
 /// Where patch flow comes from: dense LK in the live pipeline, an exact field in tests.
@@ -106,8 +110,65 @@ fn ms_since(t: Instant) -> f64 {
 /// The per-frame τ estimator (see the module docs).
 pub struct Estimator {
     lk: LucasKanade,
+    /// The grid flow in reduced pixels (what the FOE and the field read).
     grid: FlowField,
+    /// The same in input pixels, when the frame is reduced ([`Estimator::grid_flow`]).
+    grid_input: FlowField,
+    /// The configuration as given; `core.cfg` is it in reduced pixels ([`scaled_config`]).
+    given: EstimatorConfig,
+    /// The reduction of the current frame size (`max_image_pixels`).
+    scale: Scale,
+    reduced: GreyImage,
+    reduce_acc: Vec<f32>,
     core: Core,
+}
+
+/// `cfg` with its input-pixel lengths (`foe.border_margin`, `foe_gate`) in pixels of an image
+/// reduced by `scale`; every other setting is unitless or already in the reduced image's
+/// pixels (`lk.*`) or relative to its width (the patches).
+fn scaled_config(cfg: &EstimatorConfig, scale: Scale) -> EstimatorConfig {
+    let mut c = cfg.clone();
+    let s = scale.factor as f64;
+    c.foe.border_margin /= s;
+    c.foe_gate /= s;
+    c
+}
+
+/// Maps the pixel quantities of an estimate made on a reduced image (FOE, patch centres and
+/// sizes, residuals, the field's heading) to input pixels ([`Scale`]); τ, divergences and
+/// angles are unit-free and stay.
+fn estimate_to_input(est: &mut Estimate, scale: Scale) {
+    if scale.factor == 1 {
+        return;
+    }
+    est.foe.x = scale.to_input(est.foe.x);
+    est.foe.y = scale.to_input(est.foe.y);
+    for p in est.patches_foe.iter_mut().chain(est.patches_centre.iter_mut()) {
+        p.x = scale.to_input(p.x);
+        p.y = scale.to_input(p.y);
+        p.half_size = scale.length_to_input(p.half_size);
+        p.residual = scale.length_to_input(p.residual);
+    }
+    let f = &mut est.field;
+    f.heading_x = scale.to_input(f.heading_x);
+    f.heading_y = scale.to_input(f.heading_y);
+    f.residual = scale.length_to_input(f.residual);
+    f.flow_rms = scale.length_to_input(f.flow_rms);
+}
+
+/// `dst` = the grid field `src` of a reduced image, in input pixels (allocations reused).
+fn field_to_input(src: &FlowField, scale: Scale, dst: &mut FlowField) {
+    let s = scale.factor as f32;
+    dst.cols = src.cols;
+    dst.rows = src.rows;
+    dst.x0 = scale.to_input(src.x0 as f64) as f32;
+    dst.y0 = scale.to_input(src.y0 as f64) as f32;
+    dst.step = src.step * s;
+    dst.u.clear();
+    dst.u.extend(src.u.iter().map(|&u| u * s));
+    dst.v.clear();
+    dst.v.extend(src.v.iter().map(|&v| v * s));
+    dst.valid.clone_from(&src.valid);
 }
 
 /// Everything but the tracker and its grid flow (so both can be borrowed at once).
@@ -137,6 +198,11 @@ impl Estimator {
         Self {
             lk: LucasKanade::new(cfg.lk.clone()),
             grid: FlowField::default(),
+            grid_input: FlowField::default(),
+            given: cfg.clone(),
+            scale: Scale::default(),
+            reduced: GreyImage::default(),
+            reduce_acc: Vec::new(),
             core: Core {
                 field: FieldEstimator::new(cfg.field.clone()),
                 cfg,
@@ -154,8 +220,21 @@ impl Estimator {
     }
 
     /// Applies new parameters from the next frame on (the previous frame is kept when the flow
-    /// settings allow it).
+    /// settings allow it; a new `max_image_pixels` that changes the current frame size's
+    /// reduction starts a new pair).
     pub fn set_config(&mut self, cfg: EstimatorConfig) {
+        let (w, h) = self.core.prev_size;
+        let scale = Scale::for_image(w, h, cfg.max_image_pixels);
+        if scale != self.scale {
+            self.scale = scale;
+            self.reset();
+        }
+        self.given = cfg;
+        self.apply_config(scaled_config(&self.given, self.scale));
+    }
+
+    /// Makes `cfg` (in reduced pixels) the working configuration.
+    fn apply_config(&mut self, cfg: EstimatorConfig) {
         let old = &self.core.cfg;
         if cfg.lk != old.lk {
             self.lk.set_params(cfg.lk.clone());
@@ -184,8 +263,20 @@ impl Estimator {
         self.core.cfg = cfg;
     }
 
+    /// The configuration as given (input-pixel lengths).
     pub fn config(&self) -> &EstimatorConfig {
-        &self.core.cfg
+        &self.given
+    }
+
+    /// The reduction applied to the current frame size (`max_image_pixels`).
+    pub fn scale(&self) -> Scale {
+        self.scale
+    }
+
+    /// Size the flow is computed at for the current frame size ((0, 0) before a frame).
+    pub fn processing_size(&self) -> (usize, usize) {
+        let (w, h) = self.core.prev_size;
+        self.scale.reduced(w, h)
     }
 
     /// Forgets the previous frame (the next frame starts a new pair).
@@ -206,9 +297,13 @@ impl Estimator {
         &self.lk
     }
 
-    /// The last grid flow (for debug images and benchmarks).
+    /// The last grid flow, in input pixels (for debug images and benchmarks).
     pub fn grid_flow(&self) -> &FlowField {
-        &self.grid
+        if self.scale.factor > 1 {
+            &self.grid_input
+        } else {
+            &self.grid
+        }
     }
 
     /// Processes one frame: `stamp` in seconds, the grey image and the camera intrinsics.
@@ -222,6 +317,11 @@ impl Estimator {
         if (img.width, img.height) != self.core.prev_size {
             self.reset();
             self.core.prev_size = (img.width, img.height);
+            let scale = Scale::for_image(img.width, img.height, self.given.max_image_pixels);
+            if scale != self.scale {
+                self.scale = scale;
+                self.apply_config(scaled_config(&self.given, scale));
+            }
         }
         let dt = match self.core.prev_stamp {
             Some(prev) => stamp - prev,
@@ -231,7 +331,14 @@ impl Estimator {
             // Duplicate or backwards stamp: keep the previous frame as the reference.
             return Estimate::invalid(stamp, dt, sel, Validity::BadInterval);
         }
-        self.lk.push(img);
+        let scale = self.scale;
+        let (src, k) = if scale.factor > 1 {
+            scale.reduce_into(img, &mut self.reduce_acc, &mut self.reduced);
+            (&self.reduced, k.reduced(scale.factor))
+        } else {
+            (img, *k)
+        };
+        self.lk.push(src);
         self.core.times.pyramid_ms = ms_since(t0);
         self.core.prev_stamp = Some(stamp);
         if dt.is_nan() || !self.lk.has_pair() {
@@ -247,12 +354,16 @@ impl Estimator {
         let mut est = self.core.estimate_from_flow(
             stamp,
             dt,
-            k,
-            img.width,
-            img.height,
+            &k,
+            src.width,
+            src.height,
             &self.grid,
             &mut self.lk,
         );
+        if scale.factor > 1 {
+            estimate_to_input(&mut est, scale);
+            field_to_input(&self.grid, scale, &mut self.grid_input);
+        }
         est.flow_ms = flow_ms;
         est.contrast = image_contrast(img);
         est.process_ms = t0.elapsed().as_secs_f64() * 1e3;

@@ -96,6 +96,7 @@ pub fn estimator(p: &Params) -> EstimatorConfig {
         min_valid_fraction: p.min_valid_fraction,
         max_frame_interval: p.max_frame_interval,
         min_gain: p.min_geometric_gain,
+        max_image_pixels: p.lk_max_image_pixels.max(0) as usize,
     }
 }
 

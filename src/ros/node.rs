@@ -1369,6 +1369,11 @@ impl Core {
                         crate::vision::lk::grid::kernel_report(crate::pipeline::config::kernel(p))
                             .to_string(),
                     ),
+                    kv("processing_size", {
+                        let e = self.pipeline.estimator();
+                        let (w, h) = e.processing_size();
+                        format!("{w}x{h} (frame reduced by {}, lk.max_image_pixels)", e.scale().factor)
+                    }),
                     kv("lk_grid", {
                         let g = self.pipeline.estimator().grid_flow();
                         format!("step {} px, {} x {} points", g.step, g.cols, g.rows)

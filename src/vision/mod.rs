@@ -8,6 +8,7 @@ pub mod image;
 pub mod decode;
 pub mod lk;
 pub mod pyramid;
+pub mod scale;
 pub mod simd;
 
 pub use flow::FlowField;
