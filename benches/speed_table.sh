@@ -8,8 +8,10 @@
 # Environment: BIN (default target/release/flow_docking), CORE (the one core everything runs on,
 # default 1), ROUNDS (default 3), SIZES (default "320x240 640x480 1280x720"),
 # SPEED_DIR (renders and per-run JSON; default $TMPDIR/flow_docking_speed_table, renders reused).
-# Thread CPU medians per frame; each row is compare_opencv.py --sequence (median over ROUNDS
-# interleaved rounds of the per-frame median). "grid LK ms" is the pipeline's grid stage.
+# Thread CPU medians per frame; each round runs compare_opencv.py --sequence once per
+# configuration (every kernel the CPU has, auto, and auto at full resolution), so a row is the
+# median over ROUNDS rounds interleaved with the other rows. "grid LK ms" is the pipeline's grid
+# stage. Below the table: auto's choice against every forced kernel, paired round by round.
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(dirname "$HERE")"
@@ -47,21 +49,47 @@ for size in $SIZES; do
         log "$size: rendering floor_wall into $dir"
         taskset -c "$CORE" "$BIN" render floor_wall --out "$dir" --size "$size" --frames "$FRAMES" >&2
     fi
-    for k in $KERNELS; do
-        log "$size kernel $k ..."
-        taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
-            --rounds "$ROUNDS" --kernel "$k" --core "$CORE" --json > "$SPEED_DIR/json/${size}_$k.json"
+    # Interleaved: each round runs every configuration once, so the host's drift between
+    # minutes falls on all of them alike; "full" is the default kernel choice at full
+    # resolution (no reduction by lk.max_image_pixels).
+    for r in $(seq 1 "$ROUNDS"); do
+        for k in $KERNELS full; do
+            log "$size round $r: $k ..."
+            if [ "$k" = full ]; then
+                extra=(--param lk.max_image_pixels:=0)
+            else
+                extra=(--kernel "$k")
+            fi
+            taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
+                --rounds 1 "${extra[@]}" --core "$CORE" --json > "$SPEED_DIR/json/${size}_${k}_r$r.json"
+        done
     done
-    # The default kernel choice at full resolution (no reduction by lk.max_image_pixels).
-    log "$size kernel auto, full resolution ..."
-    taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
-        --rounds "$ROUNDS" --core "$CORE" --param lk.max_image_pixels:=0 --json > "$SPEED_DIR/json/${size}_full.json"
 done
 log "load average at end: $(cut -d' ' -f1-3 /proc/loadavg)"
 
-"$PY" - "$SPEED_DIR/json" "$SIZES" "$KERNELS" "$SKIPPED" <<'EOF'
-import json, os, sys
+"$PY" - "$SPEED_DIR/json" "$SIZES" "$KERNELS" "$SKIPPED" "$ROUNDS" <<'EOF'
+import json, os, statistics, sys
 jdir, sizes, kernels, skipped = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4].split()
+nrounds = int(sys.argv[5])
+NUM = ["ours_pipeline_cpu_ms_median", "ours_pipeline_cpu_ms_p90", "ours_grid_ms", "dis_ultrafast_cpu_ms_median",
+       "opencv_lk_cpu_ms_median", "ratio_ours_to_dis", "ratio_opencv_lk_over_ours"]
+
+
+def load(size, k):
+    """The rounds of one configuration, and their medians (each field its own median)."""
+    per = []
+    for r in range(1, nrounds + 1):
+        with open(os.path.join(jdir, f"{size}_{k}_r{r}.json")) as f:
+            per.append(json.load(f))
+    med = dict(per[0])
+    for key in NUM:
+        med[key] = statistics.median(p[key] for p in per)
+    med["kernels_chosen"] = sorted({c for p in per for c in p["kernels_chosen"]})
+    med["rounds"] = len(per)
+    med["per_round"] = per
+    return med
+
+
 rows, cpu, notes = {}, None, []
 print("| size | kernel | flow at | our pipeline ms (median, p90) | grid LK ms | DIS ultrafast ms | OpenCV LK ms | ours÷DIS | OpenCV LK÷ours |")
 print("|---|---|---|---|---|---|---|---|---|")
@@ -70,8 +98,7 @@ for size in sizes:
         if k in skipped:
             print(f"| {size} | {k} | | SKIPPED (CPU lacks {'avx512f' if k == 'avx512' else k}) | | | | | |")
             continue
-        with open(os.path.join(jdir, f"{size}_{k}.json")) as f:
-            r = json.load(f)
+        r = load(size, k)
         rows[(size, k)] = r
         cpu = cpu or r["cpu"]
         name = k if k not in ("auto", "full") else f"auto → {'/'.join(r['kernels_chosen'])}"
@@ -83,14 +110,26 @@ for size in sizes:
     forced = {k: rows[(size, k)] for k in kernels if k not in ("auto", "full") and (size, k) in rows}
     if (size, "auto") in rows and forced:
         a = rows[(size, "auto")]
-        best = min(forced, key=lambda k: forced[k]["ours_pipeline_cpu_ms_median"])
         chose = "/".join(a["kernels_chosen"])
-        notes.append(f"{size}: auto chose {chose} ({a['kernel_source']}); fastest forced kernel here: {best} "
-                     f"({forced[best]['ours_pipeline_cpu_ms_median']:.2f} ms)"
-                     + ("" if chose == best else "  <-- auto did not choose the fastest"))
+        best = min(forced, key=lambda k: forced[k]["ours_pipeline_cpu_ms_median"])
+        if chose in forced:
+            # Paired by round (the rounds interleave the kernels): each forced kernel's time over
+            # the chosen kernel's forced time in the same round, median over the rounds.
+            def paired(k):
+                return statistics.median(p["ours_pipeline_cpu_ms_median"] / q["ours_pipeline_cpu_ms_median"]
+                                         for p, q in zip(forced[k]["per_round"], forced[chose]["per_round"]))
+            ratios = {k: paired(k) for k in forced}
+            faster = {k: v for k, v in ratios.items() if v < 0.95}
+            verdict = ("auto's choice is the fastest or within 5 % of it" if not faster else
+                       "<-- auto did not choose the fastest: " + ", ".join(f"{k} {v:.2f}x" for k, v in faster.items()))
+            notes.append(f"{size}: auto chose {chose} ({a['kernel_source']}); per-round paired time ratios to forced {chose}: "
+                         + ", ".join(f"{k} {v:.2f}" for k, v in sorted(ratios.items()))
+                         + f"; lowest median: {best}. {verdict}")
+        else:
+            notes.append(f"{size}: auto chose {chose}, not among the forced kernels timed")
 print()
 print(f"CPU: {cpu}. Thread CPU time per frame on one core, floor_wall, {rows and next(iter(rows.values()))['frames']} "
-      f"frame pairs, median over {rows and next(iter(rows.values()))['rounds']} interleaved rounds; "
+      f"frame pairs, median over {nrounds} rounds, each round running every configuration once; "
       "'flow at': the size our pipeline computed its flow at (lk.max_image_pixels). "
       "OpenCV LK = calcOpticalFlowPyrLK on the full-resolution grid's points (step 5; 9 at 1280x720, lk.max_grid_points; window 15, 3 levels, 10 iterations, eps 0.01, "
       "both pyramids built per call), DIS = dense flow only (its finest scale is a quarter of the resolution); OpenCV LK÷ours is over our whole pipeline.")

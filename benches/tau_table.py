@@ -8,6 +8,10 @@ percentile relative τ error; plus the fraction of frames whose true flow zero (
 the image. Prints a Markdown table (and `--json` rows).
 
     python3 benches/tau_table.py [--bin target/release/flow_docking] [--jobs 2] [--quick]
+                                 [--param NAME:=VALUE ...] [--dir DIR]
+
+`--param` passes parameters to the replays (`--ros-args -p`); `--dir` keeps the renders there
+and reuses them on the next run (default: a temporary directory).
 """
 
 import argparse
@@ -93,19 +97,21 @@ def load_gt(path):
     return gt
 
 
-def run_case(binary, case, tmp):
+def run_case(binary, case, tmp, params=()):
     scen, size, texture, seed, jitter = case
     tag = f"{scen}_{size}_{texture or 'default'}_{seed}_{jitter if jitter is not None else 'd'}"
     d = os.path.join(tmp, tag)
-    cmd = [binary, "render", scen, "--out", d, "--size", size, "--seed", str(seed)]
-    if texture:
-        cmd += ["--texture", texture]
-    if jitter is not None:
-        cmd += ["--jitter", str(jitter)]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    if not os.path.exists(os.path.join(d, "gt.csv")):
+        cmd = [binary, "render", scen, "--out", d, "--size", size, "--seed", str(seed)]
+        if texture:
+            cmd += ["--texture", texture]
+        if jitter is not None:
+            cmd += ["--jitter", str(jitter)]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     csv_path = os.path.join(d, "replay.csv")
+    extra = ["--ros-args"] + [x for kv in params for x in ("-p", kv)] if params else []
     subprocess.run(
-        [binary, "replay", os.path.join(d, "bag"), "--csv", csv_path, "--no-timing"],
+        [binary, "replay", os.path.join(d, "bag"), "--csv", csv_path, "--no-timing"] + extra,
         check=True,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -131,10 +137,15 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="320x240 cases only")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter for the replays (`--ros-args -p`), repeatable")
+    ap.add_argument("--dir", help="keep the renders here and reuse them (default: a temporary directory)")
     a = ap.parse_args()
     cases = QUICK if a.quick else CASES
     with tempfile.TemporaryDirectory() as tmp, cf.ThreadPoolExecutor(a.jobs) as ex:
-        results = list(ex.map(lambda c: run_case(a.bin, c, tmp), cases))
+        root = a.dir or tmp
+        os.makedirs(root, exist_ok=True)
+        results = list(ex.map(lambda c: run_case(a.bin, c, root, a.param), cases))
     if a.json:
         print(json.dumps(results, indent=1))
         return

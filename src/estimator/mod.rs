@@ -119,7 +119,7 @@ pub struct Estimator {
     /// The reduction of the current frame size (`max_image_pixels`).
     scale: Scale,
     reduced: GreyImage,
-    reduce_acc: Vec<f32>,
+    reduce_tmp: GreyImage,
     core: Core,
 }
 
@@ -202,7 +202,7 @@ impl Estimator {
             given: cfg.clone(),
             scale: Scale::default(),
             reduced: GreyImage::default(),
-            reduce_acc: Vec::new(),
+            reduce_tmp: GreyImage::default(),
             core: Core {
                 field: FieldEstimator::new(cfg.field.clone()),
                 cfg,
@@ -333,7 +333,7 @@ impl Estimator {
         }
         let scale = self.scale;
         let (src, k) = if scale.factor > 1 {
-            scale.reduce_into(img, &mut self.reduce_acc, &mut self.reduced);
+            scale.reduce_into(img, &mut self.reduce_tmp, &mut self.reduced);
             (&self.reduced, k.reduced(scale.factor))
         } else {
             (img, *k)

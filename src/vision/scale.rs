@@ -17,9 +17,10 @@
 //! by the change of units; FOE, patch positions and the flow are mapped back to input pixels
 //! with the same relation ([`Scale`]).
 //!
-//! The box is the area integral of the larger pixel: no aliasing beyond a 2 × 2 (4 × 4, …) mean,
-//! and the same bits on every CPU (sums of `s` values in a fixed order, one multiplication by
-//! the exact power of two `s⁻²`), so no SIMD tier is involved.
+//! The box is the area integral of the larger pixel, computed as repeated 2 × 2 means (for
+//! 8-bit sources every partial sum is exact, so that is the `s × s` mean to the bit),
+//! in a fixed order with one multiplication by ¼: the same bits on every CPU, so no SIMD tier
+//! is involved (the compiler vectorises the loop).
 //!
 //! # Why
 //! The flow's cost grows with the pixels, τ's accuracy does not: the divergence is a first
@@ -82,35 +83,39 @@ impl Scale {
         d * self.factor as f64
     }
 
-    /// `dst` = `src` reduced by this factor (the block means of the module docs); `dst` keeps
-    /// its allocation when large enough, and `acc` is the one row of column sums it reuses.
-    /// With factor 1 `dst` is a copy.
-    pub fn reduce_into(self, src: &GreyImage, acc: &mut Vec<f32>, dst: &mut GreyImage) {
+    /// `dst` = `src` reduced by this factor (the block means of the module docs, as repeated
+    /// 2 × 2 means: exactly the `s × s` mean for 8-bit sources, whose sums are exact);
+    /// `dst` and `tmp` keep their allocations when large enough. With factor 1 `dst` is a copy.
+    pub fn reduce_into(self, src: &GreyImage, tmp: &mut GreyImage, dst: &mut GreyImage) {
         let s = self.factor.max(1);
-        let (w, h) = self.reduced(src.width, src.height);
-        dst.resize(w, h);
         if s == 1 {
+            dst.resize(src.width, src.height);
             dst.data.copy_from_slice(&src.data);
             return;
         }
-        let inv = 1.0 / (s * s) as f32;
-        let used = w * s;
-        acc.clear();
-        acc.resize(used, 0.0);
-        for (j, out) in dst.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
-            acc.copy_from_slice(&src.row(j * s)[..used]);
-            for b in 1..s {
-                for (a, &v) in acc.iter_mut().zip(&src.row(j * s + b)[..used]) {
-                    *a += v;
-                }
-            }
-            for (o, block) in out.iter_mut().zip(acc.chunks_exact(s)) {
-                let mut t = block[0];
-                for &v in &block[1..] {
-                    t += v;
-                }
-                *o = t * inv;
-            }
+        halve_into(src, dst);
+        let mut done = 2;
+        while done < s {
+            std::mem::swap(tmp, dst);
+            halve_into(tmp, dst);
+            done *= 2;
+        }
+    }
+}
+
+/// `dst` = the 2 × 2 block means of `src` (`⌊w/2⌋ × ⌊h/2⌋`): per output pixel the two column
+/// sums, then their sum, times ¼.
+pub fn halve_into(src: &GreyImage, dst: &mut GreyImage) {
+    let (w, h) = (src.width / 2, src.height / 2);
+    dst.resize(w, h);
+    if w == 0 {
+        return;
+    }
+    for (j, out) in dst.data.chunks_exact_mut(w).enumerate() {
+        let r0 = &src.row(2 * j)[..2 * w];
+        let r1 = &src.row(2 * j + 1)[..2 * w];
+        for ((o, a), b) in out.iter_mut().zip(r0.chunks_exact(2)).zip(r1.chunks_exact(2)) {
+            *o = ((a[0] + b[0]) + (a[1] + b[1])) * 0.25;
         }
     }
 }
@@ -142,10 +147,10 @@ mod tests {
             .map(|i| (3 * (i % w) + 5 * (i / w) + 1) as f32)
             .collect();
         let img = GreyImage::from_vec(w, h, data).unwrap();
-        for s in [1usize, 2, 4] {
+        for s in [1usize, 2, 4, 8] {
             let sc = Scale { factor: s };
-            let (mut acc, mut out) = (Vec::new(), GreyImage::default());
-            sc.reduce_into(&img, &mut acc, &mut out);
+            let (mut tmp, mut out) = (GreyImage::default(), GreyImage::default());
+            sc.reduce_into(&img, &mut tmp, &mut out);
             assert_eq!((out.width, out.height), (w / s, h / s));
             for j in 0..out.height {
                 for i in 0..out.width {
@@ -158,8 +163,24 @@ mod tests {
         }
         // Reused buffers: a second call at another size is still exact.
         let sc = Scale { factor: 2 };
-        let (mut acc, mut out) = (vec![9.0; 3], GreyImage::new(200, 200));
-        sc.reduce_into(&img, &mut acc, &mut out);
+        let (mut tmp, mut out) = (GreyImage::new(3, 1), GreyImage::new(200, 200));
+        sc.reduce_into(&img, &mut tmp, &mut out);
         assert_eq!(out.get(0, 0), (1.0 + 4.0 + 6.0 + 9.0) / 4.0);
+        // 8-bit content: the repeated 2 × 2 means are the 4 × 4 block means to the bit.
+        let noise = (0..w * h).map(|i| ((i * 7919 + 13) % 256) as f32).collect();
+        let img = GreyImage::from_vec(w, h, noise).unwrap();
+        let sc = Scale { factor: 4 };
+        sc.reduce_into(&img, &mut tmp, &mut out);
+        for j in 0..out.height {
+            for i in 0..out.width {
+                let mut t = 0.0f64;
+                for b in 0..4 {
+                    for a in 0..4 {
+                        t += img.get(4 * i + a, 4 * j + b) as f64;
+                    }
+                }
+                assert_eq!(out.get(i, j) as f64, t / 16.0);
+            }
+        }
     }
 }
