@@ -243,8 +243,13 @@ def bench_pair(binary, a_path, b_path, H, args, tmp):
         row["opencv_epe"] = epe_stats(pts, cvflow, cvvalid, tr, w, h, args.window)
         row["dis_epe"] = epe_stats(pts, disflow, disvalid, tr, w, h, args.window)
         # The pipeline's own grid flow (computed at `pipeline_processing`, in input pixels,
-        # the same interior), from the first round's report.
-        row["pipeline_epe"] = first.get("pipeline_errors")
+        # the same interior): `bench --synthetic` renders the same pair and scores it.
+        if args.size_of_pair:
+            out = subprocess.run([binary, "bench", "--synthetic", "--size", args.size_of_pair, "--runs", "1",
+                                  "--step", str(args.step), "--window", str(args.window), "--levels",
+                                  str(args.levels), "--json"], check=True, capture_output=True, text=True,
+                                 env=dict(os.environ, RUST_LOG="warn")).stdout
+            row["pipeline_epe"] = json.loads(out).get("pipeline_errors")
     return row
 
 
@@ -287,6 +292,7 @@ def main():
     ap.add_argument("--param", action="append", metavar="NAME:=VALUE",
                     help="--sequence: a parameter for our pipeline (`bench --ros-args -p`), repeatable")
     args = ap.parse_args()
+    args.size_of_pair = None
     pin(args.core)
     if args.sequence:
         r = bench_sequence(args.bin, args.sequence, args)
@@ -313,6 +319,7 @@ def main():
                                 "--save-pair", d], check=True, capture_output=True)
                 with open(os.path.join(d, "truth.json")) as f:
                     H = json.load(f)
+                args.size_of_pair = size
                 rows.append(bench_pair(args.bin, os.path.join(d, "a.png"), os.path.join(d, "b.png"), H, args, tmp))
                 if not args.json:
                     print(fmt(rows[-1]), flush=True)

@@ -64,6 +64,10 @@ for size in $SIZES; do
                 --rounds 1 "${extra[@]}" --core "$CORE" --json > "$SPEED_DIR/json/${size}_${k}_r$r.json"
         done
     done
+    # The kernels against each other, interleaved frame by frame in one process (drift-free).
+    log "$size: bench --compare-kernels ..."
+    taskset -c "$CORE" "$BIN" bench --sequence "$dir/bag" --compare-kernels --runs 3 --json \
+        > "$SPEED_DIR/json/${size}_kernels.json"
 done
 log "load average at end: $(cut -d' ' -f1-3 /proc/loadavg)"
 
@@ -107,32 +111,31 @@ for size in sizes:
         print(f"| {size} | {name} | {r['processing']} | {r['ours_pipeline_cpu_ms_median']:.2f} ({r['ours_pipeline_cpu_ms_p90']:.2f}) "
               f"| {r['ours_grid_ms']:.2f} | {r['dis_ultrafast_cpu_ms_median']:.2f} | {r['opencv_lk_cpu_ms_median']:.1f} "
               f"| {r['ratio_ours_to_dis']:.2f} | {r['ratio_opencv_lk_over_ours']:.1f} |")
-    forced = {k: rows[(size, k)] for k in kernels if k not in ("auto", "full") and (size, k) in rows}
-    if (size, "auto") in rows and forced:
-        a = rows[(size, "auto")]
-        chose = "/".join(a["kernels_chosen"])
-        best = min(forced, key=lambda k: forced[k]["ours_pipeline_cpu_ms_median"])
-        if chose in forced:
-            # Paired by round (the rounds interleave the kernels): each forced kernel's time over
-            # the chosen kernel's forced time in the same round, median over the rounds.
-            def paired(k):
-                return statistics.median(p["ours_pipeline_cpu_ms_median"] / q["ours_pipeline_cpu_ms_median"]
-                                         for p, q in zip(forced[k]["per_round"], forced[chose]["per_round"]))
-            ratios = {k: paired(k) for k in forced}
-            faster = {k: v for k, v in ratios.items() if v < 0.95}
-            verdict = ("auto's choice is the fastest or within 5 % of it" if not faster else
-                       "<-- auto did not choose the fastest: " + ", ".join(f"{k} {v:.2f}x" for k, v in faster.items()))
-            notes.append(f"{size}: auto chose {chose} ({a['kernel_source']}); per-round paired time ratios to forced {chose}: "
-                         + ", ".join(f"{k} {v:.2f}" for k, v in sorted(ratios.items()))
-                         + f"; lowest median: {best}. {verdict}")
-        else:
-            notes.append(f"{size}: auto chose {chose}, not among the forced kernels timed")
 print()
 print(f"CPU: {cpu}. Thread CPU time per frame on one core, floor_wall, {rows and next(iter(rows.values()))['frames']} "
       f"frame pairs, median over {nrounds} rounds, each round running every configuration once; "
       "'flow at': the size our pipeline computed its flow at (lk.max_image_pixels). "
       "OpenCV LK = calcOpticalFlowPyrLK on the full-resolution grid's points (step 5; 9 at 1280x720, lk.max_grid_points; window 15, 3 levels, 10 iterations, eps 0.01, "
       "both pyramids built per call), DIS = dense flow only (its finest scale is a quarter of the resolution); OpenCV LK÷ours is over our whole pipeline.")
+print()
+print("Kernels against each other (`flow_docking bench --sequence DIR/bag --compare-kernels --runs 3`: every kernel "
+      "and auto, each its own pipeline, run on the same frame one after the other in an order rotated frame by frame; "
+      "thread CPU median per frame, and the median over the frames of the ratio to the fastest kernel on the same frame):")
+print()
+cols = [k for k in kernels if k != "auto"] + skipped
+print("| size | flow at | auto ran | " + " | ".join(cols) + " | fastest | auto ÷ fastest |")
+print("|---|---|---|" + "---|" * (len(cols) + 2))
+for size in sizes:
+    with open(os.path.join(jdir, f"{size}_kernels.json")) as f:
+        c = json.load(f)
+    by = {k["requested"]: k for k in c["kernels"]}
+    cells = [f"{by[k]['frame_cpu_ms_median']:.2f} ms ({by[k]['paired_ratio_to_fastest']:.3f})" if k in by else "SKIPPED"
+             for k in cols]
+    print(f"| {size} | {c['processing_width']}x{c['processing_height']} | {c['auto_ran']} | " + " | ".join(cells)
+          + f" | {c['fastest']} | {c['auto_paired_ratio_to_fastest']:.3f} |")
+    notes.append(f"{size}: auto ran {c['auto_ran']}, {c['auto_paired_ratio_to_fastest']:.3f}x the fastest ({c['fastest']})"
+                 + ("" if c["auto_paired_ratio_to_fastest"] <= 1.05 else "  <-- more than 5 % slower than the fastest"))
+print()
 for n in notes:
     print(n)
 EOF

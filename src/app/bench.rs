@@ -19,6 +19,147 @@ use crate::stats::thread_cpu_ms;
 use crate::vision::decode::decode_into;
 use crate::vision::{FlowField, GreyImage, LkParams, LucasKanade};
 
+/// One kernel's line of [`KernelComparison`].
+#[derive(Clone, Debug, Serialize)]
+pub struct KernelTimes {
+    /// `lk.kernel` as set (`auto` or a forced tier) and the tier that ran.
+    pub requested: String,
+    pub ran: String,
+    pub frame_cpu_ms_median: f64,
+    pub frame_cpu_ms_p90: f64,
+    pub grid_ms_median: f64,
+    /// Median over the frames of this kernel's thread CPU time over the fastest kernel's on the
+    /// same frame (1 for the fastest).
+    pub paired_ratio_to_fastest: f64,
+}
+
+/// `bench --sequence BAG --compare-kernels`: every kernel the CPU has and `auto`, each its own
+/// pipeline (`lk.kernel` set per pipeline: decoder, pyramid and solver), run on the same frame
+/// one after the other in an order rotated frame by frame, so that the host's drift falls on
+/// all of them alike within milliseconds; per kernel the medians, and per frame the ratio to
+/// the fastest.
+#[derive(Clone, Debug, Serialize)]
+pub struct KernelComparison {
+    pub bag: String,
+    pub width: u32,
+    pub height: u32,
+    pub processing_width: usize,
+    pub processing_height: usize,
+    /// Frames timed per kernel (passes × (frames − 1)).
+    pub frames: usize,
+    pub passes: usize,
+    pub kernels: Vec<KernelTimes>,
+    /// The forced kernel with the lowest median.
+    pub fastest: String,
+    /// The tier `auto` ran, and its paired ratio to the fastest.
+    pub auto_ran: String,
+    pub auto_paired_ratio_to_fastest: f64,
+    /// The kernels the CPU lacks (not timed).
+    pub skipped: Vec<String>,
+    pub cpu: String,
+}
+
+/// See [`KernelComparison`].
+pub fn compare_kernels(
+    bag_path: &Path,
+    params: crate::params::Params,
+    passes: usize,
+    max_frames: usize,
+) -> anyhow::Result<KernelComparison> {
+    use crate::vision::simd::{KERNELS, Kernel};
+    let _ = crate::vision::simd::calibration();
+    let (frames, _) = load_sequence(bag_path, max_frames)?;
+    let first = &frames[0].image;
+    let forced: Vec<Kernel> = KERNELS.into_iter().filter(|k| k.available()).collect();
+    let skipped = KERNELS
+        .into_iter()
+        .filter(|k| !k.available())
+        .map(|k| k.name().to_string())
+        .collect();
+    let kernels: Vec<Kernel> = [Kernel::Auto].into_iter().chain(forced).collect();
+    let n = kernels.len();
+    let (mut cpu, mut grid) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    let mut ran = vec![String::new(); n];
+    let mut scale = crate::vision::scale::Scale::default();
+    for _ in 0..passes.max(1) {
+        let mut pipes = kernels
+            .iter()
+            .map(|k| {
+                let mut p = params.clone();
+                p.lk_kernel = if *k == Kernel::Auto {
+                    "auto".into()
+                } else {
+                    k.name().into()
+                };
+                crate::pipeline::Pipeline::new(p)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        for (f, frame) in frames.iter().enumerate() {
+            let fr = frame.as_frame();
+            for r in 0..n {
+                let q = (f + r) % n;
+                if f == 0 {
+                    pipes[q].start(frame.stamp);
+                }
+                let c = thread_cpu_ms();
+                let _ = pipes[q].on_frame(&fr);
+                let c = thread_cpu_ms() - c;
+                if f > 0 {
+                    cpu[q].push(c);
+                    grid[q].push(pipes[q].estimator().stage_times().grid_ms);
+                }
+            }
+        }
+        for (q, p) in pipes.iter().enumerate() {
+            ran[q] = p.estimator().tracker().kernel().name().to_string();
+        }
+        scale = pipes[0].estimator().scale();
+    }
+    let medians: Vec<f64> = cpu.iter().map(|v| percentile(v.clone(), 0.5)).collect();
+    let best = (1..n)
+        .min_by(|&a, &b| medians[a].total_cmp(&medians[b]))
+        .unwrap_or(0);
+    let paired = |q: usize| {
+        let r: Vec<f64> = cpu[q]
+            .iter()
+            .zip(&cpu[best])
+            .filter(|(_, b)| **b > 0.0)
+            .map(|(a, b)| a / b)
+            .collect();
+        percentile(r, 0.5)
+    };
+    let times: Vec<KernelTimes> = (0..n)
+        .map(|q| KernelTimes {
+            requested: if q == 0 {
+                "auto".into()
+            } else {
+                kernels[q].name().into()
+            },
+            ran: ran[q].clone(),
+            frame_cpu_ms_median: medians[q],
+            frame_cpu_ms_p90: percentile(cpu[q].clone(), 0.9),
+            grid_ms_median: percentile(grid[q].clone(), 0.5),
+            paired_ratio_to_fastest: paired(q),
+        })
+        .collect();
+    let (pw, ph) = scale.reduced(first.width as usize, first.height as usize);
+    Ok(KernelComparison {
+        bag: bag_path.display().to_string(),
+        width: first.width,
+        height: first.height,
+        processing_width: pw,
+        processing_height: ph,
+        frames: cpu[0].len(),
+        passes: passes.max(1),
+        fastest: times[best].requested.clone(),
+        auto_ran: times[0].ran.clone(),
+        auto_paired_ratio_to_fastest: times[0].paired_ratio_to_fastest,
+        kernels: times,
+        skipped,
+        cpu: cpu_description(),
+    })
+}
+
 /// Options of `flow_docking bench`.
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
@@ -34,6 +175,9 @@ pub struct BenchOptions {
     pub save_pair: Option<PathBuf>,
     /// Write the grid flow as CSV (x, y, u, v, valid).
     pub flow_out: Option<PathBuf>,
+    /// The pipeline's parameters (`--params-file`, `--ros-args -p`); its `lk.grid_step`,
+    /// `lk.window_size`, `lk.pyramid_levels` and `lk.max_iterations` are `lk`'s.
+    pub params: crate::params::Params,
 }
 
 /// What `flow_docking bench` measured.
@@ -282,7 +426,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<BenchReport> {
             lk_window_size: opts.lk.window as i64,
             lk_pyramid_levels: opts.lk.levels as i64,
             lk_max_iterations: opts.lk.max_iterations as i64,
-            ..Default::default()
+            ..opts.params.clone()
         };
         let rgb_a = to_rgb8(&a);
         let mut pipe = crate::pipeline::Pipeline::new(params)?;
@@ -541,14 +685,12 @@ pub fn cpu_description() -> String {
 
 /// Times the pipeline frame after frame over `bag`'s images (read into memory first, so bag
 /// I/O is not timed), `passes` times from a fresh pipeline each, at most `max_frames` frames.
-pub fn run_sequence(
+/// A bag's first `max_frames` (at least two) image frames, in memory, and their topic.
+fn load_sequence(
     bag_path: &Path,
-    params: crate::params::Params,
-    passes: usize,
     max_frames: usize,
-) -> anyhow::Result<SequenceReport> {
+) -> anyhow::Result<(Vec<crate::bag::frames::BagFrame>, String)> {
     use crate::bag::frames::{FrameReader, select_topics};
-    let _ = crate::vision::simd::calibration();
     let bag = crate::bag::Bag::open(bag_path)?;
     let sel = select_topics(&bag, None, None, None)?;
     let image_topic = sel.image.clone();
@@ -560,6 +702,17 @@ pub fn run_sequence(
         "{}: fewer than two frames",
         bag_path.display()
     );
+    Ok((frames, image_topic))
+}
+
+pub fn run_sequence(
+    bag_path: &Path,
+    params: crate::params::Params,
+    passes: usize,
+    max_frames: usize,
+) -> anyhow::Result<SequenceReport> {
+    let _ = crate::vision::simd::calibration();
+    let (frames, image_topic) = load_sequence(bag_path, max_frames)?;
     let first = &frames[0].image;
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
     let mut st = StageSamples::default();
@@ -634,6 +787,10 @@ pub struct Args {
     /// at most --max-frames frames; the default parameters, `lk.kernel` as measured).
     #[arg(long, conflicts_with_all = ["frames", "synthetic"])]
     pub sequence: Option<std::path::PathBuf>,
+    /// With --sequence: time every kernel the CPU has and `auto`, interleaved frame by frame
+    /// (each its own pipeline), and report the fastest and auto's ratio to it.
+    #[arg(long, requires = "sequence")]
+    pub compare_kernels: bool,
     /// Most frames of --sequence.
     #[arg(long, default_value_t = 600)]
     pub max_frames: usize,
@@ -667,11 +824,12 @@ pub struct Args {
     /// avx512, avx2 (x86-64), neon (AArch64) or portable.
     #[arg(long, default_value = "auto")]
     pub kernel: String,
-    /// ROS 2 parameters file for --sequence (section `flow_docking` or `/**`; default: the
-    /// default parameters).
+    /// ROS 2 parameters file for the pipeline (section `flow_docking` or `/**`; default: the
+    /// default parameters; with a pair, `--step`, `--window`, `--levels` and `--iterations`
+    /// still set the `lk.*` they name).
     #[arg(long)]
     pub params_file: Option<PathBuf>,
-    /// `--ros-args -p name:=value --params-file F ...` for --sequence (after --params-file).
+    /// `--ros-args -p name:=value --params-file F ...` for the pipeline (after --params-file).
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
     pub ros_args: Vec<String>,
 }
@@ -691,6 +849,42 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         // --runs counts passes over the sequence here (default 50 is for pairs).
         let passes = if a.runs == 50 { 3 } else { a.runs };
         let params = crate::ros::args::params_from_cli(a.params_file.as_deref(), &a.ros_args)?;
+        if a.compare_kernels {
+            let r = compare_kernels(bag, params, passes, a.max_frames)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{} ({}x{}, flow at {}x{}): {} frames per kernel, interleaved; {}",
+                    r.bag,
+                    r.width,
+                    r.height,
+                    r.processing_width,
+                    r.processing_height,
+                    r.frames,
+                    r.cpu
+                );
+                for k in &r.kernels {
+                    println!(
+                        "  {:>8} (ran {:>8}): median {:.3} ms, p90 {:.3} ms, grid {:.3} ms, paired ratio to the fastest {:.3}",
+                        k.requested,
+                        k.ran,
+                        k.frame_cpu_ms_median,
+                        k.frame_cpu_ms_p90,
+                        k.grid_ms_median,
+                        k.paired_ratio_to_fastest
+                    );
+                }
+                for k in &r.skipped {
+                    println!("  {k:>8}: SKIPPED (not available on this CPU)");
+                }
+                println!(
+                    "fastest: {}; auto ran {} at {:.3}x the fastest",
+                    r.fastest, r.auto_ran, r.auto_paired_ratio_to_fastest
+                );
+            }
+            return Ok(());
+        }
         let r = run_sequence(bag, params, passes, a.max_frames)?;
         if a.json {
             println!("{}", serde_json::to_string_pretty(&r)?);
@@ -744,6 +938,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         reference: a.reference,
         save_pair: a.save_pair,
         flow_out: a.flow_out,
+        params: crate::ros::args::params_from_cli(a.params_file.as_deref(), &a.ros_args)?,
     };
     let report = run(&opts)?;
     if a.json {
