@@ -176,8 +176,14 @@ fn halving_1280x720_keeps_the_full_resolution_tau_errors() {
     show("full resolution", &full);
     show("full resolution, full grid", &grid);
     assert_eq!(half.processing, (640, 360));
-    assert_eq!((full.processing, grid.processing), ((1280, 720), (1280, 720)));
-    assert_eq!((half.points, full.points, grid.points), (9_216, 11_440, 36_864));
+    assert_eq!(
+        (full.processing, grid.processing),
+        ((1280, 720), (1280, 720))
+    );
+    assert_eq!(
+        (half.points, full.points, grid.points),
+        (9_216, 11_440, 36_864)
+    );
     // The halved grid is reported in input pixels: step 10 from (2.5 + 2·x0', …), spanning the
     // frame as the full one does.
     assert!(half.grid_span.0.0 < 10.0 && half.grid_span.1.0 > 1260.0 && half.grid_span.1.1 > 700.0);

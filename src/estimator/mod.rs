@@ -143,7 +143,11 @@ fn estimate_to_input(est: &mut Estimate, scale: Scale) {
     }
     est.foe.x = scale.to_input(est.foe.x);
     est.foe.y = scale.to_input(est.foe.y);
-    for p in est.patches_foe.iter_mut().chain(est.patches_centre.iter_mut()) {
+    for p in est
+        .patches_foe
+        .iter_mut()
+        .chain(est.patches_centre.iter_mut())
+    {
         p.x = scale.to_input(p.x);
         p.y = scale.to_input(p.y);
         p.half_size = scale.length_to_input(p.half_size);

@@ -1372,7 +1372,10 @@ impl Core {
                     kv("processing_size", {
                         let e = self.pipeline.estimator();
                         let (w, h) = e.processing_size();
-                        format!("{w}x{h} (frame reduced by {}, lk.max_image_pixels)", e.scale().factor)
+                        format!(
+                            "{w}x{h} (frame reduced by {}, lk.max_image_pixels)",
+                            e.scale().factor
+                        )
                     }),
                     kv("lk_grid", {
                         let g = self.pipeline.estimator().grid_flow();

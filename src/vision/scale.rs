@@ -114,7 +114,11 @@ pub fn halve_into(src: &GreyImage, dst: &mut GreyImage) {
     for (j, out) in dst.data.chunks_exact_mut(w).enumerate() {
         let r0 = &src.row(2 * j)[..2 * w];
         let r1 = &src.row(2 * j + 1)[..2 * w];
-        for ((o, a), b) in out.iter_mut().zip(r0.chunks_exact(2)).zip(r1.chunks_exact(2)) {
+        for ((o, a), b) in out
+            .iter_mut()
+            .zip(r0.chunks_exact(2))
+            .zip(r1.chunks_exact(2))
+        {
             *o = ((a[0] + b[0]) + (a[1] + b[1])) * 0.25;
         }
     }
@@ -156,7 +160,10 @@ mod tests {
                 for i in 0..out.width {
                     let (x, y) = (sc.to_input(i as f64), sc.to_input(j as f64));
                     let want = 3.0 * x + 5.0 * y + 1.0;
-                    assert!((out.get(i, j) as f64 - want).abs() < 1e-3, "s {s} ({i},{j})");
+                    assert!(
+                        (out.get(i, j) as f64 - want).abs() < 1e-3,
+                        "s {s} ({i},{j})"
+                    );
                     assert!((sc.to_reduced(x) - i as f64).abs() < 1e-12);
                 }
             }
