@@ -50,16 +50,16 @@ for size in $SIZES; do
         taskset -c "$CORE" "$BIN" render floor_wall --out "$dir" --size "$size" --frames "$FRAMES" >&2
     fi
     # Interleaved: each round runs every configuration once, so the host's drift between
-    # minutes falls on all of them alike; "full" is the default kernel choice at full
-    # resolution (no reduction by lk.max_image_pixels).
+    # minutes falls on all of them alike; "full" and "fast" are the default kernel choice at
+    # full resolution (lk.max_image_pixels 0) and with 640x480 halved (262144).
     for r in $(seq 1 "$ROUNDS"); do
-        for k in $KERNELS full; do
+        for k in $KERNELS full fast; do
             log "$size round $r: $k ..."
-            if [ "$k" = full ]; then
-                extra=(--param lk.max_image_pixels:=0)
-            else
-                extra=(--kernel "$k")
-            fi
+            case "$k" in
+                full) extra=(--param lk.max_image_pixels:=0) ;;
+                fast) extra=(--param lk.max_image_pixels:=262144) ;;
+                *) extra=(--kernel "$k") ;;
+            esac
             taskset -c "$CORE" "$PY" "$HERE/compare_opencv.py" --bin "$BIN" --sequence "$dir" \
                 --rounds 1 "${extra[@]}" --core "$CORE" --json > "$SPEED_DIR/json/${size}_${k}_r$r.json"
         done
@@ -98,16 +98,18 @@ rows, cpu, notes = {}, None, []
 print("| size | kernel | flow at | our pipeline ms (median, p90) | grid LK ms | DIS ultrafast ms | OpenCV LK ms | ours÷DIS | OpenCV LK÷ours |")
 print("|---|---|---|---|---|---|---|---|---|")
 for size in sizes:
-    for k in kernels + skipped + ["full"]:
+    for k in kernels + skipped + ["full", "fast"]:
         if k in skipped:
             print(f"| {size} | {k} | | SKIPPED (CPU lacks {'avx512f' if k == 'avx512' else k}) | | | | | |")
             continue
         r = load(size, k)
         rows[(size, k)] = r
         cpu = cpu or r["cpu"]
-        name = k if k not in ("auto", "full") else f"auto → {'/'.join(r['kernels_chosen'])}"
+        name = k if k not in ("auto", "full", "fast") else f"auto → {'/'.join(r['kernels_chosen'])}"
         if k == "full":
             name += ", `lk.max_image_pixels: 0`"
+        if k == "fast":
+            name += ", `lk.max_image_pixels: 262144`"
         print(f"| {size} | {name} | {r['processing']} | {r['ours_pipeline_cpu_ms_median']:.2f} ({r['ours_pipeline_cpu_ms_p90']:.2f}) "
               f"| {r['ours_grid_ms']:.2f} | {r['dis_ultrafast_cpu_ms_median']:.2f} | {r['opencv_lk_cpu_ms_median']:.1f} "
               f"| {r['ratio_ours_to_dis']:.2f} | {r['ratio_opencv_lk_over_ours']:.1f} |")

@@ -523,11 +523,12 @@ params! {
         range = (Some(0.0), Some(1e8)), choices = [], runtime = true;
     /// Largest image the flow (and everything after it) is computed on, pixels: a larger frame
     /// is reduced by area by the smallest power of two that fits (vision::scale; never below
-    /// 32 px a side). 262,144 (2^18): 320×240 and 512×512 as they come, 640×480 and 1280×720
-    /// halved (320×240, 640×360), 1920×1080 quartered (480×270). FOE, patches and flow are
-    /// reported in the input image's pixels; lk.* sizes are in the reduced image's. 0: always
-    /// full resolution.
-    lk_max_image_pixels: i64 = 262144, name = "lk.max_image_pixels", unit = "px",
+    /// 32 px a side). 524,288 (2^19): up to 800×600 as they come, 1280×720 and 1920×1080
+    /// halved (640×360, 960×540); 262,144 also halves 640×480 (to 320×240: 0.5× the time, τ a
+    /// few tenths of a percent worse, README "Flow and pipeline speed"). FOE, patches and flow
+    /// are reported in the input image's pixels; lk.* sizes are in the reduced image's. 0:
+    /// always full resolution.
+    lk_max_image_pixels: i64 = 524288, name = "lk.max_image_pixels", unit = "px",
         range = (Some(0.0), Some(1e9)), choices = [], runtime = true;
     /// LK window side (odd; an even value is rounded up).
     lk_window_size: i64 = 15, name = "lk.window_size", unit = "px",

@@ -5,7 +5,8 @@
 //! rendered frame by frame into the node's `Pipeline`, each held near the value measured:
 //! - 1280×720 floor_wall seed 11: halved (the default, 640×360, 9,216 points), full
 //!   resolution (bounded grid, 11,440 points) and the full grid (36,864 points);
-//! - 640×480 floor_close seed 4, the row the reduction costs most: halved against full.
+//! - 640×480 floor_close seed 4, the row halving costs most: full resolution (the default up to
+//!   800×600) against halved (`lk.max_image_pixels: 262144`, the faster setting).
 //!
 //! Both also check that what is reported in pixels (the FOE, the grid flow) is in the input
 //! image's pixels whatever the reduction.
@@ -206,10 +207,10 @@ fn halving_1280x720_keeps_the_full_resolution_tau_errors() {
 
 #[test]
 fn halving_640x480_costs_what_the_readme_says() {
-    let half = run("floor_close", (640, 480), 4, &[]);
-    let full = run("floor_close", (640, 480), 4, &[("lk.max_image_pixels", 0)]);
-    show("halved (default)", &half);
-    show("full resolution", &full);
+    let half = run("floor_close", (640, 480), 4, &[("lk.max_image_pixels", 262_144)]);
+    let full = run("floor_close", (640, 480), 4, &[]);
+    show("halved (lk.max_image_pixels: 262144)", &half);
+    show("full resolution (default)", &full);
     assert_eq!((half.processing, full.processing), ((320, 240), (640, 480)));
     assert_eq!((half.points, full.points), (3_072, 12_288));
     // Measured (README table): halved 100 % / 1.0 % / 2.4 %, full 100 % / 0.4 % / 1.0 %.

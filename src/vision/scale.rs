@@ -130,8 +130,14 @@ mod tests {
 
     #[test]
     fn factor_is_the_smallest_power_of_two_within_the_bound() {
-        let b = 262_144;
+        let b = 524_288; // the default
         assert_eq!(Scale::for_image(320, 240, b).factor, 1);
+        assert_eq!(Scale::for_image(640, 480, b).factor, 1);
+        assert_eq!(Scale::for_image(800, 600, b).factor, 1);
+        assert_eq!(Scale::for_image(1280, 720, b).factor, 2);
+        assert_eq!(Scale::for_image(1920, 1080, b).factor, 2);
+        assert_eq!(Scale::for_image(3840, 2160, b).factor, 4);
+        let b = 262_144;
         assert_eq!(Scale::for_image(512, 512, b).factor, 1);
         assert_eq!(Scale::for_image(640, 480, b).factor, 2);
         assert_eq!(Scale::for_image(1280, 720, b).factor, 2);
