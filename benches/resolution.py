@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The README's tables for the processing resolution (`lk.max_image_pixels`) and the grid's
-size (`lk.max_grid_points`): τ errors at 640×480 and 1280×720 with the defaults (the frame
-halved by area: 320×240, 640×360) against full resolution.
+size (`lk.max_grid_points`): τ errors at 640×480 at full resolution (the default) against
+halved (`lk.max_image_pixels: 262144`, 320×240), and at 1280×720 halved (the default, 640×360)
+against full resolution, with and without the grid bound.
 
 Renders each scene with `flow_docking render` (reused from RESOLUTION_DIR when there), replays
 its bag with `flow_docking replay --no-timing` once per configuration below, and prints per
@@ -38,8 +39,10 @@ CASES = [
 ]
 # (label, extra replay arguments, sizes it runs at)
 CONFIGS = [
-    ("halved (default)", [], ("640x480", "1280x720")),
-    ("full resolution (`lk.max_image_pixels: 0`)", ["-p", "lk.max_image_pixels:=0"], ("640x480", "1280x720")),
+    ("full resolution (default)", [], ("640x480",)),
+    ("halved (`lk.max_image_pixels: 262144`)", ["-p", "lk.max_image_pixels:=262144"], ("640x480",)),
+    ("halved (default)", [], ("1280x720",)),
+    ("full resolution (`lk.max_image_pixels: 0`)", ["-p", "lk.max_image_pixels:=0"], ("1280x720",)),
     ("full resolution, full grid (`lk.max_image_pixels: 0`, `lk.max_grid_points: 0`)",
      ["-p", "lk.max_image_pixels:=0", "-p", "lk.max_grid_points:=0"], ("1280x720",)),
 ]
