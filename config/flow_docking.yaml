@@ -78,7 +78,7 @@
       slant_b: 0.0   # Assumed surface tilt b of Z = Z0 + aX + bY (eq. 3; 0 = fronto-parallel)
     lk:
       grid_step: 5   # [px] Grid spacing of the flow field over the whole image
-      max_grid_points: 12800   # Most points of that grid: a larger image gets the smallest step ≥ lk.grid_step that keeps within it (12,800: 640×480 keeps step 5, 12,288 points; 1280×720 gets step 9, 11,440 points instead of 36,864; measured the same τ errors at 1280×720), so the work per frame stops growing with the resolution. 0: no bound
+      max_grid_points: 12800   # Most points of that grid (on the image as lk.max_image_pixels leaves it): a larger image gets the smallest step ≥ lk.grid_step that keeps within it (12,800: 640×480 keeps step 5, 12,288 points; 800×600 gets step 7; 1280×720 at full resolution step 9, 11,440 points instead of 36,864, measured the same τ errors), so the work per frame stops growing with the resolution. 0: no bound
       max_image_pixels: 524288   # [px] Largest image the flow (and everything after it) is computed on, pixels: a larger frame is reduced by area by the smallest power of two that fits (vision::scale; never below 32 px a side). 524,288 (2^19): up to 800×600 as they come, 1280×720 and 1920×1080 halved (640×360, 960×540); 262,144 also halves 640×480 (to 320×240: 0.5× the time, τ a few tenths of a percent worse, README "Flow and pipeline speed")
       window_size: 15   # [px] LK window side (odd; an even value is rounded up)
       pyramid_levels: 3   # Pyramid levels including full resolution (max displacement ≈ window/2·2^(levels−1))

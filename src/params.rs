@@ -515,10 +515,11 @@ params! {
     /// Grid spacing of the flow field over the whole image.
     lk_grid_step: i64 = 5, name = "lk.grid_step", unit = "px",
         range = (Some(1.0), Some(64.0)), choices = [], runtime = true;
-    /// Most points of that grid: a larger image gets the smallest step ≥ lk.grid_step that
-    /// keeps within it (12,800: 640×480 keeps step 5, 12,288 points; 1280×720 gets step 9,
-    /// 11,440 points instead of 36,864; measured the same τ errors at 1280×720), so the work
-    /// per frame stops growing with the resolution. 0: no bound.
+    /// Most points of that grid (on the image as lk.max_image_pixels leaves it): a larger image
+    /// gets the smallest step ≥ lk.grid_step that keeps within it (12,800: 640×480 keeps step
+    /// 5, 12,288 points; 800×600 gets step 7; 1280×720 at full resolution step 9, 11,440
+    /// points instead of 36,864, measured the same τ errors), so the work per frame stops
+    /// growing with the resolution. 0: no bound.
     lk_max_grid_points: i64 = 12800, name = "lk.max_grid_points", unit = "",
         range = (Some(0.0), Some(1e8)), choices = [], runtime = true;
     /// Largest image the flow (and everything after it) is computed on, pixels: a larger frame
