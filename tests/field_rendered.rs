@@ -12,7 +12,7 @@
 //! `cargo test --release --test field_rendered -- --nocapture` prints the table.
 
 use flow_docking::params::Params;
-use flow_docking::pipeline::{Frame, FrameImage, Pipeline};
+use flow_docking::pipeline::Pipeline;
 use flow_docking::sim::scenario::{self, ScenarioOptions};
 use flow_docking::vision::GreyImage;
 
@@ -110,12 +110,7 @@ fn run(name: &str, texture: Option<&str>, seed: u64, jitter: Option<f64>) -> Run
     let mut off = 0;
     for i in 0..sc.frames() {
         sc.render_grey8(&mut r, i, &mut img);
-        let out = p.on_frame(&Frame {
-            stamp: sc.stamp(i),
-            image: FrameImage::Grey(&img),
-            intrinsics: Some(k),
-            measured_speed: None,
-        });
+        let out = p.on_frame(&sc.frame(i, &img));
         let e = out.estimate.as_ref();
         field.push(e.map_or(f64::NAN, |e| e.field.tau));
         foe.push(e.map_or(f64::NAN, |e| e.tau_foe));

@@ -14,7 +14,7 @@
 //! `cargo test --release --test resolution -- --nocapture` prints the figures.
 
 use flow_docking::params::{ParamValue, Params};
-use flow_docking::pipeline::{Frame, FrameImage, Pipeline};
+use flow_docking::pipeline::Pipeline;
 use flow_docking::sim::scenario::{self, ScenarioOptions};
 use flow_docking::vision::GreyImage;
 use flow_docking::vision::lk::LkParams;
@@ -86,7 +86,6 @@ fn run(scen: &str, size: (u32, u32), seed: u64, sets: &[(&str, i64)]) -> Run {
         },
     )
     .unwrap();
-    let k = sc.intrinsics;
     let mut r = sc.renderer().unwrap();
     let mut p = Pipeline::new(params).unwrap();
     let gt = sc.ground_truth();
@@ -96,12 +95,7 @@ fn run(scen: &str, size: (u32, u32), seed: u64, sets: &[(&str, i64)]) -> Run {
     let start = sc.frames() / 3;
     for i in 0..sc.frames() {
         sc.render_grey8(&mut r, i, &mut img);
-        let out = p.on_frame(&Frame {
-            stamp: sc.stamp(i),
-            image: FrameImage::Grey(&img),
-            intrinsics: Some(k),
-            measured_speed: None,
-        });
+        let out = p.on_frame(&sc.frame(i, &img));
         let g = p.estimator().grid_flow();
         if g.len() > points {
             points = g.len();
@@ -207,7 +201,12 @@ fn halving_1280x720_keeps_the_full_resolution_tau_errors() {
 
 #[test]
 fn halving_640x480_costs_what_the_readme_says() {
-    let half = run("floor_close", (640, 480), 4, &[("lk.max_image_pixels", 262_144)]);
+    let half = run(
+        "floor_close",
+        (640, 480),
+        4,
+        &[("lk.max_image_pixels", 262_144)],
+    );
     let full = run("floor_close", (640, 480), 4, &[]);
     show("halved (lk.max_image_pixels: 262144)", &half);
     show("full resolution (default)", &full);

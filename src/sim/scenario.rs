@@ -174,6 +174,21 @@ impl Scenario {
             .for_each(|v| *v = v.round().clamp(0.0, 255.0));
     }
 
+    /// Frame `k` as the pipeline takes it: `img` (rendered by [`Scenario::render_grey8`]) with
+    /// frame k's stamp and this scenario's intrinsics, no odometry.
+    pub fn frame<'a>(
+        &self,
+        k: usize,
+        img: &'a crate::vision::GreyImage,
+    ) -> crate::pipeline::Frame<'a> {
+        crate::pipeline::Frame {
+            stamp: self.stamp(k),
+            image: crate::pipeline::FrameImage::Grey(img),
+            intrinsics: Some(self.intrinsics),
+            measured_speed: None,
+        }
+    }
+
     pub fn frames(&self) -> usize {
         self.poses.len()
     }
