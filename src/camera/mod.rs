@@ -113,10 +113,6 @@ impl Intrinsics {
         }
     }
 
-    /// These intrinsics for a `w`×`h` image of the same camera (the one rule the pipeline
-    /// applies to every frame): themselves when the size matches; rescaled about pixel centres,
-    /// x and y separately, when the image is another resolution of the same camera (aspect
-    /// within 1 %); `None` when the aspect differs more (another camera, or a crop).
     /// The same camera on its image reduced by area by `s` (`vision::scale`: `⌊w/s⌋ × ⌊h/s⌋`,
     /// reduced pixel `x'` at input `s·x' + (s − 1)/2`): `f/s`, `(c + ½)/s − ½`. Exact also
     /// when `s` does not divide the size (the cut columns and rows are at the far edges).
@@ -133,6 +129,10 @@ impl Intrinsics {
         }
     }
 
+    /// These intrinsics for a `w`×`h` image of the same camera (the one rule the pipeline
+    /// applies to every frame): themselves when the size matches; rescaled about pixel centres,
+    /// x and y separately, when the image is another resolution of the same camera (aspect
+    /// within 1 %); `None` when the aspect differs more (another camera, or a crop).
     pub fn for_image(&self, w: u32, h: u32) -> Option<Intrinsics> {
         if (self.width, self.height) == (w, h) {
             return Some(*self);

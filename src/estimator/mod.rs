@@ -227,13 +227,20 @@ impl Estimator {
     /// settings allow it; a new `max_image_pixels` that changes the current frame size's
     /// reduction starts a new pair).
     pub fn set_config(&mut self, cfg: EstimatorConfig) {
+        self.given = cfg;
+        self.rescale();
+    }
+
+    /// The reduction of the current frame size under `given.max_image_pixels`; a change of it
+    /// forgets the pair (its pyramids, FOE track and field state are in the old pixels). Then
+    /// `given` becomes the working configuration in the reduced pixels.
+    fn rescale(&mut self) {
         let (w, h) = self.core.prev_size;
-        let scale = Scale::for_image(w, h, cfg.max_image_pixels);
+        let scale = Scale::for_image(w, h, self.given.max_image_pixels);
         if scale != self.scale {
             self.scale = scale;
             self.reset();
         }
-        self.given = cfg;
         self.apply_config(scaled_config(&self.given, self.scale));
     }
 
@@ -321,11 +328,7 @@ impl Estimator {
         if (img.width, img.height) != self.core.prev_size {
             self.reset();
             self.core.prev_size = (img.width, img.height);
-            let scale = Scale::for_image(img.width, img.height, self.given.max_image_pixels);
-            if scale != self.scale {
-                self.scale = scale;
-                self.apply_config(scaled_config(&self.given, scale));
-            }
+            self.rescale();
         }
         let dt = match self.core.prev_stamp {
             Some(prev) => stamp - prev,

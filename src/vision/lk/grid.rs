@@ -1342,21 +1342,34 @@ mod tests {
         }
     }
 
+    /// `lk` over the pair `a → b`: its grid flow and its region flow in `[x0, x1] × [y0, y1]`
+    /// at step 2.
+    fn grid_and_region(
+        lk: &mut crate::vision::LucasKanade,
+        a: &crate::vision::GreyImage,
+        b: &crate::vision::GreyImage,
+        (x0, y0, x1, y1): (f32, f32, f32, f32),
+    ) -> (crate::vision::FlowField, crate::vision::FlowField) {
+        lk.push(a);
+        lk.push(b);
+        let mut grid = crate::vision::FlowField::default();
+        lk.grid_flow(&mut grid);
+        let mut patch = crate::vision::FlowField::default();
+        lk.region_flow(x0, y0, x1, y1, 2.0, &mut patch);
+        (grid, patch)
+    }
+
     #[test]
     fn every_kernel_gives_the_same_flow() {
         use crate::sim::synthetic::{Texture, render_pair, standard_motion};
-        use crate::vision::{FlowField, LkParams, LucasKanade};
+        use crate::vision::{LkParams, LucasKanade};
         let (w, h) = (160, 120);
         let pair = render_pair(&Texture::standard(3), w, h, standard_motion(w, h), 1.0, 5);
         let run = |k: Kernel| {
             let mut lk = LucasKanade::new(LkParams::default());
             lk.set_kernel(k);
-            lk.push(&pair.a);
-            lk.push(&pair.b);
-            let mut grid = FlowField::default();
-            lk.grid_flow(&mut grid);
-            let mut patch = FlowField::default();
-            lk.region_flow(40.0, 30.0, 100.0, 80.0, 2.0, &mut patch);
+            let (grid, patch) =
+                grid_and_region(&mut lk, &pair.a, &pair.b, (40.0, 30.0, 100.0, 80.0));
             (grid, patch, lk.kernel())
         };
         let (g0, p0, k0) = run(Kernel::Portable);
@@ -1414,12 +1427,8 @@ mod tests {
                 ..LkParams::default()
             });
             lk.set_kernel(k);
-            lk.push(&pair.a);
-            lk.push(&pair.b);
-            let mut grid = FlowField::default();
-            lk.grid_flow(&mut grid);
-            let mut patch = FlowField::default();
-            lk.region_flow(20.0, 20.0, 300.0, 220.0, 2.0, &mut patch);
+            let (grid, patch) =
+                grid_and_region(&mut lk, &pair.a, &pair.b, (20.0, 20.0, 300.0, 220.0));
             let bits = |f: &FlowField| -> Vec<(u32, u32, bool)> {
                 f.u.iter()
                     .zip(&f.v)
